@@ -1,0 +1,82 @@
+"""Shared helpers for benchmarks: the machine header, timing, and table printing.
+
+Every benchmark module `benchmarks/<name>.py` exposes `main(argv: list[str]) -> None` and prints its
+results with `print_table`, headed by `machine_header()` so a number is never read without the
+machine it ran on.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+import os
+import platform
+import time
+from collections.abc import Callable, Iterable, Sequence
+
+import numpy as np
+
+
+def cpu_model() -> str:
+    """The CPU model name from /proc/cpuinfo (or platform.processor() elsewhere)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def versions(packages: Iterable[str]) -> str:
+    out = []
+    for p in packages:
+        try:
+            out.append(f"{p} {importlib.metadata.version(p)}")
+        except importlib.metadata.PackageNotFoundError:
+            out.append(f"{p} (not installed)")
+    return ", ".join(out)
+
+
+def machine_header(packages: Iterable[str] = ()) -> str:
+    """One block naming the machine: CPU model, cores, Python and the measured libraries' versions."""
+    lines = [
+        f"machine: {cpu_model()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
+        f"python {platform.python_version()}; {versions(['numpy', *packages])}",
+    ]
+    return "\n".join(lines)
+
+
+def time_calls(fn: Callable[[], object], repeat: int, warmup: int = 1) -> np.ndarray:
+    """Wall-clock seconds of `repeat` calls of fn (after `warmup` untimed calls)."""
+    for _ in range(warmup):
+        fn()
+    out = np.empty(repeat)
+    for i in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out[i] = time.perf_counter() - t0
+    return out
+
+
+def percentile_ms(samples_s: Sequence[float] | np.ndarray, q: float) -> float:
+    return float(np.percentile(np.asarray(samples_s) * 1e3, q))
+
+
+def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[object]],
+                packages: Iterable[str] = ()) -> str:
+    """Print (and return) a plain-text table headed by the machine it ran on."""
+    def fmt(v: object) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}" if abs(v) < 1e5 else f"{v:.3e}"
+        return str(v)
+
+    cells = [[fmt(c) for c in r] for r in rows]
+    widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(header)]
+    lines = [f"== {title} ==", machine_header(packages), ""]
+    lines.append("  ".join(h.ljust(w) for h, w in zip(header, widths)))
+    lines.append("  ".join("-" * w for w in widths))
+    for r in cells:
+        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths)))
+    text = "\n".join(lines)
+    print(text, flush=True)
+    return text
