@@ -1,0 +1,1 @@
+"""The bus: topic names, message contract and codecs, session configuration, and the node abstraction."""

@@ -1,0 +1,280 @@
+"""The node abstraction every process part builds on.
+
+A node owns one Zenoh session and talks only through it: it publishes streams, subscribes to streams,
+serves queries and makes requests, always with the message types of `bus.topics`. Subscription callbacks
+and query handlers run on threads the node owns (one per subscription or queryable), never on Zenoh's own,
+so a handler may block (an arm goal replies only when the motion ends) without stalling the bus.
+
+The same node runs as a thread of one process (`run_in_thread`) or as its own process (`spawn_process`,
+always the "spawn" start method: forking after a Zenoh session exists hangs the child). SIGINT/SIGTERM in
+a node process set its stop event; `close()` undeclares everything and closes the session.
+"""
+from __future__ import annotations
+
+import importlib
+import logging
+import multiprocessing
+import signal
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+from google.protobuf.message import Message
+
+from bus import codec
+from bus.session import BusConfig, open_session
+from bus.topics import Topic
+
+log = logging.getLogger(__name__)
+
+
+class BusTimeout(TimeoutError):
+    """No reply to a request within its timeout (is the serving node running?)."""
+
+
+class RemoteError(RuntimeError):
+    """The serving node answered a request with an error."""
+
+
+def now_ns() -> int:
+    return time.time_ns()
+
+
+class Publisher:
+    """Publishes one topic's messages. Camera-sized streams drop under congestion; the rest block."""
+
+    def __init__(self, session: zenoh.Session, key: str, topic: Topic | None, type_name: str | None = None):
+        newest = topic.newest_only if topic else False
+        self.key = key
+        self.topic = topic
+        self._attachment = (type_name or codec.type_name(topic.message_type)).encode() if (type_name or topic) else b""
+        self._pub = session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.DROP if newest else zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.DATA if newest else zenoh.Priority.DATA_HIGH,
+            express=not newest,
+        )
+        self.count = 0
+
+    def put(self, msg: Message) -> None:
+        if self.topic is not None and not isinstance(msg, self.topic.message_type):
+            raise TypeError(f"{self.key} carries {self.topic.message_type.DESCRIPTOR.full_name}, "
+                            f"got {type(msg).DESCRIPTOR.full_name}")
+        self._pub.put(msg.SerializeToString(), attachment=codec.attachment_for(msg))
+        self.count += 1
+
+    def put_bytes(self, payload: bytes, type_name: str) -> None:
+        """Publish already-encoded bytes (replay: the exact bytes that were recorded)."""
+        self._pub.put(payload, attachment=type_name.encode())
+        self.count += 1
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Node:
+    """A part of the system with one Zenoh session. Subclass and override `setup`, `spin`, `teardown`."""
+
+    def __init__(self, name: str, bus: BusConfig | None = None, role: str = "member"):
+        self.name = name
+        self.bus = bus or BusConfig()
+        self.role = role
+        self.stop_event = threading.Event()
+        self.session: zenoh.Session | None = None
+        self._entities: list[Any] = []
+        self._threads: list[threading.Thread] = []
+        self._closed = False
+
+    # ---- lifecycle ---------------------------------------------------------------------------------
+    def open(self) -> "Node":
+        if self.session is None:
+            self.session = open_session(self.bus, role=self.role)  # type: ignore[arg-type]
+        return self
+
+    def __enter__(self) -> "Node":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def setup(self) -> None:
+        """Declare publishers, subscriptions and services (subclasses)."""
+
+    def spin(self) -> None:
+        """The node's main loop; the default waits for the stop event."""
+        while not self.stop_event.wait(0.1):
+            pass
+
+    def teardown(self) -> None:
+        """Release devices etc. (subclasses). Runs before the session closes."""
+
+    def run(self) -> None:
+        """open, setup, spin until stopped, teardown, close. Ctrl-C stops the node cleanly."""
+        self.open()
+        try:
+            self.setup()
+            self.spin()
+        except KeyboardInterrupt:
+            log.info("%s: interrupted", self.name)
+        finally:
+            self.stop_event.set()
+            try:
+                self.teardown()
+            finally:
+                self.close()
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.stop_event.set()
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()
+            except Exception:  # noqa: BLE001 - already gone with the session
+                pass
+        if self.session is not None and not self.session.is_closed():
+            self.session.close()  # wakes every reader thread blocked in recv()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
+
+    def run_in_thread(self) -> threading.Thread:
+        """Start `run()` on a daemon thread (one-process mode). Stop with `stop()`; join the thread."""
+        t = threading.Thread(target=self.run, name=f"node:{self.name}", daemon=True)
+        t.start()
+        return t
+
+    # ---- keys ------------------------------------------------------------------------------------
+    def key(self, topic: Topic, robot: str | None = None) -> str:
+        return topic.key(robot or self.bus.robot)
+
+    def _need_session(self) -> zenoh.Session:
+        if self.session is None:
+            self.open()
+        assert self.session is not None
+        return self.session
+
+    def _thread(self, target: Callable[[], None], name: str) -> None:
+        t = threading.Thread(target=target, name=f"{self.name}:{name}", daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    # ---- pub/sub ---------------------------------------------------------------------------------
+    def publisher(self, topic: Topic, robot: str | None = None) -> Publisher:
+        pub = Publisher(self._need_session(), self.key(topic, robot), topic)
+        self._entities.append(pub)
+        return pub
+
+    def raw_publisher(self, key: str, type_name: str) -> Publisher:
+        pub = Publisher(self._need_session(), key, None, type_name)
+        self._entities.append(pub)
+        return pub
+
+    def subscribe(self, topic: Topic, callback: Callable[[Message], None], robot: str | None = None,
+                  newest_only: bool | None = None) -> None:
+        """Call `callback(msg)` for each message of `topic`, on a thread of this node."""
+        def on_raw(key: str, payload: bytes, type_name: str, stamp_ns: int) -> None:
+            callback(codec.decode(type_name or codec.type_name(topic.message_type), payload))
+
+        self.subscribe_raw(self.key(topic, robot), on_raw,
+                           newest_only=topic.newest_only if newest_only is None else newest_only)
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes, str, int], None],
+                      newest_only: bool = False, capacity: int = 4096) -> None:
+        """Call `callback(key, payload_bytes, type_name, receive_ns)` for every sample on `key_expr`."""
+        handler = zenoh.handlers.RingChannel(1) if newest_only else zenoh.handlers.FifoChannel(capacity)
+        sub = self._need_session().declare_subscriber(key_expr, handler)
+        self._entities.append(sub)
+
+        def loop() -> None:
+            while not self.stop_event.is_set():
+                try:
+                    s = sub.recv()
+                except zenoh.ZError:
+                    return  # session closed
+                except Exception:  # noqa: BLE001
+                    return
+                try:
+                    att = s.attachment.to_bytes().decode() if s.attachment is not None else ""
+                    callback(str(s.key_expr), s.payload.to_bytes(), att, now_ns())
+                except Exception:  # noqa: BLE001 - a bad message must not kill the subscription
+                    log.exception("%s: callback for %s failed", self.name, key_expr)
+
+        self._thread(loop, f"sub:{key_expr}")
+
+    # ---- queries ---------------------------------------------------------------------------------
+    def serve(self, topic: Topic, handler: Callable[[Message], Message], robot: str | None = None) -> None:
+        """Answer queries on `topic` with `handler(request) -> reply` (on a thread of this node; may block).
+        An exception in the handler becomes an error reply the requester raises as RemoteError."""
+        assert topic.reply_type is not None, f"{topic.relative()} is not a query topic"
+        key = self.key(topic, robot)
+        q = self._need_session().declare_queryable(key, zenoh.handlers.FifoChannel(256))
+        self._entities.append(q)
+        req_name = codec.type_name(topic.message_type)
+
+        def loop() -> None:
+            while not self.stop_event.is_set():
+                try:
+                    query = q.recv()
+                except Exception:  # noqa: BLE001 - session closed
+                    return
+                try:
+                    payload = query.payload.to_bytes() if query.payload is not None else b""
+                    reply = handler(codec.decode(req_name, payload))
+                    query.reply(key, reply.SerializeToString(), attachment=codec.attachment_for(reply))
+                except Exception as e:  # noqa: BLE001
+                    log.exception("%s: handler for %s failed", self.name, key)
+                    try:
+                        query.reply_err(f"{type(e).__name__}: {e}")
+                    except Exception:  # noqa: BLE001
+                        pass
+                finally:
+                    try:
+                        query.drop()
+                    except Exception:  # noqa: BLE001
+                        pass
+
+        self._thread(loop, f"serve:{key}")
+
+    def request(self, topic: Topic, msg: Message, timeout_s: float = 5.0, robot: str | None = None) -> Message:
+        """Send a query and wait for its reply (decoded as topic.reply_type)."""
+        assert topic.reply_type is not None, f"{topic.relative()} is not a query topic"
+        key = self.key(topic, robot)
+        replies = self._need_session().get(key, payload=msg.SerializeToString(),
+                                           attachment=codec.attachment_for(msg), timeout=timeout_s)
+        for r in replies:
+            if r.ok is not None:
+                return codec.decode(codec.type_name(topic.reply_type), r.ok.payload.to_bytes())
+            raise RemoteError(f"{key}: {r.err.payload.to_string()}")
+        raise BusTimeout(f"no reply on {key} within {timeout_s:.1f} s (is the {topic.node} node running?)")
+
+
+# ---- processes --------------------------------------------------------------------------------------
+
+def _process_main(factory: str, args: tuple, kwargs: dict) -> None:
+    module, _, attr = factory.partition(":")
+    node: Node = getattr(importlib.import_module(module), attr)(*args, **kwargs)
+
+    def on_signal(signum, frame) -> None:  # noqa: ARG001
+        node.stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node.run()
+
+
+def spawn_process(factory: str, *args: Any, **kwargs: Any) -> multiprocessing.Process:
+    """Run `factory(*args, **kwargs)` (a "module:callable" returning a Node) in a new spawned process.
+
+    Stop it with `proc.terminate()` (SIGTERM -> the node's stop event -> clean close) and `proc.join()`.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    p = ctx.Process(target=_process_main, args=(factory, args, kwargs), name=f"node:{factory}", daemon=False)
+    p.start()
+    return p

@@ -1,0 +1,153 @@
+"""Opening Zenoh sessions from configuration.
+
+Defaults are safe for a laptop, a CI box and the robot alike: peer mode, multicast scouting off, every
+endpoint on loopback. Nodes find each other through one hub endpoint (`hub`): the node started with
+`role="hub"` listens on it and everybody else connects to it; every session also listens on an ephemeral
+loopback port so that gossip (which travels only over these links, never multicast) can build a full mesh.
+Several hosts: set `listen`/`connect` to real interfaces and add TLS, user/password authentication and access
+control (`access_control`, Zenoh's own JSON policy), all from the config file.
+
+Every session opened here is tracked: `close_all_sessions()` closes the ones still open (the pytest plugin
+calls it and fails the test that leaked one — an open session with a Python callback hangs the interpreter at
+exit), and a CPython pre-shutdown hook closes them before non-daemon threads are joined.
+"""
+from __future__ import annotations
+
+import json
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import zenoh
+
+DEFAULT_HUB = "tcp/127.0.0.1:7447"
+
+
+@dataclass
+class TlsConfig:
+    """TLS for `tls/...` endpoints (several hosts). Paths to PEM files."""
+    root_ca_certificate: str = ""
+    listen_certificate: str = ""
+    listen_private_key: str = ""
+    connect_certificate: str = ""
+    connect_private_key: str = ""
+    enable_mtls: bool = False
+
+
+@dataclass
+class AuthConfig:
+    """User/password authentication (`transport/auth/usrpwd`). `dictionary_file` (user:password lines) on the
+    listening side."""
+    user: str = ""
+    password: str = ""
+    dictionary_file: str = ""
+
+
+@dataclass
+class BusConfig:
+    """How a node joins the bus.
+
+    Fields:
+        robot: the robot's name, the second segment of every key (`blightscout/<robot>/...`).
+        mode: Zenoh mode: "peer" (default), "client" (needs a router) or "router".
+        hub: the endpoint the hub listens on and every other node connects to.
+        listen: extra endpoints to listen on (default: an ephemeral loopback port, for the gossip mesh).
+        connect: extra endpoints to connect to.
+        shared_memory: Zenoh's same-host shared-memory transport (3x faster for 4.7 MB frames).
+        connect_retry_ms: (initial, max) reconnect period, so that start order does not matter.
+        tls, auth: see their classes. access_control: Zenoh `access_control` JSON (dict), or empty.
+    """
+    robot: str = "sim"
+    mode: Literal["peer", "client", "router"] = "peer"
+    hub: str = DEFAULT_HUB
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    connect: list[str] = field(default_factory=list)
+    shared_memory: bool = True
+    connect_retry_ms: tuple[int, int] = (100, 500)
+    tls: TlsConfig = field(default_factory=TlsConfig)
+    auth: AuthConfig = field(default_factory=AuthConfig)
+    access_control: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("peer", "client", "router"):
+            raise ValueError(f"mode: must be peer, client or router, got {self.mode!r}")
+        for ep in [self.hub, *self.listen, *self.connect]:
+            if "/" not in ep:
+                raise ValueError(f"endpoint {ep!r}: must look like tcp/127.0.0.1:7447")
+        lo, hi = self.connect_retry_ms
+        if not 0 < lo <= hi:
+            raise ValueError(f"connect_retry_ms: must be 0 < initial <= max, got {self.connect_retry_ms}")
+
+
+def zenoh_config(cfg: BusConfig, role: Literal["hub", "member"] = "member") -> zenoh.Config:
+    """The zenoh.Config for a session of `role`: the hub listens on cfg.hub, members connect to it."""
+    listen = list(cfg.listen)
+    connect = list(cfg.connect)
+    if role == "hub":
+        listen = [cfg.hub, *[e for e in listen if e != cfg.hub]]
+    elif cfg.hub and cfg.hub not in connect:
+        connect.append(cfg.hub)
+    c = zenoh.Config()
+
+    def put(key: str, value: Any) -> None:
+        c.insert_json5(key, json.dumps(value))
+
+    put("mode", cfg.mode)
+    put("scouting/multicast/enabled", False)
+    put("scouting/gossip/enabled", True)
+    put("listen/endpoints", listen)
+    put("connect/endpoints", connect)
+    lo, hi = cfg.connect_retry_ms
+    put("connect/retry", {"period_init_ms": lo, "period_max_ms": hi, "period_increase_factor": 1.5})
+    put("transport/shared_memory/enabled", bool(cfg.shared_memory))
+    t = cfg.tls
+    if t.root_ca_certificate:
+        tls: dict[str, Any] = {"root_ca_certificate": t.root_ca_certificate, "enable_mtls": t.enable_mtls}
+        for k in ("listen_certificate", "listen_private_key", "connect_certificate", "connect_private_key"):
+            if getattr(t, k):
+                tls[k] = getattr(t, k)
+        put("transport/link/tls", tls)
+    a = cfg.auth
+    if a.user or a.dictionary_file:
+        usrpwd = {k: getattr(a, k) for k in ("user", "password", "dictionary_file") if getattr(a, k)}
+        put("transport/auth/usrpwd", usrpwd)
+    if cfg.access_control:
+        put("access_control", cfg.access_control)
+    return c
+
+
+_OPEN: list[zenoh.Session] = []
+_LOCK = threading.Lock()
+
+
+def open_session(cfg: BusConfig | None = None, role: Literal["hub", "member"] = "member",
+                 config: zenoh.Config | None = None) -> zenoh.Session:
+    """Open (and track) a Zenoh session for `cfg` (default BusConfig()), or for a ready zenoh.Config."""
+    z = config if config is not None else zenoh_config(cfg or BusConfig(), role)
+    s = zenoh.open(z)
+    with _LOCK:
+        _OPEN.append(s)
+    return s
+
+
+def open_sessions() -> list[zenoh.Session]:
+    """Sessions opened through this module that are still open."""
+    with _LOCK:
+        _OPEN[:] = [s for s in _OPEN if not s.is_closed()]
+        return list(_OPEN)
+
+
+def close_all_sessions() -> int:
+    """Close every tracked session still open; returns how many were open."""
+    n = 0
+    for s in open_sessions():
+        try:
+            s.close()
+            n += 1
+        except Exception:  # noqa: BLE001 - closing must not raise during shutdown
+            pass
+    return n
+
+
+# Runs before threading's shutdown joins the non-daemon callback threads (atexit would be too late).
+threading._register_atexit(close_all_sessions)  # type: ignore[attr-defined]

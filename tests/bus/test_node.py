@@ -1,0 +1,85 @@
+"""Nodes over real Zenoh sessions on loopback: threads in one process, and two separate processes."""
+from __future__ import annotations
+
+import queue
+import time
+
+import numpy as np
+import pytest
+
+from bus import topics
+from bus.messages import ArmGoal, JointState, RawImage
+from bus.node import BusTimeout, Node, RemoteError, spawn_process
+
+
+def _wait(q: queue.Queue, timeout: float = 10.0):
+    return q.get(timeout=timeout)
+
+
+def test_two_processes_exchange_a_full_image_and_a_joint_state(bus_config):
+    proc = spawn_process("tests.bus.echo_node:make_echo", bus_config.hub)
+    node = Node("tester", bus_config)
+    try:
+        images, joints = queue.Queue(), queue.Queue()
+        node.subscribe(topics.CAMERA_RIGHT_IMAGE, images.put, newest_only=False)
+        node.subscribe(topics.ARM_JOINT_STATE, joints.put, robot="echo")
+        img_pub = node.publisher(topics.CAMERA_LEFT_IMAGE)
+        js_pub = node.publisher(topics.ARM_JOINT_STATE)
+        # wait until the echo process serves (it is up and connected)
+        deadline = time.time() + 30
+        while True:
+            try:
+                reply = node.request(topics.ARM_GOAL, ArmGoal(goal_id="g1"), timeout_s=1.0)
+                break
+            except BusTimeout:
+                assert time.time() < deadline, "echo process never answered"
+        assert reply.ok and reply.goal_id == "g1" and reply.message == "echo"
+        time.sleep(0.3)  # let the echo's subscriptions propagate
+        frame = np.random.default_rng(0).integers(0, 255, (1080, 1440, 3), dtype=np.uint8)
+        img_pub.put(RawImage(width=1440, height=1080, encoding="rgb8", step=1440 * 3, data=frame.tobytes()))
+        js_pub.put(JointState(stamp_ns=123, position=[0.1, -0.2, 0.3, 0.0, 0.5, 1.5], seq=41))
+        back = _wait(images)
+        got = np.frombuffer(back.data, np.uint8).reshape(back.height, back.width, 3)
+        np.testing.assert_array_equal(got, frame)
+        js = _wait(joints)
+        assert js.seq == 42 and js.stamp_ns == 123 and list(js.position)[4] == 0.5
+    finally:
+        node.close()
+        proc.terminate()
+        proc.join(timeout=10)
+    assert proc.exitcode == 0, "the node process must exit cleanly on SIGTERM"
+
+
+def test_threads_in_one_process_and_error_replies(bus_config):
+    class Failing(Node):
+        def setup(self):
+            def handler(goal):
+                raise ValueError(f"refused {goal.goal_id}")
+            self.serve(topics.ARM_GOAL, handler)
+
+    server = Failing("server", bus_config, role="hub")
+    t = server.run_in_thread()
+    client = Node("client", bus_config)
+    try:
+        deadline = time.time() + 10
+        while True:
+            try:
+                client.request(topics.ARM_GOAL, ArmGoal(goal_id="bad"), timeout_s=1.0)
+            except RemoteError as e:
+                assert "refused bad" in str(e)
+                break
+            except BusTimeout:
+                assert time.time() < deadline
+        with pytest.raises(TypeError, match="JointState"):
+            client.publisher(topics.ARM_JOINT_STATE).put(ArmGoal())
+    finally:
+        client.close()
+        server.stop()
+        t.join(timeout=5)
+    assert not t.is_alive()
+
+
+def test_request_without_server_times_out_with_a_clear_message(bus_config):
+    with Node("lonely", bus_config, role="hub") as n:
+        with pytest.raises(BusTimeout, match="drivers node"):
+            n.request(topics.CAMERA_CAPTURE, topics.CAMERA_CAPTURE.message_type(), timeout_s=0.3)

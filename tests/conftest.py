@@ -1,0 +1,54 @@
+"""Shared test fixtures: loopback bus configs on free ports, and the guard against leaked Zenoh sessions.
+
+A Zenoh session left open with a Python callback hangs the interpreter at exit (pytest prints "passed" and
+never returns), so every test is checked: a session it opened and did not close is closed here and the test
+fails, naming itself.
+"""
+from __future__ import annotations
+
+import os
+import socket
+
+import pytest
+
+pytest_plugins = ["pytester"]
+
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(__file__), "..", ".numba_cache"))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def bus_config():
+    """A BusConfig whose hub is a free loopback port (robot name "test")."""
+    from bus.session import BusConfig
+
+    return BusConfig(robot="test", hub=f"tcp/127.0.0.1:{free_port()}")
+
+
+@pytest.fixture(autouse=True)
+def _no_leaked_zenoh_sessions(request):
+    try:
+        from bus import session as bus_session
+    except Exception:  # noqa: BLE001 - bus not importable: nothing to guard
+        yield
+        return
+    before = {id(s) for s in bus_session.open_sessions()}
+    yield
+    leaked = [s for s in bus_session.open_sessions() if id(s) not in before]
+    for s in leaked:
+        s.close()
+    if leaked:
+        pytest.fail(f"{request.node.nodeid} leaked {len(leaked)} Zenoh session(s); close them (node.close())")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    try:
+        from bus.session import close_all_sessions
+    except Exception:  # noqa: BLE001
+        return
+    close_all_sessions()
