@@ -1,0 +1,145 @@
+"""Options dataclasses of the robot model: mounts, workspace box, base geometry, IK.
+
+Field names are the TOML keys of the `[robot]` section (and `[robot.ik]`). Frames: the map/world frame is the
+robot's base footprint (z up); the arm base frame is UFACTORY's `link_base`; the flange is `link6`; the
+camera frame is the left camera's optical frame (z forward, x right, y down).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def _vec(name: str, value, n: int) -> tuple[float, ...]:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: must be {n} finite numbers, got {value!r}")
+    return tuple(float(v) for v in arr)
+
+
+def pose_matrix(xyz, rpy) -> np.ndarray:
+    """4x4 homogeneous transform Trans(xyz) * Rz(yaw) * Ry(pitch) * Rx(roll) (URDF convention), m and rad."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    T = np.eye(4)
+    T[:3, :3] = np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+    T[:3, 3] = xyz
+    return T
+
+
+@dataclass
+class IKOptions:
+    """Multi-seed damped-least-squares IK for a camera pose.
+
+    Each iteration solves dq = J^T (J J^T + damping^2 I)^-1 e for the task error e (position in m, axis or
+    rotation error in rad, world-aligned), limits the step to `max_step_rad`, and clips q to the joint limits.
+    """
+
+    #: DLS damping lambda (unitless; the system is J J^T + lambda^2 I).
+    damping: float = 1e-2
+    #: Iterations per seed before giving up on that seed.
+    max_iterations: int = 100
+    #: Converged when the camera position error is below this (m).
+    position_tolerance_m: float = 1e-3
+    #: ... and the optical-axis (or full rotation) error is below this (rad).
+    angle_tolerance_rad: float = 5e-3
+    #: Largest joint step per iteration (rad), keeps DLS from jumping across the configuration space.
+    max_step_rad: float = 0.5
+    #: Extra seeds drawn uniformly inside the joint limits after the caller's seeds and the paper's hints.
+    n_random_seeds: int = 16
+    #: Seed of the random generator for those seeds (deterministic IK for the same inputs).
+    random_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.damping > 0:
+            raise ValueError(f"damping: must be > 0, got {self.damping}")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations: must be >= 1, got {self.max_iterations}")
+        if not self.position_tolerance_m > 0:
+            raise ValueError(f"position_tolerance_m: must be > 0, got {self.position_tolerance_m}")
+        if not self.angle_tolerance_rad > 0:
+            raise ValueError(f"angle_tolerance_rad: must be > 0, got {self.angle_tolerance_rad}")
+        if not self.max_step_rad > 0:
+            raise ValueError(f"max_step_rad: must be > 0, got {self.max_step_rad}")
+        if self.n_random_seeds < 0:
+            raise ValueError(f"n_random_seeds: must be >= 0, got {self.n_random_seeds}")
+
+
+#: Flange -> left optical frame of the paper's camera rig (UPSTREAM.md §5.4, composed from the URDF chain):
+#: identity rotation, translation (-0.0300, -0.0553, 0.1162) m.
+DEFAULT_CAMERA_MOUNT_XYZ_M = (-0.02999871, -0.05530762, 0.11621929)
+
+
+@dataclass
+class RobotConfig:
+    """Robot description options: where the arm sits on the base, where the camera sits on the flange,
+    the workspace box for the camera, the base/riser collision boxes and the IK options."""
+
+    #: Arm base (`link_base`) in the base footprint frame: xyz (m) and rpy (rad). Paper's robot (UPSTREAM §5.3).
+    base_mount_xyz_m: tuple[float, float, float] = (0.0, -0.095, 0.70628)
+    base_mount_rpy_rad: tuple[float, float, float] = (0.0, 0.0, -math.pi / 2)
+    #: Left camera optical frame in the flange frame: xyz (m), rpy (rad). Default: UPSTREAM §5.4.
+    camera_mount_xyz_m: tuple[float, float, float] = DEFAULT_CAMERA_MOUNT_XYZ_M
+    camera_mount_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: Stereo baseline along the left optical x axis (m); places the right optical frame (UPSTREAM §5.4).
+    stereo_baseline_m: float = 0.06
+    #: Axis-aligned box (footprint frame, m) the camera position must stay in; IK refuses targets outside.
+    workspace_min_m: tuple[float, float, float] = (-1.2, -2.0, 0.05)
+    workspace_max_m: tuple[float, float, float] = (1.2, 0.8, 2.3)
+    #: Mobile base collision box (footprint frame): centre and full size (m). Husky-sized (0.99 x 0.67 m).
+    mobile_base_center_m: tuple[float, float, float] = (0.0, 0.0, 0.2)
+    mobile_base_size_m: tuple[float, float, float] = (0.99, 0.67, 0.36)
+    #: Riser column carrying the arm (footprint frame): centre and full size (m), from the deck to the arm base.
+    riser_center_m: tuple[float, float, float] = (0.0, -0.095, 0.53)
+    riser_size_m: tuple[float, float, float] = (0.20, 0.20, 0.34)
+    #: Ground plane height in the footprint frame (m); nothing may go below it.
+    ground_z_m: float = 0.0
+    #: Camera roll about its optical axis: None = free (5-DoF task: position + optical axis); a number =
+    #: the camera's image "down" (+y) must be within this many degrees of the world's down direction
+    #: projected onto the image plane (6-DoF task with the upright roll as target).
+    camera_roll_tolerance_deg: float | None = None
+    ik: IKOptions = field(default_factory=IKOptions)
+
+    def __post_init__(self) -> None:
+        self.base_mount_xyz_m = _vec("base_mount_xyz_m", self.base_mount_xyz_m, 3)
+        self.base_mount_rpy_rad = _vec("base_mount_rpy_rad", self.base_mount_rpy_rad, 3)
+        self.camera_mount_xyz_m = _vec("camera_mount_xyz_m", self.camera_mount_xyz_m, 3)
+        self.camera_mount_rpy_rad = _vec("camera_mount_rpy_rad", self.camera_mount_rpy_rad, 3)
+        self.workspace_min_m = _vec("workspace_min_m", self.workspace_min_m, 3)
+        self.workspace_max_m = _vec("workspace_max_m", self.workspace_max_m, 3)
+        if any(a >= b for a, b in zip(self.workspace_min_m, self.workspace_max_m)):
+            raise ValueError(f"workspace_min_m: must be < workspace_max_m per axis, got "
+                             f"{self.workspace_min_m} vs {self.workspace_max_m}")
+        for name in ("mobile_base_center_m", "mobile_base_size_m", "riser_center_m", "riser_size_m"):
+            setattr(self, name, _vec(name, getattr(self, name), 3))
+        for name in ("mobile_base_size_m", "riser_size_m"):
+            if any(v <= 0 for v in getattr(self, name)):
+                raise ValueError(f"{name}: must be > 0 per axis, got {getattr(self, name)}")
+        if not self.stereo_baseline_m > 0:
+            raise ValueError(f"stereo_baseline_m: must be > 0, got {self.stereo_baseline_m}")
+        if self.camera_roll_tolerance_deg is not None and not 0 <= self.camera_roll_tolerance_deg <= 180:
+            raise ValueError(f"camera_roll_tolerance_deg: must be None or in [0, 180], got "
+                             f"{self.camera_roll_tolerance_deg}")
+        if isinstance(self.ik, dict):
+            self.ik = IKOptions(**self.ik)
+
+    @property
+    def T_footprint_armbase(self) -> np.ndarray:
+        """4x4 pose of the arm base frame in the footprint (map) frame."""
+        return pose_matrix(self.base_mount_xyz_m, self.base_mount_rpy_rad)
+
+    @property
+    def T_flange_camera(self) -> np.ndarray:
+        """4x4 pose of the left optical frame in the flange frame."""
+        return pose_matrix(self.camera_mount_xyz_m, self.camera_mount_rpy_rad)
+
+    def in_workspace(self, position_m) -> bool:
+        """True if a footprint-frame position (3,) lies inside the workspace box."""
+        p = np.asarray(position_m, dtype=float)
+        return bool(np.all(p >= self.workspace_min_m) and np.all(p <= self.workspace_max_m))

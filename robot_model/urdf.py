@@ -1,0 +1,101 @@
+"""The robot's URDF, written from the constants (xarm6.py), the mounts (RobotConfig) and the capsules.
+
+Tree: base_footprint -> (fixed, base mount) link_base -> joint1..joint6 -> link6 (flange)
+-> (fixed, camera mount) camera_left_optical_frame, camera_right_optical_frame.
+Collision/visual geometry is primitive: each capsule is a cylinder plus two end spheres; the mobile base
+and riser are boxes on base_footprint.
+"""
+from __future__ import annotations
+
+import math
+from xml.sax.saxutils import escape
+
+import numpy as np
+
+from robot_model import xarm6
+from robot_model.config import RobotConfig
+from robot_model.geometry import ARM_CAPSULES
+
+ROOT_LINK = "base_footprint"
+ARM_BASE_LINK = "link_base"
+CAMERA_LEFT_FRAME = "camera_left_optical_frame"
+CAMERA_RIGHT_FRAME = "camera_right_optical_frame"
+
+
+def _f(v) -> str:
+    return " ".join(repr(float(x)) for x in v)
+
+
+def _cylinder_origin(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float], float]:
+    """Midpoint, rpy turning z onto b - a, and length of the segment a..b."""
+    d = b - a
+    length = float(np.linalg.norm(d))
+    mid = (a + b) / 2
+    if length < 1e-12:
+        return mid, (0.0, 0.0, 0.0), 0.0
+    u = d / length
+    # z -> u: rotate about y by pitch then about z by yaw (roll 0)
+    pitch = math.acos(max(-1.0, min(1.0, u[2])))
+    yaw = math.atan2(u[1], u[0])
+    return mid, (0.0, pitch, yaw), length
+
+
+def _geometry_block(tag: str, xyz, rpy, geom: str) -> str:
+    return (f'    <{tag}>\n      <origin xyz="{_f(xyz)}" rpy="{_f(rpy)}"/>\n'
+            f'      <geometry>{geom}</geometry>\n    </{tag}>\n')
+
+
+def _link(name: str, shapes: list[tuple[tuple, tuple, str]]) -> str:
+    body = "".join(_geometry_block(tag, xyz, rpy, g) for xyz, rpy, g in shapes for tag in ("visual", "collision"))
+    return f'  <link name="{escape(name)}">\n{body}  </link>\n'
+
+
+def build_urdf(cfg: RobotConfig | None = None, robot_name: str = "blightscout_xarm6") -> str:
+    """The URDF XML string of the robot for a RobotConfig (defaults: the paper's robot)."""
+    cfg = cfg or RobotConfig()
+    shapes: dict[str, list] = {xarm6.LINK_NAMES[i]: [] for i in range(7)}
+    for c in ARM_CAPSULES:
+        a, b = np.array(c.a), np.array(c.b)
+        mid, rpy, length = _cylinder_origin(a, b)
+        link = xarm6.LINK_NAMES[c.link]
+        if length > 0:
+            shapes[link].append((mid, rpy, f'<cylinder radius="{float(c.radius_m)!r}" length="{float(length)!r}"/>'))
+        for p in (a, b):
+            shapes[link].append((p, (0, 0, 0), f'<sphere radius="{float(c.radius_m)!r}"/>'))
+
+    out = [f'<?xml version="1.0"?>\n<robot name="{escape(robot_name)}">\n']
+    out.append(_link(ROOT_LINK, [
+        (cfg.mobile_base_center_m, (0, 0, 0), f'<box size="{_f(cfg.mobile_base_size_m)}"/>'),
+        (cfg.riser_center_m, (0, 0, 0), f'<box size="{_f(cfg.riser_size_m)}"/>'),
+    ]))
+    out.append(_link(ARM_BASE_LINK, shapes[ARM_BASE_LINK]))
+    out.append(f'  <joint name="arm_base_mount" type="fixed">\n    <parent link="{ROOT_LINK}"/>'
+               f'<child link="{ARM_BASE_LINK}"/>\n'
+               f'    <origin xyz="{_f(cfg.base_mount_xyz_m)}" rpy="{_f(cfg.base_mount_rpy_rad)}"/>\n  </joint>\n')
+    parent = ARM_BASE_LINK
+    for i, name in enumerate(xarm6.JOINT_NAMES):
+        child = xarm6.LINK_NAMES[i + 1]
+        xyz, rpy = xarm6.JOINT_ORIGINS[i]
+        out.append(_link(child, shapes[child]))
+        out.append(
+            f'  <joint name="{name}" type="revolute">\n    <parent link="{parent}"/><child link="{child}"/>\n'
+            f'    <origin xyz="{_f(xyz)}" rpy="{_f(rpy)}"/>\n    <axis xyz="0 0 1"/>\n'
+            f'    <limit lower="{float(xarm6.JOINT_LOWER[i])!r}" upper="{float(xarm6.JOINT_UPPER[i])!r}" '
+            f'effort="{float(xarm6.JOINT_EFFORT_LIMIT[i])!r}" velocity="{float(xarm6.JOINT_VELOCITY_LIMIT[i])!r}"/>\n'
+            f'  </joint>\n')
+        parent = child
+    T_left = cfg.T_flange_camera
+    right_xyz = T_left[:3, 3] + T_left[:3, 0] * cfg.stereo_baseline_m
+    for frame, xyz in ((CAMERA_LEFT_FRAME, cfg.camera_mount_xyz_m), (CAMERA_RIGHT_FRAME, right_xyz)):
+        out.append(f'  <link name="{frame}"/>\n')
+        out.append(f'  <joint name="{frame}_joint" type="fixed">\n    <parent link="{xarm6.FLANGE_LINK}"/>'
+                   f'<child link="{frame}"/>\n'
+                   f'    <origin xyz="{_f(xyz)}" rpy="{_f(cfg.camera_mount_rpy_rad)}"/>\n  </joint>\n')
+    out.append("</robot>\n")
+    return "".join(out)
+
+
+def write_urdf(path, cfg: RobotConfig | None = None) -> None:
+    """Write build_urdf(cfg) to a file."""
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(build_urdf(cfg))
