@@ -1,0 +1,233 @@
+"""The application's configuration: one TOML file per setup, validated into dataclasses.
+
+Each package owns the options dataclass of its part (documented fields, ranges checked in `__post_init__`);
+this module only names the sections and composes them:
+
+    [run]        RunConfig (below)             [bus]        bus.session.BusConfig
+    [drivers]    DriversConfig (below)         [robot]      robot_model.config.RobotConfig
+    [sim]        SimConfig (below)             [arm]        drivers.xarm_arm.XArmConfig
+    [trigger]    drivers.trigger_board.TriggerBoardConfig
+    [cameras]    drivers.stereo_camera.StereoCameraConfig
+    [perception] pipeline.perception.config.PerceptionConfig
+    [mapping]    pipeline.mapping.config.MapConfig
+    [planning]   pipeline.planning.config.PlanningConfig
+    [evaluation] pipeline.evaluation.config.EvaluationConfig
+    [recorder]   recorder.config.RecorderConfig
+
+`load_config(path, overrides)` reads the embedded simulation default (`configs/sim_default.toml`), merges the
+file over it, then the CLI overrides; an unknown section or key, a wrong type or an out-of-range value is
+one ConfigError naming the file and the key.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import pathlib
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from blightscout.config_loader import ConfigError, from_dict, merge, to_toml
+
+CONFIG_DIR = pathlib.Path(__file__).resolve().parent / "configs"
+DEFAULT_CONFIG = CONFIG_DIR / "sim_default.toml"
+FIELD_EXAMPLE = CONFIG_DIR / "field_example.toml"
+
+
+@dataclass
+class RunConfig:
+    """What one inspection run does.
+
+    Fields:
+        name: label of the run directory `<output_dir>/<timestamp>-<name>`.
+        output_dir: where run directories are created.
+        viewpoints: the view budget (the first observation from the start pose counts as viewpoint 0).
+        planner: "baseline", "volumetric" or "semantic".
+        dry_run: plan and show every viewpoint, move nothing.
+        speed_scale: scales the arm's velocity/acceleration/jerk limits, 0 < s <= 1.
+        record: write recording.mcap of every topic into the run directory.
+        rerun: also write a Rerun recording (viewer.rrd) of the run.
+        capture_retries: extra triggers when a capture is missed.
+        seed: seeds everything random in the run (planner k-means, oracle detector noise).
+    """
+    name: str = "inspect"
+    output_dir: str = "runs"
+    viewpoints: int = 30
+    planner: Literal["baseline", "volumetric", "semantic"] = "semantic"
+    dry_run: bool = False
+    speed_scale: float = 1.0
+    record: bool = True
+    rerun: bool = False
+    capture_retries: int = 2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.viewpoints < 1:
+            raise ValueError(f"viewpoints: must be >= 1, got {self.viewpoints}")
+        if not 0.0 < self.speed_scale <= 1.0:
+            raise ValueError(f"speed_scale: must be in (0, 1], got {self.speed_scale}")
+        if self.capture_retries < 0:
+            raise ValueError(f"capture_retries: must be >= 0, got {self.capture_retries}")
+
+
+@dataclass
+class DriversConfig:
+    """Which device implementations the drivers node uses.
+
+    Fields:
+        arm: "xarm" (the real arm at [arm] ip), "fake-xarm" (the real SDK against our fake controller on
+            127.0.0.N, needs root for port 502), "simulated" (pure in-process arm), or "auto" (fake-xarm when
+            port 502 can be bound, else simulated).
+        trigger: "serial" (the real board at [trigger] port) or "fake" (the microcontroller emulator on a pty).
+        cameras: "harvesters" (FLIR Firefly over GenTL), "sim" (fake cameras rendering the simulated tree) or
+            "replay" (fake cameras replaying `replay_file`'s captures).
+        replay_file: an MCAP recording, for cameras = "replay".
+        fake_controller_host: loopback address of the fake xArm controller.
+    """
+    arm: Literal["auto", "xarm", "fake-xarm", "simulated"] = "auto"
+    trigger: Literal["serial", "fake"] = "fake"
+    cameras: Literal["harvesters", "sim", "replay"] = "sim"
+    replay_file: str = ""
+    fake_controller_host: str = "127.0.0.2"
+
+    @property
+    def simulated(self) -> bool:
+        return self.arm != "xarm" or self.trigger != "serial" or self.cameras != "harvesters"
+
+
+@dataclass
+class SimConfig:
+    """The simulated orchard (used when cameras = "sim").
+
+    Fields:
+        tree: benchmark tree 1-5 (the paper's five, ROI and ground truth included) or 0 for a random tree.
+        seed: the random tree's seed (tree = 0).
+        width, height: rendered raw image size; the rig's calibration is scaled to it.
+        time_scale: simulated arm motion speed-up (1 = real time, 0 = instantaneous).
+    """
+    tree: int = 1
+    seed: int = 0
+    width: int = 720
+    height: int = 540
+    time_scale: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.tree <= 5:
+            raise ValueError(f"tree: must be 1-5 (benchmark trees) or 0 (random by seed), got {self.tree}")
+        if not (64 <= self.width <= 4096 and 48 <= self.height <= 4096):
+            raise ValueError(f"width/height: must be 64-4096 x 48-4096, got {self.width}x{self.height}")
+        if self.time_scale < 0:
+            raise ValueError(f"time_scale: must be >= 0, got {self.time_scale}")
+
+
+# section name -> "module:Class" of its options dataclass (owned by that package)
+SECTIONS: dict[str, str] = {
+    "run": "blightscout.config:RunConfig",
+    "drivers": "blightscout.config:DriversConfig",
+    "sim": "blightscout.config:SimConfig",
+    "bus": "bus.session:BusConfig",
+    "robot": "robot_model.config:RobotConfig",
+    "arm": "drivers.xarm_arm:XArmConfig",
+    "trigger": "drivers.trigger_board:TriggerBoardConfig",
+    "cameras": "drivers.stereo_camera:StereoCameraConfig",
+    "perception": "pipeline.perception.config:PerceptionConfig",
+    "mapping": "pipeline.mapping.config:MapConfig",
+    "planning": "pipeline.planning.config:PlanningConfig",
+    "evaluation": "pipeline.evaluation.config:EvaluationConfig",
+    "recorder": "recorder.config:RecorderConfig",
+}
+
+
+def section_class(name: str) -> type | None:
+    """The options dataclass of section `name`, or None if that part is not installed/built yet."""
+    module, _, attr = SECTIONS[name].partition(":")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError):
+        return None
+
+
+class AppConfig:
+    """All sections of one setup, as attributes (`cfg.run.viewpoints`, `cfg.mapping.resolution_m`)."""
+
+    def __init__(self, sections: dict[str, Any], source: str):
+        self.sections = sections
+        self.source = source
+        for k, v in sections.items():
+            setattr(self, k, v)
+
+    def __repr__(self) -> str:
+        return f"AppConfig(source={self.source!r}, sections={list(self.sections)})"
+
+    def to_toml(self) -> str:
+        return f"# resolved configuration (from {self.source})\n" + to_toml(
+            {k: v for k, v in self.sections.items()})
+
+
+def _read_toml(path: pathlib.Path) -> dict:
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+
+
+def parse_override(text: str) -> dict:
+    """`section.key=value` (value in TOML syntax, bare words taken as strings) -> nested dict."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected section.key=value")
+    dotted, raw = text.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    out: dict = {}
+    cur = out
+    parts = dotted.strip().split(".")
+    for p in parts[:-1]:
+        cur = cur.setdefault(p, {})
+    cur[parts[-1]] = value
+    return out
+
+
+def load_config(path: str | pathlib.Path | None = None, overrides: dict | None = None) -> AppConfig:
+    """Load the embedded default, `path` over it, and `overrides` (from CLI flags) over both."""
+    data = _read_toml(DEFAULT_CONFIG)
+    source = "embedded default (simulation)"
+    where = str(DEFAULT_CONFIG.name)
+    if path is not None:
+        p = pathlib.Path(path)
+        user = _read_toml(p)
+        unknown = sorted(set(user) - set(SECTIONS))
+        if unknown:
+            raise ConfigError(f"{p}: unknown section{'s' if len(unknown) > 1 else ''} "
+                              f"[{'], ['.join(unknown)}] (known: {', '.join(SECTIONS)})")
+        data = merge(data, user)
+        source = str(p)
+        where = str(p)
+    if overrides:
+        unknown = sorted(set(overrides) - set(SECTIONS))
+        if unknown:
+            raise ConfigError(f"command line: unknown section(s) {', '.join(unknown)} (known: {', '.join(SECTIONS)})")
+        data = merge(data, overrides)
+    sections: dict[str, Any] = {}
+    for name in SECTIONS:
+        cls = section_class(name)
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}: [{name}] must be a table")
+        if cls is None:
+            sections[name] = dict(table)  # part not built yet: kept verbatim
+            continue
+        sections[name] = from_dict(cls, table, f"{where}: [{name}]")
+    return AppConfig(sections, source)
+
+
+def replace(cfg_section: Any, **changes: Any) -> Any:
+    return dataclasses.replace(cfg_section, **changes)
+
+
+__all__ = ["AppConfig", "ConfigError", "DriversConfig", "RunConfig", "SimConfig", "load_config",
+           "parse_override", "field"]

@@ -1,0 +1,86 @@
+"""Config loading: the embedded default, file over default, flags over file, and one clear error per problem."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import pytest
+
+from blightscout.config import FIELD_EXAMPLE, ConfigError, load_config, parse_override
+from blightscout.config_loader import from_dict, to_toml
+
+
+def test_embedded_default_is_the_simulated_semantic_inspection():
+    cfg = load_config()
+    assert cfg.run.planner == "semantic" and cfg.run.viewpoints == 30
+    assert cfg.drivers.cameras == "sim" and cfg.drivers.trigger == "fake"
+    assert cfg.sim.tree == 1
+    assert cfg.bus.hub.startswith("tcp/127.0.0.1:")
+
+
+def test_file_then_flags_override(tmp_path):
+    f = tmp_path / "setup.toml"
+    f.write_text("[run]\nviewpoints = 12\nplanner = 'volumetric'\n")
+    cfg = load_config(f, parse_override("run.viewpoints=7"))
+    assert cfg.run.viewpoints == 7 and cfg.run.planner == "volumetric"
+    assert "setup.toml" in cfg.source
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("[run]\nviewpionts = 3\n", r"setup.toml: \[run\]: unknown key viewpionts"),
+    ("[runn]\nx = 1\n", r"setup.toml: unknown section \[runn\]"),
+    ("[run]\nviewpoints = 'many'\n", r"\[run\].viewpoints: expected an integer, got 'many'"),
+    ("[run]\nspeed_scale = 1.5\n", r"\[run\]: speed_scale: must be in \(0, 1\]"),
+    ("[run]\nplanner = 'greedy'\n", r"\[run\].planner: must be one of"),
+    ("[sim]\ntree = 9\n", r"\[sim\]: tree: must be 1-5"),
+    ("[bus]\nmode = 'server'\n", r"\[bus\].mode: must be one of"),
+    ("[run\n", r"setup.toml: not valid TOML"),
+])
+def test_bad_config_is_one_clear_error_naming_file_and_key(tmp_path, text, expected):
+    f = tmp_path / "setup.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=expected):
+        load_config(f)
+
+
+def test_missing_file_is_named(tmp_path):
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_config(tmp_path / "absent.toml")
+
+
+def test_override_syntax():
+    assert parse_override("mapping.resolution_m=0.02") == {"mapping": {"resolution_m": 0.02}}
+    assert parse_override("run.name=field-day") == {"run": {"name": "field-day"}}
+    with pytest.raises(ConfigError, match="section.key=value"):
+        parse_override("nonsense")
+
+
+def test_resolved_config_round_trips_through_toml(tmp_path):
+    cfg = load_config()
+    f = tmp_path / "resolved.toml"
+    f.write_text(cfg.to_toml())
+    again = load_config(f)
+    assert again.to_toml().splitlines()[1:] == cfg.to_toml().splitlines()[1:]
+
+
+def test_field_example_loads():
+    cfg = load_config(FIELD_EXAMPLE)
+    assert cfg.drivers.arm == "xarm" and cfg.drivers.cameras == "harvesters" and cfg.drivers.trigger == "serial"
+
+
+@dataclass
+class Inner:
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass
+class Outer:
+    inner: Inner = field(default_factory=Inner)
+    names: list[str] = field(default_factory=list)
+
+
+def test_nested_dataclass_types():
+    o = from_dict(Outer, {"inner": {"xyz": [1, 2, 3]}, "names": ["a"]}, "t")
+    assert o.inner.xyz == (1.0, 2.0, 3.0)
+    with pytest.raises(ConfigError, match=r"t.inner.xyz: expected 3 values"):
+        from_dict(Outer, {"inner": {"xyz": [1, 2]}}, "t")
+    assert "[inner]" in to_toml(o)
