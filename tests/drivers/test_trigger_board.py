@@ -1,0 +1,215 @@
+"""Protocol conformance of SerialTriggerBoard against the fake microcontroller on a real pty."""
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+from drivers.trigger_board import (SerialTriggerBoard, TriggerBoard, TriggerBoardBusy, TriggerBoardConfig,
+                                   TriggerBoardDisconnected, TriggerBoardError, TriggerBoardGarbage,
+                                   TriggerBoardNoReply, TriggerBoardNotFound, TriggerBoardRefused,
+                                   TriggerBoardWrongDevice)
+from mocks.fake_trigger_board import BoardFault, FakeTriggerBoard
+
+FAST = dict(timeout_s=0.3, open_settle_s=0.0, value_delay_s=0.01)
+
+
+@pytest.fixture
+def fake():
+    with FakeTriggerBoard() as b:
+        yield b
+
+
+def _wait_for(cond, timeout_s=2.0):
+    """The fake serves on its own thread: wait until it has processed what the driver wrote."""
+    deadline = time.monotonic() + timeout_s
+    while not cond() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return cond()
+
+
+def _cfg(fake, **kw):
+    return TriggerBoardConfig(port=fake.port, **{**FAST, **kw})
+
+
+def test_connect_speaks_the_paper_protocol(fake):
+    with SerialTriggerBoard(_cfg(fake, flash_duration_ms=150, rate_hz=5)) as board:
+        assert isinstance(board, TriggerBoard)
+        assert board.identity == "ih"
+        ser = board._ser
+        assert (ser.baudrate, ser.bytesize, ser.parity, ser.stopbits) == (9600, 8, "N", 1)
+    # i, then f + value line, then c + value line, exactly as the paper's host code sends them.
+    assert fake.commands == ["i", "f", "150", "c", "5"]
+    assert fake.flash_duration_ms == 150 and fake.rate_hz == 5
+
+
+def test_single_trigger_fires_once_and_counts(fake):
+    seen = []
+    fake.add_listener(seen.append)
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        t0 = time.time_ns()
+        ev1 = board.trigger()
+        ev2 = board.trigger()
+    assert [p.seq for p in seen] == [1, 2] and not seen[0].continuous
+    assert (ev1.seq, ev2.seq) == (1, 2)
+    assert t0 <= ev1.stamp_ns <= ev1.acked_ns <= ev2.stamp_ns
+    # The host's pulse estimate brackets the board's own pulse time (write .. reply).
+    assert ev1.stamp_ns - 5_000_000 <= seen[0].stamp_ns <= ev1.acked_ns
+    assert fake.commands[-2:] == ["t", "t"]
+
+
+def test_continuous_pulses_at_rate_and_stops(fake):
+    seen = []
+    fake.add_listener(seen.append)
+    with SerialTriggerBoard(_cfg(fake, rate_hz=20)) as board:
+        board.start_continuous()
+        assert board.continuous
+        deadline = time.monotonic() + 3.0
+        while len(seen) < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        with pytest.raises(TriggerBoardError, match="stop_continuous"):
+            board.trigger()
+        board.stop_continuous()
+        assert _wait_for(lambda: not fake.continuous)
+        n = len(seen)
+        time.sleep(0.15)
+        assert len(seen) == n, "pulses after stop"
+    assert n >= 4 and all(p.continuous for p in seen)
+    gaps = [(b.stamp_ns - a.stamp_ns) / 1e9 for a, b in zip(seen, seen[1:])]
+    assert min(gaps) > 0.02  # spaced by the period, not a burst
+    assert "r" in fake.commands and "s" in fake.commands
+
+
+def test_rate_change_while_continuous_stops_and_restarts(fake):
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        board.start_continuous()
+        board.set_rate_hz(10)
+        assert board.continuous and board.rate_hz == 10
+    assert _wait_for(lambda: fake.commands[-1:] == ["s"] and len(fake.commands) >= 10)
+    i = fake.commands.index("r")
+    assert fake.commands[i:i + 5] == ["r", "s", "c", "10", "r"]
+    assert fake.commands[-1] == "s"  # disconnect stops continuous triggering
+    assert not fake.continuous
+
+
+def test_value_ranges_checked_before_sending(fake):
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        n = len(fake.commands)
+        with pytest.raises(ValueError, match=r"flash_duration_ms: must be an integer in \[0, 300\]"):
+            board.set_flash_duration_ms(301)
+        with pytest.raises(ValueError, match=r"rate_hz: must be an integer in \[1, 20\]"):
+            board.set_rate_hz(0)
+        assert len(fake.commands) == n
+        board.set_flash_duration_ms(0)
+        board.set_flash_duration_ms(300)
+        board.set_rate_hz(20)
+    with pytest.raises(ValueError, match="rate_hz"):
+        TriggerBoardConfig(rate_hz=21)
+
+
+def test_board_error_line_is_refusal(fake):
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        with pytest.raises(TriggerBoardRefused, match="ERROR"):
+            board._exchange("x", None, lambda line: True, retries=0)
+
+
+def test_no_device():
+    with pytest.raises(TriggerBoardNotFound, match="/dev/ttyNOPE0"):
+        SerialTriggerBoard(TriggerBoardConfig(port="/dev/ttyNOPE0", **FAST)).connect()
+
+
+def test_not_a_tty(tmp_path):
+    p = tmp_path / "plainfile"
+    p.write_text("")
+    with pytest.raises(TriggerBoardNotFound, match=str(p)):
+        SerialTriggerBoard(TriggerBoardConfig(port=str(p), **FAST)).connect()
+
+
+def test_exclusive_open(fake):
+    with SerialTriggerBoard(_cfg(fake)):
+        with pytest.raises(TriggerBoardBusy, match="in use"):
+            SerialTriggerBoard(_cfg(fake)).connect()
+
+
+def test_wrong_device(fake):
+    fake.set_fault(BoardFault.WRONG_DEVICE)
+    with pytest.raises(TriggerBoardWrongDevice, match="Grbl"):
+        SerialTriggerBoard(_cfg(fake)).connect()
+
+
+def test_garbage_is_retried_then_reported(fake):
+    fake.set_fault(BoardFault.GARBAGE, count=1)
+    with SerialTriggerBoard(_cfg(fake, retries=1)) as board:  # one garbage reply, then fine
+        assert board.identity == "ih"
+    assert fake.commands[:2] == ["i", "i"]
+    fake.set_fault(BoardFault.GARBAGE)
+    with pytest.raises(TriggerBoardGarbage, match="non-ASCII"):
+        SerialTriggerBoard(_cfg(fake, retries=1)).connect()
+
+
+def test_no_reply(fake):
+    fake.set_fault(BoardFault.NO_REPLY)
+    with pytest.raises(TriggerBoardNoReply, match="no reply to 'i'"):
+        SerialTriggerBoard(_cfg(fake, retries=1)).connect()
+    assert fake.commands == ["i", "i"]  # retried once
+
+
+def test_trigger_is_never_retried(fake):
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        fake.set_fault(BoardFault.NO_REPLY)
+        with pytest.raises(TriggerBoardNoReply):
+            board.trigger()
+        assert fake.commands.count("t") == 1
+        assert board.trigger_count == 0
+
+
+def test_slow_reply_within_and_beyond_timeout(fake):
+    with SerialTriggerBoard(_cfg(fake, timeout_s=0.5)) as board:
+        fake.set_fault(BoardFault.SLOW_REPLY, count=1, slow_reply_s=0.2)
+        assert board.identify() == "ih"
+        fake.set_fault(BoardFault.SLOW_REPLY, count=1, slow_reply_s=0.7)
+        assert board.identify() == "ih"  # first attempt times out, the late 'ih' is flushed, retry succeeds
+        time.sleep(0.4)
+        assert board.trigger().seq == 1  # no stale line confuses the next exchange
+
+
+def test_unplugged_while_connected(fake):
+    board = SerialTriggerBoard(_cfg(fake))
+    board.connect()
+    fake.unplug()
+    with pytest.raises(TriggerBoardDisconnected, match="device gone"):
+        board.trigger()
+    assert not board.connected
+    with pytest.raises(TriggerBoardError, match="not connected"):
+        board.trigger()
+    board.disconnect()
+
+
+def test_concurrent_commands_are_serialized(fake):
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        errors = []
+
+        def work():
+            try:
+                for _ in range(5):
+                    board.identify()
+            except Exception as e:  # noqa: BLE001
+                errors.append(e)
+
+        ts = [threading.Thread(target=work) for _ in range(3)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        assert not errors
+        assert board.trigger().seq == 1
+
+
+def test_port_path_is_a_real_tty(fake):
+    fd = os.open(fake.port, os.O_RDWR | os.O_NOCTTY)
+    try:
+        assert os.isatty(fd)
+    finally:
+        os.close(fd)
