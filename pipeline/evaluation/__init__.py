@@ -1,0 +1,28 @@
+"""Evaluation: predicted symptoms vs ground truth (paper and strict counting), coverage, metrics.csv."""
+from pipeline.evaluation.matching import (
+    COUNTING_RULES,
+    ClassMetrics,
+    EvaluationOptions,
+    EvaluationResult,
+    GroundTruthOutsideRoiError,
+    GtMatch,
+    PredictedSymptom,
+    check_gt_in_roi,
+    evaluate_grid,
+    match_clusters,
+    predicted_symptoms,
+)
+from pipeline.evaluation.metrics_csv import (
+    METRICS_CSV_HEADER,
+    MetricsCsvWriter,
+    ViewpointMetrics,
+    format_rows,
+    viewpoint_metrics,
+)
+
+__all__ = [
+    "COUNTING_RULES", "METRICS_CSV_HEADER", "ClassMetrics", "EvaluationOptions", "EvaluationResult",
+    "GroundTruthOutsideRoiError", "GtMatch", "MetricsCsvWriter", "PredictedSymptom", "ViewpointMetrics",
+    "check_gt_in_roi", "evaluate_grid", "format_rows", "match_clusters", "predicted_symptoms",
+    "viewpoint_metrics",
+]

@@ -1,0 +1,28 @@
+"""Viewpoint planning: candidate generation, information gain, feasibility, the three planners."""
+from pipeline.planning.candidates import CandidateOptions, CandidateSet, MidplaneGrid, midplane_grid
+from pipeline.planning.feasibility import Feasibility, RobotFeasibility, RobotFeasibilityOptions
+from pipeline.planning.gain import GainOptions, GainResult, InformationGain
+from pipeline.planning.planner import (
+    PLANNER_NAMES,
+    BaselineOptions,
+    BaselinePlanner,
+    CandidateSummary,
+    NbvPlanner,
+    Planner,
+    PlannerConfig,
+    PlannerState,
+    SelectionOptions,
+    StopDecision,
+    StopReason,
+    ViewpointDecision,
+    make_planner,
+)
+from pipeline.planning.rays import PlanningCameraOptions, RayPatternOptions
+
+__all__ = [
+    "PLANNER_NAMES", "BaselineOptions", "BaselinePlanner", "CandidateOptions", "CandidateSet",
+    "CandidateSummary", "Feasibility", "GainOptions", "GainResult", "InformationGain", "MidplaneGrid",
+    "NbvPlanner", "Planner", "PlannerConfig", "PlannerState", "PlanningCameraOptions", "RayPatternOptions",
+    "RobotFeasibility", "RobotFeasibilityOptions", "SelectionOptions", "StopDecision", "StopReason",
+    "ViewpointDecision", "make_planner", "midplane_grid",
+]

@@ -1,0 +1,125 @@
+"""`metrics.csv` in the format of the paper's code (`NBVVisualizer::logAllMetricsToCSV`, UPSTREAM.md §4.6).
+
+Header::
+
+    Viewpoint,Time,Occupied_Voxels,Free_Voxels,Total_Voxels,Coverage_Percent,Class_ID,TP_Clusters,
+    FP_Clusters,TP_Points,FN_Points,Precision,Recall,F1_Score
+
+One row per (viewpoint, evaluated class); viewpoint 0 is the first observation (from the home pose); Time
+is seconds since the first evaluation (3 decimals); Total_Voxels = occupied + free; Coverage_Percent has
+2 decimals; Precision, Recall and F1_Score 4 decimals. A viewpoint without class metrics gets one row with
+the class columns empty. Rows are appended and flushed as each viewpoint is evaluated, so a killed run
+keeps every finished viewpoint (the paper rewrote the whole file after each view; the content is the same).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pipeline.evaluation.matching import EvaluationResult
+
+METRICS_CSV_HEADER = ("Viewpoint,Time,Occupied_Voxels,Free_Voxels,Total_Voxels,Coverage_Percent,Class_ID,"
+                      "TP_Clusters,FP_Clusters,TP_Points,FN_Points,Precision,Recall,F1_Score")
+
+
+@dataclass(frozen=True)
+class ViewpointMetrics:
+    """The map-level numbers of one evaluated viewpoint.
+
+    Fields:
+        viewpoint: 0 for the first observation, then 1, 2, ...
+        time_s: seconds since the first evaluation.
+        occupied_voxels / free_voxels: known voxel counts of the map.
+        coverage_percent: 100 * known / total ROI voxels.
+    """
+
+    viewpoint: int
+    time_s: float
+    occupied_voxels: int
+    free_voxels: int
+    coverage_percent: float
+
+
+def format_rows(vm: ViewpointMetrics, result: EvaluationResult | None, counting: str = "paper") -> list[str]:
+    """The CSV lines (without newline) of one viewpoint under one counting rule."""
+    head = (f"{vm.viewpoint},{vm.time_s:.3f},{vm.occupied_voxels},{vm.free_voxels},"
+            f"{vm.occupied_voxels + vm.free_voxels},{vm.coverage_percent:.2f}")
+    metrics = result.metrics(counting) if result is not None else {}
+    if not metrics:
+        return [head + ",,,,,,,,"]
+    return [f"{head},{m.class_id},{m.tp_clusters},{m.fp_clusters},{m.tp_points},{m.fn_points},"
+            f"{m.precision:.4f},{m.recall:.4f},{m.f1:.4f}" for m in (metrics[c] for c in sorted(metrics))]
+
+
+class MetricsCsvWriter:
+    """Appends one viewpoint's rows at a time to a metrics CSV with the paper's header.
+
+    counting: "paper" (the paper's asymmetric counts) or "strict" (one-to-one); write two files for both.
+    Use as a context manager or call close().
+    """
+
+    def __init__(self, path: str | os.PathLike, counting: str = "paper") -> None:
+        if counting not in ("paper", "strict"):
+            raise ValueError(f"counting: must be 'paper' or 'strict', got {counting!r}")
+        self.path = Path(path)
+        self.counting = counting
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "w", encoding="utf-8", newline="")
+        self._f.write(METRICS_CSV_HEADER + "\n")
+        self._f.flush()
+        self._last_viewpoint = -1
+
+    def write(self, vm: ViewpointMetrics, result: EvaluationResult | None) -> None:
+        """Append the rows of viewpoint vm (viewpoints must increase) and flush."""
+        if self._f.closed:
+            raise ValueError(f"{self.path}: writer is closed")
+        if vm.viewpoint <= self._last_viewpoint:
+            raise ValueError(f"{self.path}: viewpoint must increase, got {vm.viewpoint} after {self._last_viewpoint}")
+        if not math.isfinite(vm.time_s) or not math.isfinite(vm.coverage_percent):
+            raise ValueError(f"{self.path}: time_s and coverage_percent must be finite, got {vm}")
+        for line in format_rows(vm, result, self.counting):
+            self._f.write(line + "\n")
+        self._f.flush()
+        self._last_viewpoint = vm.viewpoint
+
+    def write_grid(self, viewpoint: int, time_s: float, grid: Any, result: EvaluationResult | None) -> ViewpointMetrics:
+        """Append viewpoint rows with the counts and coverage taken from the map; returns them."""
+        vm = viewpoint_metrics(viewpoint, time_s, grid)
+        self.write(vm, result)
+        return vm
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self._f.close()
+
+    def __enter__(self) -> "MetricsCsvWriter":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def viewpoint_metrics(viewpoint: int, time_s: float, grid: Any) -> ViewpointMetrics:
+    """ViewpointMetrics from a map: occupied/free counts and coverage() * 100."""
+    occ, free = _counts(grid)
+    return ViewpointMetrics(int(viewpoint), float(time_s), occ, free, 100.0 * float(grid.coverage()))
+
+
+def _counts(grid: Any) -> tuple[int, int]:
+    """(occupied, free) voxel counts from the map, whatever name it gives them."""
+    for occ_name, free_name in (("occupied_count", "free_count"), ("n_occupied", "n_free")):
+        if hasattr(grid, occ_name) and hasattr(grid, free_name):
+            o, f = getattr(grid, occ_name), getattr(grid, free_name)
+            return int(o() if callable(o) else o), int(f() if callable(f) else f)
+    counts = getattr(grid, "counts", None)
+    if counts is not None:
+        c = counts() if callable(counts) else counts
+        if isinstance(c, dict):
+            return int(c["occupied"]), int(c["free"])
+        if hasattr(c, "occupied"):
+            return int(c.occupied), int(c.free)
+        return int(c[0]), int(c[1])
+    raise TypeError(f"grid: cannot read occupied/free counts from {type(grid).__name__}")

@@ -1,0 +1,464 @@
+"""The viewpoint planners of the paper behind one interface: baseline, volumetric NBV, semantic NBV.
+
+    planner = make_planner("semantic", PlannerConfig(), feasibility)
+    decision = planner.next_viewpoint(grid, PlannerState(T_map_cam=T_now, q_current=q_now, iteration=i))
+    if isinstance(decision, StopDecision): ...  # decision.reason says why
+    else: move to decision.q_goal (camera at decision.T_map_cam)
+
+* baseline (UPSTREAM.md §2.3): the midplane grid, reachability-filtered, in lawnmower order; every pose
+  visited once, unplannable ones skipped; stops when the list is exhausted (no iteration limit in the paper).
+* volumetric (§2.4): candidates = grid x spherical caps + 7 hemisphere views around each k-means centre of
+  the frontier voxels (free voxels next to unknown, inside the ROI); reachability filter; gain = mean
+  unknown samples per ray; utility U = IG - alpha * distance; candidates popped in utility order and tried
+  for feasibility; stops when there are no frontiers, nothing reachable, the popped candidate's IG is below
+  min_information_gain (paper rule) or no candidate is feasible.
+* semantic (§2.5): like volumetric, but the hemisphere targets are occupied voxels with confidence <= tau
+  (an empty set does not stop the run) and the gain is the semantic IG with weight beta.
+
+Stop rule (§9 item 22): the paper stops when the *popped* (utility-max) candidate has IG < min IG, so one
+high-utility low-gain candidate can end a run early. ``stop_rule = "best_gain"`` (the fix) drops
+candidates below the threshold and stops only when none is left.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from pipeline.planning.candidates import (
+    SOURCE_FRONTIER,
+    SOURCE_LOW_CONFIDENCE,
+    SOURCE_NAMES,
+    CandidateOptions,
+    CandidateSet,
+    MidplaneGrid,
+    grid_with_caps,
+    hemisphere_views,
+    midplane_grid,
+)
+from pipeline.planning.clustering import cluster_targets, sphere_prefilter
+from pipeline.planning.feasibility import Feasibility, reachable_mask, workspace_sphere
+from pipeline.planning.gain import GainOptions, InformationGain
+from pipeline.planning.geometry import check_pose, make_pose
+
+PLANNER_NAMES = ("baseline", "volumetric", "semantic")
+STOP_RULES = ("popped", "best_gain")
+
+
+# ---------------------------------------------------------------------------------------------- options
+@dataclass(frozen=True)
+class SelectionOptions:
+    """How NBV planners pick among scored candidates (the paper's values by default).
+
+    Fields:
+        min_information_gain: stop threshold on IG (paper 1.0; 0.1 in its large-ROI runs).
+        stop_rule: "popped" = stop if the utility-max candidate's IG < threshold (paper); "best_gain" =
+            ignore candidates below the threshold and stop only when none is left (fix).
+        max_iterations: stop after this many planned viewpoints (paper 100; its plots show 30).
+        max_feasibility_attempts: candidates tried for feasibility per step (paper: unlimited = None).
+        max_feasibility_time_s: wall-clock budget for feasibility checks per step (paper: None).
+        frontiers_include_occupied: frontiers are free voxels next to unknown (paper's code, False) or
+            also occupied ones (the paper's text, True).
+        low_confidence_tau: semantic targets are occupied voxels with confidence <= tau (paper 1.0:
+            every occupied voxel, background included).
+    """
+
+    min_information_gain: float = 1.0
+    stop_rule: str = "popped"
+    max_iterations: int | None = 100
+    max_feasibility_attempts: int | None = 200
+    max_feasibility_time_s: float | None = 10.0
+    frontiers_include_occupied: bool = False
+    low_confidence_tau: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.min_information_gain >= 0.0:
+            raise ValueError(f"min_information_gain: must be >= 0, got {self.min_information_gain}")
+        if self.stop_rule not in STOP_RULES:
+            raise ValueError(f"stop_rule: must be one of {STOP_RULES}, got {self.stop_rule!r}")
+        if self.max_iterations is not None and (not isinstance(self.max_iterations, int) or self.max_iterations < 1):
+            raise ValueError(f"max_iterations: must be None or an integer >= 1, got {self.max_iterations!r}")
+        if self.max_feasibility_attempts is not None and (
+                not isinstance(self.max_feasibility_attempts, int) or self.max_feasibility_attempts < 1):
+            raise ValueError(f"max_feasibility_attempts: must be None or an integer >= 1, "
+                             f"got {self.max_feasibility_attempts!r}")
+        if self.max_feasibility_time_s is not None and not self.max_feasibility_time_s > 0.0:
+            raise ValueError(f"max_feasibility_time_s: must be None or > 0, got {self.max_feasibility_time_s}")
+        if not 0.0 <= self.low_confidence_tau <= 1.0:
+            raise ValueError(f"low_confidence_tau: must be in [0, 1], got {self.low_confidence_tau}")
+
+
+@dataclass(frozen=True)
+class BaselineOptions:
+    """The baseline planner.
+
+    Fields:
+        max_viewpoints: stop after this many viewpoints (paper: None = visit the whole grid).
+    """
+
+    max_viewpoints: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_viewpoints is not None and (not isinstance(self.max_viewpoints, int) or self.max_viewpoints < 1):
+            raise ValueError(f"max_viewpoints: must be None or an integer >= 1, got {self.max_viewpoints!r}")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Everything the planners are configured with (TOML sections [planning.candidates], .gain, ...)."""
+
+    candidates: CandidateOptions = field(default_factory=CandidateOptions)
+    gain: GainOptions = field(default_factory=GainOptions)
+    selection: SelectionOptions = field(default_factory=SelectionOptions)
+    baseline: BaselineOptions = field(default_factory=BaselineOptions)
+
+
+# ---------------------------------------------------------------------------------------------- state/decisions
+@dataclass
+class PlannerState:
+    """What the planner knows besides the map.
+
+    Fields:
+        T_map_cam: (4,4) current left optical pose in the map frame.
+        q_current: (6,) current joints, rad (IK seed).
+        iteration: number of viewpoints planned so far in this run (0 before the first).
+        history: camera poses (4,4) visited so far, oldest first (informational; the paper keeps no tabu list).
+        T_map_cam_start: (4,4) the run's start (home) camera pose that lays out the midplane grid and gives the
+            reference orientation; None = the pose of the first call.
+    """
+
+    T_map_cam: np.ndarray
+    q_current: np.ndarray
+    iteration: int = 0
+    history: list[np.ndarray] = field(default_factory=list)
+    T_map_cam_start: np.ndarray | None = None
+
+
+@dataclass
+class CandidateSummary:
+    """What one planning step looked at.
+
+    Fields:
+        generated: candidates generated, per source name (grid, cap, frontier, low_confidence).
+        n_targets: target voxels (frontiers or low-confidence) before / after the sphere pre-filter.
+        n_clusters: k-means centres.
+        n_reachable: candidates left after the reachability pre-filter.
+        n_attempted: candidates tried for feasibility; n_infeasible of them failed.
+        best_gain / best_utility: maxima over the scored candidates (nan if none).
+        chosen_rank: rank (0 = best utility) of the returned candidate, -1 if none.
+        chosen_source: source name of the returned candidate ("" if none).
+        timings_s: seconds spent in "generation", "gain", "feasibility" and "total".
+    """
+
+    generated: dict[str, int] = field(default_factory=dict)
+    n_targets: tuple[int, int] = (0, 0)
+    n_clusters: int = 0
+    n_reachable: int = 0
+    n_attempted: int = 0
+    n_infeasible: int = 0
+    best_gain: float = float("nan")
+    best_utility: float = float("nan")
+    chosen_rank: int = -1
+    chosen_source: str = ""
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_generated(self) -> int:
+        return int(sum(self.generated.values()))
+
+
+@dataclass
+class ViewpointDecision:
+    """The next viewpoint: camera pose, joint goal, its gain and utility and why it was chosen."""
+
+    T_map_cam: np.ndarray
+    q_goal: np.ndarray
+    gain: float
+    utility: float
+    reason: str
+    summary: CandidateSummary
+
+
+@dataclass
+class StopDecision:
+    """The run should end; `reason` says why (a StopReason value) and `detail` in words."""
+
+    reason: str
+    detail: str
+    summary: CandidateSummary
+
+
+class StopReason:
+    """Why a planner stopped (string constants, stable for logs and tests)."""
+
+    MAX_ITERATIONS = "max_iterations"
+    NO_FRONTIERS = "no_frontiers"
+    NO_CANDIDATES = "no_candidates"
+    NO_REACHABLE = "no_reachable_candidates"
+    LOW_GAIN = "low_information_gain"
+    NO_FEASIBLE = "no_feasible_candidate"
+    GRID_EXHAUSTED = "grid_exhausted"
+
+
+class Planner(Protocol):
+    """A viewpoint planner: given the map and the state, the next viewpoint or a reasoned stop."""
+
+    name: str
+
+    def next_viewpoint(self, grid: Any, state: PlannerState) -> ViewpointDecision | StopDecision: ...
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+def _roi(grid: Any) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        return (np.asarray(grid.roi_min, dtype=np.float64).reshape(3),
+                np.asarray(grid.roi_max, dtype=np.float64).reshape(3))
+    except AttributeError as e:
+        raise TypeError(f"grid: needs roi_min and roi_max attributes ({type(grid).__name__})") from e
+
+
+def _voxel_points(grid: Any, voxels: Any) -> np.ndarray:
+    """Voxel centres (N,3) from whatever a grid query returned: centres (float) or indices (int)."""
+    arr = np.asarray(voxels)
+    if arr.size == 0:
+        return np.zeros((0, 3))
+    arr = arr.reshape(-1, 3)
+    if np.issubdtype(arr.dtype, np.integer):
+        if hasattr(grid, "index_to_center"):
+            return np.asarray(grid.index_to_center(arr), dtype=np.float64)
+        res = float(grid.resolution_m if hasattr(grid, "resolution_m") else grid.cfg.resolution_m)
+        origin = np.asarray(getattr(grid, "origin", grid.roi_min), dtype=np.float64)
+        return origin + (arr + 0.5) * res
+    return arr.astype(np.float64)
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.t = {"generation": 0.0, "gain": 0.0, "feasibility": 0.0}
+        self._t0 = time.perf_counter()
+
+    def add(self, key: str, since: float) -> float:
+        now = time.perf_counter()
+        self.t[key] += now - since
+        return now
+
+    def finish(self) -> dict[str, float]:
+        self.t["total"] = time.perf_counter() - self._t0
+        return dict(self.t)
+
+
+# ---------------------------------------------------------------------------------------------- planners
+class _GridMixin:
+    """Lays out the midplane grid once per run from the start pose and the map's ROI."""
+
+    config: PlannerConfig
+    _grid_layout: MidplaneGrid | None
+    _R_ref: np.ndarray | None
+
+    def _layout(self, grid: Any, state: PlannerState) -> MidplaneGrid:
+        if self._grid_layout is None:
+            T0 = check_pose(state.T_map_cam if state.T_map_cam_start is None else state.T_map_cam_start,
+                            "state.T_map_cam_start")
+            roi_min, roi_max = _roi(grid)
+            self._grid_layout = midplane_grid(roi_min, roi_max, T0[:3, 3], self.config.gain.camera,
+                                              self.config.candidates)
+            self._R_ref = T0[:3, :3].copy()
+        return self._grid_layout
+
+    def reset(self) -> None:
+        """Forget the run (grid layout, visit list) so the next call starts a new run."""
+        self._grid_layout = None
+        self._R_ref = None
+
+
+class BaselinePlanner(_GridMixin):
+    """The paper's baseline: visit every reachable midplane grid pose in lawnmower order."""
+
+    name = "baseline"
+
+    def __init__(self, config: PlannerConfig, feasibility: Feasibility) -> None:
+        self.config = config
+        self.feasibility = feasibility
+        self.gain = InformationGain(config.gain)
+        self._grid_layout = None
+        self._R_ref = None
+        self._queue: list[np.ndarray] | None = None
+        self._generated: dict[str, int] = {}
+        self._returned = 0
+
+    def reset(self) -> None:
+        super().reset()
+        self._queue = None
+        self._returned = 0
+
+    def next_viewpoint(self, grid: Any, state: PlannerState) -> ViewpointDecision | StopDecision:
+        timer = _Timer()
+        summary = CandidateSummary()
+        t = time.perf_counter()
+        if self._queue is None:
+            layout = self._layout(grid, state)
+            poses = make_pose(np.broadcast_to(self._R_ref, (len(layout.positions), 3, 3)), layout.positions)
+            self._generated = {"grid": len(poses)}
+            mask = reachable_mask(self.feasibility, poses)
+            self._queue = [p for p, ok in zip(poses, mask) if ok]
+        summary.generated = dict(self._generated)
+        summary.n_reachable = len(self._queue)
+        t = timer.add("generation", t)
+        limit = self.config.baseline.max_viewpoints
+        if limit is not None and self._returned >= limit:
+            summary.timings_s = timer.finish()
+            return StopDecision(StopReason.MAX_ITERATIONS, f"baseline: {limit} viewpoints visited", summary)
+        while self._queue:
+            T = self._queue.pop(0)
+            summary.n_attempted += 1
+            t = time.perf_counter()
+            q = self.feasibility.check(T, state.q_current)
+            t = timer.add("feasibility", t)
+            if q is None:
+                summary.n_infeasible += 1
+                continue
+            g = float(self.gain.compute(grid, T).volumetric[0])
+            timer.add("gain", t)
+            self._returned += 1
+            summary.chosen_rank = 0
+            summary.chosen_source = "grid"
+            summary.best_gain = g
+            u = float(self.gain.utility(np.array([g]), T[None], state.T_map_cam[:3, 3])[0])
+            summary.best_utility = u
+            summary.timings_s = timer.finish()
+            return ViewpointDecision(T.copy(), np.asarray(q, dtype=np.float64), g, u,
+                                     f"baseline: next grid pose in lawnmower order "
+                                     f"({len(self._queue)} left, {summary.n_infeasible} skipped now)", summary)
+        summary.timings_s = timer.finish()
+        return StopDecision(StopReason.GRID_EXHAUSTED, "baseline: every reachable grid pose has been visited",
+                            summary)
+
+
+class NbvPlanner(_GridMixin):
+    """Volumetric or semantic next-best-view planner (`kind` = "volumetric" | "semantic")."""
+
+    def __init__(self, kind: str, config: PlannerConfig, feasibility: Feasibility) -> None:
+        if kind not in ("volumetric", "semantic"):
+            raise ValueError(f"kind: must be 'volumetric' or 'semantic', got {kind!r}")
+        self.name = kind
+        self.kind = kind
+        self.config = config
+        self.feasibility = feasibility
+        self.gain = InformationGain(config.gain)
+        self._grid_layout = None
+        self._R_ref = None
+        self._rng = np.random.default_rng(config.candidates.seed)
+
+    def reset(self) -> None:
+        super().reset()
+        self._rng = np.random.default_rng(self.config.candidates.seed)
+
+    # -- candidate generation ------------------------------------------------------------------
+    def _targets(self, grid: Any) -> np.ndarray:
+        sel = self.config.selection
+        if self.kind == "volumetric":
+            return _voxel_points(grid, grid.frontier_voxels(include_occupied=sel.frontiers_include_occupied))
+        return _voxel_points(grid, grid.low_confidence_voxels(sel.low_confidence_tau))
+
+    def generate(self, grid: Any, state: PlannerState, summary: CandidateSummary | None = None
+                 ) -> CandidateSet | StopDecision:
+        """All candidates of this step (grid x caps + hemisphere views), before the reachability filter."""
+        summary = summary if summary is not None else CandidateSummary()
+        opt = self.config.candidates
+        layout = self._layout(grid, state)
+        caps = grid_with_caps(layout.positions, self._R_ref, opt)
+        targets = self._targets(grid)
+        if self.kind == "volumetric" and len(targets) == 0:
+            return StopDecision(StopReason.NO_FRONTIERS, "volumetric: no frontier voxels left in the ROI", summary)
+        sphere = workspace_sphere(self.feasibility)
+        keep = sphere_prefilter(targets, *(sphere if sphere else (None, None)), opt.sphere_margin_m)
+        kept = targets[keep]
+        summary.n_targets = (len(targets), len(kept))
+        centres = cluster_targets(kept, opt.voxels_per_cluster, opt.seed, opt.kmeans_max_iterations,
+                                  opt.kmeans_tolerance_m)
+        summary.n_clusters = len(centres)
+        source = SOURCE_FRONTIER if self.kind == "volumetric" else SOURCE_LOW_CONFIDENCE
+        views = hemisphere_views(centres, self._R_ref, opt, self._rng, source)
+        cands = CandidateSet.concatenate([caps, views])
+        summary.generated = cands.counts_by_source()
+        return cands
+
+    # -- one planning step ------------------------------------------------------------------------
+    def next_viewpoint(self, grid: Any, state: PlannerState) -> ViewpointDecision | StopDecision:
+        timer = _Timer()
+        summary = CandidateSummary()
+        sel = self.config.selection
+
+        def stop(reason: str, detail: str) -> StopDecision:
+            summary.timings_s = timer.finish()
+            return StopDecision(reason, detail, summary)
+
+        if sel.max_iterations is not None and state.iteration >= sel.max_iterations:
+            return stop(StopReason.MAX_ITERATIONS, f"{self.kind}: {sel.max_iterations} viewpoints planned")
+        t = time.perf_counter()
+        cands = self.generate(grid, state, summary)
+        if isinstance(cands, StopDecision):
+            return stop(cands.reason, cands.detail)
+        if len(cands) == 0:
+            return stop(StopReason.NO_CANDIDATES, f"{self.kind}: no candidates generated")
+        mask = reachable_mask(self.feasibility, cands.T_map_cam)
+        cands = cands.subset(np.flatnonzero(mask))
+        summary.n_reachable = len(cands)
+        t = timer.add("generation", t)
+        if len(cands) == 0:
+            return stop(StopReason.NO_REACHABLE, f"{self.kind}: none of the candidates is reachable")
+
+        gains = self.gain.compute(grid, cands.T_map_cam).of_kind(self.kind)
+        utility = self.gain.utility(gains, cands.T_map_cam, np.asarray(state.T_map_cam)[:3, 3])
+        order = np.argsort(-utility, kind="stable")
+        summary.best_gain = float(gains.max())
+        summary.best_utility = float(utility.max())
+        t = timer.add("gain", t)
+
+        if sel.stop_rule == "best_gain":
+            order = order[gains[order] >= sel.min_information_gain]
+            if len(order) == 0:
+                return stop(StopReason.LOW_GAIN, f"{self.kind}: best gain {summary.best_gain:.3f} < "
+                                                 f"{sel.min_information_gain}")
+        deadline = None if sel.max_feasibility_time_s is None else t + sel.max_feasibility_time_s
+        for rank, i in enumerate(order):
+            if sel.stop_rule == "popped" and gains[i] < sel.min_information_gain:
+                timer.add("feasibility", t)
+                return stop(StopReason.LOW_GAIN,
+                            f"{self.kind}: popped candidate (rank {rank}) has gain {gains[i]:.3f} < "
+                            f"{sel.min_information_gain} (paper's stop rule)")
+            if sel.max_feasibility_attempts is not None and summary.n_attempted >= sel.max_feasibility_attempts:
+                break
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+            summary.n_attempted += 1
+            q = self.feasibility.check(cands.T_map_cam[i], state.q_current)
+            if q is None:
+                summary.n_infeasible += 1
+                continue
+            timer.add("feasibility", t)
+            summary.chosen_rank = rank
+            summary.chosen_source = SOURCE_NAMES[int(cands.source[i])]
+            summary.timings_s = timer.finish()
+            return ViewpointDecision(
+                cands.T_map_cam[i].copy(), np.asarray(q, dtype=np.float64), float(gains[i]), float(utility[i]),
+                f"{self.kind}: best-utility feasible candidate (rank {rank} of {len(order)}, "
+                f"source {summary.chosen_source}, gain {gains[i]:.3f})", summary)
+        timer.add("feasibility", t)
+        return stop(StopReason.NO_FEASIBLE,
+                    f"{self.kind}: no feasible candidate among {summary.n_attempted} tried "
+                    f"({len(order)} scored)")
+
+
+def make_planner(name: str, cfg: PlannerConfig | None, feasibility: Feasibility) -> BaselinePlanner | NbvPlanner:
+    """The planner called `name` ("baseline", "volumetric" or "semantic") with config cfg."""
+    cfg = cfg or PlannerConfig()
+    if not hasattr(feasibility, "check"):
+        raise TypeError(f"feasibility: needs a check(T_map_cam, q_current) method, got {type(feasibility).__name__}")
+    if name == "baseline":
+        return BaselinePlanner(cfg, feasibility)
+    if name in ("volumetric", "semantic"):
+        return NbvPlanner(name, cfg, feasibility)
+    raise ValueError(f"planner name: must be one of {PLANNER_NAMES}, got {name!r}")
