@@ -91,7 +91,7 @@ def test_rate_change_while_continuous_stops_and_restarts(fake):
     i = fake.commands.index("r")
     assert fake.commands[i:i + 5] == ["r", "s", "c", "10", "r"]
     assert fake.commands[-1] == "s"  # disconnect stops continuous triggering
-    assert not fake.continuous
+    assert _wait_for(lambda: not fake.continuous)
 
 
 def test_value_ranges_checked_before_sending(fake):
