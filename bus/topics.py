@@ -42,6 +42,8 @@ ARM_FAULT = Topic("drivers", "arm/fault", m.ArmFault, doc="every fault, as it ha
 ARM_GOAL = Topic("drivers", "arm/goal", m.ArmGoal, reply_type=m.ArmGoalResult,
                  doc="move along a trajectory or to a joint target; replies when reached or failed")
 ARM_STOP = Topic("drivers", "arm/stop", m.ArmGoal, reply_type=m.ArmGoalResult, doc="stop motion now and hold")
+ARM_RECOVER = Topic("drivers", "arm/recover", m.ArmGoal, reply_type=m.ArmGoalResult,
+                    doc="clear faults and re-enable the arm (after the operator checked it), then hold")
 CAMERA_CAPTURE = Topic("drivers", "camera/capture", m.CaptureRequest, reply_type=m.CaptureReply,
                        doc="fire one flash trigger; replies with the capture id")
 CAMERA_STEREO = Topic("drivers", "camera/stereo", m.StereoCapture, newest_only=True,
