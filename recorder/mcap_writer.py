@@ -124,8 +124,10 @@ class _FoxgloveFile:
                 message_encoding: str) -> object:
         ch = self._channels.get(topic)
         if ch is None:
-            schema = self._foxglove.Schema(name=schema_name, encoding=schema_encoding, data=schema_data)
-            ch = self._foxglove.Channel(topic, schema=schema, message_encoding=message_encoding, context=self._ctx)
+            schema = (self._foxglove.Schema(name=schema_name, encoding=schema_encoding, data=schema_data)
+                      if schema_name else None)   # no schema: an unknown type, stored as schemaless bytes
+            ch = self._foxglove.Channel(topic, schema=schema, message_encoding=message_encoding or "unknown",
+                                        context=self._ctx)
             self._channels[topic] = ch
         return ch
 
@@ -166,7 +168,7 @@ class _McapFile:
         cid = self._channels.get(topic)
         if cid is None:
             key = (schema_name, schema_encoding, schema_data)
-            sid = self._schemas.get(key)
+            sid = self._schemas.get(key, 0 if not schema_name else None)
             if sid is None:
                 sid = self._w.register_schema(schema_name, schema_encoding, schema_data)
                 self._schemas[key] = sid

@@ -1,0 +1,217 @@
+"""Replay a recording onto the bus: the recorded bytes, on the recorded keys, at the recorded pace.
+
+Each message is published with its recorded payload and its type name as the Zenoh attachment, exactly as
+`bus.node.Publisher` sends live data, so subscribers (pipeline, viewer, recorder) cannot tell replay from the
+live drivers node. Options: playback rate (`rate`, 0 = as fast as possible), a time range in seconds from the
+recording's first message, looping, include/exclude globs, key remapping (`FROM=TO` prefix rules, applied in
+order, first match wins) and a different robot name. Images the recorder re-encoded as JPEG (the optional
+exception to same-bytes) are turned back into rgb8 RawImage unless `restore_raw_images=False`.
+"""
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import logging
+import signal
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from bus import topics
+from bus.node import Node
+from bus.session import BusConfig
+from recorder.jpeg_reencode import restore_raw_images
+from recorder.mcap_reader import iter_recording, recording_files
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ReplayOptions:
+    """How a recording is replayed (CLI flags of `blightscout replay`).
+
+    rate: playback speed factor (2 = twice as fast); 0 = as fast as possible.
+    start_s, end_s: replay only messages in [start_s, end_s) seconds after the recording's first message.
+    loop: start again at the end until stopped.
+    topics: globs (full key or key below the robot) of topics to replay; empty = all.
+    exclude: globs of topics not to replay. The recorder's own status topic is never replayed.
+    remap: "FROM=TO" rules replacing a key prefix (e.g. "blightscout/sim/drivers/camera=blightscout/sim/replay/cam").
+    robot: publish under this robot name instead of the recorded one ("" = keep).
+    restore_raw_images: decode JPEG-re-encoded images back to rgb8 RawImage (see recorder.jpeg_reencode).
+    wait_for_subscribers_s: before the first message, wait up to this long for a subscriber on each key.
+    """
+
+    rate: float = 1.0
+    start_s: float | None = None
+    end_s: float | None = None
+    loop: bool = False
+    topics: list[str] = field(default_factory=list)
+    exclude: list[str] = field(default_factory=list)
+    remap: list[str] = field(default_factory=list)
+    robot: str = ""
+    restore_raw_images: bool = True
+    wait_for_subscribers_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.rate < 0:
+            raise ValueError(f"rate: must be >= 0 (0 = as fast as possible), got {self.rate}")
+        if self.start_s is not None and self.start_s < 0:
+            raise ValueError(f"start_s: must be >= 0 s, got {self.start_s}")
+        if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
+            raise ValueError(f"end_s: must be > start_s ({self.start_s}), got {self.end_s}")
+        for r in self.remap:
+            if "=" not in r or not r.split("=", 1)[0]:
+                raise ValueError(f"remap: each rule must be FROM=TO, got {r!r}")
+        if self.wait_for_subscribers_s < 0:
+            raise ValueError(f"wait_for_subscribers_s: must be >= 0, got {self.wait_for_subscribers_s}")
+
+
+def remap_key(key: str, opts: ReplayOptions) -> str:
+    """The key a recorded key is published on: robot renaming, then the first matching FROM=TO prefix rule."""
+    if opts.robot:
+        parts = key.split("/", 2)
+        if len(parts) == 3 and parts[0] == topics.PREFIX:
+            key = f"{parts[0]}/{opts.robot}/{parts[2]}"
+    for rule in opts.remap:
+        src, dst = rule.split("=", 1)
+        if key == src or key.startswith(src.rstrip("/") + "/"):
+            return dst + key[len(src):]
+    return key
+
+
+def _selected(key: str, opts: ReplayOptions) -> bool:
+    parts = key.split("/", 2)
+    rel = parts[2] if len(parts) == 3 and parts[0] == topics.PREFIX else key
+    if rel == topics.RECORDER_STATUS.relative():
+        return False
+
+    def match(pats: list[str]) -> bool:
+        return any(fnmatch.fnmatchcase(key, p) or fnmatch.fnmatchcase(rel, p) for p in pats)
+
+    return (not opts.topics or match(opts.topics)) and not match(opts.exclude)
+
+
+def recording_start_ns(path: str | Path) -> int:
+    """Log time of the first message of a recording."""
+    for m in iter_recording(path):
+        return m.log_time_ns
+    raise ValueError(f"{path}: the recording holds no messages")
+
+
+class ReplayNode(Node):
+    """Publishes a recording; `done` is set when it has finished (or was stopped). `published` counts per key."""
+
+    def __init__(self, path: str | Path, bus: BusConfig | None = None, options: ReplayOptions | None = None,
+                 name: str = "replay", role: str = "member"):
+        super().__init__(name, bus, role)
+        self.path = Path(path)
+        self.files = recording_files(self.path)      # fails early, naming the file
+        self.options = options or ReplayOptions()
+        self.published: Counter = Counter()
+        self.loops = 0
+        self.done = threading.Event()
+        self._pubs: dict[str, zenoh.Publisher] = {}
+
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        pub = self._pubs.get(key)
+        if pub is None:
+            # reliable and blocking for every key (a replay must not drop); one priority keeps recorded order
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                                 priority=zenoh.Priority.DATA)
+            self._pubs[key] = pub
+            self._entities.append(pub)
+        return pub
+
+    def _declare_all(self) -> None:
+        """Declare every publisher first and wait (bounded) until each has a subscriber, so nothing is lost."""
+        keys = set()
+        for f in self.files:
+            from mcap.reader import make_reader
+            with open(f, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+            if summary is not None:
+                keys.update(ch.topic for ch in summary.channels.values())
+        for k in sorted(k for k in keys if _selected(k, self.options)):
+            self._publisher(remap_key(k, self.options))
+        deadline = time.monotonic() + self.options.wait_for_subscribers_s
+        while time.monotonic() < deadline and not self.stop_event.is_set():
+            if all(p.matching_status.matching for p in self._pubs.values()):
+                time.sleep(0.2)   # matching is known before the subscriber's routes are complete
+                return
+            time.sleep(0.02)
+
+    def spin(self) -> None:
+        try:
+            self._declare_all()
+            self._replay()
+        finally:
+            self.done.set()
+
+    def _replay(self) -> None:
+        o = self.options
+        first = recording_start_ns(self.path)
+        start_ns = first + int(o.start_s * 1e9) if o.start_s is not None else None
+        end_ns = first + int(o.end_s * 1e9) if o.end_s is not None else None
+        while not self.stop_event.is_set():
+            t_wall0 = time.monotonic()
+            t_log0 = None
+            for m in iter_recording(self.files, start_ns=start_ns, end_ns=end_ns):
+                if self.stop_event.is_set():
+                    return
+                if not _selected(m.topic, o):
+                    continue
+                if t_log0 is None:
+                    t_log0 = m.log_time_ns
+                if o.rate > 0:
+                    delay = t_wall0 + (m.log_time_ns - t_log0) / 1e9 / o.rate - time.monotonic()
+                    if delay > 0 and self.stop_event.wait(delay):
+                        return
+                name, data = m.schema_name, m.data
+                if o.restore_raw_images and m.schema_encoding == "protobuf":
+                    restored = restore_raw_images(m.schema_name, m.schema_data, m.data)
+                    if restored is not None:
+                        name, _, data = restored
+                self._publisher(remap_key(m.topic, o)).put(data, attachment=name.encode())
+                self.published[m.topic] += 1
+            self.loops += 1
+            if not o.loop:
+                return
+
+
+def replay(path: str | Path, bus: BusConfig, options: ReplayOptions | None = None,
+           stop_event: threading.Event | None = None) -> Counter:
+    """Replay `path` onto the bus (blocking); returns messages published per recorded key."""
+    node = ReplayNode(path, bus, options)
+    if stop_event is not None:
+        threading.Thread(target=lambda: (stop_event.wait(), node.stop()), daemon=True).start()
+    node.run()
+    return node.published
+
+
+def options_from_args(args: argparse.Namespace) -> ReplayOptions:
+    """ReplayOptions from the `blightscout replay` flags (rate, start, end, loop, topics, remap)."""
+    return ReplayOptions(rate=args.rate, start_s=args.start, end_s=args.end, loop=args.loop,
+                         topics=list(args.topics or []), remap=list(args.remap or []),
+                         exclude=list(getattr(args, "exclude", None) or []), robot=getattr(args, "robot", "") or "")
+
+
+def replay_main(args: argparse.Namespace, bus: BusConfig) -> int:
+    """`blightscout replay FILE.mcap [--rate R] [--start S] [--end S] [--loop] [--topics P] [--remap FROM=TO]`."""
+    node = ReplayNode(args.input, bus, options_from_args(args))
+
+    def on_signal(signum, frame) -> None:  # noqa: ARG001
+        node.stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        node.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    print(f"replayed {sum(node.published.values())} messages on {len(node.published)} topics "
+          f"({node.loops} pass{'es' if node.loops != 1 else ''}) from {args.input}")
+    return 0
