@@ -1,0 +1,183 @@
+"""`Perception`: one stereo capture -> rectified pair -> disparity/depth -> instance masks -> semantic cloud."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from pipeline.perception.cloud import CloudOptions, SemanticCloud, lift_semantic_cloud
+from pipeline.perception.detection import Detection, DetectionContext, Detector
+from pipeline.perception.errors import FrameError
+from pipeline.perception.frame import StereoFrame
+from pipeline.perception.onnx_stereo import OnnxStereoMatcher, OnnxStereoOptions
+from pipeline.perception.oracle import OracleDetector, OracleOptions
+from pipeline.perception.rasterize import rasterize_detections
+from pipeline.perception.sgbm import SgbmMatcher, SgbmOptions
+from pipeline.perception.stereo import StereoMatcher, disparity_to_depth
+from pipeline.perception.yolo_seg import YoloSegDetector, YoloSegOptions
+
+MATCHERS = ("sgbm", "onnx")
+DETECTORS = ("oracle", "yolo", "none")
+
+
+@dataclass
+class PerceptionConfig:
+    """Perception options (TOML section [perception], sub-tables per algorithm).
+
+    width, height: processing resolution (px) of the rectified pair, depth and cloud. The default 448 x 336
+        (isotropic 0.311 of 1440 x 1080) is what benchmarks/perception.py showed fits the 250 ms budget on
+        2 cores with SGBM + the oracle; the paper used 448 x 224 (anisotropic).
+    matcher: "sgbm" (OpenCV, default) or "onnx" (FoundationStereo-class model, `onnx_stereo.model_path`).
+    detector: "oracle" (SIMULATED captures only), "yolo" (ONNX YOLO-seg, `yolo.model_path`) or "none".
+    """
+
+    width: int = 448
+    height: int = 336
+    matcher: str = "sgbm"
+    detector: str = "oracle"
+    sgbm: SgbmOptions = field(default_factory=SgbmOptions)
+    onnx_stereo: OnnxStereoOptions = field(default_factory=OnnxStereoOptions)
+    yolo: YoloSegOptions = field(default_factory=YoloSegOptions)
+    oracle: OracleOptions = field(default_factory=OracleOptions)
+    cloud: CloudOptions = field(default_factory=CloudOptions)
+
+    def __post_init__(self) -> None:
+        if not (16 <= self.width <= 8192 and 16 <= self.height <= 8192):
+            raise ValueError(f"width, height: must be in [16, 8192], got {self.width} x {self.height}")
+        if self.matcher not in MATCHERS:
+            raise ValueError(f"matcher: must be one of {MATCHERS}, got {self.matcher!r}")
+        if self.detector not in DETECTORS:
+            raise ValueError(f"detector: must be one of {DETECTORS}, got {self.detector!r}")
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return (self.width, self.height)
+
+
+@dataclass
+class PerceptionResult:
+    """Everything one capture produced.
+
+    detections: instances in processing-resolution rectified-left pixels, by descending score.
+    cloud: the semantic cloud in the map frame.
+    timings_s: seconds per stage: rectify, stereo, detection, lifting, total.
+    left_rect: rectified left RGB at the processing resolution; disparity_px, depth_m (NaN = none),
+    class_map, conf_map: per-pixel maps at the same resolution; intrinsics: their rectified intrinsics.
+    simulated: the capture (and, with the oracle, every detection) is simulated.
+    """
+
+    capture_id: int
+    stamp_ns: int
+    detections: list[Detection]
+    cloud: SemanticCloud
+    timings_s: dict[str, float]
+    left_rect: np.ndarray
+    disparity_px: np.ndarray
+    depth_m: np.ndarray
+    class_map: np.ndarray
+    conf_map: np.ndarray
+    intrinsics: object
+    simulated: bool = False
+
+
+class _NoDetector:
+    """`Detector` that finds nothing (real runs without a segmentation model): every pixel is background."""
+
+    simulated = False
+    needs_full_resolution = False
+
+    def detect(self, image_rgb: np.ndarray, context: DetectionContext | None = None) -> list[Detection]:
+        return []
+
+
+def make_stereo_matcher(cfg: PerceptionConfig, fx_px: float, baseline_m: float) -> StereoMatcher:
+    """The configured matcher for a rectified pair with focal length fx_px (processing resolution)."""
+    if cfg.matcher == "sgbm":
+        return SgbmMatcher(cfg.sgbm, fx_px, baseline_m)
+    return OnnxStereoMatcher(cfg.onnx_stereo)
+
+
+def make_detector(cfg: PerceptionConfig) -> Detector:
+    if cfg.detector == "oracle":
+        return OracleDetector(cfg.oracle)
+    if cfg.detector == "yolo":
+        return YoloSegDetector(cfg.yolo)
+    return _NoDetector()
+
+
+class Perception:
+    """Turns each `StereoFrame` into a `PerceptionResult` (see `process`). Not thread-safe: one per thread.
+
+    stereo_model: calib.stereo_model.StereoModel (rectify_pair, rectify_labels, rectified_intrinsics,
+    baseline_m, T_left_leftrect). matcher/detector override the configured ones (tests, custom models)."""
+
+    def __init__(self, cfg: PerceptionConfig, stereo_model, matcher: StereoMatcher | None = None,
+                 detector: Detector | None = None):
+        self.cfg = cfg
+        self.stereo_model = stereo_model
+        self.intrinsics = stereo_model.rectified_intrinsics(cfg.width, cfg.height)
+        self.full_width = int(stereo_model.rectified_intrinsics().width)
+        self.baseline_m = float(stereo_model.baseline_m)
+        self.matcher = matcher or make_stereo_matcher(cfg, self.intrinsics.fx, self.baseline_m)
+        self.detector = detector or make_detector(cfg)
+        # rectified left frame -> raw left optical frame (the rectification rotation R^T)
+        self.T_left_leftrect = np.asarray(getattr(stereo_model, "T_left_leftrect", np.eye(4)), dtype=np.float64)
+
+    def process(self, frame: StereoFrame) -> PerceptionResult:
+        """Rectify (full resolution, then area-resize to cfg.size), match, detect, rasterize and lift.
+
+        The cloud is in the map frame: p_map = frame.T_map_cam @ T_left_leftrect @ p_rect, p_rect back-projected
+        with the rectified intrinsics of the processing resolution (P, not the raw K)."""
+        cfg = self.cfg
+        size = cfg.size
+        sm = self.stereo_model
+        t = {}
+        t0 = time.perf_counter()
+        full_for_detector = bool(getattr(self.detector, "needs_full_resolution", False))
+        if full_for_detector:
+            left_full, right_full = sm.rectify_pair(frame.left, frame.right)
+            left = cv2.resize(left_full, size, interpolation=cv2.INTER_AREA)
+            right = cv2.resize(right_full, size, interpolation=cv2.INTER_AREA)
+        else:
+            left_full = None
+            left, right = sm.rectify_pair(frame.left, frame.right, size)
+        ids_rect = None
+        if frame.instance_ids is not None:
+            ids_rect = sm.rectify_labels(frame.instance_ids, size)
+        t1 = time.perf_counter()
+        t["rectify"] = t1 - t0
+
+        disparity = self.matcher.compute(left, right)
+        if disparity.shape != left.shape[:2]:
+            raise FrameError(f"stereo matcher returned disparity {disparity.shape}, expected {left.shape[:2]}")
+        depth = disparity_to_depth(disparity, self.intrinsics.fx, self.baseline_m)
+        t2 = time.perf_counter()
+        t["stereo"] = t2 - t1
+
+        k = self.intrinsics
+        context = DetectionContext(depth_m=depth, instance_ids=ids_rect, instance_classes=frame.instance_classes,
+                                   fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy, full_width=self.full_width)
+        if full_for_detector:
+            fh, fw = left_full.shape[:2]
+            sx, sy = size[0] / fw, size[1] / fh
+            detections = [d.scaled(sx, sy, size[0], size[1]) for d in self.detector.detect(left_full, None)]
+        else:
+            detections = self.detector.detect(left, context)
+        detections.sort(key=lambda d: -d.score)
+        t3 = time.perf_counter()
+        t["detection"] = t3 - t2
+
+        co = cfg.cloud
+        class_map, conf_map, _ = rasterize_detections(detections, size[0], size[1], co.background_class,
+                                                      co.background_confidence)
+        T_map_rect = frame.T_map_cam @ self.T_left_leftrect
+        cloud = lift_semantic_cloud(depth, class_map, conf_map, k, T_map_rect, co)
+        cloud.stamp_ns, cloud.capture_id, cloud.simulated = frame.stamp_ns, frame.capture_id, frame.simulated
+        t4 = time.perf_counter()
+        t["lifting"] = t4 - t3
+        t["total"] = t4 - t0
+        return PerceptionResult(frame.capture_id, frame.stamp_ns, detections, cloud, t, left, disparity, depth,
+                                class_map, conf_map, k,
+                                simulated=frame.simulated or bool(getattr(self.detector, "simulated", False)))

@@ -1,0 +1,284 @@
+"""ONNX Runtime runner for Ultralytics YOLO instance-segmentation exports (PERCEPTION.md §4.1).
+
+Two output layouts:
+- YOLO26 end-to-end (NMS-free): `output0` [1, N, 6 + nm] rows = x1, y1, x2, y2 (letterbox px), score,
+  class id (float), nm mask coefficients; already top-k and sorted: only a score threshold applies.
+- YOLOv8 / YOLO11: `output0` [1, 4 + nc + nm, N] channels-first: cx, cy, w, h, nc class probabilities,
+  nm coefficients; class = argmax, then per-class NMS.
+Both: `output1` [1, nm, ph, pw] mask prototypes (stride = input size / proto size, 4 for 640 -> 160).
+Instance mask = sigmoid(coefficients . prototypes) > mask_threshold, sampled (bilinear, in logit space) at
+the centres of the image pixels inside the detection's box, so it comes cropped to the box with the
+letterbox padding removed.
+"""
+from __future__ import annotations
+
+import ast
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipeline.perception.detection import Detection, DetectionContext, integer_box
+from pipeline.perception.errors import ModelContractError
+from pipeline.perception.letterbox import LetterboxTransform, letterbox
+from pipeline.perception.onnx_session import describe_io, open_onnx_session
+
+LAYOUTS = ("auto", "end2end", "v8")
+EXPECTED_IO = ("expected one input float32 [1, 3, H, W] (e.g. 'images') and two outputs: 'output0' "
+               "[1, 300, 6 + nm] (YOLO26 end-to-end) or [1, 4 + nc + nm, N] (YOLOv8/11), and 'output1' "
+               "[1, nm, ph, pw] mask prototypes (nm = 32, 160 x 160 for 640 input)")
+
+
+@dataclass
+class YoloSegOptions:
+    """Options of `YoloSegDetector` (TOML section [perception.yolo]).
+
+    model_path: the Ultralytics .onnx export.
+    score_threshold: minimum class score kept (the paper: 0.3).
+    nms_iou: IoU above which a lower-scored box of the same class is suppressed (YOLOv8/11 layout only).
+    duplicate_iou: class-agnostic suppression of the same object reported with two classes (YOLO26 top-k runs
+        over anchor x class, so one box can appear twice): a box overlapping a higher-scored box of any class
+        by IoU >= this is dropped (set `merge_duplicates = false` to keep both).
+    merge_duplicates: apply `duplicate_iou`.
+    max_detections: cap after thresholding/NMS.
+    mask_threshold: probability threshold of the instance masks.
+    class_names: names by class index; empty = the model's `names` metadata, else "class_<i>".
+    layout: "auto" (metadata `end2end`, else the output shape), "end2end" or "v8".
+    input_width, input_height: letterbox size for models with dynamic H, W (ignored for fixed-size models).
+    pad_value: letterbox padding grey level (Ultralytics: 114).
+    intra_op_threads: ONNX Runtime threads.
+    full_resolution: run on the full-resolution rectified left image (True, as the paper) or on the
+        processing-resolution one (False, cheaper letterboxing; the model input is usually smaller anyway).
+    """
+
+    model_path: str = ""
+    score_threshold: float = 0.3
+    nms_iou: float = 0.45
+    duplicate_iou: float = 0.9
+    merge_duplicates: bool = True
+    max_detections: int = 300
+    mask_threshold: float = 0.5
+    class_names: tuple[str, ...] = ()
+    layout: str = "auto"
+    input_width: int = 640
+    input_height: int = 640
+    pad_value: int = 114
+    intra_op_threads: int = 2
+    full_resolution: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("score_threshold", "nms_iou", "duplicate_iou", "mask_threshold"):
+            v = getattr(self, name)
+            if not 0.0 < v <= 1.0:
+                raise ValueError(f"{name}: must be in (0, 1], got {v}")
+        if self.mask_threshold >= 1.0:
+            raise ValueError(f"mask_threshold: must be < 1, got {self.mask_threshold}")
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout: must be one of {LAYOUTS}, got {self.layout!r}")
+        if self.max_detections < 1:
+            raise ValueError(f"max_detections: must be >= 1, got {self.max_detections}")
+        for name in ("input_width", "input_height"):
+            v = getattr(self, name)
+            if v < 32 or v % 32:
+                raise ValueError(f"{name}: must be a multiple of 32 >= 32, got {v}")
+        if not 0 <= self.pad_value <= 255:
+            raise ValueError(f"pad_value: must be in [0, 255], got {self.pad_value}")
+        if self.intra_op_threads < 1:
+            raise ValueError(f"intra_op_threads: must be >= 1, got {self.intra_op_threads}")
+        self.class_names = tuple(self.class_names)
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """IoU matrix (len(a), len(b)) of xyxy boxes."""
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
+    area_a = np.prod(np.clip(a[:, 2:] - a[:, :2], 0, None), axis=1)
+    area_b = np.prod(np.clip(b[:, 2:] - b[:, :2], 0, None), axis=1)
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float, classes: np.ndarray | None = None
+        ) -> np.ndarray:
+    """Greedy non-maximum suppression: indices kept, by descending score. With `classes`, boxes only
+    suppress boxes of their own class (per-class NMS)."""
+    order = np.argsort(-scores, kind="stable")
+    boxes, scores = boxes[order], scores[order]
+    if classes is not None:
+        # offset boxes per class so boxes of different classes never overlap (the Ultralytics trick)
+        offset = (classes[order].astype(np.float64) * (float(np.abs(boxes).max(initial=0.0)) + 1.0))[:, None]
+        boxes = boxes + offset
+    iou = box_iou(boxes, boxes)
+    keep = []
+    suppressed = np.zeros(len(boxes), bool)
+    for i in range(len(boxes)):
+        if suppressed[i]:
+            continue
+        keep.append(i)
+        suppressed |= iou[i] >= iou_threshold
+    return order[np.array(keep, dtype=np.int64)]
+
+
+@dataclass
+class RawDetections:
+    """Decoded rows in letterbox pixels: boxes (n, 4) xyxy, scores (n,), classes (n,) int, coeffs (n, nm)."""
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    classes: np.ndarray
+    coeffs: np.ndarray
+
+    def take(self, idx: np.ndarray) -> RawDetections:
+        return RawDetections(self.boxes[idx], self.scores[idx], self.classes[idx], self.coeffs[idx])
+
+
+def decode_end2end(output0: np.ndarray, nm: int, score_threshold: float) -> RawDetections:
+    """Rows of a YOLO26 end-to-end output [1, N, 6 + nm] with score >= threshold, by descending score."""
+    rows = np.asarray(output0, dtype=np.float32)[0]
+    rows = rows[rows[:, 4] >= score_threshold]
+    rows = rows[np.argsort(-rows[:, 4], kind="stable")]
+    return RawDetections(rows[:, :4].astype(np.float64), rows[:, 4].astype(np.float64),
+                         np.rint(rows[:, 5]).astype(np.int64), rows[:, 6:6 + nm])
+
+
+def decode_v8(output0: np.ndarray, nm: int, score_threshold: float, nms_iou: float) -> RawDetections:
+    """A YOLOv8/11 output [1, 4 + nc + nm, N]: class = argmax of the nc scores, threshold, xywh -> xyxy,
+    per-class NMS; by descending score."""
+    pred = np.asarray(output0, dtype=np.float32)[0].T  # (N, 4 + nc + nm)
+    nc = pred.shape[1] - 4 - nm
+    cls_scores = pred[:, 4:4 + nc]
+    classes = np.argmax(cls_scores, axis=1)
+    scores = cls_scores[np.arange(len(pred)), classes]
+    sel = scores >= score_threshold
+    pred, classes, scores = pred[sel], classes[sel], scores[sel].astype(np.float64)
+    cxcy, wh = pred[:, :2].astype(np.float64), pred[:, 2:4].astype(np.float64)
+    boxes = np.concatenate([cxcy - wh / 2, cxcy + wh / 2], axis=1)
+    raw = RawDetections(boxes, scores, classes.astype(np.int64), pred[:, 4 + nc:])
+    if len(scores) == 0:
+        return raw
+    return raw.take(nms(boxes, scores, nms_iou, classes))
+
+
+def masks_in_boxes(coeffs: np.ndarray, protos: np.ndarray, boxes_img: np.ndarray, lb: LetterboxTransform,
+                   input_width: int, width: int, height: int, mask_threshold: float) -> list[np.ndarray]:
+    """Boolean masks cropped to each image box (integer_box of boxes_img, shape (y2-y1, x2-x1)):
+    logit = coeffs . protos, sampled bilinearly at each image pixel centre mapped into prototype coordinates
+    (image -> letterbox: x*scale + pad; letterbox -> prototype: / stride), logit > logit(mask_threshold)."""
+    nm, ph, pw = protos.shape[-3:]
+    stride = input_width / pw
+    logits = (coeffs.astype(np.float32) @ protos.reshape(nm, ph * pw).astype(np.float32)).reshape(-1, ph, pw)
+    cut = math.log(mask_threshold / (1.0 - mask_threshold))
+    out = []
+    for k, box in enumerate(boxes_img):
+        x1, y1, x2, y2 = integer_box(box, width, height)
+        if x2 <= x1 or y2 <= y1:
+            out.append(np.zeros((max(y2 - y1, 0), max(x2 - x1, 0)), bool))
+            continue
+        us = ((np.arange(x1, x2) + 0.5) * lb.scale + lb.pad_left) / stride - 0.5
+        vs = ((np.arange(y1, y2) + 0.5) * lb.scale + lb.pad_top) / stride - 0.5
+        mx, my = np.meshgrid(us.astype(np.float32), vs.astype(np.float32))
+        sampled = cv2.remap(logits[k], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        out.append(sampled > cut)
+    return out
+
+
+def parse_names(metadata: dict[str, str]) -> dict[int, str]:
+    """Class names from Ultralytics metadata `names` ("{0: 'crook', 1: 'canker'}"), or {} when absent."""
+    text = metadata.get("names")
+    if not text:
+        return {}
+    try:
+        names = ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return {}
+    if isinstance(names, dict):
+        return {int(k): str(v) for k, v in names.items()}
+    if isinstance(names, (list, tuple)):
+        return {i: str(v) for i, v in enumerate(names)}
+    return {}
+
+
+class YoloSegDetector:
+    """`Detector` running an Ultralytics YOLO-seg ONNX export (YOLO26 end-to-end or YOLOv8/11)."""
+
+    simulated = False
+
+    def __init__(self, options: YoloSegOptions):
+        self.options = options
+        self.needs_full_resolution = options.full_resolution
+        self._session = open_onnx_session(options.model_path, options.intra_op_threads, "YoloSegDetector")
+        inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
+        where = f"YoloSegDetector: model {options.model_path!r}"
+        got = f"got inputs {describe_io(inputs)}; outputs {describe_io(outputs)}"
+        if len(inputs) != 1 or len(inputs[0].shape) != 4 or inputs[0].type != "tensor(float)" \
+                or (isinstance(inputs[0].shape[1], int) and inputs[0].shape[1] != 3):
+            raise ModelContractError(f"{where}: {EXPECTED_IO}; {got}")
+        by_name = {o.name: o for o in outputs}
+        if "output0" in by_name and "output1" in by_name:
+            det_out, proto_out = by_name["output0"], by_name["output1"]
+        else:
+            rank3 = [o for o in outputs if len(o.shape) == 3]
+            rank4 = [o for o in outputs if len(o.shape) == 4]
+            if len(rank3) != 1 or len(rank4) != 1:
+                raise ModelContractError(f"{where}: {EXPECTED_IO}; {got}")
+            det_out, proto_out = rank3[0], rank4[0]
+        if len(det_out.shape) != 3 or len(proto_out.shape) != 4:
+            raise ModelContractError(f"{where}: {EXPECTED_IO}; {got}")
+        self._input_name = inputs[0].name
+        self._output_names = [det_out.name, proto_out.name]
+        ih, iw = inputs[0].shape[2], inputs[0].shape[3]
+        self.input_height = ih if isinstance(ih, int) else options.input_height
+        self.input_width = iw if isinstance(iw, int) else options.input_width
+        self.metadata = dict(self._session.get_modelmeta().custom_metadata_map)
+        meta_names = parse_names(self.metadata)
+        if options.class_names:
+            self.class_names = dict(enumerate(options.class_names))
+        else:
+            self.class_names = meta_names
+        self.layout = options.layout
+        if self.layout == "auto" and "end2end" in self.metadata:
+            self.layout = "end2end" if self.metadata["end2end"].strip().lower() == "true" else "v8"
+
+    def name_of(self, class_id: int) -> str:
+        return self.class_names.get(int(class_id), f"class_{int(class_id)}")
+
+    def _resolve_layout(self, out0: np.ndarray, nm: int) -> str:
+        where = f"YoloSegDetector: model {self.options.model_path!r}"
+        if out0.ndim != 3 or out0.shape[0] != 1:
+            raise ModelContractError(f"{where}: output0 has shape {list(out0.shape)}; {EXPECTED_IO}")
+        layout = self.layout
+        if layout == "auto":
+            layout = "end2end" if out0.shape[2] == 6 + nm else "v8"
+        if layout == "end2end" and out0.shape[2] != 6 + nm:
+            raise ModelContractError(f"{where}: end-to-end output0 must be [1, N, {6 + nm}] for {nm} prototypes, "
+                                     f"got {list(out0.shape)}")
+        if layout == "v8" and out0.shape[1] <= 4 + nm:
+            raise ModelContractError(f"{where}: YOLOv8/11 output0 must be [1, 4 + nc + {nm}, N] with nc >= 1, "
+                                     f"got {list(out0.shape)}")
+        return layout
+
+    def detect(self, image_rgb: np.ndarray, context: DetectionContext | None = None) -> list[Detection]:
+        """Instances in an RGB uint8 image, in its pixel coordinates, by descending score."""
+        o = self.options
+        h, w = image_rgb.shape[:2]
+        lb_img, lb = letterbox(image_rgb, self.input_width, self.input_height, o.pad_value)
+        blob = np.ascontiguousarray(lb_img.transpose(2, 0, 1)[None], dtype=np.float32) * np.float32(1 / 255.0)
+        out0, protos = self._session.run(self._output_names, {self._input_name: blob})
+        if protos.ndim != 4 or protos.shape[0] != 1:
+            raise ModelContractError(f"YoloSegDetector: model {o.model_path!r}: output1 has shape "
+                                     f"{list(protos.shape)}; {EXPECTED_IO}")
+        nm = protos.shape[1]
+        if self._resolve_layout(out0, nm) == "end2end":
+            raw = decode_end2end(out0, nm, o.score_threshold)
+        else:
+            raw = decode_v8(out0, nm, o.score_threshold, o.nms_iou)
+        if o.merge_duplicates and len(raw.scores) > 1:
+            raw = raw.take(nms(raw.boxes, raw.scores, o.duplicate_iou))
+        raw = raw.take(np.arange(min(len(raw.scores), o.max_detections)))
+        boxes = lb.to_image(raw.boxes)
+        boxes = np.clip(boxes, 0.0, np.array([w, h, w, h], dtype=np.float64))
+        masks = masks_in_boxes(raw.coeffs, protos[0], boxes, lb, self.input_width, w, h, o.mask_threshold)
+        return [Detection(int(c), self.name_of(c), float(s), b, m)
+                for c, s, b, m in zip(raw.classes, raw.scores, boxes, masks) if m.size > 0]
