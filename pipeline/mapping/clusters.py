@@ -1,0 +1,56 @@
+"""Symptom clusters: 6-connected components of occupied voxels of one symptom class (UPSTREAM.md §4.1).
+
+Only symptom classes (class id >= 0) form clusters; background (-1) and never-labelled (UNSET) voxels do
+not, so an unlabelled occupied voxel is never mistaken for a shepherd's crook (class 0, §9.14).
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy import ndimage
+
+if TYPE_CHECKING:
+    from pipeline.mapping.grid import Cluster, SemanticOccupancyGrid
+
+_SIX = ndimage.generate_binary_structure(3, 1)
+
+
+def find_clusters(grid: SemanticOccupancyGrid, min_size: int = 0, min_confidence: float = 0.0) -> list[Cluster]:
+    """Clusters of `grid`, ordered by class then by first voxel in C order.
+
+    A cluster is kept iff voxel_count >= min_size and mean_confidence >= min_confidence (0 and 0.0 keep
+    all, as in the paper). centroid = mean of the voxel centres (map frame, metres).
+    """
+    from pipeline.mapping.grid import Cluster
+
+    if min_size < 0 or not 0.0 <= min_confidence <= 1.0:
+        raise ValueError(f"min_size/min_confidence: must be >= 0 / in [0, 1], got {min_size}/{min_confidence}")
+    occ = grid.occupied_mask()
+    cls = grid.class_ids
+    conf = grid.confidences
+    out: list[Cluster] = []
+    for c in np.unique(cls[occ]):
+        if c < 0:
+            continue
+        labels, n = ndimage.label(occ & (cls == c), structure=_SIX)
+        if n == 0:
+            continue
+        flat = labels.reshape(-1)
+        sel = np.flatnonzero(flat)
+        lab = flat[sel]
+        order = np.argsort(lab, kind="stable")
+        sel, lab = sel[order], lab[order]
+        starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+        ends = np.r_[starts[1:], len(lab)]
+        for s, e in zip(starts, ends):
+            idx = np.stack(np.unravel_index(sel[s:e], grid.shape), axis=1)
+            cf = conf.reshape(-1)[sel[s:e]].astype(np.float64)
+            count = e - s
+            mean_c = float(cf.mean())
+            if count < min_size or mean_c < min_confidence:
+                continue
+            out.append(Cluster(class_id=int(c), centroid=grid.index_to_center(idx).mean(axis=0),
+                               voxel_count=int(count), mean_confidence=mean_c, max_confidence=float(cf.max()),
+                               voxel_indices=idx))
+    return out

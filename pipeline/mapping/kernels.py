@@ -1,0 +1,560 @@
+"""Compiled (numba) kernels of the dense semantic occupancy grid.
+
+Exactness: the integration reproduces OctoMap 1.10's `insertPointCloud(..., discretize=true)` restricted to
+the grid box, bit for bit: points are rounded to float32 (`point3d`), keyed as floor(x * (1/res)), endpoints
+are de-duplicated per voxel and replaced by voxel centres (float32), a centre is a hit iff its float32
+distance to the origin is <= max range (else the ray is cut at origin + dir * (float)max_range and carves
+free space only), rays are walked with a clone of `computeRayKeys` (3D DDA; origin voxel included,
+endpoint voxel excluded; the same float/double mix, hence the same tie-breaking at voxel corners), every
+voxel gets at most one update per frame and occupied wins over free. Log-odds are float32 with OctoMap's
+clamping. Grid arrays are flat C-order (ix, iy, iz) with flat index (ix * ny + iy) * nz + iz and
+ix = key_x - key_min_x.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+_BIG = 1.7976931348623157e308  # std::numeric_limits<double>::max()
+_KEY_LIMIT = 32768  # OctoMap's tree_max_val: keys are in [-32768, 32767] after removing the offset
+
+
+@njit(cache=True)
+def _f32(x):
+    return np.float32(x)
+
+
+@njit(cache=True)
+def _key(c, res_factor):
+    """OctoMap coordToKey (offset removed) of a float32 coordinate: floor(res_factor * double(c))."""
+    return int(math.floor(res_factor * np.float64(c)))
+
+
+@njit(cache=True)
+def _flat(kx, ky, kz, kmin, shape):
+    """Flat grid index of key (kx, ky, kz), or -1 when the key lies outside the grid box."""
+    ix = kx - kmin[0]
+    iy = ky - kmin[1]
+    iz = kz - kmin[2]
+    if ix < 0 or iy < 0 or iz < 0 or ix >= shape[0] or iy >= shape[1] or iz >= shape[2]:
+        return -1
+    return (ix * shape[1] + iy) * shape[2] + iz
+
+
+@njit(cache=True)
+def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi):
+    """True if the segment a -> b meets the axis-aligned box [lo, hi] (slab test, double precision)."""
+    t0 = 0.0
+    t1 = 1.0
+    a = (ax, ay, az)
+    b = (bx, by, bz)
+    for i in range(3):
+        d = b[i] - a[i]
+        if d == 0.0:
+            if a[i] < lo[i] or a[i] > hi[i]:
+                return False
+        else:
+            ta = (lo[i] - a[i]) / d
+            tb = (hi[i] - a[i]) / d
+            if ta > tb:
+                ta, tb = tb, ta
+            if ta > t0:
+                t0 = ta
+            if tb < t1:
+                t1 = tb
+            if t0 > t1:
+                return False
+    return True
+
+
+@njit(cache=True, parallel=True)
+def point_keys(pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi):
+    """Keys of all points and what each needs.
+
+    Returns (keys (N,3) int32, code (N,) int8): code -1 = dropped (non-finite, key out of OctoMap's range,
+    or not free-only with confidence <= 0), 0 = endpoint voxel inside the grid, 1 = outside the grid but
+    its (range-cut) ray may cross the box [lo, hi] (already widened by a voxel), 2 = outside and its ray
+    cannot reach the box (skipped).
+    """
+    n = pts.shape[0]
+    keys = np.empty((n, 3), dtype=np.int32)
+    code = np.empty(n, dtype=np.int8)
+    ox = np.float64(origin[0])
+    oy = np.float64(origin[1])
+    oz = np.float64(origin[2])
+    for i in prange(n):
+        x = pts[i, 0]
+        y = pts[i, 1]
+        z = pts[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (not free_only[i] and not conf[i] > 0):
+            code[i] = -1
+            keys[i, 0] = 0
+            keys[i, 1] = 0
+            keys[i, 2] = 0
+            continue
+        kx = _key(x, res_factor)
+        ky = _key(y, res_factor)
+        kz = _key(z, res_factor)
+        if (kx < -_KEY_LIMIT or ky < -_KEY_LIMIT or kz < -_KEY_LIMIT
+                or kx >= _KEY_LIMIT or ky >= _KEY_LIMIT or kz >= _KEY_LIMIT):
+            code[i] = -1
+            keys[i, 0] = 0
+            keys[i, 1] = 0
+            keys[i, 2] = 0
+            continue
+        keys[i, 0] = kx
+        keys[i, 1] = ky
+        keys[i, 2] = kz
+        if _flat(kx, ky, kz, kmin, shape) >= 0:
+            code[i] = 0
+            continue
+        # Ray to the voxel centre, cut a voxel beyond max range: conservative reject test.
+        cx = (kx + 0.5) * res - ox
+        cy = (ky + 0.5) * res - oy
+        cz = (kz + 0.5) * res - oz
+        d = math.sqrt(cx * cx + cy * cy + cz * cz)
+        s = 1.0
+        if d > 0.0 and d > max_range + res:
+            s = (max_range + res) / d
+        if _segment_hits_box(ox, oy, oz, ox + s * cx, oy + s * cy, oz + s * cz, lo, hi):
+            code[i] = 1
+        else:
+            code[i] = 2
+    return keys, code
+
+
+@njit(cache=True)
+def _better(ci, si, cr, sr, detection_priority):
+    """Whether point (ci, si) replaces the voxel's current representative (cr, sr) within one frame."""
+    if detection_priority:
+        di = ci >= 0
+        dr = cr >= 0
+        if di != dr:
+            return di
+    return si > sr  # strictly greater: the first point wins ties (the paper's rule)
+
+
+@njit(cache=True)
+def aggregate(keys, code, free_only, cls, conf, kmin, shape, rep, gmark, detection_priority):
+    """Per-frame de-duplication of endpoints and per-voxel semantic aggregation.
+
+    In-grid voxels are marked in `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and the
+    voxel's representative point index goes to `rep` (the highest-confidence detection, or with
+    detection_priority False the highest-confidence point of any class). Out-of-grid endpoints are
+    de-duplicated with an open-addressing hash set.
+
+    Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 unique
+    out-of-grid endpoint keys whose rays may reach the box).
+    """
+    n = keys.shape[0]
+    n_out = 0
+    for i in range(n):
+        if code[i] == 1:
+            n_out += 1
+    cap = 16
+    while cap < 2 * n_out + 2:
+        cap *= 2
+    mask = np.uint64(cap - 1)
+    table = np.full(cap, -1, dtype=np.int64)
+    out_keys = np.empty((n_out, 3), dtype=np.int32)
+    m = 0
+    grid_list = np.empty(n, dtype=np.int64)
+    g = 0
+    for i in range(n):
+        c = code[i]
+        if c == 0:
+            v = _flat(keys[i, 0], keys[i, 1], keys[i, 2], kmin, shape)
+            mk = gmark[v]
+            if mk == 0:
+                grid_list[g] = v
+                g += 1
+            if free_only[i]:
+                gmark[v] = mk | 1
+            else:
+                gmark[v] = mk | 2
+                r = rep[v]
+                if r < 0 or _better(cls[i], conf[i], cls[r], conf[r], detection_priority):
+                    rep[v] = i
+        elif c == 1:
+            packed = (((np.int64(keys[i, 0]) + _KEY_LIMIT) << 32) | ((np.int64(keys[i, 1]) + _KEY_LIMIT) << 16)
+                      | (np.int64(keys[i, 2]) + _KEY_LIMIT))
+            h = (np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(20)
+            slot = np.int64(h & mask)
+            while True:
+                t = table[slot]
+                if t == -1:
+                    table[slot] = packed
+                    out_keys[m, 0] = keys[i, 0]
+                    out_keys[m, 1] = keys[i, 1]
+                    out_keys[m, 2] = keys[i, 2]
+                    m += 1
+                    break
+                if t == packed:
+                    break
+                slot = (slot + 1) & (cap - 1)
+    return grid_list[:g], out_keys[:m]
+
+
+@njit(cache=True)
+def _visit(kx, ky, kz, kmin, shape, flag):
+    """Mark a traversed voxel free for this frame unless already marked; -1 if outside the grid."""
+    v = _flat(kx, ky, kz, kmin, shape)
+    if v < 0:
+        return -1
+    if flag[v] == 0:
+        flag[v] = 1
+    return v
+
+
+@njit(cache=True)
+def walk_free(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, flag):
+    """OctoMap computeRayKeys(origin, end) restricted to the grid: mark traversed voxels free (flag 1).
+
+    The origin voxel is included and the end voxel excluded; voxels before the ray enters the grid are
+    skipped and the walk stops when it leaves the grid after having been inside. o and e are float32.
+    """
+    kox = _key(ox, res_factor)
+    koy = _key(oy, res_factor)
+    koz = _key(oz, res_factor)
+    kex = _key(ex, res_factor)
+    key_ = _key(ey, res_factor)
+    kez = _key(ez, res_factor)
+    if kox == kex and koy == key_ and koz == kez:
+        return
+    inside = _visit(kox, koy, koz, kmin, shape, flag) >= 0
+    dx = _f32(ex - ox)
+    dy = _f32(ey - oy)
+    dz = _f32(ez - oz)
+    length = _f32(math.sqrt(np.float64(_f32(_f32(_f32(dx * dx) + _f32(dy * dy)) + _f32(dz * dz)))))
+    dx = _f32(dx / length)
+    dy = _f32(dy / length)
+    dz = _f32(dz / length)
+    k = np.array([kox, koy, koz], dtype=np.int64)
+    kend = (kex, key_, kez)
+    d = (np.float64(dx), np.float64(dy), np.float64(dz))
+    o = (np.float64(ox), np.float64(oy), np.float64(oz))
+    step = np.zeros(3, dtype=np.int64)
+    tmax = np.empty(3, dtype=np.float64)
+    tdelta = np.empty(3, dtype=np.float64)
+    for i in range(3):
+        if d[i] > 0.0:
+            step[i] = 1
+        elif d[i] < 0.0:
+            step[i] = -1
+        if step[i] != 0:
+            border = (k[i] + 0.5) * res
+            border += np.float64(_f32(step[i] * res * 0.5))
+            tmax[i] = (border - o[i]) / d[i]
+            tdelta[i] = res / abs(d[i])
+        else:
+            tmax[i] = _BIG
+            tdelta[i] = _BIG
+    flen = np.float64(length)
+    while True:
+        if tmax[0] < tmax[1]:
+            dim = 0 if tmax[0] < tmax[2] else 2
+        else:
+            dim = 1 if tmax[1] < tmax[2] else 2
+        k[dim] += step[dim]
+        tmax[dim] += tdelta[dim]
+        if k[0] == kend[0] and k[1] == kend[1] and k[2] == kend[2]:
+            return
+        dist = min(tmax[0], min(tmax[1], tmax[2]))
+        if dist > flen:
+            return
+        if _visit(k[0], k[1], k[2], kmin, shape, flag) >= 0:
+            inside = True
+        elif inside:
+            return  # left the grid box: nothing further along can be inside (the box is convex)
+
+
+@njit(cache=True)
+def ray_end(kx, ky, kz, ox, oy, oz, res, max_range):
+    """Endpoint of the ray to voxel key k's centre as OctoMap computes it (float32).
+
+    Returns (ex, ey, ez, in_range): the centre itself when |centre - origin| <= max_range, else the ray
+    cut at origin + normalized(centre - origin) * (float)max_range.
+    """
+    cx = _f32((kx + 0.5) * res)
+    cy = _f32((ky + 0.5) * res)
+    cz = _f32((kz + 0.5) * res)
+    dx = _f32(cx - ox)
+    dy = _f32(cy - oy)
+    dz = _f32(cz - oz)
+    norm = math.sqrt(np.float64(_f32(_f32(_f32(dx * dx) + _f32(dy * dy)) + _f32(dz * dz))))
+    if norm <= max_range:
+        return cx, cy, cz, True
+    flen = _f32(norm)
+    ux = _f32(dx / flen)
+    uy = _f32(dy / flen)
+    uz = _f32(dz / flen)
+    fmr = _f32(max_range)
+    return _f32(ox + _f32(ux * fmr)), _f32(oy + _f32(uy * fmr)), _f32(oz + _f32(uz * fmr)), False
+
+
+@njit(cache=True, parallel=True)
+def mark_frame(origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag):
+    """Mark this frame's occupied endpoints (flag 2) and then the free voxels of every ray (flag 1).
+
+    Returns (n_rays, n_hits).
+    """
+    ox = origin[0]
+    oy = origin[1]
+    oz = origin[2]
+    g = grid_list.shape[0]
+    m = out_keys.shape[0]
+    ends = np.empty((g + m, 3), dtype=np.float32)
+    ny = shape[1]
+    nz = shape[2]
+    n_hits = 0
+    # Occupied endpoints first (sequential), so the parallel free marking below never overwrites them.
+    for j in range(g):
+        v = grid_list[j]
+        iz = v % nz
+        iy = (v // nz) % ny
+        ix = v // (ny * nz)
+        ex, ey, ez, in_range = ray_end(ix + kmin[0], iy + kmin[1], iz + kmin[2], ox, oy, oz, res, max_range)
+        ends[j, 0] = ex
+        ends[j, 1] = ey
+        ends[j, 2] = ez
+        if in_range and (gmark[v] & 2) != 0:
+            flag[v] = 2
+            n_hits += 1
+    for j in range(m):
+        ex, ey, ez, in_range = ray_end(out_keys[j, 0], out_keys[j, 1], out_keys[j, 2], ox, oy, oz, res,
+                                       max_range)
+        ends[g + j, 0] = ex
+        ends[g + j, 1] = ey
+        ends[g + j, 2] = ez
+    for j in prange(g + m):
+        walk_free(ox, oy, oz, ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin, shape, flag)
+    return g + m, n_hits
+
+
+@njit(cache=True, parallel=True)
+def apply_frame(flag, log_odds, observed, hit, miss, cmin, cmax):
+    """Apply one log-odds update per marked voxel (float32, OctoMap clamping).
+
+    Free marks (1) are cleared; occupied marks (2) are kept for the semantic step (`fuse_frame` clears them).
+    Returns (n_free_updates, n_occupied_updates).
+    """
+    n_free = 0
+    n_occ = 0
+    for v in prange(flag.shape[0]):
+        f = flag[v]
+        if f == 0:
+            continue
+        upd = hit if f == 2 else miss
+        val = np.float32(log_odds[v] + upd)
+        if val < cmin:
+            val = cmin
+        elif val > cmax:
+            val = cmax
+        log_odds[v] = val
+        observed[v] = True
+        if f == 2:
+            n_occ += 1
+        else:
+            flag[v] = 0
+            n_free += 1
+    return n_free, n_occ
+
+
+@njit(cache=True)
+def fuse_semantic(c_old, s_old, c, s, gamma, lam, unset):
+    """The paper's fusion rule (fuseSemanticMax) with an explicit unset state.
+
+    stored (c_old, s_old), incoming (c, s):
+      no prior (c_old == unset or s_old <= 0):  (c, s)
+      same label (c == c_old):                  s_new = clip((s_old + s) / 2 + gamma, 0, 1)
+      other label:  (c_old, s_old) <- (c, s) if s > s_old;  then s_new = clip(s_old * (1 - lambda), 0, 1)
+    """
+    if c_old == unset or s_old <= 0.0:
+        return c, min(max(s, 0.0), 1.0)
+    if c == c_old:
+        return c_old, min(max((s_old + s) / 2.0 + gamma, 0.0), 1.0)
+    if s > s_old:
+        c_old = c
+        s_old = s
+    return c_old, min(max(s_old * (1.0 - lam), 0.0), 1.0)
+
+
+@njit(cache=True)
+def fuse_frame(grid_list, gmark, rep, flag, log_odds, sem_thr, cls_pts, conf_pts, class_id, confidence,
+               gamma, lam, unset):
+    """Fuse each hit voxel's representative (class, confidence) if the voxel is occupied after this
+    frame's occupancy update (log-odds >= sem_thr); then clear the frame scratch. Returns n fused."""
+    n = 0
+    for j in range(grid_list.shape[0]):
+        v = grid_list[j]
+        r = rep[v]
+        if flag[v] == 2 and r >= 0 and log_odds[v] >= sem_thr:
+            c, s = fuse_semantic(np.int64(class_id[v]), np.float64(confidence[v]), np.int64(cls_pts[r]),
+                                 np.float64(conf_pts[r]), gamma, lam, unset)
+            class_id[v] = c
+            confidence[v] = s
+            n += 1
+        flag[v] = 0
+        gmark[v] = 0
+        rep[v] = -1
+    return n
+
+
+@njit(cache=True, parallel=True)
+def cast_rays_dda(origins, dirs, max_range, res, res_factor, kmin, shape, observed, log_odds, occ_thr,
+                  class_id, confidence, unset):
+    """OctoMap castRay (ignoreUnknownCells=true) through the grid, plus unknown counting.
+
+    Per ray (float32 origin and direction, normalized as point3d::normalized): the start voxel, then voxels
+    by 3D DDA; a voxel whose centre is farther than max_range from the origin ends the ray (no hit); voxels
+    outside the grid are skipped until the ray enters and end it once it leaves; unknown voxels inside
+    are counted; the first occupied voxel is the hit. Returns (unknown (R,), hit (R,), hit_index (R,3),
+    hit_class (R,), hit_conf (R,), hit_dist (R,)), hit_dist from the origin to the hit voxel's centre.
+    """
+    nr = origins.shape[0]
+    unknown = np.zeros(nr, dtype=np.int32)
+    hit = np.zeros(nr, dtype=np.bool_)
+    hit_index = np.full((nr, 3), -1, dtype=np.int32)
+    hit_class = np.full(nr, unset, dtype=np.int32)
+    hit_conf = np.zeros(nr, dtype=np.float32)
+    hit_dist = np.full(nr, np.inf, dtype=np.float64)
+    mr_sq = max_range * max_range
+    for r in prange(nr):
+        ox = origins[r, 0]
+        oy = origins[r, 1]
+        oz = origins[r, 2]
+        k = np.empty(3, dtype=np.int64)
+        k[0] = _key(ox, res_factor)
+        k[1] = _key(oy, res_factor)
+        k[2] = _key(oz, res_factor)
+        dx = dirs[r, 0]
+        dy = dirs[r, 1]
+        dz = dirs[r, 2]
+        ln = math.sqrt(np.float64(_f32(_f32(_f32(dx * dx) + _f32(dy * dy)) + _f32(dz * dz))))
+        if not ln > 0.0:
+            continue
+        fl = _f32(ln)
+        d = (np.float64(_f32(dx / fl)), np.float64(_f32(dy / fl)), np.float64(_f32(dz / fl)))
+        o = (np.float64(ox), np.float64(oy), np.float64(oz))
+        inside = False
+        cnt = 0
+        v = _flat(k[0], k[1], k[2], kmin, shape)
+        done = False
+        if v >= 0:
+            inside = True
+            if observed[v]:
+                if log_odds[v] >= occ_thr:
+                    done = True
+            else:
+                cnt += 1
+        step = np.zeros(3, dtype=np.int64)
+        tmax = np.empty(3, dtype=np.float64)
+        tdelta = np.empty(3, dtype=np.float64)
+        for i in range(3):
+            if d[i] > 0.0:
+                step[i] = 1
+            elif d[i] < 0.0:
+                step[i] = -1
+            if step[i] != 0:
+                border = (k[i] + 0.5) * res + step[i] * res * 0.5
+                tmax[i] = (border - o[i]) / d[i]
+                tdelta[i] = res / abs(d[i])
+            else:
+                tmax[i] = _BIG
+                tdelta[i] = _BIG
+        while not done:
+            if tmax[0] < tmax[1]:
+                dim = 0 if tmax[0] < tmax[2] else 2
+            else:
+                dim = 1 if tmax[1] < tmax[2] else 2
+            k[dim] += step[dim]
+            tmax[dim] += tdelta[dim]
+            dsq = 0.0
+            for j in range(3):
+                e = _f32((k[j] + 0.5) * res)
+                dd = _f32(e - _f32(o[j]))
+                dsq += np.float64(_f32(dd * dd))
+            if dsq > mr_sq:
+                break
+            v = _flat(k[0], k[1], k[2], kmin, shape)
+            if v < 0:
+                if inside:
+                    break
+                continue
+            inside = True
+            if observed[v]:
+                if log_odds[v] >= occ_thr:
+                    done = True
+            else:
+                cnt += 1
+        unknown[r] = cnt
+        if done:
+            hit[r] = True
+            hit_index[r, 0] = k[0] - kmin[0]
+            hit_index[r, 1] = k[1] - kmin[1]
+            hit_index[r, 2] = k[2] - kmin[2]
+            hit_class[r] = class_id[v]
+            hit_conf[r] = confidence[v]
+            ex = (k[0] + 0.5) * res - o[0]
+            ey = (k[1] + 0.5) * res - o[1]
+            ez = (k[2] + 0.5) * res - o[2]
+            hit_dist[r] = math.sqrt(ex * ex + ey * ey + ez * ez)
+    return unknown, hit, hit_index, hit_class, hit_conf, hit_dist
+
+
+@njit(cache=True, parallel=True)
+def cast_rays_sampled(origins, dirs, max_range, step_m, res_factor, kmin, shape, observed, log_odds, occ_thr,
+                      class_id, confidence, unset):
+    """The paper's planner ray marching (UPSTREAM.md §2.4 item 7), in double precision.
+
+    Samples t_i = i * step_m for i = 0 .. floor(max_range / step_m + 1e-9) along the unit direction;
+    samples outside the grid before the ray enters it are ignored, the ray ends at the first sample outside
+    after it was inside; an unknown sample counts +1 (a voxel sampled twice counts twice, as in the paper);
+    the first occupied sample is the hit. Returns the same tuple as cast_rays_dda, hit_dist = t of the hit.
+    """
+    nr = origins.shape[0]
+    ns = int(math.floor(max_range / step_m + 1e-9)) + 1
+    unknown = np.zeros(nr, dtype=np.int32)
+    hit = np.zeros(nr, dtype=np.bool_)
+    hit_index = np.full((nr, 3), -1, dtype=np.int32)
+    hit_class = np.full(nr, unset, dtype=np.int32)
+    hit_conf = np.zeros(nr, dtype=np.float32)
+    hit_dist = np.full(nr, np.inf, dtype=np.float64)
+    for r in prange(nr):
+        dx = np.float64(dirs[r, 0])
+        dy = np.float64(dirs[r, 1])
+        dz = np.float64(dirs[r, 2])
+        ln = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if not ln > 0.0:
+            continue
+        dx /= ln
+        dy /= ln
+        dz /= ln
+        inside = False
+        cnt = 0
+        for i in range(ns):
+            t = i * step_m
+            kx = int(math.floor((origins[r, 0] + t * dx) * res_factor))
+            ky = int(math.floor((origins[r, 1] + t * dy) * res_factor))
+            kz = int(math.floor((origins[r, 2] + t * dz) * res_factor))
+            v = _flat(kx, ky, kz, kmin, shape)
+            if v < 0:
+                if inside:
+                    break
+                continue
+            inside = True
+            if not observed[v]:
+                cnt += 1
+            elif log_odds[v] >= occ_thr:
+                hit[r] = True
+                hit_index[r, 0] = kx - kmin[0]
+                hit_index[r, 1] = ky - kmin[1]
+                hit_index[r, 2] = kz - kmin[2]
+                hit_class[r] = class_id[v]
+                hit_conf[r] = confidence[v]
+                hit_dist[r] = t
+                break
+        unknown[r] = cnt
+    return unknown, hit, hit_index, hit_class, hit_conf, hit_dist
