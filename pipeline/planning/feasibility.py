@@ -99,7 +99,7 @@ class RobotFeasibility:
         T = np.asarray(T_map_cam, dtype=np.float64).reshape(-1, 4, 4)
         if self.reachability is None or not self.options.use_reachability:
             return np.ones(len(T), dtype=bool)
-        many = getattr(self.reachability, "is_reachable_many", None)
+        many = getattr(self.reachability, "is_reachable_batch", None)
         if many is not None:
             return np.asarray(many(T[:, :3, 3], T[:, :3, 2]), dtype=bool).reshape(len(T))
         return np.array([bool(self.reachability.is_reachable(t[:3, 3], t[:3, 2])) for t in T], dtype=bool)
