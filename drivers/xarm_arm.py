@@ -1,0 +1,653 @@
+"""The UFACTORY xArm6 driver over the unmodified `xarm-python-sdk` (imported lazily, here only).
+
+Facts this driver is built on (shared/reference/DRIVERS.md §1):
+- `XArmAPI(ip, is_radian=True, forbid_uds=True)`: without forbid_uds the SDK connects to
+  /tmp/xarmcontroller_uds_<port> whatever IP is given. Its `SocketPort` calls
+  `socket.setdefaulttimeout(1)` process-wide; we restore the previous default after connecting.
+- Servo mode (mode 1): `set_servo_angle_j` is a synchronous round trip; speed/acc/mvtime are ignored and
+  the controller goes to the newest target at full speed, so the host streams a smooth, time-stamped
+  sample sequence (100-250 Hz). Mode 1 takes effect only after `set_state(0)`. In mode 0 the call returns
+  0 and only logs a warning, so the driver checks `arm.mode` itself.
+- Return codes: 0 ok, 1 controller error (status bit 0x40), 3 reply timeout, 9 not ready (state 4),
+  -1 not connected, -8 out of range (client-side). Recovery: clean_error -> motion_enable -> set_mode ->
+  set_state(0).
+- `report_type='real'` (port 30003, 100 Hz) carries joints, state and mode but not the error/warn codes,
+  so the driver polls `get_err_warn_code()` at `error_poll_hz` and treats every nonzero call code as fatal.
+
+The stream runs on a dedicated thread with absolute-time deadlines t0 + t_k (re-anchored when a cycle
+overruns by more than one period, so a late cycle never turns into a burst of targets = a speed spike).
+It sends the planned (commanded) samples, never re-plans from measurements, and checks the call's code,
+the controller mode, state and error on every cycle. A watchdog thread stops the arm (state 4) when the
+stream makes no progress for `watchdog_cycles` periods (a stalled thread or a blocked call).
+"""
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.arm import (ArmConnectionError, ArmFault, ArmFaultError, ArmState, ExecutionResult,
+                         TargetRejected, describe_error_code, describe_warn_code, fault_for_error_code)
+from drivers.arm_checks import WorkspaceCheck, prepare_stream
+from drivers.joint_motion import braking
+from robot_model.trajectory import TimedTrajectory
+from robot_model.xarm6 import XARM6_LIMITS, JointLimits
+
+log = logging.getLogger(__name__)
+
+SERVO_MODE = 1
+ONLINE_TRAJECTORY_MODE = 6
+_STATE_STOPPED = 4
+_SDK_NOT_CONNECTED = -1
+_SDK_OUT_OF_RANGE = -8
+_SDK_HAS_ERROR = 1
+_SDK_HAS_WARN = 2
+_SDK_TIMEOUT = 3
+_SDK_SEND_FAILED = 8
+_SDK_NOT_READY = 9
+
+FaultListener = Callable[[ArmFaultError], None]
+
+
+@dataclass
+class XArmConfig:
+    """Configuration of the xArm driver (TOML section [arm.xarm]).
+
+    Fields:
+      ip: controller address (the SDK's ports 502 and 30001-30003 are fixed).
+      control_mode: "servo" (mode 1: stream every sample, the primary path) or "online" (mode 6: the
+        controller re-plans to each sparse target with speed/acceleration limits; no jerk limit).
+      stream_rate_hz: servo stream rate, 100-250 Hz (the control box takes at most 250 Hz).
+      online_rate_hz: target rate in "online" mode, 5-50 Hz.
+      velocity_scale: factor in (0, 1] applied to every trajectory on top of execute()'s speed_scale.
+      report_type: SDK report stream, "real" (30003, 100 Hz) or "rich" (30002, 5 Hz on the real box).
+      watchdog_cycles: the watchdog stops the arm after this many periods without stream progress (>= 2).
+      call_timeout_s: SDK command reply timeout (the SDK's default is 2 s).
+      stop_timeout_s: how long stop() retries set_state(4) until the controller reports state 4.
+      start_tolerance_rad: max distance between a trajectory's first sample and the arm's joints.
+      goal_tolerance_rad: the end counts as reached when every measured joint is this close.
+      settle_timeout_s: how long to wait after the last sample for the joints to settle.
+      mode_switch_timeout_s: how long to wait for the reports to show the requested mode and state.
+      error_poll_hz: get_err_warn_code() polling rate while not streaming (reports 'real' carry no codes).
+      collision_sensitivity: 0-5 sets the controller's collision sensitivity at connect (0 = off);
+        -1 leaves it unchanged. Each setting blocks about 1 s in the SDK.
+      check_jerk: include the finite-difference jerk in the pre-send limit check.
+    """
+
+    ip: str = "192.168.1.185"
+    control_mode: str = "servo"
+    stream_rate_hz: float = 100.0
+    online_rate_hz: float = 25.0
+    velocity_scale: float = 1.0
+    report_type: str = "real"
+    watchdog_cycles: int = 5
+    call_timeout_s: float = 0.5
+    stop_timeout_s: float = 2.0
+    start_tolerance_rad: float = 0.01
+    goal_tolerance_rad: float = 0.01
+    settle_timeout_s: float = 1.0
+    mode_switch_timeout_s: float = 2.0
+    error_poll_hz: float = 5.0
+    collision_sensitivity: int = -1
+    check_jerk: bool = True
+
+    def __post_init__(self) -> None:
+        if self.control_mode not in ("servo", "online"):
+            raise ValueError(f"control_mode: must be 'servo' or 'online', got {self.control_mode!r}")
+        if not 100.0 <= self.stream_rate_hz <= 250.0:
+            raise ValueError(f"stream_rate_hz: must be in [100, 250], got {self.stream_rate_hz}")
+        if not 5.0 <= self.online_rate_hz <= 50.0:
+            raise ValueError(f"online_rate_hz: must be in [5, 50], got {self.online_rate_hz}")
+        if not 0.0 < self.velocity_scale <= 1.0:
+            raise ValueError(f"velocity_scale: must be in (0, 1], got {self.velocity_scale}")
+        if self.report_type not in ("real", "rich"):
+            raise ValueError(f"report_type: must be 'real' or 'rich', got {self.report_type!r}")
+        if int(self.watchdog_cycles) < 2:
+            raise ValueError(f"watchdog_cycles: must be >= 2, got {self.watchdog_cycles}")
+        for name in ("call_timeout_s", "stop_timeout_s", "start_tolerance_rad", "goal_tolerance_rad",
+                     "settle_timeout_s", "mode_switch_timeout_s", "error_poll_hz"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not -1 <= int(self.collision_sensitivity) <= 5:
+            raise ValueError(f"collision_sensitivity: must be -1 (unchanged) or 0..5, got {self.collision_sensitivity}")
+
+    @property
+    def mode(self) -> int:
+        return SERVO_MODE if self.control_mode == "servo" else ONLINE_TRAJECTORY_MODE
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / (self.stream_rate_hz if self.control_mode == "servo" else self.online_rate_hz)
+
+
+class _Abort(Exception):
+    def __init__(self, err: ArmFaultError):
+        super().__init__(str(err))
+        self.err = err
+
+
+class XArmDriver:
+    """`Arm` implementation for a real xArm6 (or the fake controller) through `xarm.wrapper.XArmAPI`."""
+
+    driver_name = "xarm"
+
+    def __init__(self, config: XArmConfig | None = None, limits: JointLimits = XARM6_LIMITS,
+                 workspace_check: WorkspaceCheck | None = None) -> None:
+        self.cfg = config or XArmConfig()
+        self.limits = limits
+        self.workspace_check = workspace_check
+        self._api = None
+        self._lock = threading.RLock()         # driver state (not the SDK's own lock)
+        self._exec_lock = threading.Lock()     # one execution at a time
+        self._fault: ArmFaultError | None = None
+        self._listeners: list[FaultListener] = []
+        self._q_meas = np.zeros(6)
+        self._dq_meas = np.zeros(6)
+        self._meas_stamp_ns = 0
+        self._meas_mono = 0.0
+        self._q_cmd: np.ndarray | None = None
+        self._qd_cmd = np.zeros(6)
+        self._qdd_cmd = np.zeros(6)
+        self._streaming = False
+        self._abort: ArmFaultError | None = None
+        self._hold_requested = False
+        self._progress_mono = 0.0
+        self._monitor_stop = threading.Event()
+        self._monitor: threading.Thread | None = None
+        self.last_jitter_p99_ms = 0.0
+
+    def __repr__(self) -> str:
+        return f"XArmDriver(ip={self.cfg.ip!r}, mode={self.cfg.control_mode}, connected={self.connected})"
+
+    # ------------------------------------------------------------------ connection
+    @property
+    def connected(self) -> bool:
+        api = self._api
+        return bool(api is not None and api.connected)
+
+    def __enter__(self) -> "XArmDriver":
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    def add_fault_listener(self, listener: FaultListener) -> None:
+        """Call `listener(ArmFaultError)` on every fault as it latches (from the thread that saw it)."""
+        self._listeners.append(listener)
+
+    def connect(self) -> None:
+        """Connect, clear warnings, enable the motors and enter the configured streaming mode.
+
+        A controller error present at connect latches as a fault (clear_faults() clears it on purpose)."""
+        if self.connected:
+            return
+        self._open_api()
+        api = self._api
+        code, (err, warn) = api.get_err_warn_code()
+        if code != 0:
+            raise ArmConnectionError(f"xArm at {self.cfg.ip}: get_err_warn_code failed with code {code}")
+        if warn:
+            api.clean_warn()
+        if err:
+            self._latch(ArmFaultError(fault_for_error_code(err), f"present at connect: {describe_error_code(err)}", err))
+        else:
+            if self.cfg.collision_sensitivity >= 0:
+                api.set_collision_sensitivity(int(self.cfg.collision_sensitivity))
+            self._enter_mode()
+        self._start_monitor()
+
+    def _open_api(self) -> None:
+        try:
+            from xarm.wrapper import XArmAPI
+        except ImportError as e:  # pragma: no cover - the SDK is a pinned dependency
+            raise ArmConnectionError("xarm-python-sdk is not installed (pip install xarm-python-sdk==1.18.4)") from e
+        previous_default = socket.getdefaulttimeout()
+        try:
+            api = XArmAPI(self.cfg.ip, is_radian=True, forbid_uds=True, report_type=self.cfg.report_type)
+        except Exception as e:  # the SDK raises bare Exception('connect socket failed')
+            raise ArmConnectionError(f"xArm at {self.cfg.ip}: cannot connect ({e}); is the controller on and "
+                                     f"reachable on port 502?") from e
+        finally:
+            # The SDK's SocketPort set a process-wide 1 s default; every later socket of ours must not inherit it.
+            socket.setdefaulttimeout(previous_default)
+        if not api.connected:
+            raise ArmConnectionError(f"xArm at {self.cfg.ip}: not connected after construction")
+        api.set_timeout(self.cfg.call_timeout_s)
+        api.register_report_callback(self._on_report, report_cartesian=False, report_joints=True,
+                                     report_state=False, report_error_code=False, report_warn_code=False,
+                                     report_mtable=False, report_mtbrake=False, report_cmd_num=False)
+        self._api = api
+        q = np.asarray(api.angles[:6], dtype=float)
+        with self._lock:
+            self._q_meas = q
+            self._dq_meas = np.zeros(6)
+            self._meas_stamp_ns = time.time_ns()
+            self._meas_mono = 0.0  # no velocity from the first report (no previous sample)
+            self._q_cmd = None
+
+    def disconnect(self) -> None:
+        """Stop any motion, stop the monitor and close the SDK's sockets."""
+        if self._streaming:
+            self.stop()
+        self._monitor_stop.set()
+        if self._monitor is not None:
+            self._monitor.join(timeout=2.0)
+            self._monitor = None
+        api, self._api = self._api, None
+        if api is not None:
+            try:
+                api.release_report_callback(self._on_report)
+            except Exception:  # noqa: BLE001 - best effort while tearing down
+                pass
+            api.disconnect()
+
+    def _on_report(self, item: dict) -> None:
+        """SDK report thread: joint positions (rad) of each report; dq by finite difference."""
+        joints = item.get("joints")
+        if joints is None:
+            return
+        q = np.asarray(joints[:6], dtype=float)
+        now = time.monotonic()
+        with self._lock:
+            dt = now - self._meas_mono
+            if 1e-4 < dt < 0.5:
+                self._dq_meas = (q - self._q_meas) / dt
+            self._q_meas = q
+            self._meas_mono = now
+            self._meas_stamp_ns = time.time_ns()
+
+    # ------------------------------------------------------------------ state
+    def _require_api(self):
+        api = self._api
+        if api is None:
+            raise ArmConnectionError(f"xArm at {self.cfg.ip}: not connected (call connect())")
+        return api
+
+    def read_state(self) -> ArmState:
+        api = self._require_api()
+        with self._lock:
+            q, dq, stamp = self._q_meas.copy(), self._dq_meas.copy(), self._meas_stamp_ns
+            fault = self._fault.fault if self._fault else None
+        return ArmState(q=q, dq=dq, mode=int(api.mode), state=int(api.state), error_code=int(api.error_code),
+                        warn_code=int(api.warn_code), stamp_ns=stamp, connected=bool(api.connected),
+                        moving=self._streaming or int(api.state) == 1, fault=fault)
+
+    @property
+    def fault(self) -> ArmFaultError | None:
+        """The latched fault, if any."""
+        return self._fault
+
+    @property
+    def streaming(self) -> bool:
+        return self._streaming
+
+    def _latch(self, err: ArmFaultError) -> None:
+        if err.fault.is_request:
+            return
+        with self._lock:
+            first = self._fault is None
+            if first:
+                self._fault = err
+        if first:
+            log.error("xArm %s fault latched: %s", self.cfg.ip, err)
+            for listener in list(self._listeners):
+                try:
+                    listener(err)
+                except Exception:  # noqa: BLE001 - a listener must not break the driver
+                    log.exception("fault listener failed")
+
+    def _fault_from_code(self, code: int, what: str) -> ArmFaultError:
+        """Name the fault behind a nonzero SDK return code (queries the controller for code 1)."""
+        api = self._api
+        if code in (_SDK_NOT_CONNECTED, _SDK_SEND_FAILED) or api is None or not api.connected:
+            return ArmFaultError(ArmFault.DISCONNECTED, f"{what}: the controller at {self.cfg.ip} is not connected "
+                                                        f"(code {code})")
+        if code == _SDK_HAS_ERROR:
+            c, (err, warn) = api.get_err_warn_code()
+            if c == 0 and err:
+                return ArmFaultError(fault_for_error_code(err), f"{what}: {describe_error_code(err)}", err, warn)
+            return ArmFaultError(ArmFault.CONTROLLER_ERROR, f"{what}: controller reported an error (code 1)")
+        if code == _SDK_HAS_WARN:
+            warn = int(api.warn_code)
+            return ArmFaultError(ArmFault.CONTROLLER_WARNING, f"{what}: {describe_warn_code(warn)}", 0, warn)
+        if code == _SDK_TIMEOUT:
+            return ArmFaultError(ArmFault.CALL_TIMEOUT, f"{what}: no reply within {self.cfg.call_timeout_s} s")
+        if code == _SDK_NOT_READY:
+            return ArmFaultError(ArmFault.STOPPED, f"{what}: controller not ready to move (state {api.state})")
+        if code == _SDK_OUT_OF_RANGE:
+            return ArmFaultError(ArmFault.JOINT_LIMIT, f"{what}: the SDK refused a joint target out of range")
+        return ArmFaultError(ArmFault.SDK_ERROR, f"{what}: SDK returned code {code}")
+
+    # ------------------------------------------------------------------ modes
+    def _enter_mode(self) -> None:
+        """motion_enable -> set_mode -> set_state(0), then wait until the reports show the mode and a
+        ready state. Raises ArmFaultError if the controller refuses."""
+        api = self._require_api()
+        mode = self.cfg.mode
+        for name, fn in (("motion_enable", lambda: api.motion_enable(True)),
+                         ("set_mode", lambda: api.set_mode(mode)),
+                         ("set_state(0)", lambda: api.set_state(0))):
+            code = fn()
+            if code != 0:
+                raise self._fault_from_code(code, name)
+        deadline = time.monotonic() + self.cfg.mode_switch_timeout_s
+        while time.monotonic() < deadline:
+            if api.mode == mode and api.state in (1, 2):
+                break
+            time.sleep(0.005)
+        else:
+            c, (err, _warn) = api.get_err_warn_code()
+            if c == 0 and err:
+                raise ArmFaultError(fault_for_error_code(err), f"entering mode {mode}: {describe_error_code(err)}", err)
+            raise ArmFaultError(ArmFault.MODE_CHANGED, f"controller did not reach mode {mode} / ready state within "
+                                                       f"{self.cfg.mode_switch_timeout_s} s (mode {api.mode}, "
+                                                       f"state {api.state})")
+        with self._lock:
+            self._q_cmd = None
+
+    def _ensure_mode(self) -> None:
+        api = self._require_api()
+        if api.mode != self.cfg.mode or api.state not in (1, 2):
+            self._enter_mode()
+
+    # ------------------------------------------------------------------ monitor
+    def _start_monitor(self) -> None:
+        self._monitor_stop.clear()
+        self._monitor = threading.Thread(target=self._monitor_loop, name=f"xarm-monitor-{self.cfg.ip}", daemon=True)
+        self._monitor.start()
+
+    def _monitor_loop(self) -> None:
+        """Latch controller errors and disconnects that happen while no trajectory is streaming."""
+        period = 1.0 / self.cfg.error_poll_hz
+        while not self._monitor_stop.wait(period):
+            api = self._api
+            if api is None:
+                return
+            if not api.connected:
+                self._latch(ArmFaultError(ArmFault.DISCONNECTED, f"connection to {self.cfg.ip} lost"))
+                continue
+            if self._streaming:
+                continue  # the stream checks every call itself; no extra traffic in its cycle
+            code, (err, warn) = api.get_err_warn_code()
+            if code == 0 and err:
+                self._latch(ArmFaultError(fault_for_error_code(err), describe_error_code(err), err, warn))
+
+    # ------------------------------------------------------------------ commands
+    def _measured_q(self) -> np.ndarray:
+        with self._lock:
+            return self._q_meas.copy()
+
+    def execute(self, traj: TimedTrajectory, speed_scale: float = 1.0) -> ExecutionResult:
+        """Stream `traj` (checked first; see drivers.arm_checks) and block until it ends or faults."""
+        self._require_api()
+        if self._fault is not None:
+            raise ArmFaultError(self._fault.fault, f"latched, call clear_faults() first: {self._fault.message}",
+                                self._fault.error_code, self._fault.warn_code)
+        period = self.cfg.period_s
+        samples = prepare_stream(traj, self.limits, period, speed_scale * self.cfg.velocity_scale,
+                                 self._measured_q(), self.cfg.start_tolerance_rad, self.workspace_check,
+                                 check_jerk=self.cfg.check_jerk)
+        if not self._exec_lock.acquire(blocking=False):
+            raise TargetRejected("another trajectory is executing; stop() or hold() it first")
+        try:
+            try:
+                self._ensure_mode()
+            except ArmFaultError as e:
+                self._latch(e)
+                return ExecutionResult(ok=False, fault=e.fault, message=e.message, error_code=e.error_code,
+                                       final_q=self._measured_q())
+            return self._run_stream(samples, period)
+        finally:
+            self._exec_lock.release()
+
+    def _run_stream(self, samples: TimedTrajectory, period: float) -> ExecutionResult:
+        box: dict = {}
+        self._abort = None
+        self._hold_requested = False
+        self._progress_mono = time.monotonic()
+        self._streaming = True
+        done = threading.Event()
+        streamer = threading.Thread(target=self._stream_thread, args=(samples, period, box, done),
+                                    name=f"xarm-stream-{self.cfg.ip}", daemon=True)
+        watchdog = threading.Thread(target=self._watchdog_thread, args=(period, done),
+                                    name=f"xarm-watchdog-{self.cfg.ip}", daemon=True)
+        t0 = time.monotonic()
+        streamer.start()
+        watchdog.start()
+        streamer.join()
+        done.set()
+        watchdog.join()
+        self._streaming = False
+        jitter = np.asarray(box.get("jitter", []))
+        latency = np.asarray(box.get("latency", []))
+        if jitter.size:
+            self.last_jitter_p99_ms = float(np.percentile(jitter, 99) * 1e3)
+        err: ArmFaultError | None = self._abort or box.get("error")
+        result = ExecutionResult(ok=False, samples_sent=int(box.get("sent", 0)), duration_s=time.monotonic() - t0,
+                                 max_tracking_error_rad=float(box.get("tracking", 0.0)),
+                                 send_jitter_s=jitter, call_latency_s=latency)
+        if err is None:
+            err = self._settle(samples.q[-1])
+        elif err.fault in (ArmFault.STREAM_STALLED, ArmFault.CALL_TIMEOUT):
+            err = self._disconnect_cause(err)
+        if err is not None:
+            if not err.fault.is_request or err.fault == ArmFault.STOP_REQUESTED:
+                self._stop_controller()
+            if not err.fault.is_request:
+                self._latch(err)
+            result.fault, result.message, result.error_code = err.fault, err.message, err.error_code
+        else:
+            result.ok = True
+            result.message = f"reached the end of the trajectory ({samples.n_samples} samples)"
+        result.duration_s = time.monotonic() - t0
+        result.final_q = self._measured_q()
+        return result
+
+    def _send(self, q: np.ndarray) -> int:
+        api = self._api
+        if api is None:
+            return _SDK_NOT_CONNECTED
+        if self.cfg.control_mode == "servo":
+            return api.set_servo_angle_j(q.tolist(), is_radian=True)
+        return api.set_servo_angle(angle=q.tolist(), speed=float(np.min(self.limits.velocity)) * self.cfg.velocity_scale,
+                                   mvacc=float(np.min(self.limits.acceleration)), wait=False, is_radian=True)
+
+    def _check_cycle(self, code: int, k: int) -> None:
+        """Raise _Abort unless the call succeeded and the controller is still streaming, error-free."""
+        if self._abort is not None:
+            raise _Abort(self._abort)
+        if code != 0:
+            raise _Abort(self._fault_from_code(code, f"stream sample {k}"))
+        api = self._api
+        if api is None or not api.connected:
+            raise _Abort(ArmFaultError(ArmFault.DISCONNECTED, f"stream sample {k}: connection lost"))
+        if api.error_code:
+            err = int(api.error_code)
+            raise _Abort(ArmFaultError(fault_for_error_code(err), f"stream sample {k}: {describe_error_code(err)}", err))
+        if api.mode != self.cfg.mode:
+            raise _Abort(ArmFaultError(ArmFault.MODE_CHANGED, f"stream sample {k}: controller in mode {api.mode}, "
+                                                              f"expected {self.cfg.mode}"))
+        if api.state == _STATE_STOPPED:
+            raise _Abort(ArmFaultError(ArmFault.STOPPED, f"stream sample {k}: controller stopped (state 4)"))
+
+    def _stream_thread(self, samples: TimedTrajectory, period: float, box: dict, done: threading.Event) -> None:
+        jitter: list[float] = []
+        latency: list[float] = []
+        box["jitter"], box["latency"] = jitter, latency
+        tracking = 0.0
+        sent = 0
+        offsets_ns = np.round(samples.t_s * 1e9).astype(np.int64)
+        t0 = time.monotonic_ns() + 1_000_000  # 1 ms lead
+        period_ns = int(period * 1e9)
+        k = 0
+        try:
+            while k < samples.n_samples:
+                if self._hold_requested:
+                    self._brake(period, jitter, latency)
+                    raise _Abort(ArmFaultError(ArmFault.HOLD_REQUESTED, f"held on request after {sent} samples"))
+                deadline = t0 + int(offsets_ns[k])
+                now = time.monotonic_ns()
+                if deadline > now:
+                    time.sleep((deadline - now) * 1e-9)
+                    now = time.monotonic_ns()
+                elif now - deadline > period_ns:
+                    t0 += now - deadline  # overrun: re-anchor so the next targets are not sent in a burst
+                    deadline = now
+                jitter.append((now - deadline) * 1e-9)
+                q = samples.q[k]
+                c0 = time.perf_counter()
+                code = self._send(q)
+                latency.append(time.perf_counter() - c0)
+                self._check_cycle(code, k)
+                sent += 1
+                with self._lock:
+                    self._q_cmd, self._qd_cmd, self._qdd_cmd = q, samples.qd[k], samples.qdd[k]
+                    tracking = max(tracking, float(np.max(np.abs(self._q_meas - q))))
+                self._progress_mono = time.monotonic()
+                k += 1
+        except _Abort as a:
+            box["error"] = a.err
+        except Exception as e:  # noqa: BLE001 - anything unexpected must still stop the arm
+            log.exception("stream thread failed")
+            box["error"] = ArmFaultError(ArmFault.SDK_ERROR, f"stream thread raised {type(e).__name__}: {e}")
+        finally:
+            box["sent"] = sent
+            box["tracking"] = tracking
+
+    def _brake(self, period: float, jitter: list, latency: list) -> None:
+        """Stream a jerk-limited deceleration from the commanded state to standstill (for hold())."""
+        with self._lock:
+            if self._q_cmd is None:
+                return
+            q, qd, qdd = self._q_cmd.copy(), self._qd_cmd.copy(), self._qdd_cmd.copy()
+        stop = braking(q, qd, qdd, self.limits, dt_s=period)
+        t0 = time.monotonic_ns()
+        for k in range(1, stop.n_samples):
+            deadline = t0 + int(stop.t_s[k] * 1e9)
+            now = time.monotonic_ns()
+            if deadline > now:
+                time.sleep((deadline - now) * 1e-9)
+            qk = self.limits.clip(stop.q[k])
+            code = self._send(qk)
+            if code != 0 or self._abort is not None:
+                raise _Abort(self._abort or self._fault_from_code(code, f"braking sample {k}"))
+            with self._lock:
+                self._q_cmd, self._qd_cmd, self._qdd_cmd = qk, stop.qd[k], stop.qdd[k]
+            self._progress_mono = time.monotonic()
+
+    def _watchdog_thread(self, period: float, done: threading.Event) -> None:
+        limit = self.cfg.watchdog_cycles * period
+        while not done.wait(period):
+            stalled = time.monotonic() - self._progress_mono
+            if stalled > limit and self._abort is None:
+                self._abort = ArmFaultError(ArmFault.STREAM_STALLED,
+                                            f"no stream progress for {stalled * 1e3:.0f} ms (> {self.cfg.watchdog_cycles} "
+                                            f"cycles of {period * 1e3:.1f} ms); arm stopped")
+                self._stop_controller()
+                return
+
+    def _disconnect_cause(self, err: ArmFaultError) -> ArmFaultError:
+        """A stall or timeout caused by a lost connection is named DISCONNECTED: the SDK notices a closed
+        socket about 0.6 s after the peer went away (6 empty reads 0.1 s apart)."""
+        deadline = time.monotonic() + 0.8
+        while time.monotonic() < deadline:
+            api = self._api
+            if api is None or not api.connected:
+                return ArmFaultError(ArmFault.DISCONNECTED, f"connection to {self.cfg.ip} lost ({err.message})")
+            time.sleep(0.02)
+        return err
+
+    def _settle(self, q_goal: np.ndarray) -> ArmFaultError | None:
+        deadline = time.monotonic() + self.cfg.settle_timeout_s
+        while True:
+            err = float(np.max(np.abs(self._measured_q() - q_goal)))
+            if err <= self.cfg.goal_tolerance_rad:
+                return None
+            api = self._api
+            if api is not None and api.error_code:
+                e = int(api.error_code)
+                return ArmFaultError(fault_for_error_code(e), f"while settling: {describe_error_code(e)}", e)
+            if time.monotonic() > deadline:
+                return ArmFaultError(ArmFault.NOT_REACHED, f"joints {err:.4f} rad from the goal after "
+                                                           f"{self.cfg.settle_timeout_s} s (tolerance "
+                                                           f"{self.cfg.goal_tolerance_rad} rad)")
+            time.sleep(0.005)
+
+    def _stop_controller(self) -> bool:
+        """set_state(4) until the controller reports state 4 or stop_timeout_s passes."""
+        api = self._api
+        if api is None or not api.connected:
+            return False
+        deadline = time.monotonic() + self.cfg.stop_timeout_s
+        while time.monotonic() < deadline:
+            code = api.set_state(_STATE_STOPPED)
+            if code == 0:
+                c, state = api.get_state()
+                if c == 0 and state == _STATE_STOPPED:
+                    with self._lock:
+                        self._q_cmd = None
+                    return True
+            if not api.connected:
+                return False
+            time.sleep(0.01)
+        log.error("xArm %s: could not confirm state 4 within %.1f s", self.cfg.ip, self.cfg.stop_timeout_s)
+        return False
+
+    def stop(self) -> None:
+        """Stop now (controller state 4, motors stay enabled and hold position); ends any execution."""
+        self._require_api()
+        if self._streaming and self._abort is None:
+            self._abort = ArmFaultError(ArmFault.STOP_REQUESTED, "stopped on request")
+        self._stop_controller()
+
+    def hold(self) -> None:
+        """Decelerate smoothly from the commanded state and hold position; idle: keep the joints where they
+        are in the streaming mode. Returns when the arm is held."""
+        self._require_api()
+        if self._streaming:
+            self._hold_requested = True
+            deadline = time.monotonic() + 5.0
+            while self._streaming and time.monotonic() < deadline:
+                time.sleep(0.005)
+            return
+        if self._fault is None:
+            with self._exec_lock:
+                self._ensure_mode()
+
+    def clear_faults(self) -> None:
+        """Reconnect if the connection was lost, then clean_error -> clean_warn -> motion_enable ->
+        set_mode -> set_state(0). Raises ArmFaultError if the controller still reports an error."""
+        if self._api is None or not self._api.connected:
+            self._monitor_stop.set()
+            if self._monitor is not None:
+                self._monitor.join(timeout=2.0)
+                self._monitor = None
+            old, self._api = self._api, None
+            if old is not None:
+                try:
+                    old.disconnect()
+                except Exception:  # noqa: BLE001
+                    pass
+            self._open_api()
+            self._start_monitor()
+        api = self._api
+        api.clean_error()
+        api.clean_warn()
+        code, (err, warn) = api.get_err_warn_code()
+        if code != 0 or err:
+            fault = fault_for_error_code(err) if err else ArmFault.SDK_ERROR
+            raise ArmFaultError(fault, f"still present after clean_error: "
+                                       f"{describe_error_code(err) if err else f'code {code}'}", err, warn)
+        with self._lock:
+            self._fault = None
+        try:
+            self._enter_mode()
+        except ArmFaultError as e:
+            self._latch(e)
+            raise
