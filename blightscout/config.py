@@ -6,6 +6,7 @@ this module only names the sections and composes them:
     [run]        RunConfig (below)             [bus]        bus.session.BusConfig
     [drivers]    DriversConfig (below)         [robot]      robot_model.config.RobotConfig
     [sim]        SimConfig (below)             [arm]        drivers.xarm_arm.XArmConfig
+    [scene]      SceneConfig (below): ROI box and ground truth
     [trigger]    drivers.trigger_board.TriggerBoardConfig
     [cameras]    drivers.stereo_camera.StereoCameraConfig
     [perception] pipeline.perception.config.PerceptionConfig
@@ -120,11 +121,37 @@ class SimConfig:
             raise ValueError(f"time_scale: must be >= 0, got {self.time_scale}")
 
 
+@dataclass
+class SceneConfig:
+    """The tree being inspected: its region of interest (map frame) and, when surveyed, its ground truth.
+
+    Fields:
+        roi_min_m, roi_max_m: corners of the ROI box in the map frame (the robot's base footprint), metres.
+            Empty: taken from the simulated tree (cameras = "sim"); required on the real robot.
+        ground_truth: a GT YAML file in the paper's format (`blightscout calib markers` writes one); empty: the
+            simulated tree's own ground truth, or none (no F1, only coverage) on the real robot.
+    """
+    roi_min_m: list[float] = field(default_factory=list)
+    roi_max_m: list[float] = field(default_factory=list)
+    ground_truth: str = ""
+
+    def __post_init__(self) -> None:
+        for name in ("roi_min_m", "roi_max_m"):
+            v = getattr(self, name)
+            if v and len(v) != 3:
+                raise ValueError(f"{name}: must be [x, y, z] in metres, got {v}")
+        if bool(self.roi_min_m) != bool(self.roi_max_m):
+            raise ValueError("roi_min_m, roi_max_m: give both or neither")
+        if self.roi_min_m and not all(a < b for a, b in zip(self.roi_min_m, self.roi_max_m)):
+            raise ValueError(f"roi_max_m: must be > roi_min_m on every axis, got {self.roi_min_m} -> {self.roi_max_m}")
+
+
 # section name -> "module:Class" of its options dataclass (owned by that package)
 SECTIONS: dict[str, str] = {
     "run": "blightscout.config:RunConfig",
     "drivers": "blightscout.config:DriversConfig",
     "sim": "blightscout.config:SimConfig",
+    "scene": "blightscout.config:SceneConfig",
     "bus": "bus.session:BusConfig",
     "robot": "robot_model.config:RobotConfig",
     "arm": "drivers.xarm_arm:XArmConfig",

@@ -1,0 +1,489 @@
+"""The inspection loop: capture -> perceive -> map -> evaluate -> plan -> move, until done.
+
+It talks to the hardware only through the bus (the drivers node, real or fake): `camera/capture` fires one
+flash trigger, the capture arrives on `camera/stereo` with the joint state at its trigger, `arm/goal` moves
+the arm along a trajectory planned and time-parameterized here (robot_model), `arm/stop` holds it. So the
+same loop runs the real robot, the fake hardware, or a replayed recording.
+
+Per viewpoint k (k = 0 is the start pose):
+    capture     request a trigger, wait for that capture (retried when missed)
+    perception  rectify, stereo depth, detect symptoms, lift to a semantic cloud in the map frame
+    mapping     integrate the cloud into the semantic occupancy grid
+    evaluation  clusters vs ground truth (when known): per-class P/R/F1, coverage -> metrics.csv
+    planning    the planner's next viewpoint (its feasibility check includes a collision-free motion plan
+                through the current map, so "a failed plan tries the next candidate" is the planner's own
+                candidate loop)
+    motion      send the trajectory; a fault holds the arm and ends the loop resumably
+Every phase's seconds per viewpoint go to timing.csv (like the reference planners' per-phase CSV).
+
+Stopping: the view budget, the planner's stop rule, a fault, or `request_stop()` (Ctrl-C: the caller first
+sends arm/stop, then asks the loop to end; outputs are still written).
+"""
+from __future__ import annotations
+
+import csv
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bus import convert, topics
+from bus import messages as m
+from bus.node import BusTimeout, Node, RemoteError
+from pipeline.evaluation.matching import EvaluationOptions, EvaluationResult, evaluate_grid
+from pipeline.evaluation.metrics_csv import MetricsCsvWriter, ViewpointMetrics, viewpoint_metrics
+from pipeline.mapping.grid import SemanticOccupancyGrid
+from pipeline.perception.frame import StereoFrame
+from pipeline.perception.perception import Perception, PerceptionResult
+from pipeline.planning.planner import PlannerState, StopDecision, ViewpointDecision
+from pipeline.symptom_views import SymptomViews
+
+log = logging.getLogger(__name__)
+
+PHASES = ("capture", "perception", "mapping", "evaluation", "planning", "motion")
+
+
+class InspectionError(RuntimeError):
+    """The loop cannot go on (no capture after the retries, the drivers node is gone...)."""
+
+
+@dataclass
+class LoopOptions:
+    """How the loop runs (filled from [run] and the CLI).
+
+    Fields:
+        viewpoints: view budget including viewpoint 0 (the start pose).
+        dry_run: capture once, then plan every viewpoint and have the drivers check each trajectory
+            (ArmGoal.dry_run) without moving; the map is not updated after the first view.
+        speed_scale: scales the arm's limits for every trajectory, 0 < s <= 1.
+        capture_retries: extra capture requests when one is missed.
+        capture_timeout_s: how long to wait for a requested capture to arrive.
+        motion_timeout_margin_s: an arm goal's reply may take the trajectory's duration plus this.
+        home_joints_rad: the start pose (the paper's [0,-45,-45,0,0,90] deg); None = start where the arm is.
+        obstacle_margin_m: voxels near the tree that the motion planner keeps away from (collision model).
+        unknown_as_obstacle: also treat unknown voxels of the ROI as obstacles for motion.
+    """
+    viewpoints: int = 30
+    dry_run: bool = False
+    speed_scale: float = 1.0
+    capture_retries: int = 2
+    capture_timeout_s: float = 10.0
+    motion_timeout_margin_s: float = 10.0
+    home_joints_rad: tuple[float, ...] | None = None
+    unknown_as_obstacle: bool = False
+
+
+@dataclass
+class LoopParts:
+    """The algorithms the loop composes (built by the application from the config)."""
+    perception: Perception
+    grid: SemanticOccupancyGrid
+    planner: Any                       # pipeline.planning.planner.Planner
+    robot_model: Any                   # robot_model.kinematics.RobotModel (fk_camera)
+    collision: Any | None              # robot_model.collision.CollisionModel (set_obstacles)
+    motion: Any                        # plans q_start -> q_goal: .plan(q0, q1, speed_scale) -> TimedTrajectory
+    ground_truth: Any | None = None    # calib.ground_truth.GroundTruth
+    evaluation: EvaluationOptions = field(default_factory=EvaluationOptions)
+
+
+@dataclass
+class ViewRecord:
+    """What happened at one viewpoint (one row of timing.csv, and the run's history)."""
+    viewpoint: int
+    capture_id: str = ""
+    T_map_cam: np.ndarray | None = None
+    q: np.ndarray | None = None
+    n_detections: int = 0
+    coverage: float = 0.0
+    mean_f1: float | None = None
+    mean_f1_strict: float | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+    planner_reason: str = ""
+
+
+@dataclass
+class LoopOutcome:
+    """How the loop ended: `state` is "completed", "stopped" (planner stop rule), "interrupted", "fault"."""
+    state: str
+    reason: str
+    views: list[ViewRecord]
+    last_evaluation: EvaluationResult | None
+    fault: m.ArmFault | None = None
+
+
+class _CaptureWaiter:
+    """Captures arriving on camera/stereo, so a request can wait for the one it asked for."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._latest: dict[str, m.StereoCapture] = {}
+
+    def on_capture(self, msg: m.StereoCapture) -> None:
+        with self._cond:
+            self._latest[msg.capture_id] = msg
+            while len(self._latest) > 4:
+                self._latest.pop(next(iter(self._latest)))
+            self._cond.notify_all()
+
+    def wait(self, capture_id: str, timeout_s: float) -> m.StereoCapture | None:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while capture_id not in self._latest:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(left)
+            return self._latest.pop(capture_id)
+
+
+def capture_to_frame(msg: m.StereoCapture, robot_model: Any) -> StereoFrame:
+    """The perception input for one capture: raw images, the left camera pose at the trigger (FK of the joint
+    state sampled at the trigger), and the simulated ground truth when the capture carries it."""
+    q = convert.joint_positions(msg.joint_state)
+    if q.shape != (6,):
+        raise InspectionError(f"capture {msg.capture_id}: joint state has {q.shape[0]} joints, expected 6")
+    ids = classes = None
+    if msg.HasField("sim_truth") and msg.sim_truth.instance_ids:
+        st = msg.sim_truth
+        ids = np.frombuffer(st.instance_ids, dtype="<i4").reshape(st.height, st.width).astype(np.int32)
+        classes = dict(st.instance_class)
+    return StereoFrame(capture_id=int(msg.trigger_seq), stamp_ns=int(msg.trigger_stamp_ns),
+                       left=np.ascontiguousarray(convert.msg_to_image(msg.left)),
+                       right=np.ascontiguousarray(convert.msg_to_image(msg.right)),
+                       T_map_cam=np.asarray(robot_model.fk_camera(q)), instance_ids=ids,
+                       instance_classes=classes, simulated=bool(msg.simulated))
+
+
+class MotionFeasibility:
+    """Feasibility = the planner's IK/collision check (RobotFeasibility) plus a collision-free trajectory.
+
+    The trajectory found for the accepted candidate is kept (`take_trajectory`) so the loop sends exactly
+    what was checked."""
+
+    def __init__(self, inner: Any, motion: Any, speed_scale: float):
+        self.inner = inner
+        self.motion = motion
+        self.speed_scale = speed_scale
+        self._last: tuple[np.ndarray, Any] | None = None
+        self.failures = 0
+
+    def __getattr__(self, name: str) -> Any:  # reachable(), workspace_sphere() ... of the inner check
+        return getattr(self.inner, name)
+
+    def check(self, T_map_cam: np.ndarray, q_current: np.ndarray) -> np.ndarray | None:
+        q_goal = self.inner.check(T_map_cam, q_current)
+        if q_goal is None:
+            return None
+        try:
+            traj = self.motion.plan(np.asarray(q_current), q_goal, speed_scale=self.speed_scale)
+        except Exception as e:  # noqa: BLE001 - any planning failure means: try the next candidate
+            log.debug("motion plan to candidate failed: %s", e)
+            traj = None
+        if traj is None:
+            self.failures += 1
+            return None
+        self._last = (np.asarray(q_goal), traj)
+        return q_goal
+
+    def take_trajectory(self, q_goal: np.ndarray) -> Any | None:
+        if self._last is not None and np.allclose(self._last[0], q_goal):
+            traj = self._last[1]
+            self._last = None
+            return traj
+        return None
+
+
+class InspectionLoop:
+    """Runs the loop over a node's bus session. See the module docstring."""
+
+    def __init__(self, node: Node, parts: LoopParts, options: LoopOptions, run_dir: Path,
+                 feasibility: MotionFeasibility | None = None,
+                 on_view: Callable[[ViewRecord, "InspectionLoop"], None] | None = None,
+                 start_viewpoint: int = 0):
+        self.node = node
+        self.parts = parts
+        self.options = options
+        self.run_dir = Path(run_dir)
+        self.feasibility = feasibility
+        self.on_view = on_view
+        self.start_viewpoint = start_viewpoint
+        self._stop = threading.Event()
+        self._joint_lock = threading.Lock()
+        self._joints: np.ndarray | None = None
+        self._captures = _CaptureWaiter()
+        self.views: list[ViewRecord] = []
+        self.symptom_views = SymptomViews()
+        self.t0 = time.monotonic()
+        self.history: list[np.ndarray] = []
+        self._pub = {t: node.publisher(t) for t in (
+            topics.PERCEPTION_DETECTIONS, topics.PERCEPTION_CLOUD, topics.MAP_SUMMARY, topics.MAP_VOXELS,
+            topics.PLAN_VIEWPOINT, topics.EVAL_METRICS, topics.PIPELINE_STATUS, topics.LOG)}
+        node.subscribe(topics.CAMERA_STEREO, self._captures.on_capture)
+        node.subscribe(topics.ARM_JOINT_STATE, self._on_joints)
+
+    # ---- inputs ------------------------------------------------------------------------------------
+    def _on_joints(self, msg: m.JointState) -> None:
+        with self._joint_lock:
+            self._joints = convert.joint_positions(msg)
+
+    def current_joints(self, timeout_s: float = 10.0) -> np.ndarray:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._joint_lock:
+                if self._joints is not None:
+                    return self._joints.copy()
+            if time.monotonic() > deadline:
+                raise InspectionError(f"no joint state on {self.node.key(topics.ARM_JOINT_STATE)} within "
+                                      f"{timeout_s:.0f} s: is the drivers node running?")
+            time.sleep(0.02)
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    def say(self, text: str, level: int = 2) -> None:
+        """A line for the operator, on the bus log topic (foxglove Log level 2 = INFO, 3 = WARNING)."""
+        msg = m.Log(level=level, message=text, name="inspection")
+        msg.timestamp.FromNanoseconds(time.time_ns())
+        self._pub[topics.LOG].put(msg)
+        log.info(text)
+
+    # ---- phases ------------------------------------------------------------------------------------
+    def capture(self) -> m.StereoCapture:
+        """One capture: request a trigger and wait for its pair; retried `capture_retries` times."""
+        last_error = ""
+        for attempt in range(self.options.capture_retries + 1):
+            if self._stop.is_set():
+                raise InspectionError("stopped while capturing")
+            req = m.CaptureRequest(request_id=f"v{len(self.views)}-{attempt}", timeout_s=self.options.capture_timeout_s)
+            try:
+                reply = self.node.request(topics.CAMERA_CAPTURE, req, timeout_s=self.options.capture_timeout_s)
+            except (BusTimeout, RemoteError) as e:
+                last_error = str(e)
+                self.say(f"capture request failed (attempt {attempt + 1}): {e}", 3)
+                continue
+            if not reply.ok:
+                last_error = reply.message
+                self.say(f"capture missed (attempt {attempt + 1}): {reply.message}", 3)
+                continue
+            msg = self._captures.wait(reply.capture_id, self.options.capture_timeout_s)
+            if msg is not None:
+                return msg
+            last_error = f"capture {reply.capture_id} was acknowledged but never arrived on camera/stereo"
+            self.say(last_error, 3)
+        raise InspectionError(f"no capture after {self.options.capture_retries + 1} attempts: {last_error}")
+
+    def move(self, traj: Any, goal_id: str) -> m.ArmGoalResult:
+        goal = m.ArmGoal(goal_id=goal_id, speed_scale=self.options.speed_scale, dry_run=self.options.dry_run)
+        goal.trajectory.CopyFrom(convert.trajectory_msg(traj.t_s, traj.q, traj.qd, traj.qdd))
+        timeout = float(traj.duration_s) / max(self.options.speed_scale, 1e-3) + self.options.motion_timeout_margin_s
+        return self.node.request(topics.ARM_GOAL, goal, timeout_s=timeout)
+
+    def move_to_joints(self, q_goal: np.ndarray, goal_id: str) -> m.ArmGoalResult:
+        q0 = self.current_joints()
+        if np.max(np.abs(q0 - q_goal)) < 1e-3:
+            return m.ArmGoalResult(goal_id=goal_id, ok=True, message="already there")
+        traj = self.parts.motion.plan(q0, np.asarray(q_goal), speed_scale=self.options.speed_scale)
+        if traj is None:
+            raise InspectionError(f"no collision-free motion from {np.round(q0, 3)} to the start pose")
+        return self.move(traj, goal_id)
+
+    def _update_obstacles(self) -> None:
+        """The tree (occupied voxels, optionally unknown ones) becomes an obstacle for motion planning."""
+        col = self.parts.collision
+        if col is None:
+            return
+        g = self.parts.grid
+        occ = g.occupied_voxel_centers()
+        unknown = None
+        if self.options.unknown_as_obstacle:
+            unknown = g.index_to_center(np.argwhere(g.unknown_mask() & g.roi_mask()))
+        col.set_obstacles(occ, g.resolution_m, unknown_centers=unknown)
+
+    def evaluate(self, viewpoint: int) -> tuple[ViewpointMetrics, EvaluationResult | None]:
+        g = self.parts.grid
+        vm = viewpoint_metrics(viewpoint, time.monotonic() - self.t0, g)
+        result = None
+        if self.parts.ground_truth is not None:
+            result = evaluate_grid(g, self.parts.ground_truth, self.parts.evaluation)
+        return vm, result
+
+    # ---- publishing ----------------------------------------------------------------------------------
+    def _publish_perception(self, cap: m.StereoCapture, res: PerceptionResult) -> None:
+        det = m.Detections(capture_id=cap.capture_id, stamp_ns=res.stamp_ns, image_width=res.left_rect.shape[1],
+                           image_height=res.left_rect.shape[0], simulated=res.simulated,
+                           detector=type(self.parts.perception.detector).__name__ + (" (simulated)" if res.simulated else ""))
+        for d in res.detections:
+            x1, y1, x2, y2 = (float(v) for v in d.box_xyxy)
+            item = det.detections.add(class_id=int(d.class_id), class_name=d.class_name, score=float(d.score),
+                                      x1=x1, y1=y1, x2=x2, y2=y2)
+            if d.mask is not None:
+                item.mask_height, item.mask_width = d.mask.shape
+                item.mask = np.ascontiguousarray(d.mask, dtype=np.uint8).tobytes()
+        self._pub[topics.PERCEPTION_DETECTIONS].put(det)
+        c = res.cloud
+        self._pub[topics.PERCEPTION_CLOUD].put(convert.cloud_to_msg(
+            c.points_map, c.class_ids, c.confidences, c.free_only, c.origin_map, res.stamp_ns))
+
+    def _publish_map(self, viewpoint: int) -> None:
+        g = self.parts.grid
+        s = g.summary()
+        msg = m.MapSummary(stamp_ns=time.time_ns(), viewpoint=viewpoint, resolution_m=s.resolution_m,
+                           occupied=s.occupied, free=s.free, unknown=s.unknown, coverage=s.coverage,
+                           points_integrated=s.points_integrated)
+        msg.roi_min.x, msg.roi_min.y, msg.roi_min.z = (float(v) for v in s.roi_min)
+        msg.roi_max.x, msg.roi_max.y, msg.roi_max.z = (float(v) for v in s.roi_max)
+        for cl in s.clusters:
+            item = msg.clusters.add(class_id=cl.class_id, voxel_count=cl.voxel_count,
+                                    mean_confidence=cl.mean_confidence, max_confidence=cl.max_confidence)
+            item.centroid.x, item.centroid.y, item.centroid.z = (float(v) for v in cl.centroid)
+        self._pub[topics.MAP_SUMMARY].put(msg)
+        vl = g.voxel_list()
+        self._pub[topics.MAP_VOXELS].put(m.VoxelList(
+            stamp_ns=time.time_ns(), resolution_m=vl.resolution_m,
+            centers=np.ascontiguousarray(vl.centers, dtype="<f4").tobytes(),
+            class_ids=np.ascontiguousarray(vl.class_ids, dtype=np.int8).tobytes(),
+            confidences=np.ascontiguousarray(vl.confidences, dtype="<f4").tobytes()))
+
+    def _publish_metrics(self, vm: ViewpointMetrics, result: EvaluationResult | None, rec: ViewRecord) -> None:
+        msg = m.Metrics(stamp_ns=time.time_ns(), viewpoint=vm.viewpoint, time_s=vm.time_s,
+                        occupied=vm.occupied_voxels, free=vm.free_voxels,
+                        total=vm.occupied_voxels + vm.free_voxels, coverage_percent=vm.coverage_percent)
+        if result is not None:
+            for cid, cm in sorted(result.paper.items()):
+                msg.classes.add(class_id=cid, tp_clusters=cm.tp_clusters, fp_clusters=cm.fp_clusters,
+                                tp_points=cm.tp_points, fn_points=cm.fn_points, precision=cm.precision,
+                                recall=cm.recall, f1=cm.f1, strict_f1=result.strict[cid].f1)
+            msg.mean_f1 = result.mean_f1_paper
+        for phase, s in rec.timings_s.items():
+            msg.timings.add(phase=phase, seconds=s)
+        self._pub[topics.EVAL_METRICS].put(msg)
+
+    def _publish_plan(self, viewpoint: int, decision: ViewpointDecision | StopDecision, seconds: float) -> None:
+        planner_name = getattr(self.parts.planner, "name", type(self.parts.planner).__name__)
+        msg = m.ViewpointPlan(stamp_ns=time.time_ns(), viewpoint=viewpoint, planner=str(planner_name),
+                              planning_time_s=seconds)
+        if isinstance(decision, StopDecision):
+            msg.stop, msg.reason = True, f"{decision.reason}: {decision.detail}"
+        else:
+            msg.reason = decision.reason
+            convert.pose_to_msg(decision.T_map_cam, msg.pose)
+            msg.joint_goal.extend(float(v) for v in decision.q_goal)
+            msg.gain, msg.utility = float(decision.gain), float(decision.utility)
+        self._pub[topics.PLAN_VIEWPOINT].put(msg)
+
+    # ---- the loop ----------------------------------------------------------------------------------
+    def run(self, metrics: MetricsCsvWriter, timing_path: Path) -> LoopOutcome:
+        opts = self.options
+        last_eval: EvaluationResult | None = None
+        timing_new = not timing_path.exists()
+        with open(timing_path, "a", newline="") as tf:
+            tw = csv.writer(tf)
+            if timing_new:
+                tw.writerow(["viewpoint", *[f"{p}_s" for p in PHASES], "total_s", "detections", "coverage_percent",
+                             "mean_f1", "planner_reason"])
+            if opts.home_joints_rad is not None and self.start_viewpoint == 0 and not opts.dry_run:
+                self.say("moving to the start pose")
+                r = self.move_to_joints(np.asarray(opts.home_joints_rad), "home")
+                if not r.ok:
+                    return LoopOutcome("fault", f"could not reach the start pose: {r.message}", self.views, None,
+                                       r.fault if r.HasField("fault") else None)
+            q_planned: np.ndarray | None = None
+            T_planned: np.ndarray | None = None
+            k = self.start_viewpoint
+            while k < opts.viewpoints:
+                if self._stop.is_set():
+                    return LoopOutcome("interrupted", "stopped by the operator", self.views, last_eval)
+                rec = ViewRecord(viewpoint=k)
+                t = rec.timings_s
+                # capture + perception + mapping (dry runs only observe once)
+                if not (opts.dry_run and k > self.start_viewpoint):
+                    t0 = time.perf_counter()
+                    cap = self.capture()
+                    t["capture"] = time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                    frame = capture_to_frame(cap, self.parts.robot_model)
+                    res = self.parts.perception.process(frame)
+                    self._publish_perception(cap, res)
+                    t["perception"] = time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                    c = res.cloud
+                    self.parts.grid.integrate(c.points_map, c.class_ids, c.confidences, c.free_only, c.origin_map)
+                    self._publish_map(k)
+                    t["mapping"] = time.perf_counter() - t0
+                    rec.capture_id = cap.capture_id
+                    rec.T_map_cam = frame.T_map_cam
+                    rec.q = convert.joint_positions(cap.joint_state)
+                    rec.n_detections = len(res.detections)
+                    self.symptom_views.add(k, res, frame.T_map_cam @ self.parts.perception.T_left_leftrect)
+                else:
+                    rec.T_map_cam, rec.q = T_planned, q_planned
+                self.history.append(rec.T_map_cam)
+                t0 = time.perf_counter()
+                vm, result = self.evaluate(k)
+                metrics.write(vm, result)
+                last_eval = result
+                rec.coverage = vm.coverage_percent / 100.0
+                if result is not None:
+                    rec.mean_f1, rec.mean_f1_strict = result.mean_f1_paper, result.mean_f1_strict
+                t["evaluation"] = time.perf_counter() - t0
+                outcome = None
+                if k + 1 < opts.viewpoints and not self._stop.is_set():
+                    t0 = time.perf_counter()
+                    self._update_obstacles()
+                    q_now = rec.q if rec.q is not None else self.current_joints()
+                    state = PlannerState(T_map_cam=rec.T_map_cam, q_current=q_now, iteration=k + 1,
+                                         history=list(self.history),
+                                         T_map_cam_start=self.history[0] if self.history else None)
+                    decision = self.parts.planner.next_viewpoint(self.parts.grid, state)
+                    t["planning"] = time.perf_counter() - t0
+                    self._publish_plan(k + 1, decision, t["planning"])
+                    if isinstance(decision, StopDecision):
+                        rec.planner_reason = f"stop: {decision.reason}"
+                        outcome = LoopOutcome("stopped", f"planner stopped: {decision.reason} ({decision.detail})",
+                                              self.views, last_eval)
+                    else:
+                        rec.planner_reason = decision.reason
+                        t0 = time.perf_counter()
+                        traj = self.feasibility.take_trajectory(decision.q_goal) if self.feasibility else None
+                        if traj is None:
+                            traj = self.parts.motion.plan(q_now, decision.q_goal, speed_scale=opts.speed_scale)
+                        if traj is None:
+                            outcome = LoopOutcome("stopped", "no collision-free motion to the chosen view",
+                                                  self.views, last_eval)
+                        else:
+                            r = self.move(traj, f"view-{k + 1}")
+                            t["motion"] = time.perf_counter() - t0
+                            if not r.ok:
+                                fault = r.fault if r.HasField("fault") else None
+                                self.say(f"arm fault on the way to viewpoint {k + 1}: {r.message}", 4)
+                                outcome = LoopOutcome("fault", r.message, self.views, last_eval, fault)
+                            q_planned, T_planned = np.asarray(decision.q_goal), decision.T_map_cam
+                rec.timings_s = {p: t.get(p, 0.0) for p in PHASES}
+                tw.writerow([k, *[f"{rec.timings_s[p]:.4f}" for p in PHASES], f"{sum(rec.timings_s.values()):.4f}",
+                             rec.n_detections, f"{rec.coverage * 100:.2f}",
+                             "" if rec.mean_f1 is None else f"{rec.mean_f1:.4f}", rec.planner_reason])
+                tf.flush()
+                self.views.append(rec)
+                self._publish_metrics(vm, result, rec)
+                if self.on_view is not None:
+                    self.on_view(rec, self)
+                if outcome is not None:
+                    return outcome
+                k += 1
+        return LoopOutcome("completed", f"view budget of {opts.viewpoints} reached", self.views, last_eval)
+
+
+def options_from_run(run_cfg: Any, home_joints_rad: Any | None) -> LoopOptions:
+    """LoopOptions from the [run] section."""
+    return LoopOptions(viewpoints=run_cfg.viewpoints, dry_run=run_cfg.dry_run, speed_scale=run_cfg.speed_scale,
+                       capture_retries=run_cfg.capture_retries,
+                       home_joints_rad=None if home_joints_rad is None else tuple(float(v) for v in home_joints_rad))
+
+
+__all__ = ["InspectionLoop", "LoopOptions", "LoopParts", "LoopOutcome", "ViewRecord", "MotionFeasibility",
+           "capture_to_frame", "options_from_run"]
