@@ -40,6 +40,13 @@ def _texture(rng: np.random.Generator, size: int = 1024) -> np.ndarray:
 
 def render_pair(s: SyntheticScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(left RGB uint8, right RGB uint8, true left depth float32 m). The right camera sits at x = +B."""
+    r = render_scene(s)
+    return r["left"], r["right"], r["depth_left"]
+
+
+def render_scene(s: SyntheticScene) -> dict[str, np.ndarray]:
+    """left, right (RGB uint8), depth_left (float32 m), surface_left (int8: 0 background, 1 box, 2 rod),
+    X_left, Y_left (float64 m: left-camera-frame coordinates of each left pixel's hit point)."""
     rng = np.random.default_rng(s.seed)
     textures = [_texture(rng) for _ in range(3)]
     tex_scale = 2000.0  # texture px per metre of surface
@@ -68,5 +75,7 @@ def render_pair(s: SyntheticScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             val = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
             img[surf == k] = val[surf == k]
         rgb = np.repeat(np.clip(img, 0, 255).astype(np.uint8)[..., None], 3, axis=2)
-        out.append((rgb, depth.astype(np.float32)))
-    return out[0][0], out[1][0], out[0][1]
+        out.append((rgb, depth.astype(np.float32), surf, Xw, Yw))
+    (left, depth_left, surf, X, Y), right = out[0], out[1][0]
+    return {"left": left, "right": right, "depth_left": depth_left, "surface_left": surf, "X_left": X,
+            "Y_left": Y}
