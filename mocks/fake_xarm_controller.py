@@ -110,6 +110,9 @@ STATE_PAUSED = 3
 STATE_STOPPED = 4
 
 
+_next_host_index: int | None = None
+
+
 class FakeControllerBindError(OSError):
     """The fake could not bind one of the SDK's fixed ports on its loopback address."""
 
@@ -361,13 +364,20 @@ class FakeXArmController:
     @classmethod
     def on_free_loopback(cls, first: int = 20, last: int = 250, config: FakeXArmConfig | None = None,
                          ) -> "FakeXArmController":
-        """Start a fake on the first 127.0.0.N (N in [first, last], scanned from a pid-dependent offset)
-        whose four ports are free. Raises FakeControllerBindError with the last reason if none is."""
+        """Start a fake on a fresh 127.0.0.N (N in [first, last]) whose four ports are free.
+
+        Successive calls in one process move on to the next address (from a pid-dependent start), so an SDK
+        client left over from an earlier test, which retries its report socket every 2 s, never reaches a
+        later test's fake. Raises FakeControllerBindError (with the reason) if no address can be bound.
+        """
+        global _next_host_index
         span = last - first + 1
-        offset = (os.getpid() * 7) % span
+        if _next_host_index is None:
+            _next_host_index = (os.getpid() * 7) % span
         last_err: FakeControllerBindError | None = None
-        for i in range(span):
-            host = f"127.0.0.{first + (offset + i) % span}"
+        for _ in range(span):
+            host = f"127.0.0.{first + _next_host_index % span}"
+            _next_host_index += 1
             fake = cls(host, config)
             try:
                 return fake.start()
