@@ -95,7 +95,7 @@ def test_check_limits_names_the_violation():
     traj, _ = _cubic_trajectory()
     traj.check_limits(XARM6_LIMITS)  # within all limits: returns None
     fast = TimedTrajectory(traj.t_s, traj.q, traj.qd * 100.0, traj.qdd)
-    with pytest.raises(TrajectoryLimitError, match=r"velocity: \|joint6\|"):
+    with pytest.raises(TrajectoryLimitError, match=r"velocity: \|joint5\| = 3.7500 rad/s at t = 0.5000 s"):
         fast.check_limits(XARM6_LIMITS)
     q = traj.q.copy()
     q[5, 2] = 1.0
