@@ -10,7 +10,8 @@ from pipeline.perception.errors import FrameError, ModelContractError, ModelFile
 from pipeline.perception.frame import StereoFrame
 from pipeline.perception.onnx_stereo import OnnxStereoMatcher, OnnxStereoOptions
 from pipeline.perception.oracle import OracleDetector, OracleOptions
-from pipeline.perception.perception import Perception, PerceptionConfig, PerceptionResult
+from pipeline.perception.config import PerceptionConfig
+from pipeline.perception.perception import Perception, PerceptionResult
 from pipeline.perception.rasterize import rasterize_detections
 from pipeline.perception.sgbm import SgbmMatcher, SgbmOptions
 from pipeline.perception.stereo import StereoMatcher, disparity_to_depth, filter_speckles

@@ -2,58 +2,23 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from pipeline.perception.cloud import CloudOptions, SemanticCloud, lift_semantic_cloud
+from pipeline.perception.cloud import SemanticCloud, lift_semantic_cloud
+from pipeline.perception.config import PerceptionConfig
 from pipeline.perception.detection import Detection, DetectionContext, Detector
 from pipeline.perception.errors import FrameError
 from pipeline.perception.frame import StereoFrame
-from pipeline.perception.onnx_stereo import OnnxStereoMatcher, OnnxStereoOptions
-from pipeline.perception.oracle import OracleDetector, OracleOptions
+from pipeline.perception.onnx_stereo import OnnxStereoMatcher
+from pipeline.perception.oracle import OracleDetector
 from pipeline.perception.rasterize import rasterize_detections
-from pipeline.perception.sgbm import SgbmMatcher, SgbmOptions
+from pipeline.perception.sgbm import SgbmMatcher
 from pipeline.perception.stereo import StereoMatcher, disparity_to_depth
-from pipeline.perception.yolo_seg import YoloSegDetector, YoloSegOptions
+from pipeline.perception.yolo_seg import YoloSegDetector
 
-MATCHERS = ("sgbm", "onnx")
-DETECTORS = ("oracle", "yolo", "none")
-
-
-@dataclass
-class PerceptionConfig:
-    """Perception options (TOML section [perception], sub-tables per algorithm).
-
-    width, height: processing resolution (px) of the rectified pair, depth and cloud. The default 448 x 336
-        (isotropic 0.311 of 1440 x 1080) is what benchmarks/perception.py showed fits the 250 ms budget on
-        2 cores with SGBM + the oracle; the paper used 448 x 224 (anisotropic).
-    matcher: "sgbm" (OpenCV, default) or "onnx" (FoundationStereo-class model, `onnx_stereo.model_path`).
-    detector: "oracle" (SIMULATED captures only), "yolo" (ONNX YOLO-seg, `yolo.model_path`) or "none".
-    """
-
-    width: int = 448
-    height: int = 336
-    matcher: str = "sgbm"
-    detector: str = "oracle"
-    sgbm: SgbmOptions = field(default_factory=SgbmOptions)
-    onnx_stereo: OnnxStereoOptions = field(default_factory=OnnxStereoOptions)
-    yolo: YoloSegOptions = field(default_factory=YoloSegOptions)
-    oracle: OracleOptions = field(default_factory=OracleOptions)
-    cloud: CloudOptions = field(default_factory=CloudOptions)
-
-    def __post_init__(self) -> None:
-        if not (16 <= self.width <= 8192 and 16 <= self.height <= 8192):
-            raise ValueError(f"width, height: must be in [16, 8192], got {self.width} x {self.height}")
-        if self.matcher not in MATCHERS:
-            raise ValueError(f"matcher: must be one of {MATCHERS}, got {self.matcher!r}")
-        if self.detector not in DETECTORS:
-            raise ValueError(f"detector: must be one of {DETECTORS}, got {self.detector!r}")
-
-    @property
-    def size(self) -> tuple[int, int]:
-        return (self.width, self.height)
 
 
 @dataclass
