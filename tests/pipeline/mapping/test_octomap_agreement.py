@@ -1,0 +1,141 @@
+"""The grid against OctoMap itself (octomap-python) on the same clouds and origins.
+
+OctoMap runs unbounded (no BBX: its BBX mode never carves free space from a camera outside the box,
+PERCEPTION.md §1.3) with insertPointCloud(discretize=True, maxrange=0.9); its leaves restricted to the
+grid's box must equal the grid voxel for voxel: same unknown/free/occupied states, same log-odds.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.mapping import MapConfig, SemanticOccupancyGrid
+
+from .octomap_reference import insert, leaves_on_grid, octree_for
+
+ROI_MIN = np.array([-0.5, -1.5, 0.1])
+ROI_MAX = np.array([0.5, -0.5, 1.2])
+
+
+def _random_cloud(rng, origin, n, r_max=1.3):
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    return origin + d * rng.uniform(0.02, r_max, n)[:, None]
+
+
+def _surface_cloud(rng, origin, h=40, w=60):
+    """A depth-image-like wavy surface in front of a camera looking along -y, plus background pixels
+    placed at 5 m (beyond max range: free space only, as the paper's cloud node does)."""
+    u, v = np.meshgrid(np.linspace(-0.6, 0.6, w), np.linspace(-0.45, 0.45, h))
+    ray = np.stack([u, -np.ones_like(u), v], -1).reshape(-1, 3)
+    ray /= np.linalg.norm(ray, axis=1)[:, None]
+    depth = 0.55 + 0.1 * np.sin(7 * u.reshape(-1)) * np.cos(5 * v.reshape(-1)) + rng.normal(0, 0.01, u.size)
+    background = rng.random(u.size) < 0.3
+    depth[background] = 5.0
+    return origin + ray * depth[:, None], background
+
+
+def _assert_same(grid, tree):
+    obs, lo = leaves_on_grid(tree, grid)
+    assert obs.sum() > 100, "scene too small to mean anything"
+    np.testing.assert_array_equal(grid.observed, obs)
+    np.testing.assert_array_equal(grid.occupied_mask(), obs & (lo >= 0))
+    np.testing.assert_allclose(grid.log_odds[obs], lo[obs], atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_random_scenes_match_octomap_including_origins_outside_the_box(seed):
+    rng = np.random.default_rng(seed)
+    cfg = MapConfig()
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
+    tree = octree_for(cfg)
+    outside = 0
+    for _ in range(4):
+        origin = rng.uniform(ROI_MIN - 0.5, ROI_MAX + 0.5)
+        outside += int(np.any(origin < ROI_MIN) or np.any(origin > ROI_MAX))
+        pts = _random_cloud(rng, origin, 2500)
+        n = len(pts)
+        grid.integrate(pts, np.zeros(n, int), np.full(n, 0.6), np.zeros(n, bool), origin)
+        insert(tree, pts, origin, cfg.max_range_m)
+    assert outside >= 1, "the scene must include an origin outside the box"
+    _assert_same(grid, tree)
+
+
+def test_camera_outside_box_surface_with_far_background_matches_octomap():
+    """The inspection geometry: camera outside the ROI looking in, background flagged free-only at 5 m."""
+    rng = np.random.default_rng(7)
+    cfg = MapConfig()
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
+    tree = octree_for(cfg)
+    for origin in ([0.0, -0.3, 0.7], [0.2, -0.25, 0.5], [-0.1, -0.35, 0.9]):
+        origin = np.array(origin)
+        assert np.any(origin > ROI_MAX)
+        pts, bg = _surface_cloud(rng, origin)
+        cls = np.where(bg, -1, 0)
+        grid.integrate(pts, cls, np.full(len(pts), 0.5), bg, origin)
+        insert(tree, pts, origin, cfg.max_range_m)
+    _assert_same(grid, tree)
+    assert grid.occupied_mask().sum() > 50 and grid.free_mask().sum() > 500
+
+
+def test_other_parameters_match_octomap():
+    """Different resolution, probabilities and max range: still voxel-exact."""
+    rng = np.random.default_rng(3)
+    cfg = MapConfig(resolution_m=0.05, prob_hit=0.8, prob_miss=0.3, clamp_min=0.2, clamp_max=0.9, max_range_m=0.6)
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
+    tree = octree_for(cfg)
+    origin = (ROI_MIN + ROI_MAX) / 2
+    for _ in range(6):  # repeated frames from one origin drive voxels into the clamps
+        pts = _random_cloud(rng, origin + rng.normal(0, 0.02, 3), 1500, r_max=0.8)
+        grid.integrate(pts, np.ones(len(pts), int), np.full(len(pts), 0.9), np.zeros(len(pts), bool), origin)
+        insert(tree, pts, origin, cfg.max_range_m)
+    _assert_same(grid, tree)
+    lo = grid.log_odds[grid.observed]
+    assert np.isclose(lo.min(), np.float32(cfg.clamp_min_log))
+
+
+def test_cast_rays_matches_octomap_castray():
+    """DDA cast_rays against OctoMap castRay(ignoreUnknownCells=True) on a tree holding the grid's voxels."""
+    rng = np.random.default_rng(11)
+    cfg = MapConfig()
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
+    for _ in range(3):
+        origin = rng.uniform(ROI_MIN, ROI_MAX)
+        pts = _random_cloud(rng, origin, 6000, r_max=0.5)
+        grid.integrate(pts, np.zeros(len(pts), int), np.full(len(pts), 0.6), np.zeros(len(pts), bool), origin)
+    tree = octree_for(cfg)
+    idx = np.argwhere(grid.observed)
+    for c, v in zip(grid.index_to_center(idx), grid.log_odds[tuple(idx.T)]):
+        tree.updateNode(c, float(v), True)
+    tree.updateInnerOccupancy()
+    n = 3000
+    origins = rng.uniform(ROI_MIN - 0.3, ROI_MAX + 0.3, (n, 3)).astype(np.float32).astype(np.float64)
+    dirs = rng.normal(size=(n, 3)).astype(np.float32).astype(np.float64)
+    res = grid.cast_rays(origins, dirs, 0.9)
+    end = np.zeros(3)
+    hits = np.array([tree.castRay(origins[i], dirs[i], end, True, 0.9) for i in range(n)])
+    assert 0.2 * n < hits.sum() < 0.9 * n
+    np.testing.assert_array_equal(res.hit, hits)
+    for i in np.flatnonzero(hits)[:500]:
+        tree.castRay(origins[i], dirs[i], end, True, 0.9)
+        np.testing.assert_array_equal(grid.world_to_index(end[None])[0][0], res.hit_index[i])
+
+
+def test_origin_outside_box_carves_free_space_inside():
+    """Rays from a camera outside the ROI enter it; OctoMap's own BBX mode would carve nothing."""
+    grid = SemanticOccupancyGrid([0, 0, 0], [0.4, 0.4, 0.4])
+    origin = np.array([0.2, 0.2, -0.3])
+    pts = np.array([[0.2, 0.2, 0.3], [0.2, 0.2, 0.5]])  # in the box at 0.6 m; beyond the box at 0.8 m
+    st = grid.integrate(pts, [0, 0], [0.5, 0.5], [False, False], origin)
+    assert st.hits == 1
+    column = grid.state()[5, 5, :]
+    np.testing.assert_array_equal(column, [1] * 7 + [2] + [1, 1, 1][: grid.shape[2] - 8])
+
+
+def test_max_range_cuts_rays_and_drops_the_endpoint():
+    grid = SemanticOccupancyGrid([0, 0, 0], [2.0, 0.2, 0.2])
+    origin = np.array([0.01, 0.1, 0.1])
+    st = grid.integrate([[0.97, 0.1, 0.1]], [0], [0.5], [False], origin)  # centre at 0.99 m > 0.9 m
+    assert st.hits == 0 and grid.occupied_mask().sum() == 0
+    free_x = np.flatnonzero(grid.free_mask()[:, 2, 2])
+    assert free_x.min() == 0 and free_x.max() == 21  # the cut end (0.91 m) lies in voxel 22, excluded
