@@ -46,7 +46,7 @@ class EvaluationOptions:
     Fields:
         radius_m: matching radius t, metres (paper text 0.10; its simulation runs 0.08).
         min_cluster_voxels: clusters smaller than this are not predictions (paper 1: none dropped).
-        min_cluster_confidence: clusters whose max confidence is below this are dropped (paper 0.0).
+        min_cluster_confidence: clusters whose mean voxel confidence is below this are dropped (paper 0.0).
         require_gt_in_roi: raise GroundTruthOutsideRoiError for GT points outside the ROI (paper: yes).
     """
 
