@@ -48,7 +48,8 @@ class SemanticCloud:
     free_only (N,) bool: True = the ray origin -> point is free space and the point is NOT an obstacle
     (no disparity, or beyond max_range_m; such points lie at max_range_m along their pixel ray and carry the
     background class and confidence);
-    origin_map (3,): the left camera centre in the map frame (where every ray starts).
+    origin_map (3,): the left camera centre in the map frame (where every ray starts);
+    pixel_index (N,) int64: flat index v * width + u of each point's pixel in the processing image.
     """
 
     points_map: np.ndarray
@@ -60,6 +61,7 @@ class SemanticCloud:
     stamp_ns: int = 0
     capture_id: int = 0
     simulated: bool = False
+    pixel_index: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.points_map)
@@ -68,7 +70,8 @@ class SemanticCloud:
         """Only the measured (occupied-endpoint) points."""
         k = ~self.free_only
         return SemanticCloud(self.points_map[k], self.class_ids[k], self.confidences[k], self.free_only[k],
-                             self.origin_map, self.frame_id, self.stamp_ns, self.capture_id, self.simulated)
+                             self.origin_map, self.frame_id, self.stamp_ns, self.capture_id, self.simulated,
+                             None if self.pixel_index is None else self.pixel_index[k])
 
 
 _RAY_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
@@ -130,5 +133,7 @@ def lift_semantic_cloud(depth_m: np.ndarray, class_map: np.ndarray, conf_map: np
     # a free-only ray says nothing about classes: it carries the background label
     class_ids = np.where(free_only, options.background_class, cls[keep]).astype(np.int32)
     confidences = np.where(free_only, options.background_confidence, conf[keep]).astype(np.float32)
+    vv, uu = np.nonzero(keep)
+    pixel_index = (vv * s).astype(np.int64) * intrinsics.width + uu * s
     return SemanticCloud(points_map=points_map, class_ids=class_ids, confidences=confidences, free_only=free_only,
-                         origin_map=np.array(t, dtype=np.float64))
+                         origin_map=np.array(t, dtype=np.float64), pixel_index=pixel_index)

@@ -20,7 +20,6 @@ from pipeline.perception.stereo import StereoMatcher, disparity_to_depth
 from pipeline.perception.yolo_seg import YoloSegDetector
 
 
-
 @dataclass
 class PerceptionResult:
     """Everything one capture produced.
@@ -29,7 +28,8 @@ class PerceptionResult:
     cloud: the semantic cloud in the map frame.
     timings_s: seconds per stage: rectify, stereo, detection, lifting, total.
     left_rect: rectified left RGB at the processing resolution; disparity_px, depth_m (NaN = none),
-    class_map, conf_map: per-pixel maps at the same resolution; intrinsics: their rectified intrinsics.
+    class_map, conf_map: per-pixel maps at the same resolution; instance_map: index into `detections` of the
+    instance that won each pixel (-1 none); intrinsics: their rectified intrinsics.
     simulated: the capture (and, with the oracle, every detection) is simulated.
     """
 
@@ -45,6 +45,7 @@ class PerceptionResult:
     conf_map: np.ndarray
     intrinsics: object
     simulated: bool = False
+    instance_map: np.ndarray | None = None
 
 
 class _NoDetector:
@@ -135,7 +136,7 @@ class Perception:
         t["detection"] = t3 - t2
 
         co = cfg.cloud
-        class_map, conf_map, _ = rasterize_detections(detections, size[0], size[1], co.background_class,
+        class_map, conf_map, instance_map = rasterize_detections(detections, size[0], size[1], co.background_class,
                                                       co.background_confidence)
         T_map_rect = frame.T_map_cam @ self.T_left_leftrect
         cloud = lift_semantic_cloud(depth, class_map, conf_map, k, T_map_rect, co)
@@ -145,4 +146,5 @@ class Perception:
         t["total"] = t4 - t0
         return PerceptionResult(frame.capture_id, frame.stamp_ns, detections, cloud, t, left, disparity, depth,
                                 class_map, conf_map, k,
-                                simulated=frame.simulated or bool(getattr(self.detector, "simulated", False)))
+                                simulated=frame.simulated or bool(getattr(self.detector, "simulated", False)),
+                                instance_map=instance_map)

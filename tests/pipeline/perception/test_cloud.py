@@ -51,6 +51,7 @@ def test_measured_points_use_rectified_intrinsics_and_pose():
     assert occ.class_ids[i] == 1 and occ.confidences[i] == np.float32(0.8)
     np.testing.assert_allclose(cloud.origin_map, [0.2, -0.1, 1.0])
     assert set(np.unique(occ.class_ids)) == {-1, 1}
+    assert occ.pixel_index[i] == v * k.width + u
 
 
 def test_background_rays_never_create_occupied_points():
