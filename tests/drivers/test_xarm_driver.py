@@ -1,0 +1,260 @@
+"""XArmDriver + the real, unmodified xarm-python-sdk against the fake controller on 127.0.0.N (real ports)."""
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from drivers.arm import Arm, ArmFault, ArmFaultError, TargetRejected
+from drivers.arm_checks import time_scaled
+from drivers.joint_motion import point_to_point
+from drivers.xarm_arm import XArmConfig, XArmDriver
+from mocks.fake_xarm_controller import FakeControllerBindError, FakeXArmController
+from robot_model.trajectory import TimedTrajectory
+from robot_model.xarm6 import XARM6_LIMITS
+
+pytestmark = pytest.mark.root
+
+DELTA = np.array([0.25, 0.15, -0.15, 0.1, 0.1, -0.2])
+
+
+@pytest.fixture
+def fake():
+    try:
+        f = FakeXArmController.on_free_loopback()
+    except FakeControllerBindError as e:
+        pytest.skip(f"fake xArm controller needs ports 502/30001-30003 on 127.0.0.N: {e}")
+    yield f
+    f.stop()
+
+
+def _driver(fake, **kw) -> XArmDriver:
+    # The CI machine is shared by many processes: a 100 ms watchdog (25 cycles at 250 Hz) instead of the
+    # default 5 cycles keeps scheduler hiccups from tripping it; the hung-reply test hangs much longer.
+    kw.setdefault("watchdog_cycles", 25)
+    kw.setdefault("call_timeout_s", 0.25)
+    cfg = XArmConfig(ip=fake.host, **{k: v for k, v in kw.items() if k != "workspace_check"})
+    drv = XArmDriver(cfg, **({"workspace_check": kw.pop("workspace_check")} if "workspace_check" in kw else {}))
+    drv.connect()
+    return drv
+
+
+@pytest.fixture
+def driver(fake):
+    drv = _driver(fake, stream_rate_hz=250.0)
+    yield drv
+    drv.disconnect()
+
+
+def _move(drv, delta=DELTA, dt=0.004) -> TimedTrajectory:
+    q0 = drv.read_state().q
+    return point_to_point(q0, q0 + delta, XARM6_LIMITS, dt_s=dt)
+
+
+def _twice_as_fast(t: TimedTrajectory) -> TimedTrajectory:
+    return TimedTrajectory(t.t_s * 0.5, t.q, t.qd * 2, t.qdd * 4)
+
+
+def _lying_qd(t: TimedTrajectory) -> TimedTrajectory:
+    """q run twice as fast while qd/qdd claim the original (legal) speed: only the step check sees it."""
+    return TimedTrajectory(t.t_s * 0.5, t.q, t.qd, np.zeros_like(t.qdd))
+
+
+def _wait(pred, timeout_s=2.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+def test_driver_is_an_arm_and_restores_the_default_socket_timeout(fake):
+    socket.setdefaulttimeout(None)
+    drv = _driver(fake)
+    try:
+        assert isinstance(drv, Arm)
+        assert socket.getdefaulttimeout() is None  # the SDK had set 1 s process-wide
+        st = drv.read_state()
+        assert st.mode == 1 and st.state in (1, 2) and st.error_code == 0
+        assert np.allclose(st.q, fake.q, atol=1e-6)
+        names = [c.name for c in fake.command_log()]
+        assert names[0] == "GET_VERSION" and "MOTION_EN" in names and "SET_MODE" in names
+    finally:
+        drv.disconnect()
+
+
+def test_streamed_trajectory_arrives_within_tolerance_and_never_exceeds_limits(fake, driver):
+    traj = _move(driver)
+    fake.clear_logs()
+    res = driver.execute(traj)
+    assert res.ok, res.message
+    log = fake.servo_log()
+    expected = traj.resampled(0.004)
+    assert len(log) == expected.n_samples == res.samples_sent
+    received = np.array([r.q for r in log])
+    assert all(r.accepted for r in log)
+    assert np.max(np.abs(received - expected.q)) < 1e-5  # fp32 on the wire
+    steps = np.abs(np.diff(received, axis=0))
+    assert np.all(steps <= XARM6_LIMITS.velocity * 0.004 * 1.01 + 1e-6)
+    assert np.all(received >= XARM6_LIMITS.lower) and np.all(received <= XARM6_LIMITS.upper)
+    stamps = np.array([r.stamp_ns for r in log])
+    assert np.all(np.diff(stamps) > 0)
+    assert np.max(np.abs(fake.q - traj.q_end)) < 1e-4
+    assert np.max(np.abs(res.final_q - traj.q_end)) <= driver.cfg.goal_tolerance_rad
+    assert res.send_jitter_s.size == res.samples_sent
+
+
+def test_speed_scale_slows_the_stream_down(fake, driver):
+    traj = _move(driver, DELTA * 0.4)
+    fake.clear_logs()
+    res = driver.execute(traj, speed_scale=0.5)
+    assert res.ok, res.message
+    received = np.array([r.q for r in fake.servo_log()])
+    assert len(received) == time_scaled(traj, 0.5).resampled(0.004).n_samples  # twice as long
+    assert len(received) > 1.9 * traj.resampled(0.004).n_samples
+    assert np.max(np.abs(np.diff(received, axis=0))) <= np.max(XARM6_LIMITS.velocity) * 0.5 * 0.004 * 1.01
+
+
+@pytest.mark.parametrize("make_bad, match", [
+    (lambda t: point_to_point(t.q[0], t.q[0] + np.array([0, 0, 1.2, 0, 0, 0]), XARM6_LIMITS), "outside"),
+    (lambda t: _twice_as_fast(point_to_point(t.q[0], t.q[0] + np.array([2.0, 0, 0, 0, 0, 0]), XARM6_LIMITS)),
+     "velocity"),
+    (lambda t: _lying_qd(point_to_point(t.q[0], t.q[0] + np.array([2.0, 0, 0, 0, 0, 0]), XARM6_LIMITS)),
+     "step"),
+    (lambda t: TimedTrajectory(t.t_s, t.q + 0.05, t.qd, t.qdd), "starts"),
+])
+def test_out_of_limit_targets_are_refused_before_sending(fake, driver, make_bad, match):
+    bad = make_bad(_move(driver))
+    fake.clear_logs()
+    with pytest.raises(TargetRejected, match=match):
+        driver.execute(bad)
+    assert fake.servo_log() == []
+    assert driver.fault is None
+
+
+def test_workspace_hook_refuses_before_sending(fake):
+    drv = _driver(fake, workspace_check=lambda q: q[0] < 0.1)
+    try:
+        traj = _move(drv)
+        fake.clear_logs()
+        with pytest.raises(TargetRejected, match="workspace"):
+            drv.execute(traj)
+        assert fake.servo_log() == []
+    finally:
+        drv.disconnect()
+
+
+def _assert_held_and_recoverable(fake, driver, fault: ArmFault):
+    assert driver.fault is not None and driver.fault.fault == fault
+    assert _wait(fake.is_holding)
+    q_held = fake.q
+    time.sleep(0.05)
+    assert np.allclose(fake.q, q_held)  # nothing moves while the fault is latched
+    with pytest.raises(ArmFaultError, match=fault.value):
+        driver.execute(TimedTrajectory.stationary(driver.read_state().q))
+    driver.clear_faults()
+    assert driver.fault is None and fake.error_code == 0
+    res = driver.execute(_move(driver, -DELTA * 0.2))
+    assert res.ok, res.message
+
+
+@pytest.mark.parametrize("code, fault", [(24, ArmFault.SPEED_LIMIT), (31, ArmFault.COLLISION),
+                                         (23, ArmFault.JOINT_LIMIT)])
+def test_injected_controller_errors_end_held_named_and_recoverable(fake, driver, code, fault):
+    faults = []
+    driver.add_fault_listener(faults.append)
+    fake.inject_error(code, after_servo_commands=25)
+    res = driver.execute(_move(driver))
+    assert not res.ok and res.fault == fault and res.error_code == code
+    assert f"C{code}" in res.message
+    assert fake.state == 4
+    assert [f.fault for f in faults] == [fault]
+    _assert_held_and_recoverable(fake, driver, fault)
+
+
+def test_hung_reply_trips_the_watchdog_and_stops_the_arm(fake, driver):
+    fake.hang(0.6, after_commands=30)
+    res = driver.execute(_move(driver))
+    assert not res.ok and res.fault == ArmFault.STREAM_STALLED
+    assert fake.state == 4
+    assert any(not c.answered for c in fake.command_log())
+    assert any(c.name == "SET_STATE" and c.params == (4,) and c.answered for c in fake.command_log())
+    _assert_held_and_recoverable(fake, driver, ArmFault.STREAM_STALLED)
+
+
+def test_disconnect_mid_stream_is_named_and_recovered_by_reconnecting(fake, driver):
+    threading.Timer(0.15, fake.drop_connections).start()
+    res = driver.execute(_move(driver))
+    assert not res.ok and res.fault == ArmFault.DISCONNECTED
+    assert not driver.connected
+    _assert_held_and_recoverable(fake, driver, ArmFault.DISCONNECTED)
+    assert driver.connected
+
+
+def test_external_stop_mid_stream_is_named(fake, driver):
+    def external_stop():
+        with fake._lock:  # someone pressed stop in UFACTORY Studio
+            fake._plant.stop()
+    threading.Timer(0.15, external_stop).start()
+    res = driver.execute(_move(driver))
+    assert not res.ok and res.fault == ArmFault.STOPPED
+    _assert_held_and_recoverable(fake, driver, ArmFault.STOPPED)
+
+
+def test_stop_request_stops_now_and_latches_nothing(fake, driver):
+    threading.Timer(0.2, driver.stop).start()
+    res = driver.execute(_move(driver))
+    assert not res.ok and res.fault == ArmFault.STOP_REQUESTED
+    assert fake.state == 4 and driver.fault is None
+    assert driver.execute(_move(driver, DELTA * 0.1)).ok  # re-enters servo mode by itself
+
+
+def test_hold_request_decelerates_smoothly_and_holds(fake, driver):
+    traj = _move(driver)
+    fake.clear_logs()
+    threading.Timer(0.3, driver.hold).start()
+    res = driver.execute(traj)
+    assert res.fault == ArmFault.HOLD_REQUESTED and driver.fault is None
+    received = np.array([r.q for r in fake.servo_log()])
+    steps = np.abs(np.diff(received, axis=0))
+    assert len(received) < traj.resampled(0.004).n_samples
+    assert np.all(steps <= XARM6_LIMITS.velocity * 0.004 * 1.01 + 1e-6)
+    assert np.max(steps[-3:]) < 0.2 * np.max(steps)  # braked, not dropped dead
+    assert _wait(fake.is_holding) and fake.state == 2  # holding in servo mode, not stopped
+
+
+def test_error_while_idle_is_latched_by_the_monitor(fake, driver):
+    faults = []
+    driver.add_fault_listener(faults.append)
+    fake.inject_error(31)
+    assert _wait(lambda: driver.fault is not None)
+    assert driver.fault.fault == ArmFault.COLLISION and faults[0].error_code == 31
+    driver.clear_faults()
+    assert driver.fault is None and driver.read_state().state in (1, 2)
+
+
+def test_online_trajectory_mode_reaches_the_goal(fake):
+    drv = _driver(fake, control_mode="online", online_rate_hz=25.0)
+    try:
+        assert drv.read_state().mode == 6
+        traj = _move(drv, DELTA * 0.5)
+        res = drv.execute(traj)
+        assert res.ok, res.message
+        moves = [c for c in fake.command_log() if c.name == "MOVE_JOINT"]
+        assert len(moves) == traj.resampled(1 / 25.0).n_samples
+        assert np.max(np.abs(fake.q - traj.q_end)) < drv.cfg.goal_tolerance_rad
+    finally:
+        drv.disconnect()
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="stream_rate_hz"):
+        XArmConfig(stream_rate_hz=500)
+    with pytest.raises(ValueError, match="control_mode"):
+        XArmConfig(control_mode="velocity")
+    with pytest.raises(ValueError, match="watchdog_cycles"):
+        XArmConfig(watchdog_cycles=1)
