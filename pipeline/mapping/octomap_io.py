@@ -182,12 +182,12 @@ def _parse_header(p: Path, data: bytes, first: str) -> tuple[int, float, int]:
         line = data[pos:nl].decode("ascii", errors="replace").strip()
         pos = nl + 1
         lines.append(line)
+        if len(lines) == 1 and not line.startswith(first):
+            raise _err(p, f"first line: expected {first!r}, got {line[:80]!r}")
         if line == "data":
             break
         if len(lines) > 100:
             raise _err(p, "no 'data' line in the first 100 header lines")
-    if not lines[0].startswith(first):
-        raise _err(p, f"first line: expected {first!r}, got {lines[0]!r}")
     fields = {}
     for line in lines[1:-1]:
         if line.startswith("#") or not line:
