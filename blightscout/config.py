@@ -7,6 +7,7 @@ this module only names the sections and composes them:
     [drivers]    DriversConfig (below)         [robot]      robot_model.config.RobotConfig
     [sim]        SimConfig (below)             [arm]        drivers.xarm_arm.XArmConfig
     [scene]      SceneConfig (below): ROI box and ground truth
+    [workspace]  robot_model.reachability.ReachabilityOptions (the cached reachability map)
     [trigger]    drivers.trigger_board.TriggerBoardConfig
     [cameras]    drivers.stereo_camera.StereoCameraConfig
     [perception] pipeline.perception.config.PerceptionConfig
@@ -154,6 +155,7 @@ SECTIONS: dict[str, str] = {
     "scene": "blightscout.config:SceneConfig",
     "bus": "bus.session:BusConfig",
     "robot": "robot_model.config:RobotConfig",
+    "workspace": "robot_model.reachability:ReachabilityOptions",
     "arm": "drivers.xarm_arm:XArmConfig",
     "trigger": "drivers.trigger_board:TriggerBoardConfig",
     "cameras": "drivers.stereo_camera:StereoCameraConfig",

@@ -60,7 +60,7 @@ class LoopOptions:
         viewpoints: view budget including viewpoint 0 (the start pose).
         dry_run: capture once, then plan every viewpoint and have the drivers check each trajectory
             (ArmGoal.dry_run) without moving; the map is not updated after the first view.
-        speed_scale: scales the arm's limits for every trajectory, 0 < s <= 1.
+        speed_scale: the run's speed scale (already applied to the motion planner's limits; kept for logs).
         capture_retries: extra capture requests when one is missed.
         capture_timeout_s: how long to wait for a requested capture to arrive.
         motion_timeout_margin_s: an arm goal's reply may take the trajectory's duration plus this.
@@ -86,7 +86,7 @@ class LoopParts:
     planner: Any                       # pipeline.planning.planner.Planner
     robot_model: Any                   # robot_model.kinematics.RobotModel (fk_camera)
     collision: Any | None              # robot_model.collision.CollisionModel (set_obstacles)
-    motion: Any                        # plans q_start -> q_goal: .plan(q0, q1, speed_scale) -> TimedTrajectory
+    motion: Any                        # robot_model.motion.MotionPlanner: .plan(q0, q1) -> TimedTrajectory
     ground_truth: Any | None = None    # calib.ground_truth.GroundTruth
     evaluation: EvaluationOptions = field(default_factory=EvaluationOptions)
 
@@ -165,10 +165,9 @@ class MotionFeasibility:
     The trajectory found for the accepted candidate is kept (`take_trajectory`) so the loop sends exactly
     what was checked."""
 
-    def __init__(self, inner: Any, motion: Any, speed_scale: float):
+    def __init__(self, inner: Any, motion: Any):
         self.inner = inner
         self.motion = motion
-        self.speed_scale = speed_scale
         self._last: tuple[np.ndarray, Any] | None = None
         self.failures = 0
 
@@ -180,7 +179,7 @@ class MotionFeasibility:
         if q_goal is None:
             return None
         try:
-            traj = self.motion.plan(np.asarray(q_current), q_goal, speed_scale=self.speed_scale)
+            traj = self.motion.plan(np.asarray(q_current), q_goal)
         except Exception as e:  # noqa: BLE001 - any planning failure means: try the next candidate
             log.debug("motion plan to candidate failed: %s", e)
             traj = None
@@ -278,19 +277,27 @@ class InspectionLoop:
         raise InspectionError(f"no capture after {self.options.capture_retries + 1} attempts: {last_error}")
 
     def move(self, traj: Any, goal_id: str) -> m.ArmGoalResult:
-        goal = m.ArmGoal(goal_id=goal_id, speed_scale=self.options.speed_scale, dry_run=self.options.dry_run)
+        # the trajectory is already timed within the run's speed-scaled limits (the motion planner's options)
+        goal = m.ArmGoal(goal_id=goal_id, speed_scale=1.0, dry_run=self.options.dry_run)
         goal.trajectory.CopyFrom(convert.trajectory_msg(traj.t_s, traj.q, traj.qd, traj.qdd))
-        timeout = float(traj.duration_s) / max(self.options.speed_scale, 1e-3) + self.options.motion_timeout_margin_s
+        timeout = float(traj.duration_s) + self.options.motion_timeout_margin_s
         return self.node.request(topics.ARM_GOAL, goal, timeout_s=timeout)
 
     def move_to_joints(self, q_goal: np.ndarray, goal_id: str) -> m.ArmGoalResult:
         q0 = self.current_joints()
         if np.max(np.abs(q0 - q_goal)) < 1e-3:
             return m.ArmGoalResult(goal_id=goal_id, ok=True, message="already there")
-        traj = self.parts.motion.plan(q0, np.asarray(q_goal), speed_scale=self.options.speed_scale)
+        traj = self._plan_or_none(q0, np.asarray(q_goal))
         if traj is None:
             raise InspectionError(f"no collision-free motion from {np.round(q0, 3)} to the start pose")
         return self.move(traj, goal_id)
+
+    def _plan_or_none(self, q0: np.ndarray, q1: np.ndarray) -> Any | None:
+        try:
+            return self.parts.motion.plan(q0, q1)
+        except Exception as e:  # noqa: BLE001 - PlanningError or a limit error: no motion
+            self.say(f"motion planning failed: {e}", 3)
+            return None
 
     def _update_obstacles(self) -> None:
         """The tree (occupied voxels, optionally unknown ones) becomes an obstacle for motion planning."""
@@ -451,7 +458,7 @@ class InspectionLoop:
                         t0 = time.perf_counter()
                         traj = self.feasibility.take_trajectory(decision.q_goal) if self.feasibility else None
                         if traj is None:
-                            traj = self.parts.motion.plan(q_now, decision.q_goal, speed_scale=opts.speed_scale)
+                            traj = self._plan_or_none(q_now, decision.q_goal)
                         if traj is None:
                             outcome = LoopOutcome("stopped", "no collision-free motion to the chosen view",
                                                   self.views, last_eval)

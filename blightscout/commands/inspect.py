@@ -1,27 +1,23 @@
-"""`blightscout inspect`: the perception-action loop."""
+"""`blightscout inspect`: the perception-action loop (see pipeline/inspection.py and blightscout/app.py)."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from blightscout.commands.common import config_from_args
-from blightscout.rundir import create_run_dir, write_status
+from blightscout.rundir import create_run_dir, read_status
 
 
 def flag_overrides(args: argparse.Namespace) -> dict:
     run: dict = {}
     sim: dict = {}
-    if args.planner:
-        run["planner"] = args.planner
-    if args.views is not None:
-        run["viewpoints"] = args.views
-    if args.out:
-        run["output_dir"] = args.out
-    if args.name:
-        run["name"] = args.name
+    for flag, key in (("planner", "planner"), ("views", "viewpoints"), ("out", "output_dir"), ("name", "name"),
+                      ("speed_scale", "speed_scale")):
+        v = getattr(args, flag)
+        if v is not None:
+            run[key] = v
     if args.dry_run:
         run["dry_run"] = True
-    if args.speed_scale is not None:
-        run["speed_scale"] = args.speed_scale
     if args.rerun:
         run["rerun"] = True
     if args.no_record:
@@ -31,19 +27,32 @@ def flag_overrides(args: argparse.Namespace) -> dict:
     if args.seed is not None:
         sim["seed"] = args.seed
         run["seed"] = args.seed
-    out = {}
-    if run:
-        out["run"] = run
-    if sim:
-        out["sim"] = sim
-    return out
+    return {k: v for k, v in (("run", run), ("sim", sim)) if v}
 
 
 def run(args: argparse.Namespace) -> int:
+    from blightscout.app import run_inspection
+
+    resume = None
+    if args.resume:
+        resume = Path(args.resume)
+        status = read_status(resume)
+        if status.get("state") == "completed":
+            print(f"{resume}: this run already completed ({status.get('reason')}); nothing to resume")
+            return 1
+        if args.config is None and (resume / "config.toml").exists():
+            args.config = str(resume / "config.toml")
     cfg = config_from_args(args, flag_overrides(args))
-    run_dir = create_run_dir(cfg.run.output_dir, cfg.run.name)
-    (run_dir / "config.toml").write_text(cfg.to_toml())
-    write_status(run_dir, state="not-run", reason="the inspection loop is not built yet")
-    print(f"run directory: {run_dir}")
-    print("wrote the resolved config; the inspection loop itself is not built yet, so nothing moved or was captured")
+    run_dir = resume if resume is not None else create_run_dir(cfg.run.output_dir, cfg.run.name)
+    sim = " (SIMULATED hardware and tree)" if cfg.drivers.simulated else ""
+    print(f"blightscout inspect{sim}: {cfg.run.planner} planner, {cfg.run.viewpoints} viewpoints -> {run_dir}")
+    result = run_inspection(cfg, run_dir, resume_from=resume)
+    f1 = "" if result.mean_f1 is None else f", mean F1 {result.mean_f1:.3f}"
+    print(f"{result.state}: {result.reason}")
+    print(f"{result.views} viewpoints, coverage {result.coverage * 100:.1f}%{f1}, {result.symptoms} symptoms found")
+    print(f"outputs: {run_dir}/report.html, symptoms.csv, metrics.csv, map.npz"
+          + (", recording.mcap" if cfg.run.record else ""))
+    if result.state in ("interrupted", "fault"):
+        print(f"resume with: blightscout inspect --resume {run_dir}")
+        return 130 if result.state == "interrupted" else 1
     return 0

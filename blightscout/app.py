@@ -1,0 +1,434 @@
+"""Wiring: from a config to running nodes — the drivers node (real or fake devices), the recorder, the
+pipeline's inspection loop — and the run directory's outputs.
+
+`blightscout inspect` runs all nodes as threads of one process, each with its own Zenoh session on the
+loopback bus; the pipeline only ever talks to the drivers through the bus, exactly as it would to the drivers
+process of the real robot (`blightscout drivers`).
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+import threading
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from blightscout.config import AppConfig
+from blightscout.config_loader import ConfigError
+from blightscout.rundir import write_status
+from bus import topics
+from bus import messages as m
+from bus.node import BusTimeout, Node
+from bus.session import BusConfig
+
+log = logging.getLogger(__name__)
+
+
+# ---------------------------------------------------------------------------------------------- scene
+@dataclass
+class Scene:
+    """The tree being inspected: ROI box (map frame), ground truth (or None), and the simulated tree."""
+    roi_min: np.ndarray
+    roi_max: np.ndarray
+    ground_truth: Any | None
+    sim_tree: Any | None
+    description: str
+
+
+def build_scene(cfg: AppConfig) -> Scene:
+    from calib.ground_truth import load_ground_truth
+
+    sc = cfg.scene
+    tree = None
+    if cfg.drivers.cameras == "sim":
+        from mocks.sim.benchmark_trees import benchmark_tree, random_tree
+
+        tree = benchmark_tree(cfg.sim.tree) if cfg.sim.tree > 0 else random_tree(cfg.sim.seed)
+        desc = (f"SIMULATED benchmark tree {cfg.sim.tree}" if cfg.sim.tree > 0
+                else f"SIMULATED random tree (seed {cfg.sim.seed})")
+    else:
+        desc = "real tree"
+    if sc.roi_min_m:
+        roi_min, roi_max = np.asarray(sc.roi_min_m, float), np.asarray(sc.roi_max_m, float)
+    elif tree is not None:
+        roi_min, roi_max = np.asarray(tree.roi_min, float), np.asarray(tree.roi_max, float)
+    else:
+        raise ConfigError("[scene] roi_min_m / roi_max_m: required on the real robot (the tree's box in the "
+                          "base-footprint frame, metres)")
+    gt = None
+    if sc.ground_truth:
+        gt = load_ground_truth(sc.ground_truth)
+    elif tree is not None:
+        gt = tree.ground_truth
+    return Scene(roi_min, roi_max, gt, tree, desc)
+
+
+# ---------------------------------------------------------------------------------------------- bus
+def _port_free(host: str, port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind((host, port))
+            return True
+        except OSError:
+            return False
+
+
+def one_process_bus(cfg: BusConfig) -> BusConfig:
+    """The bus config for all nodes in one process: the configured hub, or a free loopback port if taken."""
+    proto, _, addr = cfg.hub.partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto == "tcp" and host in ("127.0.0.1", "localhost") and port.isdigit() and not _port_free(host, int(port)):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            new = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        log.warning("bus hub %s is in use; this run uses %s", cfg.hub, new)
+        return replace(cfg, hub=new)
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------------- robot side
+@dataclass
+class RobotParts:
+    robot_model: Any
+    collision: Any
+    motion: Any
+    reachability: Any | None
+
+
+def build_robot(cfg: AppConfig, speed_scale: float) -> RobotParts:
+    """Kinematics, collision model, motion planner (limits scaled by the run's speed) and reachability map."""
+    from robot_model.collision import CollisionModel
+    from robot_model.kinematics import RobotModel
+    from robot_model.motion import MotionOptions, MotionPlanner
+
+    robot_model = RobotModel(cfg.robot)
+    collision = CollisionModel(robot_model)
+    mo = getattr(cfg.robot, "motion", None) or MotionOptions()
+    mo = replace(mo, velocity_scale=mo.velocity_scale * speed_scale, acceleration_scale=mo.acceleration_scale * speed_scale)
+    motion = MotionPlanner(robot_model, collision, mo)
+    reach = load_reachability(cfg, robot_model)
+    return RobotParts(robot_model, collision, motion, reach)
+
+
+def cache_dir() -> Path:
+    """Where cached artefacts (the reachability map) live: $BLIGHTSCOUT_CACHE_DIR or ~/.cache/blightscout."""
+    import os
+
+    return Path(os.environ.get("BLIGHTSCOUT_CACHE_DIR", Path.home() / ".cache" / "blightscout"))
+
+
+def load_reachability(cfg: AppConfig, robot_model: Any, progress: bool = False) -> Any | None:
+    """The cached reachability map for this robot config and [workspace] options (built on first use)."""
+    from robot_model.reachability import cache_path, load_or_build
+
+    opts = cfg.workspace
+    path = cache_path(cache_dir(), cfg.robot, opts)
+    if not path.exists():
+        print(f"building the reachability map ({opts.n_samples:,} samples, cached at {path}) ...", flush=True)
+    return load_or_build(cache_dir(), cfg.robot, opts)
+
+
+# ---------------------------------------------------------------------------------------------- drivers
+def _can_bind(host: str, port: int) -> bool:
+    return _port_free(host, port)
+
+
+def resolve_arm_kind(cfg: AppConfig) -> str:
+    kind = cfg.drivers.arm
+    if kind == "auto":
+        kind = "fake-xarm" if _can_bind(cfg.drivers.fake_controller_host, 502) else "simulated"
+    return kind
+
+
+def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model: Any,
+                       stack: contextlib.ExitStack, role: str = "hub") -> Any:
+    """The drivers node with the configured devices, real or fake (fakes are started on `stack`)."""
+    from drivers.node import DriversNode
+
+    d = cfg.drivers
+    arm_kind = resolve_arm_kind(cfg)
+    if arm_kind in ("xarm", "fake-xarm"):
+        from drivers.xarm_arm import XArmDriver
+
+        arm_cfg = cfg.arm
+        if arm_kind == "fake-xarm":
+            from mocks.fake_xarm_controller import FakeXArmController
+
+            ctrl = stack.enter_context(FakeXArmController(host=d.fake_controller_host))
+            arm_cfg = replace(arm_cfg, ip=ctrl.host)
+        arm = XArmDriver(arm_cfg, workspace_check=_fk_workspace_check(cfg, robot_model))
+    else:
+        from mocks.sim_arm import SimArmConfig, SimulatedArm
+
+        arm = SimulatedArm(SimArmConfig(time_scale=cfg.sim.time_scale, initial_q_rad=tuple(_home(cfg))),
+                           workspace_check=_fk_workspace_check(cfg, robot_model))
+
+    if d.trigger == "fake":
+        from mocks.fake_trigger_board import FakeTriggerBoard
+
+        fake_board = stack.enter_context(FakeTriggerBoard())
+        from drivers.trigger_board import SerialTriggerBoard
+
+        board = SerialTriggerBoard(replace(cfg.trigger, port=fake_board.port))
+    else:
+        fake_board = None
+        from drivers.trigger_board import SerialTriggerBoard
+
+        board = SerialTriggerBoard(cfg.trigger)
+
+    if d.cameras in ("sim", "replay"):
+        if fake_board is None:
+            raise ConfigError("[drivers] cameras = sim/replay: fake cameras need the fake trigger board "
+                              "(trigger = \"fake\")")
+        from mocks.fake_cameras import FakeStereoCamera
+
+        if d.cameras == "sim":
+            from calib.stereo_model import load_rig_stereo_model
+            from mocks.sim.camera_source import SimCameraSource
+            from mocks.sim.renderer import StereoRenderer
+
+            renderer = stack.enter_context(StereoRenderer(scene.sim_tree, load_rig_stereo_model(),
+                                                          cfg.sim.width, cfg.sim.height))
+            source = SimCameraSource(renderer, robot_model)
+        else:
+            from mocks.replay_source import ReplayImageSource
+
+            source = ReplayImageSource(d.replay_file)
+        camera = FakeStereoCamera(fake_board, source)
+    else:
+        from drivers.stereo_camera import HarvestersStereoCamera
+
+        camera = HarvestersStereoCamera(cfg.cameras)
+    return DriversNode(bus, arm, board, camera, stereo_model=stereo_model_for(cfg), role=role,
+                       description=f"arm={arm_kind} trigger={d.trigger} cameras={d.cameras}")
+
+
+def _home(cfg: AppConfig) -> np.ndarray:
+    from robot_model.xarm6 import HOME_Q
+
+    return np.asarray(HOME_Q, dtype=float)
+
+
+def _fk_workspace_check(cfg: AppConfig, robot_model: Any):
+    """q -> True when the flange and the camera stay inside the configured workspace box (else ValueError)."""
+    def check(q) -> bool:
+        q = np.asarray(q, dtype=float)
+        for name, T in (("flange", robot_model.fk_flange(q)), ("camera", robot_model.fk_camera(q))):
+            p = T[:3, 3]
+            if not cfg.robot.in_workspace(p):
+                raise ValueError(f"{name} at {np.round(p, 3).tolist()} m is outside the workspace box "
+                                 f"{list(cfg.robot.workspace_min_m)} -> {list(cfg.robot.workspace_max_m)}")
+        return True
+    return check
+
+
+def stereo_model_for(cfg: AppConfig) -> Any:
+    """The stereo model the cameras produce: the rig's calibration, scaled to the simulated resolution."""
+    from calib.camera_info import RIG_LEFT, RIG_RIGHT, load_camera_info
+    from calib.stereo_model import StereoModel
+
+    if cfg.drivers.cameras == "sim":
+        from mocks.sim.renderer import scaled_camera_info
+
+        return StereoModel(scaled_camera_info(load_camera_info(RIG_LEFT), cfg.sim.width, cfg.sim.height),
+                           scaled_camera_info(load_camera_info(RIG_RIGHT), cfg.sim.width, cfg.sim.height))
+    cam = cfg.cameras
+    left = getattr(cam, "left_calibration", "") or RIG_LEFT
+    right = getattr(cam, "right_calibration", "") or RIG_RIGHT
+    return StereoModel(load_camera_info(left), load_camera_info(right))
+
+
+# ---------------------------------------------------------------------------------------------- the run
+@dataclass
+class RunResult:
+    state: str
+    reason: str
+    run_dir: Path
+    views: int
+    coverage: float
+    mean_f1: float | None
+    symptoms: int
+
+
+class _Progress:
+    """A rich progress bar: viewpoint k/N, coverage, current F1 (or plain lines when not a terminal)."""
+
+    def __init__(self, total: int, enabled: bool, title: str):
+        self.enabled = enabled
+        self.total = total
+        self._bar = None
+        if enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                 TextColumn("{task.fields[info]}"), TimeElapsedColumn())
+            self._task = self._bar.add_task(title, total=total, info="starting drivers")
+            self._bar.start()
+
+    def update(self, done: int, info: str) -> None:
+        if self._bar is not None:
+            self._bar.update(self._task, completed=done, info=info)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = None, progress: bool = True,
+                   stop_event: threading.Event | None = None) -> RunResult:
+    """Run the whole inspection described by `cfg` into `run_dir` and write every output.
+
+    Ctrl-C (KeyboardInterrupt in this thread) or `stop_event` stops the arm first (arm/stop), then ends the
+    loop; the recording, map and reports are still written and the run can be resumed."""
+    from pipeline.evaluation.matching import EvaluationOptions
+    from pipeline.evaluation.metrics_csv import MetricsCsvWriter
+    from pipeline.inspection import InspectionLoop, LoopParts, MotionFeasibility, options_from_run
+    from pipeline.mapping.grid import SemanticOccupancyGrid
+    from pipeline.perception.perception import Perception
+    from pipeline.planning.feasibility import RobotFeasibility
+    from pipeline.planning.planner import make_planner
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.toml").write_text(cfg.to_toml())
+    scene = build_scene(cfg)
+    bus = one_process_bus(cfg.bus)
+    robot = build_robot(cfg, cfg.run.speed_scale)
+    eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
+    stereo_model = stereo_model_for(cfg)
+    perception = Perception(cfg.perception, stereo_model)
+    start_k = 0
+    if resume_from is not None:
+        grid = SemanticOccupancyGrid.load_npz(Path(resume_from) / "map.npz")
+        from blightscout.rundir import read_status
+
+        start_k = int(read_status(Path(resume_from)).get("next_viewpoint", 0))
+    else:
+        grid = SemanticOccupancyGrid(scene.roi_min, scene.roi_max, cfg.mapping)
+    feas = MotionFeasibility(RobotFeasibility(robot.robot_model, robot.collision, robot.reachability), robot.motion)
+    planner = make_planner(cfg.run.planner, cfg.planning, feas)
+    parts = LoopParts(perception=perception, grid=grid, planner=planner, robot_model=robot.robot_model,
+                      collision=robot.collision, motion=robot.motion, ground_truth=scene.ground_truth,
+                      evaluation=eval_opts)
+    write_status(run_dir, state="running", started=time.strftime("%Y-%m-%dT%H:%M:%S"), scene=scene.description,
+                 planner=cfg.run.planner, viewpoints=cfg.run.viewpoints, next_viewpoint=start_k,
+                 resumed_from=str(resume_from) if resume_from else None)
+    bar = _Progress(cfg.run.viewpoints, progress, f"{cfg.run.planner} on {scene.description}")
+    stack = contextlib.ExitStack()
+    nodes: list[tuple[Any, threading.Thread]] = []
+    outcome = None
+    loop = None
+    pipeline_node = None
+    try:
+        drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="hub")
+        nodes.append((drivers, drivers.run_in_thread()))
+        if not drivers.ready.wait(60):
+            raise RuntimeError(f"the drivers node did not start: {drivers.error or 'timeout'}")
+        if cfg.run.record:
+            from recorder.recorder_node import RecorderNode
+
+            rec_name = "recording.mcap" if resume_from is None else f"recording-resume-{start_k}.mcap"
+            recorder = RecorderNode(run_dir / rec_name, bus, cfg.recorder,
+                                    attachments={"config.toml": ("application/toml", cfg.to_toml().encode())})
+            nodes.append((recorder, recorder.run_in_thread()))
+            recorder.ready.wait(10)
+        pipeline_node = Node("pipeline", bus).open()
+        metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=resume_from is not None) \
+            if resume_from is not None else MetricsCsvWriter(run_dir / "metrics.csv")
+
+        def on_view(rec, lp) -> None:
+            f1 = "" if rec.mean_f1 is None else f"  F1 {rec.mean_f1:.3f}"
+            bar.update(rec.viewpoint + 1, f"coverage {rec.coverage * 100:5.1f}%{f1}  detections {rec.n_detections}")
+            grid.save_npz(run_dir / "map.npz")
+            write_status(run_dir, next_viewpoint=rec.viewpoint + 1)
+            if stop_event is not None and stop_event.is_set():
+                lp.request_stop()
+
+        loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home(cfg)), run_dir,
+                              feasibility=feas, on_view=on_view, start_viewpoint=start_k)
+        box: dict[str, Any] = {}
+
+        def work() -> None:
+            try:
+                box["outcome"] = loop.run(metrics, run_dir / "timing.csv")
+            except BaseException as e:  # noqa: BLE001 - reported by the caller
+                box["error"] = e
+
+        worker = threading.Thread(target=work, name="inspection-loop", daemon=True)
+        worker.start()
+        try:
+            while worker.is_alive():
+                worker.join(0.2)
+                if stop_event is not None and stop_event.is_set():
+                    loop.request_stop()
+        except KeyboardInterrupt:
+            _stop_arm(pipeline_node)            # motion stops first
+            loop.request_stop()
+            worker.join(60)
+            box.setdefault("interrupted", True)
+        metrics.close()
+        if "error" in box:
+            raise box["error"]
+        outcome = box.get("outcome")
+        if box.get("interrupted") and (outcome is None or outcome.state != "fault"):
+            from pipeline.inspection import LoopOutcome
+
+            outcome = LoopOutcome("interrupted", "stopped by the operator (Ctrl-C)", loop.views,
+                                  outcome.last_evaluation if outcome else None)
+    finally:
+        bar.close()
+        if pipeline_node is not None:
+            pipeline_node.close()
+        for node, thread in reversed(nodes):
+            node.stop()
+            thread.join(30)
+        stack.close()
+    return _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts)
+
+
+def _stop_arm(node: Node) -> None:
+    try:
+        node.request(topics.ARM_STOP, m.ArmGoal(goal_id="operator-stop"), timeout_s=2.0)
+    except (BusTimeout, Exception) as e:  # noqa: BLE001 - best effort: the drivers also stop on shutdown
+        log.warning("arm/stop got no answer: %s", e)
+
+
+def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, outcome: Any,
+            eval_opts: Any) -> RunResult:
+    """Write the map, symptoms, plots, report and run.json."""
+    from pipeline import report
+
+    grid.save_npz(run_dir / "map.npz")
+    grid.write_bt(run_dir / "map.bt")
+    grid.write_ot(run_dir / "map.ot")
+    views = loop.views if loop is not None else []
+    symptoms = report.collect_symptoms(grid, loop.symptom_views if loop else None, eval_opts, scene.ground_truth)
+    report.write_symptoms(symptoms, run_dir)
+    plots = [run_dir / "plots" / "map_projections.png", run_dir / "plots" / "metrics.png",
+             run_dir / "plots" / "timing.png"]
+    (run_dir / "plots").mkdir(exist_ok=True)
+    report.plot_map_projections(grid, symptoms, scene.ground_truth, plots[0])
+    report.plot_metrics(views, plots[1])
+    report.plot_timing(views, plots[2])
+    state = outcome.state if outcome is not None else "failed"
+    reason = outcome.reason if outcome is not None else "the run failed before the loop ended"
+    last = views[-1] if views else None
+    f1 = last.mean_f1 if last else None
+    summary = {"state": state, "reason": reason, "scene": scene.description, "planner": cfg.run.planner,
+               "viewpoints observed": len(views), "coverage": f"{grid.coverage() * 100:.1f} %",
+               "symptoms found": len(symptoms)}
+    if f1 is not None:
+        summary["mean F1 (paper counting)"] = f"{f1:.3f}"
+        summary["mean F1 (one-to-one)"] = f"{last.mean_f1_strict:.3f}"
+    report.write_report(run_dir, f"blightscout inspection: {run_dir.name}", summary, symptoms, plots,
+                        simulated=cfg.drivers.simulated)
+    next_k = (views[-1].viewpoint + 1) if views else 0
+    write_status(run_dir, state=state, reason=reason, next_viewpoint=next_k, coverage=grid.coverage(),
+                 mean_f1=f1, symptoms=len(symptoms), finished=time.strftime("%Y-%m-%dT%H:%M:%S"),
+                 fault=None if outcome is None or outcome.fault is None else outcome.fault.name)
+    return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms))

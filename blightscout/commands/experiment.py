@@ -1,0 +1,44 @@
+"""`blightscout experiment`: the paper's simulated experiment, its table and its two figures."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from blightscout.experiment import RunSpec, aggregate, default_jobs, run_experiment, write_outputs
+
+
+def run(args: argparse.Namespace) -> int:
+    trees = [int(t) for t in args.trees.split(",") if t.strip()]
+    planners = [p.strip() for p in args.planners.split(",") if p.strip()]
+    bad = [p for p in planners if p not in ("baseline", "volumetric", "semantic")]
+    if bad:
+        print(f"--planners: unknown planner(s) {', '.join(bad)} (baseline, volumetric, semantic)")
+        return 2
+    specs = []
+    for t in trees:
+        for p in planners:
+            for r in range(args.runs):
+                specs.append(RunSpec(tree=t, planner=p, run=r, seed=1000 * t + r if t == 0 else r))
+    out = Path(args.out)
+    jobs = args.jobs or default_jobs()
+    print(f"experiment: {len(specs)} SIMULATED runs ({len(trees)} trees x {len(planners)} planners x {args.runs}), "
+          f"{args.views} viewpoints each, {jobs} parallel processes -> {out}")
+
+    def progress(done: int, total: int, spec: RunSpec, state: str) -> None:
+        print(f"[{done}/{total}] tree {spec.tree} {spec.planner} run {spec.run}: {state}", flush=True)
+
+    overrides = {}
+    for text in args.set or []:
+        from blightscout.config import parse_override
+        from blightscout.config_loader import merge
+
+        overrides = merge(overrides, parse_override(text))
+    results = run_experiment(specs, out, args.views, args.config, jobs, overrides or None, progress)
+    failed = [(s, st) for s, st in results if st.startswith("failed")]
+    table = write_outputs(out, aggregate(out, specs, args.views), args.views, trees)
+    print(table)
+    print(f"wrote {out / 'experiment_table.md'}, experiment_f1.png, experiment_coverage.png")
+    if failed:
+        print(f"{len(failed)} run(s) failed; rerun the same command to retry them")
+        return 1
+    return 0

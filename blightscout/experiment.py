@@ -1,0 +1,210 @@
+"""The paper's experiment in one command: trees x planners x runs, then its table and its two figures.
+
+Each run is a full simulated inspection (`run_inspection`) in its own spawned process (never forked: Zenoh),
+writing `<out>/tree<T>/<planner>/run_<R>/`. A run whose directory already says it finished is not run again,
+so an interrupted experiment resumes where it stopped.
+
+Aggregation follows the paper: per viewpoint, the mean over classes of the per-class F1 (paper counting) and
+the coverage; per tree the mean and standard deviation over its runs; then the mean of those over trees.
+A run that ended before the budget (the planner's stop rule) keeps its last values for the later viewpoints.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing
+import os
+import socket
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+PAPER_SIM = {  # the paper's Table (simulation, 30 viewpoints): F1 and coverage %
+    "baseline": (0.5120, 59.57), "volumetric": (0.5125, 85.82), "semantic": (0.6106, 74.34)}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    tree: int
+    planner: str
+    run: int
+    seed: int
+
+    def directory(self, out: Path) -> Path:
+        return out / f"tree{self.tree}" / self.planner / f"run_{self.run:02d}"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _finished(run_dir: Path) -> bool:
+    f = run_dir / "run.json"
+    if not f.exists():
+        return False
+    try:
+        return json.loads(f.read_text()).get("state") in ("completed", "stopped")
+    except json.JSONDecodeError:
+        return False
+
+
+def _one_run(config_path: str | None, overrides: dict, run_dir: str) -> str:
+    """Worker: one inspection into run_dir; returns its final state."""
+    from blightscout.app import run_inspection
+    from blightscout.config import load_config
+
+    cfg = load_config(config_path, overrides)
+    result = run_inspection(cfg, Path(run_dir), progress=False)
+    return result.state
+
+
+def run_experiment(specs: list[RunSpec], out: Path, views: int, config_path: str | None, jobs: int,
+                   extra_overrides: dict | None = None, progress: Callable[[int, int, RunSpec, str], None] | None = None
+                   ) -> list[tuple[RunSpec, str]]:
+    """Run every spec not yet finished (in `jobs` spawned processes); returns (spec, state) for each."""
+    out.mkdir(parents=True, exist_ok=True)
+    todo = [s for s in specs if not _finished(s.directory(out))]
+    done = [(s, "completed (earlier)") for s in specs if s not in todo]
+    results: list[tuple[RunSpec, str]] = list(done)
+    if progress:
+        for s, st in done:
+            progress(len(results), len(specs), s, st)
+    ctx = multiprocessing.get_context("spawn")
+    args = []
+    for s in todo:
+        d = s.directory(out)
+        if d.exists():  # an interrupted run: start it again from scratch
+            for f in sorted(d.rglob("*"), reverse=True):
+                f.unlink() if f.is_file() else f.rmdir()
+        d.mkdir(parents=True, exist_ok=True)
+        ov = {"run": {"planner": s.planner, "viewpoints": views, "seed": s.seed, "name": d.name,
+                      "record": False},
+              "sim": {"tree": s.tree, "seed": s.seed},
+              "drivers": {"arm": "simulated"},
+              "bus": {"hub": f"tcp/127.0.0.1:{_free_port()}"}}
+        if extra_overrides:
+            from blightscout.config_loader import merge
+            ov = merge(ov, extra_overrides)
+        args.append((s, (config_path, ov, str(d))))
+    with ctx.Pool(processes=max(1, jobs), maxtasksperchild=1) as pool:
+        pending = [(s, pool.apply_async(_one_run, a)) for s, a in args]
+        for s, r in pending:
+            try:
+                state = r.get()
+            except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
+                state = f"failed: {type(e).__name__}: {e}"
+            results.append((s, state))
+            if progress:
+                progress(len(results), len(specs), s, state)
+    return results
+
+
+def read_run_curves(run_dir: Path, views: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(mean F1 per viewpoint, coverage % per viewpoint), length `views`, from a run's metrics.csv."""
+    f = run_dir / "metrics.csv"
+    if not f.exists():
+        return None
+    f1: dict[int, list[float]] = {}
+    cov: dict[int, float] = {}
+    with open(f) as fh:
+        for row in csv.DictReader(fh):
+            k = int(row["Viewpoint"])
+            cov[k] = float(row["Coverage_Percent"])
+            if row["F1_Score"] != "":
+                f1.setdefault(k, []).append(float(row["F1_Score"]))
+    if not cov:
+        return None
+    F = np.full(views, np.nan)
+    C = np.full(views, np.nan)
+    for k in range(views):
+        if k in cov:
+            C[k] = cov[k]
+            F[k] = np.mean(f1[k]) if k in f1 else 0.0
+        elif k > 0:  # ended early: carry the last values forward
+            C[k], F[k] = C[k - 1], F[k - 1]
+    return F, C
+
+
+@dataclass
+class Aggregate:
+    planner: str
+    f1_curve: np.ndarray      # mean over trees of per-tree mean, per viewpoint
+    f1_std: np.ndarray        # mean over trees of per-tree std
+    cov_curve: np.ndarray
+    cov_std: np.ndarray
+    runs: int
+
+
+def aggregate(out: Path, specs: list[RunSpec], views: int) -> dict[str, Aggregate]:
+    by_planner: dict[str, dict[int, list[tuple[np.ndarray, np.ndarray]]]] = {}
+    for s in specs:
+        curves = read_run_curves(s.directory(out), views)
+        if curves is not None:
+            by_planner.setdefault(s.planner, {}).setdefault(s.tree, []).append(curves)
+    result = {}
+    for planner, trees in by_planner.items():
+        fm, fs, cm, cs = [], [], [], []
+        n = 0
+        for runs in trees.values():
+            F = np.stack([r[0] for r in runs])
+            C = np.stack([r[1] for r in runs])
+            fm.append(np.nanmean(F, 0))
+            fs.append(np.nanstd(F, 0))
+            cm.append(np.nanmean(C, 0))
+            cs.append(np.nanstd(C, 0))
+            n += len(runs)
+        result[planner] = Aggregate(planner, np.mean(fm, 0), np.mean(fs, 0), np.mean(cm, 0), np.mean(cs, 0), n)
+    return result
+
+
+def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[int]) -> str:
+    """experiment_table.md/.csv beside the paper's numbers, and the two figures; returns the table text."""
+    lines = [f"| planner | runs | F1 @ {views} views | paper F1 | coverage @ {views} views [%] | paper coverage [%] |",
+             "|---|---|---|---|---|---|"]
+    with open(out / "experiment_table.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["planner", "runs", "f1_mean", "f1_std", "coverage_mean", "coverage_std", "paper_f1",
+                    "paper_coverage", "trees"])
+        for planner in ("baseline", "volumetric", "semantic"):
+            a = agg.get(planner)
+            if a is None:
+                continue
+            k = views - 1
+            pf, pc = PAPER_SIM[planner]
+            lines.append(f"| {planner} | {a.runs} | {a.f1_curve[k]:.4f} ± {a.f1_std[k]:.4f} | {pf:.4f} | "
+                         f"{a.cov_curve[k]:.2f} ± {a.cov_std[k]:.2f} | {pc:.2f} |")
+            w.writerow([planner, a.runs, f"{a.f1_curve[k]:.4f}", f"{a.f1_std[k]:.4f}", f"{a.cov_curve[k]:.2f}",
+                        f"{a.cov_std[k]:.2f}", pf, pc, " ".join(map(str, trees))])
+    table = "\n".join(lines)
+    (out / "experiment_table.md").write_text(
+        f"# Simulated experiment (trees {', '.join(map(str, trees))}), SIMULATED oracle detector\n\n{table}\n")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"baseline": "tab:gray", "volumetric": "tab:blue", "semantic": "tab:red"}
+    for key, ylabel, fname in (("f1", "mean F1", "experiment_f1.png"), ("cov", "coverage [%]", "experiment_coverage.png")):
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for planner, a in agg.items():
+            mean = a.f1_curve if key == "f1" else a.cov_curve
+            std = a.f1_std if key == "f1" else a.cov_std
+            x = np.arange(len(mean))
+            ax.plot(x, mean, color=colors.get(planner), label=f"{planner} ({a.runs} runs)")
+            ax.fill_between(x, mean - std, mean + std, color=colors.get(planner), alpha=0.2)
+        ax.set_xlabel("viewpoint")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{ylabel} over viewpoints (mean ± std, SIMULATED)")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / fname, dpi=110)
+        plt.close(fig)
+    return table
+
+
+def default_jobs() -> int:
+    return max(1, (os.cpu_count() or 2))

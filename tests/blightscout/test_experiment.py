@@ -1,0 +1,41 @@
+"""Experiment aggregation: curves from metrics.csv, per-tree then across-tree means, the table and figures."""
+from __future__ import annotations
+
+import numpy as np
+
+from blightscout.experiment import RunSpec, aggregate, read_run_curves, write_outputs
+from pipeline.evaluation.metrics_csv import METRICS_CSV_HEADER
+
+
+def _write_metrics(d, f1_by_view, cov_by_view):
+    d.mkdir(parents=True)
+    lines = [METRICS_CSV_HEADER]
+    for k, (f1s, cov) in enumerate(zip(f1_by_view, cov_by_view)):
+        for cid, f1 in enumerate(f1s):
+            lines.append(f"{k},{k}.0,10,20,30,{cov:.2f},{cid},1,0,1,0,1.0000,1.0000,{f1:.4f}")
+    (d / "metrics.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_curves_average_classes_and_carry_an_early_stop_forward(tmp_path):
+    _write_metrics(tmp_path / "r", [(0.0, 0.5), (0.5, 1.0)], [10.0, 20.0])
+    F, C = read_run_curves(tmp_path / "r", 4)
+    np.testing.assert_allclose(F, [0.25, 0.75, 0.75, 0.75])
+    np.testing.assert_allclose(C, [10, 20, 20, 20])
+
+
+def test_aggregate_means_per_tree_then_across_trees(tmp_path):
+    specs = []
+    # tree 1: two runs with final F1 0.2 and 0.4 (mean 0.3, std 0.1); tree 2: one run, 0.9 (std 0)
+    for tree, run, f1 in ((1, 0, 0.2), (1, 1, 0.4), (2, 0, 0.9)):
+        s = RunSpec(tree, "semantic", run, run)
+        specs.append(s)
+        _write_metrics(s.directory(tmp_path), [(f1, f1)] * 3, [50.0 + tree] * 3)
+    agg = aggregate(tmp_path, specs, 3)["semantic"]
+    assert agg.runs == 3
+    np.testing.assert_allclose(agg.f1_curve[-1], (0.3 + 0.9) / 2)
+    np.testing.assert_allclose(agg.f1_std[-1], (0.1 + 0.0) / 2)
+    np.testing.assert_allclose(agg.cov_curve[-1], (51 + 52) / 2)
+    table = write_outputs(tmp_path, {"semantic": agg}, 3, [1, 2])
+    assert "| semantic | 3 | 0.6000 ± 0.0500 | 0.6106 |" in table
+    assert (tmp_path / "experiment_f1.png").stat().st_size > 1000
+    assert (tmp_path / "experiment_coverage.png").exists() and (tmp_path / "experiment_table.csv").exists()
