@@ -1,0 +1,119 @@
+"""ArmService over real Zenoh sessions on loopback: with the SimulatedArm, and with XArmDriver + the SDK
+against the fake controller (joint state stream, goals, stop, published faults, recovery)."""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bus import messages as m
+from bus import topics
+from bus.node import Node
+from drivers.arm import ArmFault
+from drivers.arm_service import ArmService, ArmServiceConfig, trajectory_from_msg, trajectory_to_msg
+from drivers.joint_motion import point_to_point
+from mocks.sim_arm import SimArmConfig, SimulatedArm
+from robot_model.xarm6 import HOME_Q, JOINT_NAMES, XARM6_LIMITS
+
+
+def _wait_served(client: Node, timeout_s: float = 20.0) -> None:
+    deadline = time.time() + timeout_s
+    while True:
+        try:
+            client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="ping", dry_run=True,
+                                                       joint_target=HOME_Q.tolist()), timeout_s=1.0)
+            return
+        except Exception:  # noqa: BLE001 - not connected yet
+            assert time.time() < deadline, "arm service never answered"
+
+
+@pytest.fixture
+def nodes(bus_config):
+    server = Node("drivers", bus_config, role="hub").open()
+    client = Node("tester", bus_config).open()
+    yield server, client
+    client.close()
+    server.close()
+
+
+def test_trajectory_message_round_trip():
+    traj = point_to_point(HOME_Q, HOME_Q + 0.2, XARM6_LIMITS, dt_s=0.01)
+    back = trajectory_from_msg(trajectory_to_msg(traj))
+    assert np.allclose(back.q, traj.q) and np.allclose(back.t_s, traj.t_s) and np.allclose(back.qd, traj.qd)
+
+
+def test_simulated_arm_on_the_bus(nodes):
+    server, client = nodes
+    arm = SimulatedArm(SimArmConfig(time_scale=0.2))
+    arm.connect()
+    js, faults = queue.Queue(), queue.Queue()
+    client.subscribe(topics.ARM_JOINT_STATE, js.put)
+    client.subscribe(topics.ARM_FAULT, faults.put)
+    with ArmService(arm, server, ArmServiceConfig(joint_state_hz=100.0)):
+        _wait_served(client)
+        first = js.get(timeout=5)
+        assert list(first.names) == list(JOINT_NAMES) and np.allclose(first.position, HOME_Q)
+        # a joint target: the service plans the time law
+        target = HOME_Q + np.array([0.2, 0.1, -0.1, 0.0, 0.1, 0.0])
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g1", joint_target=target.tolist()), timeout_s=10)
+        assert r.ok and r.goal_id == "g1" and np.allclose(r.final_state.position, target)
+        # a trajectory, refused before sending (joint3 over its limit)
+        bad = point_to_point(target, target + np.array([0, 0, 1.5, 0, 0, 0]), XARM6_LIMITS)
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g2", trajectory=trajectory_to_msg(bad)), timeout_s=10)
+        assert not r.ok and "refused" in r.message and "joint3" in r.message
+        # an injected fault is replied and published, and recovered through arm/recover
+        arm.inject_fault(ArmFault.COLLISION, 3)
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g3", joint_target=HOME_Q.tolist()), timeout_s=10)
+        assert not r.ok and r.fault.name == "COLLISION" and r.fault.code == 31
+        f = faults.get(timeout=5)
+        assert f.name == "COLLISION" and f.goal_id == "g3" and f.recoverable
+        r = client.request(topics.ARM_RECOVER, m.ArmGoal(goal_id="r"), timeout_s=10)
+        assert r.ok
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g4", joint_target=HOME_Q.tolist()), timeout_s=10)
+        assert r.ok
+        # rate: about 100 Hz
+        while not js.empty():
+            js.get_nowait()
+        time.sleep(0.5)
+        n = js.qsize()
+        assert 25 <= n <= 80, n  # loose: a shared CI machine; the rate goal is measured in benchmarks
+    arm.disconnect()
+
+
+@pytest.mark.root
+def test_xarm_driver_on_the_bus_with_stop(nodes):
+    from drivers.xarm_arm import XArmConfig, XArmDriver
+    from mocks.fake_xarm_controller import FakeControllerBindError, FakeXArmController
+    try:
+        fake = FakeXArmController.on_free_loopback()
+    except FakeControllerBindError as e:
+        pytest.skip(f"fake xArm controller needs ports 502/30001-30003 on 127.0.0.N: {e}")
+    server, client = nodes
+    drv = XArmDriver(XArmConfig(ip=fake.host, watchdog_cycles=25, call_timeout_s=0.25))
+    try:
+        drv.connect()
+        status = queue.Queue()
+        client.subscribe(topics.ARM_STATUS, status.put)
+        with ArmService(drv, server):
+            _wait_served(client)
+            s = status.get(timeout=5)
+            assert s.driver == "xarm" and s.mode == 1
+            q0 = drv.read_state().q
+            long_move = point_to_point(q0, q0 + np.array([1.5, 0, 0, 0, 0, 0]), XARM6_LIMITS, dt_s=0.01)
+            box = {}
+            t = threading.Thread(target=lambda: box.update(r=client.request(
+                topics.ARM_GOAL, m.ArmGoal(goal_id="long", trajectory=trajectory_to_msg(long_move)), timeout_s=20)))
+            t.start()
+            time.sleep(0.4)
+            r = client.request(topics.ARM_STOP, m.ArmGoal(goal_id="stop"), timeout_s=10)
+            assert r.ok
+            t.join(timeout=20)
+            assert not box["r"].ok and box["r"].fault.name == "STOP_REQUESTED"
+            assert fake.state == 4 and fake.is_holding()
+            assert abs(fake.q[0] - long_move.q_end[0]) > 0.1  # it really stopped short
+    finally:
+        drv.disconnect()
+        fake.stop()
