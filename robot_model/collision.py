@@ -20,42 +20,14 @@ Xeon with a 1386-voxel tree-sized map: 3.9e4 full checks/s per Python call (5.8e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numba
 import numpy as np
 
 from robot_model import xarm6
-from robot_model.config import RobotConfig
+from robot_model.config import CollisionOptions, RobotConfig  # noqa: F401 - CollisionOptions re-exported
 from robot_model.fast_fk import joint_origin_matrices, link_poses_into
 from robot_model.geometry import ARM_CAPSULES, capsule_arrays
 from robot_model.xarm6 import XARM6_LIMITS, JointLimits
-
-
-@dataclass
-class CollisionOptions:
-    """Options of the collision model."""
-
-    #: Clearance required between the robot and map voxels, the base boxes and the ground (m).
-    margin_m: float = 0.01
-    #: Clearance required between non-adjacent robot links (m).
-    self_margin_m: float = 0.0
-    #: Treat unknown voxels passed to set_obstacles(unknown_centers=...) as obstacles too.
-    include_unknown: bool = False
-    #: Spacing of the covering spheres along each capsule axis (m).
-    sample_spacing_m: float = 0.02
-    #: Largest joint step (rad, max-norm) between configurations checked along a joint-space segment.
-    segment_resolution_rad: float = 0.02
-
-    def __post_init__(self) -> None:
-        if self.margin_m < 0:
-            raise ValueError(f"margin_m: must be >= 0, got {self.margin_m}")
-        if self.self_margin_m < 0:
-            raise ValueError(f"self_margin_m: must be >= 0, got {self.self_margin_m}")
-        if not self.sample_spacing_m > 0:
-            raise ValueError(f"sample_spacing_m: must be > 0, got {self.sample_spacing_m}")
-        if not self.segment_resolution_rad > 0:
-            raise ValueError(f"segment_resolution_rad: must be > 0, got {self.segment_resolution_rad}")
 
 
 # ---------------------------------------------------------------------------------------------- kernels
@@ -254,11 +226,15 @@ def _segment_first_collision(q0, q1, step, T_base, origins, cap_link, cap_a, cap
 class CollisionModel:
     """Collision checker of the robot against itself, its base, the ground and the map's voxels."""
 
-    def __init__(self, cfg: RobotConfig | None = None, options: CollisionOptions | None = None,
-                 limits: JointLimits = XARM6_LIMITS):
+    def __init__(self, cfg=None, options: CollisionOptions | None = None, limits: JointLimits | None = None):
+        """cfg: a RobotConfig, or a RobotModel (its config and joint limits are used); options default to
+        cfg.collision."""
+        if cfg is not None and not isinstance(cfg, RobotConfig) and hasattr(cfg, "cfg"):
+            limits = limits if limits is not None else getattr(cfg, "limits", None)
+            cfg = cfg.cfg
         self.cfg = cfg or RobotConfig()
-        self.options = options or CollisionOptions()
-        self.limits = limits
+        self.options = options or self.cfg.collision
+        self.limits = limits if limits is not None else XARM6_LIMITS
         self.capsules = ARM_CAPSULES
         self._T_base = np.ascontiguousarray(self.cfg.T_footprint_armbase)
         self._origins = np.ascontiguousarray(joint_origin_matrices())

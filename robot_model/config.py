@@ -1,6 +1,7 @@
-"""Options dataclasses of the robot model: mounts, workspace box, base geometry, IK.
+"""Options dataclasses of the robot model: mounts, workspace box, base geometry, IK, collision, motion.
 
-Field names are the TOML keys of the `[robot]` section (and `[robot.ik]`). Frames: the map/world frame is the
+Field names are the TOML keys of the `[robot]` section (and `[robot.ik]`, `[robot.collision]`,
+`[robot.motion]`). Frames: the map/world frame is the
 robot's base footprint (z up); the arm base frame is UFACTORY's `link_base`; the flange is `link6`; the
 camera frame is the left camera's optical frame (z forward, x right, y down).
 """
@@ -71,6 +72,83 @@ class IKOptions:
             raise ValueError(f"n_random_seeds: must be >= 0, got {self.n_random_seeds}")
 
 
+@dataclass
+class CollisionOptions:
+    """Options of the collision model."""
+
+    #: Clearance required between the robot and map voxels, the base boxes and the ground (m).
+    margin_m: float = 0.01
+    #: Clearance required between non-adjacent robot links (m).
+    self_margin_m: float = 0.0
+    #: Treat unknown voxels passed to set_obstacles(unknown_centers=...) as obstacles too.
+    include_unknown: bool = False
+    #: Spacing of the covering spheres along each capsule axis (m).
+    sample_spacing_m: float = 0.02
+    #: Largest joint step (rad, max-norm) between configurations checked along a joint-space segment.
+    segment_resolution_rad: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.margin_m < 0:
+            raise ValueError(f"margin_m: must be >= 0, got {self.margin_m}")
+        if self.self_margin_m < 0:
+            raise ValueError(f"self_margin_m: must be >= 0, got {self.self_margin_m}")
+        if not self.sample_spacing_m > 0:
+            raise ValueError(f"sample_spacing_m: must be > 0, got {self.sample_spacing_m}")
+        if not self.segment_resolution_rad > 0:
+            raise ValueError(f"segment_resolution_rad: must be > 0, got {self.segment_resolution_rad}")
+
+
+@dataclass
+class MotionOptions:
+    """Options of the joint-space motion planner (TOML section `[robot.motion]`)."""
+
+    #: Fraction of the joint velocity limits used (the paper's MoveIt setup used 0.8).
+    velocity_scale: float = 0.8
+    #: Fraction of the joint acceleration limits used.
+    acceleration_scale: float = 0.8
+    #: Fraction of the joint jerk limits used.
+    jerk_scale: float = 1.0
+    #: Sampling period of the returned trajectory (s); the arm driver streams at 100-250 Hz.
+    dt_s: float = 0.01
+    #: Wall-clock budget of RRTConnect (s).
+    planning_time_s: float = 1.0
+    #: Wall-clock budget of OMPL's path simplification (s).
+    simplify_time_s: float = 0.1
+    #: RRTConnect extension range (rad, Euclidean in joint space); 0 = OMPL's default (20% of the extent).
+    rrt_range_rad: float = 0.0
+    #: Try the straight joint-space segment first.
+    try_straight_first: bool = True
+    #: Before RRTConnect, try this many two-piece paths through random via points around the midpoint
+    #: (cheap with the compiled segment check; 0 disables).
+    n_via_points: int = 48
+    #: Standard deviation of the via points around the midpoint (rad).
+    via_point_sigma_rad: float = 0.6
+    #: Random shortcutting attempts on the final waypoint path (0 disables).
+    shortcut_iterations: int = 60
+    #: Seed of OMPL's random generator (None: OMPL's own seeding).
+    random_seed: int | None = 0
+
+    def __post_init__(self) -> None:
+        for name in ("velocity_scale", "acceleration_scale", "jerk_scale"):
+            v = getattr(self, name)
+            if not 0.0 < v <= 1.0:
+                raise ValueError(f"{name}: must be in (0, 1], got {v}")
+        if not 0.0 < self.dt_s <= 0.1:
+            raise ValueError(f"dt_s: must be in (0, 0.1], got {self.dt_s}")
+        if not self.planning_time_s > 0:
+            raise ValueError(f"planning_time_s: must be > 0, got {self.planning_time_s}")
+        if self.simplify_time_s < 0:
+            raise ValueError(f"simplify_time_s: must be >= 0, got {self.simplify_time_s}")
+        if self.rrt_range_rad < 0:
+            raise ValueError(f"rrt_range_rad: must be >= 0, got {self.rrt_range_rad}")
+        if self.n_via_points < 0:
+            raise ValueError(f"n_via_points: must be >= 0, got {self.n_via_points}")
+        if not self.via_point_sigma_rad > 0:
+            raise ValueError(f"via_point_sigma_rad: must be > 0, got {self.via_point_sigma_rad}")
+        if self.shortcut_iterations < 0:
+            raise ValueError(f"shortcut_iterations: must be >= 0, got {self.shortcut_iterations}")
+
+
 #: Flange -> left optical frame of the paper's camera rig (UPSTREAM.md §5.4, composed from the URDF chain):
 #: identity rotation, translation (-0.0300, -0.0553, 0.1162) m.
 DEFAULT_CAMERA_MOUNT_XYZ_M = (-0.02999871, -0.05530762, 0.11621929)
@@ -105,6 +183,8 @@ class RobotConfig:
     #: projected onto the image plane (6-DoF task with the upright roll as target).
     camera_roll_tolerance_deg: float | None = None
     ik: IKOptions = field(default_factory=IKOptions)
+    collision: CollisionOptions = field(default_factory=CollisionOptions)
+    motion: MotionOptions = field(default_factory=MotionOptions)
 
     def __post_init__(self) -> None:
         self.base_mount_xyz_m = _vec("base_mount_xyz_m", self.base_mount_xyz_m, 3)
@@ -126,8 +206,9 @@ class RobotConfig:
         if self.camera_roll_tolerance_deg is not None and not 0 <= self.camera_roll_tolerance_deg <= 180:
             raise ValueError(f"camera_roll_tolerance_deg: must be None or in [0, 180], got "
                              f"{self.camera_roll_tolerance_deg}")
-        if isinstance(self.ik, dict):
-            self.ik = IKOptions(**self.ik)
+        for name, cls in (("ik", IKOptions), ("collision", CollisionOptions), ("motion", MotionOptions)):
+            if isinstance(getattr(self, name), dict):
+                setattr(self, name, cls(**getattr(self, name)))
 
     @property
     def T_footprint_armbase(self) -> np.ndarray:

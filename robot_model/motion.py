@@ -22,6 +22,7 @@ import numpy as np
 
 from robot_model import xarm6
 from robot_model.collision import CollisionModel
+from robot_model.config import MotionOptions  # noqa: F401 - re-exported
 from robot_model.kinematics import RobotModel
 from robot_model.trajectory import TimedTrajectory
 from robot_model.xarm6 import JointLimits
@@ -32,51 +33,6 @@ _OMPL_SEEDED = False
 
 class PlanningError(RuntimeError):
     """No valid motion was found; the message says why (invalid start/goal, timeout, ...)."""
-
-
-@dataclass
-class MotionOptions:
-    """Options of the joint-space motion planner (TOML section `[robot.motion]`)."""
-
-    #: Fraction of the joint velocity limits used (the paper's MoveIt setup used 0.8).
-    velocity_scale: float = 0.8
-    #: Fraction of the joint acceleration limits used.
-    acceleration_scale: float = 0.8
-    #: Fraction of the joint jerk limits used.
-    jerk_scale: float = 1.0
-    #: Sampling period of the returned trajectory (s); the arm driver streams at 100-250 Hz.
-    dt_s: float = 0.01
-    #: Wall-clock budget of RRTConnect (s).
-    planning_time_s: float = 1.0
-    #: Wall-clock budget of OMPL's path simplification (s).
-    simplify_time_s: float = 0.1
-    #: RRTConnect extension range (rad, Euclidean in joint space); 0 = OMPL's default (20% of the extent).
-    rrt_range_rad: float = 0.0
-    #: Try the straight joint-space segment first.
-    try_straight_first: bool = True
-    #: Before RRTConnect, try this many two-piece paths through random via points around the midpoint
-    #: (cheap with the compiled segment check; 0 disables).
-    n_via_points: int = 48
-    #: Standard deviation of the via points around the midpoint (rad).
-    via_point_sigma_rad: float = 0.6
-    #: Random shortcutting attempts on the final waypoint path (0 disables).
-    shortcut_iterations: int = 60
-    #: Seed of OMPL's random generator (None: OMPL's own seeding).
-    random_seed: int | None = 0
-
-    def __post_init__(self) -> None:
-        for name in ("velocity_scale", "acceleration_scale", "jerk_scale"):
-            v = getattr(self, name)
-            if not 0.0 < v <= 1.0:
-                raise ValueError(f"{name}: must be in (0, 1], got {v}")
-        if not 0.0 < self.dt_s <= 0.1:
-            raise ValueError(f"dt_s: must be in (0, 0.1], got {self.dt_s}")
-        if not self.planning_time_s > 0:
-            raise ValueError(f"planning_time_s: must be > 0, got {self.planning_time_s}")
-        if self.simplify_time_s < 0:
-            raise ValueError(f"simplify_time_s: must be >= 0, got {self.simplify_time_s}")
-        if self.rrt_range_rad < 0:
-            raise ValueError(f"rrt_range_rad: must be >= 0, got {self.rrt_range_rad}")
 
 
 @dataclass
@@ -159,7 +115,7 @@ class MotionPlanner:
     def __init__(self, model: RobotModel, collision: CollisionModel, options: MotionOptions | None = None):
         self.model = model
         self.collision = collision
-        self.options = options or MotionOptions()
+        self.options = options or model.cfg.motion
         self.limits = collision.limits
         self.last_info = PlanInfo()
 

@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from robot_model import xarm6
-from robot_model.collision import CollisionModel, CollisionOptions
+from robot_model.collision import CollisionModel
+from robot_model.config import CollisionOptions
 from robot_model.config import RobotConfig
 from robot_model.fast_fk import frame_poses_batch, joint_origin_matrices
 from robot_model.geometry import ARM_CAPSULES
@@ -131,7 +132,7 @@ class ReachabilityMap:
         """
         cfg = cfg or RobotConfig()
         options = options or ReachabilityOptions()
-        collision_options = collision_options or CollisionOptions()
+        collision_options = collision_options or cfg.collision
         t0 = time.perf_counter()
         collision = CollisionModel(cfg, collision_options, limits)
         D = fibonacci_directions(options.n_directions)
@@ -173,6 +174,23 @@ class ReachabilityMap:
         m = cls(vox, kmin, flat.reshape(*shape, W), D, params, stats, options.tolerance_deg)
         m.stats["n_reachable_voxels"] = m.n_reachable_voxels
         return m
+
+    def __repr__(self) -> str:
+        return (f"ReachabilityMap({self.n_reachable_voxels} voxels of {self.voxel_size_m} m x "
+                f"{len(self.directions)} directions, {self.stats.get('n_samples', '?')} samples, "
+                f"hash {self.parameters_hash})")
+
+    def describe(self) -> str:
+        """A few lines for `blightscout workspace info`: parameters, statistics, bounding sphere."""
+        c, r = self.bounding_sphere()
+        bits = sum(bin(int(w)).count("1") for w in self.masks[np.any(self.masks != 0, axis=-1)].ravel())
+        lines = [repr(self),
+                 f"samples: {self.stats.get('n_samples')}, collision-free: {self.stats.get('n_collision_free')}, "
+                 f"build time: {self.stats.get('build_time_s', float('nan')):.1f} s",
+                 f"(voxel, direction) pairs: {bits}; default query tolerance {self.tolerance_deg} deg",
+                 f"bounding sphere: centre {np.round(c, 3).tolist()} m, radius {r:.3f} m",
+                 f"base mount: {self.parameters.get('base_mount_xyz_m')} rpy {self.parameters.get('base_mount_rpy_rad')}"]
+        return "\n".join(lines)
 
     # ---------------------------------------------------------------- persistence
     @property
@@ -309,8 +327,8 @@ def build_reachability_map(cfg: RobotConfig | None = None, n_samples: int | None
 def cache_path(cache_dir, cfg: RobotConfig | None = None, options: ReachabilityOptions | None = None,
                limits: JointLimits = XARM6_LIMITS, collision_options: CollisionOptions | None = None) -> Path:
     """Path of the cached map for these parameters: <cache_dir>/reachability_<hash>.npz."""
-    params = _parameters(cfg or RobotConfig(), options or ReachabilityOptions(), limits,
-                         collision_options or CollisionOptions())
+    cfg = cfg or RobotConfig()
+    params = _parameters(cfg, options or ReachabilityOptions(), limits, collision_options or cfg.collision)
     return Path(cache_dir) / f"reachability_{parameters_hash(params)}.npz"
 
 

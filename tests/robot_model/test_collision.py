@@ -169,3 +169,19 @@ def test_segment_distance_kernel_matches_sampling():
         d2 = _seg_seg_dist2(p1, q1, p2, q2)
         assert d2 <= brute + 1e-12
         assert np.sqrt(brute) - np.sqrt(d2) < 0.01
+
+
+def test_built_from_robot_model_uses_its_config_and_limits():
+    from robot_model.xarm6 import JointLimits
+
+    lim = xarm6.XARM6_LIMITS
+    upper = lim.upper.copy()
+    upper[0] = 0.1
+    narrow = JointLimits(lim.lower, upper, lim.velocity, lim.acceleration, lim.jerk)
+    m = RobotModel(RobotConfig(collision=CollisionOptions(margin_m=0.05)), limits=narrow)
+    cm = CollisionModel(m)
+    assert cm.options.margin_m == 0.05
+    assert cm.limits is narrow
+    q = xarm6.HOME_Q.copy()
+    q[0] = 0.5
+    assert not cm.in_collision(q) and not cm.is_valid(q)

@@ -163,3 +163,10 @@ def test_config_validation_messages():
     with pytest.raises(ValueError, match="camera_roll_tolerance_deg"):
         RobotConfig(camera_roll_tolerance_deg=200)
     assert RobotConfig(ik={"max_iterations": 5}).ik.max_iterations == 5
+
+
+def test_nested_option_tables_from_dicts():
+    cfg = RobotConfig(ik={"max_iterations": 50}, collision={"margin_m": 0.02}, motion={"velocity_scale": 0.5})
+    assert cfg.ik.max_iterations == 50 and cfg.collision.margin_m == 0.02 and cfg.motion.velocity_scale == 0.5
+    with pytest.raises(ValueError, match="velocity_scale"):
+        RobotConfig(motion={"velocity_scale": 5.0})
