@@ -300,6 +300,9 @@ def record_main(args: argparse.Namespace, bus: BusConfig, config: RecorderConfig
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         node.run()
+    except RecorderError as e:        # could not even start (directory missing, disk nearly full)
+        print(f"recording not started: {e}")
+        return 1
     finally:
         for s, h in old.items():
             signal.signal(s, h)
