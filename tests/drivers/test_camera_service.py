@@ -1,0 +1,180 @@
+"""CameraService over a real loopback Zenoh bus with the fake board (pty) and fake cameras."""
+from __future__ import annotations
+
+import queue
+import time
+
+import numpy as np
+import pytest
+
+from bus import topics
+from bus.convert import msg_to_image
+from bus.messages import CaptureRequest
+from bus.node import BusTimeout, Node
+from drivers.camera_service import CameraService, CameraServiceOptions
+from drivers.joint_sample import JointSample
+from drivers.stereo_pairing import PairingOptions
+from drivers.trigger_board import SerialTriggerBoard, TriggerBoardConfig
+from mocks.fake_cameras import FakeStereoCamera, PatternImageSource, SourceFrame
+from mocks.fake_trigger_board import FakeTriggerBoard
+
+MS = 1_000_000
+W, H = 320, 240
+
+
+def arm_joint_state(stamp_ns: int) -> JointSample:
+    t = (stamp_ns % (1000 * 10**9)) / 1e9
+    return JointSample(stamp_ns, 0.1 * np.arange(6) + t, np.ones(6), tuple(f"joint{i}" for i in range(1, 7)))
+
+
+class TruthSource(PatternImageSource):
+    """The synthetic pattern plus fake simulated ground truth (a square instance 5 of class 1)."""
+
+    name = "synthetic-pattern+truth"
+
+    def render(self, trigger_seq, joint_state):
+        f = super().render(trigger_seq, joint_state)
+        ids = np.full((self.height, self.width), -1, np.int32)
+        ids[100:120, 50:90] = 5
+        return SourceFrame(f.left, f.right, {**f.extras, "instance_ids": ids, "instance_classes": {5: 1}})
+
+
+@pytest.fixture
+def service(bus_config):
+    with FakeTriggerBoard() as fake:
+        board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, timeout_s=0.5, open_settle_s=0.0,
+                                                      value_delay_s=0.01))
+        cam = FakeStereoCamera(fake, TruthSource(W, H), arm_joint_state,
+                               pairing=PairingOptions(trigger_late_ns=100 * MS, max_wait_ns=150 * MS))
+        drivers = Node("drivers", bus_config, role="hub")
+        client = Node("client", bus_config)
+        svc = CameraService(board, cam, drivers, arm_joint_state,
+                            options=CameraServiceOptions(capture_timeout_s=0.4, status_period_s=0.2,
+                                                         calibration_period_s=0.5))
+        try:
+            got = {"stereo": queue.Queue(), "cal": queue.Queue(), "status": queue.Queue()}
+            client.subscribe(topics.CAMERA_STEREO, got["stereo"].put, newest_only=False)
+            client.subscribe(topics.CAMERA_CALIBRATION, got["cal"].put)
+            client.subscribe(topics.DRIVERS_STATUS, got["status"].put)
+            svc.start()
+            deadline = time.monotonic() + 15
+            while True:  # wait for the query to be routable
+                try:
+                    client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="warmup"), timeout_s=1.0)
+                    break
+                except BusTimeout:
+                    assert time.monotonic() < deadline, "camera service never answered"
+            time.sleep(0.2)
+            _drain(got["stereo"])
+            yield fake, svc, client, got
+        finally:
+            svc.stop()
+            client.close()
+            drivers.close()
+            board.disconnect()
+            cam.disconnect()
+
+
+def _drain(q):
+    out = []
+    while True:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            return out
+
+
+def _get(q, pred=lambda m: True, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            msg = q.get(timeout=0.1)
+        except queue.Empty:
+            continue
+        if pred(msg):
+            return msg
+    raise AssertionError("expected message not received")
+
+
+def test_capture_request_publishes_one_paired_capture(service):
+    fake, svc, client, got = service
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r1"), timeout_s=5.0)
+    assert reply.ok and reply.request_id == "r1" and reply.capture_id, reply.message
+    msg = _get(got["stereo"], lambda m: m.capture_id == reply.capture_id)
+    assert msg.trigger_seq == reply.trigger_seq
+    left, right = msg_to_image(msg.left), msg_to_image(msg.right)
+    assert left.shape == (H, W, 3) and msg.left.frame_id == "firefly_left" and msg.right.frame_id == "firefly_right"
+    pulse = fake.pulses[-1]
+    assert PatternImageSource.decode_seq(left) == PatternImageSource.decode_seq(right) == pulse.seq
+    # The joint state is the arm's state at the trigger.
+    assert msg.joint_state.stamp_ns == msg.trigger_stamp_ns
+    np.testing.assert_allclose(msg.joint_state.position, arm_joint_state(msg.trigger_stamp_ns).position)
+    assert list(msg.joint_state.names)[0] == "joint1"
+    assert abs(msg.left_stamp_ns - pulse.stamp_ns) < MS and abs(msg.trigger_stamp_ns - pulse.stamp_ns) < 5 * MS
+    assert msg.exposure_us == 100.0 and msg.flash_ms == 200.0
+    assert msg.simulated and msg.source == "fake:synthetic-pattern+truth"
+    ids = np.frombuffer(msg.sim_truth.instance_ids, "<i4").reshape(msg.sim_truth.height, msg.sim_truth.width)
+    assert ids[110, 60] == 5 and ids[0, 0] == -1 and dict(msg.sim_truth.instance_class) == {5: 1}
+
+
+def test_calibration_and_status_are_published(service):
+    fake, svc, client, got = service
+    cals = [_get(got["cal"]), _get(got["cal"])]
+    by_frame = {c.frame_id: c for c in cals}
+    assert set(by_frame) == {"firefly_left", "firefly_right"}
+    assert by_frame["firefly_right"].P[3] == pytest.approx(-104.72209)
+    assert by_frame["firefly_left"].K[0] == pytest.approx(1749.35962) and by_frame["firefly_left"].width == 1440
+    st = _get(got["status"], lambda m: m.node == "drivers/camera")
+    counters = {c.name: c.value for c in st.counters}
+    for k in ("camera.left.fps", "camera.left.dropped", "camera.right.dropped", "camera.pairs",
+              "trigger.count", "service.published"):
+        assert k in counters
+    assert st.state == "running"
+
+
+def test_dropped_pair_is_retriggered_and_counted(service):
+    fake, svc, client, got = service
+    svc.camera.drop_next("right")
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r2", retries=1), timeout_s=5.0)
+    assert reply.ok and "attempt 2" in reply.message
+    msg = _get(got["stereo"], lambda m: m.capture_id == reply.capture_id)
+    assert PatternImageSource.decode_seq(msg_to_image(msg.left)) == PatternImageSource.decode_seq(msg_to_image(msg.right))
+    assert svc.counts["retriggers"] == 1
+    time.sleep(0.3)
+    counters = svc.status_counters()
+    assert counters["camera.left.dropped"] >= 1 and counters["camera.missed_triggers"] >= 1
+
+
+def test_capture_fails_cleanly_when_a_camera_is_dead(service):
+    fake, svc, client, got = service
+    svc.camera.miss_next("left", n=10)
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r3", retries=1, timeout_s=0.2),
+                           timeout_s=5.0)
+    assert not reply.ok and "no stereo pair for trigger" in reply.message
+    assert svc.counts["capture_failed"] == 1
+
+
+def test_no_joint_state_refuses_capture(service):
+    fake, svc, client, got = service
+    svc.joint_state_fn = lambda stamp_ns: None
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r4", retries=1), timeout_s=5.0)
+    assert not reply.ok and "no joint state" in reply.message
+    assert svc.counts["no_joint_state"] >= 1
+
+
+def test_continuous_mode_publishes_at_board_rate(service):
+    fake, svc, client, got = service
+    svc.board.set_rate_hz(20)
+    svc.set_mode("continuous")
+    msgs = [_get(got["stereo"]) for _ in range(5)]
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r5"), timeout_s=5.0)
+    svc.set_mode("triggered")
+    assert reply.ok and "continuous" in reply.message
+    seqs = [m.trigger_seq for m in msgs]
+    assert seqs == sorted(seqs) and len(set(seqs)) == 5
+    for m in msgs:
+        assert PatternImageSource.decode_seq(msg_to_image(m.left)) == m.trigger_seq
+    deadline = time.monotonic() + 2.0
+    while fake.continuous and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not fake.continuous  # back in triggered mode, the board stopped pulsing
