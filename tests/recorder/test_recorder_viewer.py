@@ -116,8 +116,14 @@ def test_rerun_own_mcap_loader_reads_our_recording(recording, tmp_path):
     rerun_mcap_convert(recording, out)
     summary = RrdReader(str(out)).store().summary()
     # Rerun decodes the foxglove.RawImage channel semantically into an Image
-    img_lines = [ln for ln in summary.splitlines() if "camera/left/image_raw" in ln]
-    assert img_lines and any("Image" in ln for ln in img_lines), summary
+    def cols(topic):
+        return " ".join(ln for ln in summary.splitlines() if ln.split(" ")[0] == "/" + topic.key(ROBOT))
+
+    assert "'Image:buffer'" in cols(topics.CAMERA_LEFT_IMAGE), summary           # foxglove.RawImage -> Image
+    assert "'Transform3D:child_frame'" in cols(topics.TF)                         # FrameTransforms -> Transform3D
+    assert "'Pinhole:image_from_camera'" in cols(topics.CAMERA_CALIBRATION)      # CameraCalibration -> Pinhole
+    assert "'Points3D:positions'" in cols(topics.PERCEPTION_CLOUD)
+    assert "'blightscout.StereoCapture:message'" in cols(topics.CAMERA_STEREO)  # our own schema, decoded
 
 
 def test_urdf_chain_matches_robot_model_fk():
