@@ -69,3 +69,31 @@ def test_errors_name_the_file(tmp_path):
     src.render(0)
     with pytest.raises(ReplaySourceError, match="loop=False"):
         src.render(1)
+
+
+def test_fake_cameras_on_the_real_trigger_path_deliver_the_recorded_pairs(tmp_path):
+    from drivers.stereo_pairing import PairingOptions
+    from drivers.trigger_board import SerialTriggerBoard, TriggerBoardConfig
+    from mocks.fake_cameras import FakeStereoCamera, ImageSource
+    from mocks.fake_trigger_board import FakeTriggerBoard
+
+    _record(tmp_path / "r.mcap")
+    src = ReplayImageSource(tmp_path / "r.mcap")
+    assert isinstance(src, ImageSource)
+    ms = 1_000_000
+    pairing = PairingOptions(max_skew_ns=2 * ms, trigger_early_ns=10 * ms, trigger_late_ns=100 * ms,
+                             max_wait_ns=150 * ms)
+    with FakeTriggerBoard(rate_hz=1) as fake:
+        cfg = TriggerBoardConfig(port=fake.port, timeout_s=0.5, open_settle_s=0.0, value_delay_s=0.01)
+        with SerialTriggerBoard(cfg) as board, FakeStereoCamera(fake, src, pairing=pairing) as cam:
+            cam.start(triggered=True)
+            got = []
+            for _ in range(2):
+                ev = board.trigger()
+                cam.expect_trigger(ev.seq, ev.stamp_ns)
+                pair = cam.grab(0.5)
+                assert pair is not None
+                got.append(pair)
+    assert "replay" in cam.source
+    np.testing.assert_array_equal(got[1].left.image[..., 2], 200)
+    assert int(got[1].left.image[0, 0, 0]) == 10            # the 2nd recorded capture
