@@ -145,7 +145,7 @@ def _value_noise(x: float, y: float, z: float, salt: np.int64) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _shade(prim, bu, bv, tfar, dirs, dz, origin, faces, vnormals, face_mat, face_inst,
+def _shade(prim, dirs, dz, origin, verts, faces, vnormals, face_mat, face_inst,
            mat_color, mat_lambda, mat_contrast, mat_spots, ambient, gain, f_floor, f_peak, f_k, f_range,
            max_range, background, noise_std, noise_seed, rgb, depth, inst):
     """Fill rgb (N,3) uint8, depth (N,) float32 and inst (N,) int32 from Embree's hits (see module doc)."""
@@ -156,8 +156,27 @@ def _shade(prim, bu, bv, tfar, dirs, dz, origin, faces, vnormals, face_mat, face
         nz = 0.0
         if noise_std > 0.0:
             nz = (_hash3(i, noise_seed, 7, 1) + _hash3(i, noise_seed, 11, 2) - 1.0) * noise_std * 2.449
-        t = tfar[i]
-        if p < 0 or t > max_range:
+        t = np.inf
+        bu = 0.0
+        bv = 0.0
+        dx, dy, dzw = dirs[i, 0], dirs[i, 1], dirs[i, 2]
+        if p >= 0:
+            # Exact hit of the ray with the triangle Embree found (Moller-Trumbore, float64).
+            a, b, c = faces[p, 0], faces[p, 1], faces[p, 2]
+            e1x, e1y, e1z = verts[b, 0] - verts[a, 0], verts[b, 1] - verts[a, 1], verts[b, 2] - verts[a, 2]
+            e2x, e2y, e2z = verts[c, 0] - verts[a, 0], verts[c, 1] - verts[a, 1], verts[c, 2] - verts[a, 2]
+            qx, qy, qz = dy * e2z - dzw * e2y, dzw * e2x - dx * e2z, dx * e2y - dy * e2x
+            det = e1x * qx + e1y * qy + e1z * qz
+            if abs(det) > 1e-18:
+                inv = 1.0 / det
+                sx, sy, sz = origin[0] - verts[a, 0], origin[1] - verts[a, 1], origin[2] - verts[a, 2]
+                bu = (sx * qx + sy * qy + sz * qz) * inv
+                rx, ry, rz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+                bv = (dx * rx + dy * ry + dzw * rz) * inv
+                t = (e2x * rx + e2y * ry + e2z * rz) * inv
+                bu = min(max(bu, 0.0), 1.0)
+                bv = min(max(bv, 0.0), 1.0 - bu)
+        if p < 0 or not (t > 0.0) or t > max_range:
             v = background + nz
             v = min(max(v, 0.0), 255.0)
             rgb[i, 0] = np.uint8(v)
@@ -166,15 +185,13 @@ def _shade(prim, bu, bv, tfar, dirs, dz, origin, faces, vnormals, face_mat, face
             depth[i] = np.inf
             inst[i] = -1
             continue
-        dx, dy, dzw = dirs[i, 0], dirs[i, 1], dirs[i, 2]
         px = origin[0] + t * dx
         py = origin[1] + t * dy
         pz = origin[2] + t * dzw
-        a, b, c = faces[p, 0], faces[p, 1], faces[p, 2]
-        w0 = 1.0 - bu[i] - bv[i]
-        nx = w0 * vnormals[a, 0] + bu[i] * vnormals[b, 0] + bv[i] * vnormals[c, 0]
-        ny = w0 * vnormals[a, 1] + bu[i] * vnormals[b, 1] + bv[i] * vnormals[c, 1]
-        nzn = w0 * vnormals[a, 2] + bu[i] * vnormals[b, 2] + bv[i] * vnormals[c, 2]
+        w0 = 1.0 - bu - bv
+        nx = w0 * vnormals[a, 0] + bu * vnormals[b, 0] + bv * vnormals[c, 0]
+        ny = w0 * vnormals[a, 1] + bu * vnormals[b, 1] + bv * vnormals[c, 1]
+        nzn = w0 * vnormals[a, 2] + bu * vnormals[b, 2] + bv * vnormals[c, 2]
         nl = np.sqrt(nx * nx + ny * ny + nzn * nzn) + 1e-12
         cos = abs(nx * dx + ny * dy + nzn * dzw) / nl
         m = face_mat[p]
@@ -205,6 +222,20 @@ def _shade(prim, bu, bv, tfar, dirs, dz, origin, faces, vnormals, face_mat, face
             rgb[i, ch] = np.uint8(min(max(v, 0.0), 255.0))
         depth[i] = np.float32(zc)
         inst[i] = face_inst[p]
+
+
+@numba.njit(cache=True, nogil=True)
+def _rotate_rays(rays, R, out):
+    """out[i] = R @ rays[i] (float32 for Embree), and the same in float64 returned for shading."""
+    n = rays.shape[0]
+    out64 = np.empty((n, 3))
+    for i in range(n):
+        x, y, z = rays[i, 0], rays[i, 1], rays[i, 2]
+        for k in range(3):
+            v = R[k, 0] * x + R[k, 1] * y + R[k, 2] * z
+            out64[i, k] = v
+            out[i, k] = np.float32(v)
+    return out64
 
 
 def scaled_camera_info(info: CameraInfo, width: int, height: int) -> CameraInfo:
@@ -312,6 +343,8 @@ class StereoRenderer:
         TriangleMesh(scene=self._scene, vertices=(mesh.vertices - self._centre).astype(np.float32),
                      indices=mesh.faces.astype(np.int32))
         self._faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        self._verts = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+        self._rays_z = {k: np.ascontiguousarray(v[:, 2]) for k, v in self._rays.items()}
         self._vnormals = np.ascontiguousarray(mesh.vertex_normals, dtype=np.float64)
         self._face_mat = np.ascontiguousarray(tree.face_material, dtype=np.int64)
         self._face_inst = np.ascontiguousarray(tree.face_instance, dtype=np.int32)
@@ -348,19 +381,20 @@ class StereoRenderer:
         if T.shape != (4, 4):
             raise ValueError(f"T_map_optical: expected a 4x4 matrix, got shape {T.shape}")
         rays_cam = self._rays[which]
-        dirs = np.ascontiguousarray(rays_cam @ T[:3, :3].T)
-        origin = T[:3, 3]
-        n = len(dirs)
+        n = len(rays_cam)
+        dirs32 = np.empty((n, 3), dtype=np.float32)
+        dirs = _rotate_rays(rays_cam, np.ascontiguousarray(T[:3, :3]), dirs32)
+        origin = T[:3, 3].copy()
         origins = np.empty((n, 3), dtype=np.float32)
         origins[:] = (origin - self._centre).astype(np.float32)
-        hits = self._scene.run(origins, dirs.astype(np.float32), output=1)
+        # Embree finds the first triangle per ray; the shader recomputes the exact hit in float64.
+        prim = self._scene.run(origins, dirs32)
         rgb = np.empty((n, 3), dtype=np.uint8)
         depth = np.empty(n, dtype=np.float32)
         inst = np.empty(n, dtype=np.int32)
         o = self.options
-        _shade(hits["primID"].astype(np.int64), hits["u"].astype(np.float64), hits["v"].astype(np.float64),
-               hits["tfar"].astype(np.float64), dirs, np.ascontiguousarray(rays_cam[:, 2]), origin,
-               self._faces, self._vnormals, self._face_mat, self._face_inst,
+        _shade(prim.astype(np.int64), dirs, self._rays_z[which], origin,
+               self._verts, self._faces, self._vnormals, self._face_mat, self._face_inst,
                _MAT_COLOR, _MAT_LAMBDA, _MAT_CONTRAST, _MAT_SPOTS,
                o.ambient, o.exposure_gain, o.flash_floor, o.flash_peak, o.flash_falloff, o.flash_range_m,
                o.max_range_m, o.background_dn, o.noise_std_dn, np.int64(noise_seed) * 2 + (which == "right"),
