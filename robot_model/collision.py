@@ -19,6 +19,7 @@ Xeon with a 1386-voxel tree-sized map: 3.9e4 full checks/s per Python call (5.8e
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import numba
 import numpy as np
@@ -297,8 +298,8 @@ class CollisionModel:
     def set_obstacles(self, voxel_centers, voxel_size_m: float, unknown_centers=None) -> None:
         """Replace the map obstacles by cubes of edge voxel_size_m (m) centred at voxel_centers (N, 3), map frame.
 
-        unknown_centers (M, 3) are added too when options.include_unknown is set. Centres must lie on one
-        grid of pitch voxel_size_m (as a voxel map's do).
+        unknown_centers (M, 3) are added too (unless options.include_unknown is false). Centres must lie on
+        one grid of pitch voxel_size_m (as a voxel map's do).
         """
         if not voxel_size_m > 0:
             raise ValueError(f"voxel_size_m: must be > 0, got {voxel_size_m}")
@@ -319,6 +320,43 @@ class CollisionModel:
         occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
         self._occ, self._grid_origin, self._vox = occ, origin, float(voxel_size_m)
         self.n_obstacles = int(occ.sum())
+
+    def map_cells_touching(self, q) -> np.ndarray:
+        """(K, 3) grid indices of the obstacle cells the robot at q touches (within sphere radius + margin)."""
+        if self._occ.shape[0] == 0:
+            return np.zeros((0, 3), np.int64)
+        q = np.asarray(q, dtype=float)
+        L = np.empty((7, 4, 4))
+        link_poses_into(q, self._T_base, self._origins, L)
+        R_ = L[self._cap_link][:, :3, :3]
+        t_ = L[self._cap_link][:, :3, 3]
+        A = np.einsum("cij,cj->ci", R_, self._cap_a) + t_
+        B = np.einsum("cij,cj->ci", R_, self._cap_b) + t_
+        P = A[self._sph_cap] + self._sph_t[:, None] * (B[self._sph_cap] - A[self._sph_cap])
+        radius = self._sph_R + self.options.margin_m
+        occ_idx = np.argwhere(self._occ)
+        centers = self._grid_origin + occ_idx * self._vox
+        touched = np.zeros(len(occ_idx), bool)
+        for p, r in zip(P, radius):
+            d = np.maximum(np.abs(centers - p) - self._vox / 2, 0.0)
+            touched |= np.einsum("ij,ij->i", d, d) < r * r
+        return occ_idx[touched]
+
+    @contextlib.contextmanager
+    def ignoring_cells(self, cells):
+        """Context in which the obstacle cells `cells` (K, 3) (from map_cells_touching) are treated as free."""
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+        if len(cells) == 0 or self._occ.shape[0] == 0:
+            yield
+            return
+        occ = self._occ
+        cleared = occ.copy()
+        cleared[cells[:, 0], cells[:, 1], cells[:, 2]] = False
+        self._occ = cleared
+        try:
+            yield
+        finally:
+            self._occ = occ
 
     # -------------------------------------------------------------- queries
     def _args(self):

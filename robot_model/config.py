@@ -80,8 +80,9 @@ class CollisionOptions:
     margin_m: float = 0.01
     #: Clearance required between non-adjacent robot links (m).
     self_margin_m: float = 0.0
-    #: Treat unknown voxels passed to set_obstacles(unknown_centers=...) as obstacles too.
-    include_unknown: bool = False
+    #: Use the unknown voxels a caller passes to set_obstacles(unknown_centers=...) as obstacles (the caller
+    #: decides whether to pass them; false makes the model ignore them).
+    include_unknown: bool = True
     #: Spacing of the covering spheres along each capsule axis (m).
     sample_spacing_m: float = 0.02
     #: Largest joint step (rad, max-norm) between configurations checked along a joint-space segment.
@@ -125,6 +126,9 @@ class MotionOptions:
     via_point_sigma_rad: float = 0.6
     #: Random shortcutting attempts on the final waypoint path (0 disables).
     shortcut_iterations: int = 60
+    #: If the start configuration touches map voxels (and nothing else), plan as if the voxels it touches
+    #: were free, so the arm can back out of spurious or unknown voxels around itself instead of being stuck.
+    escape_start_collision: bool = True
     #: Seed of OMPL's random generator (None: OMPL's own seeding).
     random_seed: int | None = 0
 

@@ -45,6 +45,7 @@ class PlanInfo:
     path_length_rad: float = 0.0
     duration_s: float = 0.0
     waypoints: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    n_escaped_cells: int = 0  # map cells ignored because the start touched them
 
 
 def path_length(waypoints: np.ndarray) -> float:
@@ -138,10 +139,24 @@ class MotionPlanner:
         return all(self.collision.segment_valid(W[k], W[k + 1]) for k in range(len(W) - 1))
 
     # ----------------------------------------------------------------- planning
+    def _start_escape_cells(self, qs: np.ndarray) -> np.ndarray:
+        """Map cells to ignore so that a start touching only map voxels can move (see MotionOptions)."""
+        if not self.collision.in_collision(qs):
+            return np.zeros((0, 3), np.int64)
+        parts = self.collision.colliding_parts(qs)
+        if self.options.escape_start_collision and parts and all(p.startswith("map:") for p in parts):
+            return self.collision.map_cells_touching(qs)
+        raise PlanningError(f"start is in collision ({', '.join(parts) or 'unknown'}): {np.round(qs, 4).tolist()}")
+
     def plan_path(self, q_start, q_goal) -> np.ndarray:
         """Collision-free joint waypoints (K, 6) from q_start to q_goal (rad); raises PlanningError."""
+        qs = np.asarray(q_start, dtype=float).reshape(-1)
+        self.limits.check_position(qs, what="start")
+        with self.collision.ignoring_cells(self._start_escape_cells(qs)):
+            return self._plan_path(qs, q_goal)
+
+    def _plan_path(self, qs: np.ndarray, q_goal) -> np.ndarray:
         t0 = time.perf_counter()
-        qs = self._check_endpoint(q_start, "start")
         qg = self._check_endpoint(q_goal, "goal")
         if self.options.try_straight_first and self.collision.segment_valid(qs, qg):
             W = np.vstack([qs, qg])
@@ -270,16 +285,21 @@ class MotionPlanner:
 
         Sampled every options.dt_s within the scaled limits; raises PlanningError if there is none.
         """
-        W = self.plan_path(q_start, q_goal)
-        lim = self.time_limits
-        traj = time_parameterize(W, lim, self.options.dt_s)
-        traj.check_limits(lim)
-        bad = self.collision.in_collision_batch(traj.q)
-        if np.any(bad):
-            k = int(np.argmax(bad))
-            raise PlanningError(f"time-parameterized trajectory collides at t = {traj.t_s[k]:.3f} s "
-                                f"({', '.join(self.collision.colliding_parts(traj.q[k]))})")
+        qs = np.asarray(q_start, dtype=float).reshape(-1)
+        self.limits.check_position(qs, what="start")
+        escape = self._start_escape_cells(qs)
+        with self.collision.ignoring_cells(escape):
+            W = self._plan_path(qs, q_goal)
+            lim = self.time_limits
+            traj = time_parameterize(W, lim, self.options.dt_s)
+            traj.check_limits(lim)
+            bad = self.collision.in_collision_batch(traj.q)
+            if np.any(bad):
+                k = int(np.argmax(bad))
+                raise PlanningError(f"time-parameterized trajectory collides at t = {traj.t_s[k]:.3f} s "
+                                    f"({', '.join(self.collision.colliding_parts(traj.q[k]))})")
         self.last_info.duration_s = traj.duration_s
+        self.last_info.n_escaped_cells = int(len(escape))
         return traj
 
     def plan_to_camera(self, q_start, target, optical_axis=None, max_ik_solutions: int = 4,

@@ -104,16 +104,18 @@ def test_margin_option(model):
     assert with_margin.in_collision(xarm6.HOME_Q)
 
 
-def test_unknown_voxels_only_with_include_unknown(model):
+def test_unknown_voxels_are_obstacles_unless_disabled(model):
     p = model.fk_camera(xarm6.HOME_Q)[:3, 3]
     far = _block(p + [0.0, -0.8, 0.0], 1)
     near = _block(p, 1)
     cm = CollisionModel()
-    cm.set_obstacles(far, 0.04, unknown_centers=near)
+    cm.set_obstacles(far, 0.04)
     assert not cm.in_collision(xarm6.HOME_Q)
-    cm_u = CollisionModel(options=CollisionOptions(include_unknown=True))
-    cm_u.set_obstacles(far, 0.04, unknown_centers=near)
-    assert cm_u.in_collision(xarm6.HOME_Q)
+    cm.set_obstacles(far, 0.04, unknown_centers=near)
+    assert cm.in_collision(xarm6.HOME_Q)
+    off = CollisionModel(options=CollisionOptions(include_unknown=False))
+    off.set_obstacles(far, 0.04, unknown_centers=near)
+    assert not off.in_collision(xarm6.HOME_Q)
 
 
 def test_set_obstacles_rejects_off_grid_centres():

@@ -90,12 +90,34 @@ def test_invalid_start_or_goal_is_refused(model):
     planner = MotionPlanner(model, cm)
     with pytest.raises(PlanningError, match="goal is in collision"):
         planner.plan(q0, qm)
-    with pytest.raises(PlanningError, match="start is in collision"):
-        planner.plan(qm, q0)
+    strict = MotionPlanner(model, cm, MotionOptions(escape_start_collision=False))
+    with pytest.raises(PlanningError, match=r"start is in collision \(map:"):
+        strict.plan(qm, q0)
+    folded = np.array([0.0, 2.0, 0.0, 0.0, 0.0, 0.0])  # self-collision: never escaped
+    with pytest.raises(PlanningError, match="start is in collision.*self:"):
+        planner.plan(folded, q0)
     bad = q0.copy()
     bad[2] = 1.0
     with pytest.raises(ValueError, match="goal: joint3"):
         planner.plan(q0, bad)
+
+
+def test_start_touching_map_voxels_backs_out(model):
+    cm, q0, q1 = _blocked_problem(model)
+    qm = q0.copy()
+    qm[0] += 1.0  # the camera sits inside the block
+    n_before = cm.n_obstacles
+    planner = MotionPlanner(model, cm)
+    traj = planner.plan(qm, q0)
+    assert planner.last_info.n_escaped_cells > 0
+    np.testing.assert_allclose(traj.q[-1], q0)
+    # the obstacles are back afterwards, and the escape only ignored cells touching the start
+    assert cm.n_obstacles == n_before and cm.in_collision(qm)
+    touched = cm.map_cells_touching(qm)
+    assert 0 < len(touched) <= n_before
+    with cm.ignoring_cells(touched):
+        assert not cm.in_collision(qm)
+    assert cm.in_collision(qm)
 
 
 def test_time_parameterization_respects_scaled_limits_through_waypoints():
