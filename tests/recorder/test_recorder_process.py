@@ -5,8 +5,6 @@ import os
 import signal
 import time
 
-import pytest
-
 from bus import topics
 from bus.messages import JointState
 from bus.node import Node, spawn_process
@@ -31,7 +29,6 @@ def _publish_until_recorded(node: Node, path, n_after: int, deadline_s: float = 
     return seq
 
 
-@pytest.mark.slow
 def test_sigterm_finalizes_and_sigkill_is_salvageable(tmp_path, bus_config):
     cfg = {"min_free_disk_mb": 1, "flush_interval_s": 0.2}
     hub = Node("hub", bus_config, role="hub")

@@ -57,8 +57,11 @@ def test_record_replay_record_is_message_for_message_equal(tmp_path, bus_config)
     src = Node("fake_drivers", bus_config)
     status = []
     try:
-        js_pub, img_pub = src.publisher(topics.ARM_JOINT_STATE), src.publisher(topics.CAMERA_LEFT_IMAGE)
-        st_pub = src.publisher(topics.CAMERA_STEREO)
+        js_pub = src.publisher(topics.ARM_JOINT_STATE)
+        # camera topics drop under congestion when published live; this test is about the recorder, so they
+        # go through reliable raw publishers (same key, same bytes, same type attachment)
+        img_raw = src.raw_publisher(topics.CAMERA_LEFT_IMAGE.key("test"), "foxglove.RawImage")
+        st_raw = src.raw_publisher(topics.CAMERA_STEREO.key("test"), "blightscout.StereoCapture")
         src.subscribe(topics.RECORDER_STATUS, status.append)
         # probe until the recorder's subscription is routed (probes are recorded too, and replayed)
         seq = 0
@@ -69,12 +72,11 @@ def test_record_replay_record_is_message_for_message_equal(tmp_path, bus_config)
         for i in range(60):
             js_pub.put(JointState(seq=seq + i, stamp_ns=seq + i, position=[i * 0.01] * 6))
             if i % 6 == 0:
-                img_pub.put(_image(i))
+                img_raw.put_bytes(_image(i).SerializeToString(), "foxglove.RawImage")
                 st = StereoCapture(capture_id=f"c{i}", trigger_seq=i)
                 st.left.CopyFrom(_image(i))
                 st.right.CopyFrom(_image(i + 1))
-                st_pub.put(st)
-                time.sleep(0.005)    # camera topics are newest-only on the publisher side: pace them
+                st_raw.put_bytes(st.SerializeToString(), "blightscout.StereoCapture")
             time.sleep(0.002)
         _wait(lambda: sum(rec.writer.stats.written.values()) >= seq + 60 + 20, what="recording of all messages")
         _wait(lambda: any(s.state == "running" for s in status), what="recorder status")
