@@ -77,6 +77,8 @@ class XArmConfig:
       collision_sensitivity: 0-5 sets the controller's collision sensitivity at connect (0 = off);
         -1 leaves it unchanged. Each setting blocks about 1 s in the SDK.
       check_jerk: include the finite-difference jerk in the pre-send limit check.
+      spin_s: the stream thread sleeps until this long before each deadline, then yield-spins (less
+        wake-up jitter for a little CPU); 0 disables the spin.
     """
 
     ip: str = "192.168.1.185"
@@ -95,6 +97,7 @@ class XArmConfig:
     error_poll_hz: float = 5.0
     collision_sensitivity: int = -1
     check_jerk: bool = True
+    spin_s: float = 0.0005
 
     def __post_init__(self) -> None:
         if self.control_mode not in ("servo", "online"):
@@ -113,6 +116,8 @@ class XArmConfig:
                      "settle_timeout_s", "mode_switch_timeout_s", "error_poll_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.spin_s <= 0.005:
+            raise ValueError(f"spin_s: must be in [0, 0.005], got {self.spin_s}")
         if not -1 <= int(self.collision_sensitivity) <= 5:
             raise ValueError(f"collision_sensitivity: must be -1 (unchanged) or 0..5, got {self.collision_sensitivity}")
 
@@ -123,6 +128,20 @@ class XArmConfig:
     @property
     def period_s(self) -> float:
         return 1.0 / (self.stream_rate_hz if self.control_mode == "servo" else self.online_rate_hz)
+
+
+def _sleep_until_ns(deadline_ns: int, spin_s: float) -> int:
+    """Sleep until time.monotonic_ns() >= deadline_ns: time.sleep to spin_s before it, then yield-spin
+    (time.sleep(0) releases the GIL) for the last stretch. Returns the wake-up time (ns)."""
+    now = time.monotonic_ns()
+    coarse = deadline_ns - int(spin_s * 1e9)
+    if coarse > now:
+        time.sleep((coarse - now) * 1e-9)
+        now = time.monotonic_ns()
+    while now < deadline_ns:
+        time.sleep(0)
+        now = time.monotonic_ns()
+    return now
 
 
 class _Abort(Exception):
@@ -492,14 +511,10 @@ class XArmDriver:
                     self._brake(period, jitter, latency)
                     raise _Abort(ArmFaultError(ArmFault.HOLD_REQUESTED, f"held on request after {sent} samples"))
                 deadline = t0 + int(offsets_ns[k])
-                now = time.monotonic_ns()
-                if deadline > now:
-                    time.sleep((deadline - now) * 1e-9)
-                    now = time.monotonic_ns()
-                elif now - deadline > period_ns:
+                now = _sleep_until_ns(deadline, self.cfg.spin_s)
+                jitter.append((now - deadline) * 1e-9)  # the real lateness, also when re-anchoring below
+                if now - deadline > period_ns:
                     t0 += now - deadline  # overrun: re-anchor so the next targets are not sent in a burst
-                    deadline = now
-                jitter.append((now - deadline) * 1e-9)
                 q = samples.q[k]
                 c0 = time.perf_counter()
                 code = self._send(q)
