@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bus.messages import JointState, RawImage
@@ -89,3 +90,35 @@ def test_recover_refuses_a_file_that_is_not_mcap(tmp_path, capsys):
         recover(bad, tmp_path / "out.mcap")
     assert recover_main([str(bad), str(tmp_path / "out.mcap")]) == 2
     assert "not an MCAP file" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4", "zstd"])
+def test_the_readable_part_of_a_truncated_last_chunk_is_salvaged(tmp_path, compression):
+    from mcap.reader import make_reader
+
+    from bus import codec
+    from recorder.mcap_writer import McapRecordWriter, McapWriterOptions
+    src = tmp_path / "full.mcap"
+    # ~2 MB per chunk: compressed chunks decode block by block (zstd 128 KiB, lz4 64 KiB blocks), so the
+    # truncated chunk must span several blocks for any of it to be readable
+    payloads = [JointState(seq=i, position=np.random.default_rng(i).integers(0, 50, 250).tolist(),
+                           names=["j"] * 6).SerializeToString() for i in range(2000)]
+    with McapRecordWriter(src, McapWriterOptions(backend="mcap", compression=compression, min_free_disk_mb=1,
+                                                 chunk_size_bytes=8 << 20)) as w:
+        for i, p in enumerate(payloads):
+            w.write("js", "blightscout.JointState", "protobuf", codec.schema_for("blightscout.JointState"), p, 10 + i)
+            if i == 999:
+                w.flush()        # chunk 1: messages 0..999; chunk 2: 1000..1999
+    with open(src, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) == 2
+    cut = chunks[1].chunk_start_offset + int(chunks[1].chunk_length * 0.6)
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(src.read_bytes()[:cut])
+    report = recover(truncated, tmp_path / "out.mcap")
+    got = [m.data for m in iter_recording(tmp_path / "out.mcap")]
+    assert report.partial_chunk and report.complete_chunks == 1
+    assert 1000 < len(got) < 2000 and report.partial_chunk_messages == len(got) - 1000
+    assert got == payloads[: len(got)]               # in order, intact, no hole
+    assert report.partial_chunk_time_range_ns == (1010, 2009) and report.bytes_lost > 0
+    assert "last chunk truncated" in report.text()
