@@ -29,6 +29,8 @@ from bus.convert import image_to_msg, joint_state_msg
 from bus.node import Node
 from calib.camera_info import CameraInfo
 from calib.stereo_model import StereoModel, load_rig_stereo_model
+from drivers.capture_encoding import (STEREO_CAPTURE_TYPE, encode_stereo_capture, raw_image_bytes,
+                                      raw_image_parts, sim_truth_parts)
 from drivers.joint_sample import JointSample, JointStateHistory
 from drivers.stereo_camera import StereoCamera
 from drivers.stereo_pairing import StereoPair
@@ -285,23 +287,36 @@ class CameraService:
     def _capture_id(self, pair: StereoPair) -> str:
         return f"{self._run_id}-{pair.seq:06d}"
 
-    def build_message(self, pair: StereoPair, js: JointSample) -> m.StereoCapture:
-        """The StereoCapture of ``pair`` with joint state ``js``."""
-        o = self.options
+    def _base_message(self, pair: StereoPair, js: JointSample) -> m.StereoCapture:
         msg = m.StereoCapture(
             capture_id=self._capture_id(pair), trigger_seq=pair.seq, trigger_stamp_ns=pair.trigger_stamp_ns,
             left_stamp_ns=pair.left.stamp_ns, right_stamp_ns=pair.right.stamp_ns,
             exposure_us=float(pair.left.exposure_us), gain_db=float(pair.left.gain_db),
             flash_ms=float(self.board.flash_duration_ms), simulated=bool(self.camera.simulated),
             source=self.camera.source)
-        image_to_msg(pair.left.image, pair.left.stamp_ns, o.left_frame_id, out=msg.left)
-        image_to_msg(pair.right.image, pair.right.stamp_ns, o.right_frame_id, out=msg.right)
         msg.joint_state.CopyFrom(joint_state_msg(js.position, js.stamp_ns, js.velocity if js.velocity.size else None,
                                                  names=list(js.names) or None))
+        return msg
+
+    def build_message(self, pair: StereoPair, js: JointSample) -> m.StereoCapture:
+        """The StereoCapture of ``pair`` with joint state ``js`` (the reference for :meth:`encode`)."""
+        o = self.options
+        msg = self._base_message(pair, js)
+        image_to_msg(pair.left.image, pair.left.stamp_ns, o.left_frame_id, out=msg.left)
+        image_to_msg(pair.right.image, pair.right.stamp_ns, o.right_frame_id, out=msg.right)
         truth = sim_truth_msg(pair.extras)
         if truth is not None:
             msg.sim_truth.CopyFrom(truth)
         return msg
+
+    def encode(self, pair: StereoPair, js: JointSample) -> tuple[str, bytes, list, list]:
+        """(capture_id, serialized StereoCapture, left parts, right parts): the bytes of
+        :meth:`build_message` with each image copied once (drivers/capture_encoding.py)."""
+        o = self.options
+        base = self._base_message(pair, js)
+        left = raw_image_parts(pair.left.image, pair.left.stamp_ns, o.left_frame_id)
+        right = raw_image_parts(pair.right.image, pair.right.stamp_ns, o.right_frame_id)
+        return base.capture_id, encode_stereo_capture(base, left, right, sim_truth_parts(pair.extras)), left, right
 
     def _publish_pair(self, pair: StereoPair) -> None:
         with self._lock:
@@ -321,17 +336,17 @@ class CameraService:
                     waiter.event.set()
                 return
             js = JointSample(pair.trigger_stamp_ns, np.zeros(0))
-        msg = self.build_message(pair, js)
-        self._pub_stereo.put(msg)
+        capture_id, payload, left, right = self.encode(pair, js)
+        self._pub_stereo.put_bytes(payload, STEREO_CAPTURE_TYPE)
         if self._pub_left is not None:
-            self._pub_left.put(msg.left)
-            self._pub_right.put(msg.right)
+            self._pub_left.put_bytes(raw_image_bytes(left), m.RawImage.DESCRIPTOR.full_name)
+            self._pub_right.put_bytes(raw_image_bytes(right), m.RawImage.DESCRIPTOR.full_name)
         now = self._clock_ns()
         self._latency_ns.append(now - pair.trigger_stamp_ns)
         self._published_ns.append(now)
         self.counts["published"] += 1
         if waiter is not None:
-            waiter.capture_id = msg.capture_id
+            waiter.capture_id = capture_id
             waiter.event.set()
 
     def _publish_calibration(self) -> None:

@@ -49,10 +49,11 @@ def service(bus_config):
         drivers = Node("drivers", bus_config, role="hub")
         client = Node("client", bus_config)
         svc = CameraService(board, cam, drivers, arm_joint_state,
-                            options=CameraServiceOptions(capture_timeout_s=0.4, status_period_s=0.2,
+                            options=CameraServiceOptions(capture_timeout_s=0.4, status_period_s=0.2, publish_raw_images=True,
                                                          calibration_period_s=0.5))
         try:
-            got = {"stereo": queue.Queue(), "cal": queue.Queue(), "status": queue.Queue()}
+            got = {"stereo": queue.Queue(), "cal": queue.Queue(), "status": queue.Queue(), "left": queue.Queue()}
+            client.subscribe(topics.CAMERA_LEFT_IMAGE, got["left"].put, newest_only=False)
             client.subscribe(topics.CAMERA_STEREO, got["stereo"].put, newest_only=False)
             client.subscribe(topics.CAMERA_CALIBRATION, got["cal"].put)
             client.subscribe(topics.DRIVERS_STATUS, got["status"].put)
@@ -113,6 +114,8 @@ def test_capture_request_publishes_one_paired_capture(service):
     assert abs(msg.left_stamp_ns - pulse.stamp_ns) < MS and abs(msg.trigger_stamp_ns - pulse.stamp_ns) < 5 * MS
     assert msg.exposure_us == 100.0 and msg.flash_ms == 200.0
     assert msg.simulated and msg.source == "fake:synthetic-pattern+truth"
+    raw = _get(got["left"], lambda im: im.timestamp.ToNanoseconds() == msg.left_stamp_ns)
+    np.testing.assert_array_equal(msg_to_image(raw), left)  # the viewer topic carries the same frame
     ids = np.frombuffer(msg.sim_truth.instance_ids, "<i4").reshape(msg.sim_truth.height, msg.sim_truth.width)
     assert ids[110, 60] == 5 and ids[0, 0] == -1 and dict(msg.sim_truth.instance_class) == {5: 1}
 
