@@ -193,3 +193,18 @@ def test_bad_pose_is_rejected(renderer):
         renderer.render_camera("middle", np.eye(4))
     with pytest.raises(ValueError, match="threads"):
         RenderOptions(threads=0)
+
+
+def test_gt_positions_are_on_the_rendered_symptom_pixels(renderer, tree):
+    """Seen head-on from 0.3 m, the pixel where each GT position projects shows that very instance at
+    the GT's depth."""
+    info = renderer.left_info
+    for s in tree.instances:
+        T = _front_of(tree, s.id, 0.3)
+        cam = renderer.render_camera("left", T)
+        p_cam = (np.linalg.inv(T) @ np.append(s.position, 1.0))[:3]
+        uv, _ = cv2.projectPoints(p_cam[None], np.zeros(3), np.zeros(3), info.K, info.D)
+        u, v = np.round(uv.ravel()).astype(int)
+        win = cam.instance_ids[v - 1:v + 2, u - 1:u + 2]
+        assert (win == s.id).any(), f"symptom {s.id}: GT pixel ({u}, {v}) shows {np.unique(win)}"
+        assert abs(float(np.median(cam.depth[v - 1:v + 2, u - 1:u + 2])) - p_cam[2]) < 0.006
