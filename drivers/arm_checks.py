@@ -61,14 +61,9 @@ def prepare_stream(traj: TimedTrajectory, limits: JointLimits, dt_s: float, spee
     except TrajectoryLimitError as e:
         raise TargetRejected(f"trajectory refused before sending (speed_scale {speed_scale:g}): {e}") from None
     samples = scaled.resampled(dt_s) if scaled.n_samples > 1 else scaled
-    try:
-        for k in (0, samples.n_samples - 1):
-            limits.check_position(samples.q[k], what=f"streamed sample {k}")
-    except JointLimitError as e:
-        raise TargetRejected(f"trajectory refused before sending: {e}") from None
-    if not limits.within(samples.q.min(axis=0)) or not limits.within(samples.q.max(axis=0)):
-        bad = np.argwhere((samples.q < limits.lower) | (samples.q > limits.upper))[0]
-        k, j = int(bad[0]), int(bad[1])
+    outside = (samples.q < limits.lower) | (samples.q > limits.upper)
+    if np.any(outside):
+        k, j = (int(v) for v in np.argwhere(outside)[0])
         raise TargetRejected(
             f"trajectory refused before sending: streamed sample {k} (t = {samples.t_s[k]:.4f} s) has "
             f"{JOINT_NAMES[j]} = {samples.q[k, j]:.6f} rad outside [{limits.lower[j]:.6f}, {limits.upper[j]:.6f}]")
@@ -103,3 +98,20 @@ def prepare_stream(traj: TimedTrajectory, limits: JointLimits, dt_s: float, spee
                     f"trajectory refused before sending: sample {k} (t = {samples.t_s[k]:.4f} s, "
                     f"q = {np.round(samples.q[k], 4).tolist()}) is outside the workspace box")
     return samples
+
+
+def workspace_box_check(robot_model) -> WorkspaceCheck:
+    """A WorkspaceCheck from a robot_model.kinematics.RobotModel: the flange and the left camera optical
+    centre (map = footprint frame, by pinocchio FK) must both lie inside its config's workspace box
+    (RobotConfig.workspace_min_m / workspace_max_m). Raises ValueError naming the point and the box."""
+    cfg = robot_model.cfg
+
+    def check(q: np.ndarray) -> bool:
+        for name, T in (("flange", robot_model.fk_flange(q)), ("camera", robot_model.fk_camera(q))):
+            p = T[:3, 3]
+            if not cfg.in_workspace(p):
+                raise ValueError(f"{name} at {np.round(p, 3).tolist()} m is outside the workspace box "
+                                 f"{list(cfg.workspace_min_m)} .. {list(cfg.workspace_max_m)} m")
+        return True
+
+    return check

@@ -51,3 +51,20 @@ def test_braking_reaches_rest_within_limits():
     assert np.allclose(stop.qd[-1], 0, atol=1e-9)
     stop.check_limits(XARM6_LIMITS, rel_tol=0.02)
     assert np.all(stop.q[-1] > HOME_Q)  # kept moving forward while decelerating
+
+
+def test_workspace_box_check_from_the_robot_model():
+    from robot_model.config import RobotConfig
+    from robot_model.kinematics import RobotModel
+    from drivers.arm_checks import workspace_box_check
+
+    model = RobotModel(RobotConfig())
+    check = workspace_box_check(model)
+    assert check(HOME_Q)
+    z_cam = model.fk_camera(HOME_Q)[2, 3]
+    tight = workspace_box_check(RobotModel(RobotConfig(workspace_min_m=(-1.2, -2.0, z_cam + 0.05))))
+    with pytest.raises(ValueError, match="outside the workspace box"):
+        tight(HOME_Q)
+    traj = point_to_point(HOME_Q, HOME_Q + 0.1, XARM6_LIMITS, dt_s=0.01)
+    with pytest.raises(TargetRejected, match="workspace"):
+        prepare_stream(traj, XARM6_LIMITS, 0.01, 1.0, HOME_Q, 0.01, workspace_check=tight)
