@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from pipeline.perception.detection import BACKGROUND
@@ -74,27 +75,51 @@ class SemanticCloud:
                              None if self.pixel_index is None else self.pixel_index[k])
 
 
-_RAY_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-
-
-def pixel_rays(fx: float, fy: float, cx: float, cy: float, width: int, height: int, stride: int
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """(rays (h', w', 3) with z = 1: ((u - cx)/fx, (v - cy)/fy, 1), their norms (h', w')) for the pixel
-    centres u, v = 0, stride, 2*stride, ... (cached per geometry)."""
-    key = (fx, fy, cx, cy, width, height, stride)
-    hit = _RAY_CACHE.get(key)
-    if hit is None:
-        u = (np.arange(0, width, stride) - cx) / fx
-        v = (np.arange(0, height, stride) - cy) / fy
-        rays = np.empty((len(v), len(u), 3))
-        rays[..., 0] = u[None, :]
-        rays[..., 1] = v[:, None]
-        rays[..., 2] = 1.0
-        hit = (rays, np.linalg.norm(rays, axis=2))
-        if len(_RAY_CACHE) > 8:
-            _RAY_CACHE.clear()
-        _RAY_CACHE[key] = hit
-    return hit
+@numba.njit(cache=True, nogil=True)
+def _lift_kernel(z, cls, conf, fx, fy, cx, cy, stride, max_range, R, t, free_rays_for_unmeasured,
+                 drop_unmeasured_detections, background_class, background_confidence):
+    """Two passes over the strided pixels: count the kept ones, then back-project and transform them."""
+    h, w = z.shape
+    keep_count = 0
+    for v in range(0, h, stride):
+        for u in range(0, w, stride):
+            d = z[v, u]
+            if d > 0 and np.isfinite(d):
+                keep_count += 1
+            elif free_rays_for_unmeasured and not (drop_unmeasured_detections and cls[v, u] != background_class):
+                keep_count += 1
+    pts = np.empty((keep_count, 3), np.float64)
+    out_cls = np.empty(keep_count, np.int32)
+    out_conf = np.empty(keep_count, np.float32)
+    free = np.empty(keep_count, np.bool_)
+    index = np.empty(keep_count, np.int64)
+    k = 0
+    for v in range(0, h, stride):
+        for u in range(0, w, stride):
+            d = z[v, u]
+            measured = d > 0 and np.isfinite(d)
+            if not measured and not (free_rays_for_unmeasured
+                                     and not (drop_unmeasured_detections and cls[v, u] != background_class)):
+                continue
+            rx = (u - cx) / fx
+            ry = (v - cy) / fy
+            norm = np.sqrt(rx * rx + ry * ry + 1.0)
+            if measured and d * norm <= max_range:
+                zz = np.float64(d)
+                free[k] = False
+                out_cls[k] = cls[v, u]
+                out_conf[k] = conf[v, u]
+            else:  # a free-only ray ending at max_range along the pixel's line of sight
+                zz = max_range / norm
+                free[k] = True
+                out_cls[k] = background_class
+                out_conf[k] = background_confidence
+            x, y = rx * zz, ry * zz
+            for i in range(3):
+                pts[k, i] = R[i, 0] * x + R[i, 1] * y + R[i, 2] * zz + t[i]
+            index[k] = v * w + u
+            k += 1
+    return pts, out_cls, out_conf, free, index
 
 
 def lift_semantic_cloud(depth_m: np.ndarray, class_map: np.ndarray, conf_map: np.ndarray, intrinsics,
@@ -102,38 +127,18 @@ def lift_semantic_cloud(depth_m: np.ndarray, class_map: np.ndarray, conf_map: np
     """Back-project every (strided) pixel of the rectified processing image into the map frame.
 
     A pixel (u, v) with depth Z (m, along the rectified optical axis) is p_rect = Z * ((u - cx)/fx, (v - cy)/fy, 1)
-    with the RECTIFIED intrinsics at this resolution (`intrinsics` has fx, fy, cx, cy, width, height), then
+    with the RECTIFIED intrinsics at this resolution (`intrinsics` has fx, fy, cx, cy), then
     p_map = T_map_rect @ p_rect. A pixel with no depth (NaN) or with range |p_rect| > max_range_m becomes a
-    free-only point at max_range_m along its ray (never an occupied endpoint); unmeasured pixels inside an
-    instance are dropped when `drop_unmeasured_detections`.
+    free-only point at max_range_m along its ray (never an occupied endpoint) with the background label;
+    unmeasured pixels inside an instance are dropped when `drop_unmeasured_detections`.
     """
-    s = options.stride_px
-    z = depth_m[::s, ::s]
-    cls = class_map[::s, ::s]
-    conf = conf_map[::s, ::s]
-    rays, norms = pixel_rays(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy,
-                             intrinsics.width, intrinsics.height, s)
-    measured = np.isfinite(z) & (z > 0)
-    with np.errstate(invalid="ignore"):
-        in_range = measured & (z * norms <= options.max_range_m)
-    beyond = measured & ~in_range
-    unmeasured = ~measured
-    keep = in_range | beyond
-    if options.free_rays_for_unmeasured:
-        unmeasured_kept = unmeasured
-        if options.drop_unmeasured_detections:
-            unmeasured_kept = unmeasured & (cls == options.background_class)
-        keep |= unmeasured_kept
-    # depth along each kept ray: measured Z, or the Z that puts the point at max_range_m
-    z_kept = np.where(in_range, z, options.max_range_m / norms)[keep]
-    p_rect = rays[keep] * z_kept[:, None]
-    R, t = T_map_rect[:3, :3], T_map_rect[:3, 3]
-    points_map = p_rect @ R.T + t
-    free_only = ~in_range[keep]
-    # a free-only ray says nothing about classes: it carries the background label
-    class_ids = np.where(free_only, options.background_class, cls[keep]).astype(np.int32)
-    confidences = np.where(free_only, options.background_confidence, conf[keep]).astype(np.float32)
-    vv, uu = np.nonzero(keep)
-    pixel_index = (vv * s).astype(np.int64) * intrinsics.width + uu * s
-    return SemanticCloud(points_map=points_map, class_ids=class_ids, confidences=confidences, free_only=free_only,
-                         origin_map=np.array(t, dtype=np.float64), pixel_index=pixel_index)
+    T = np.asarray(T_map_rect, dtype=np.float64)
+    pts, cls, conf, free, index = _lift_kernel(
+        np.ascontiguousarray(depth_m, dtype=np.float32), np.ascontiguousarray(class_map, dtype=np.int32),
+        np.ascontiguousarray(conf_map, dtype=np.float32), float(intrinsics.fx), float(intrinsics.fy),
+        float(intrinsics.cx), float(intrinsics.cy), int(options.stride_px), float(options.max_range_m),
+        np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]), bool(options.free_rays_for_unmeasured),
+        bool(options.drop_unmeasured_detections), int(options.background_class),
+        np.float32(options.background_confidence))
+    return SemanticCloud(points_map=pts, class_ids=cls, confidences=conf, free_only=free,
+                         origin_map=T[:3, 3].copy(), pixel_index=index)

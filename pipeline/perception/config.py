@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pipeline.perception.cloud import CloudOptions
 from pipeline.perception.onnx_stereo import OnnxStereoOptions
 from pipeline.perception.oracle import OracleOptions
+from pipeline.perception.rectify import RECTIFY_METHODS
 from pipeline.perception.sgbm import SgbmOptions
 from pipeline.perception.yolo_seg import YoloSegOptions
 
@@ -21,12 +22,15 @@ class PerceptionConfig:
     width, height: processing resolution (px) of the rectified pair, depth and cloud. The default 448 x 336
         (isotropic 0.311 of 1440 x 1080) is what benchmarks/perception.py showed fits the 250 ms budget on
         2 cores with SGBM + the oracle; the paper used 448 x 224 (anisotropic).
+    rectify_method: "pyramid" (pyrDown the raw pair, then one remap straight to the processing size: ~7 ms for
+        both images) or "full" (calib's full-resolution remap then area resize: ~50-130 ms); see rectify.py.
     matcher: "sgbm" (OpenCV, default) or "onnx" (FoundationStereo-class model, `onnx_stereo.model_path`).
     detector: "oracle" (SIMULATED captures only), "yolo" (ONNX YOLO-seg, `yolo.model_path`) or "none".
     """
 
     width: int = 448
     height: int = 336
+    rectify_method: str = "pyramid"
     matcher: str = "sgbm"
     detector: str = "oracle"
     sgbm: SgbmOptions = field(default_factory=SgbmOptions)
@@ -38,6 +42,8 @@ class PerceptionConfig:
     def __post_init__(self) -> None:
         if not (16 <= self.width <= 8192 and 16 <= self.height <= 8192):
             raise ValueError(f"width, height: must be in [16, 8192], got {self.width} x {self.height}")
+        if self.rectify_method not in RECTIFY_METHODS:
+            raise ValueError(f"rectify_method: must be one of {RECTIFY_METHODS}, got {self.rectify_method!r}")
         if self.matcher not in MATCHERS:
             raise ValueError(f"matcher: must be one of {MATCHERS}, got {self.matcher!r}")
         if self.detector not in DETECTORS:

@@ -49,6 +49,8 @@ class OnnxStereoOptions:
 class OnnxStereoMatcher:
     """`StereoMatcher` running a FoundationStereo-class ONNX model on the CPU with ONNX Runtime."""
 
+    needs_color = True  # the model takes RGB for both views
+
     def __init__(self, options: OnnxStereoOptions):
         self.options = options
         self._session = open_onnx_session(options.model_path, options.intra_op_threads, "OnnxStereoMatcher")

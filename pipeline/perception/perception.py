@@ -15,6 +15,7 @@ from pipeline.perception.frame import StereoFrame
 from pipeline.perception.onnx_stereo import OnnxStereoMatcher
 from pipeline.perception.oracle import OracleDetector
 from pipeline.perception.rasterize import rasterize_detections
+from pipeline.perception.rectify import Rectifier
 from pipeline.perception.sgbm import SgbmMatcher
 from pipeline.perception.stereo import StereoMatcher, disparity_to_depth
 from pipeline.perception.yolo_seg import YoloSegDetector
@@ -88,11 +89,12 @@ class Perception:
         self.baseline_m = float(stereo_model.baseline_m)
         self.matcher = matcher or make_stereo_matcher(cfg, self.intrinsics.fx, self.baseline_m)
         self.detector = detector or make_detector(cfg)
+        self.rectifier = Rectifier(stereo_model, cfg.width, cfg.height, cfg.rectify_method)
         # rectified left frame -> raw left optical frame (the rectification rotation R^T)
         self.T_left_leftrect = np.asarray(getattr(stereo_model, "T_left_leftrect", np.eye(4)), dtype=np.float64)
 
     def process(self, frame: StereoFrame) -> PerceptionResult:
-        """Rectify (full resolution, then area-resize to cfg.size), match, detect, rasterize and lift.
+        """Rectify to cfg.size (rectify.py), match, detect, rasterize and lift.
 
         The cloud is in the map frame: p_map = frame.T_map_cam @ T_left_leftrect @ p_rect, p_rect back-projected
         with the rectified intrinsics of the processing resolution (P, not the raw K)."""
@@ -102,13 +104,9 @@ class Perception:
         t = {}
         t0 = time.perf_counter()
         full_for_detector = bool(getattr(self.detector, "needs_full_resolution", False))
-        if full_for_detector:
-            left_full, right_full = sm.rectify_pair(frame.left, frame.right)
-            left = cv2.resize(left_full, size, interpolation=cv2.INTER_AREA)
-            right = cv2.resize(right_full, size, interpolation=cv2.INTER_AREA)
-        else:
-            left_full = None
-            left, right = sm.rectify_pair(frame.left, frame.right, size)
+        pair = self.rectifier.rectify(frame.left, frame.right, full_left=full_for_detector,
+                                      right_rgb=bool(getattr(self.matcher, "needs_color", True)))
+        left, right, left_full = pair.left, pair.right, pair.left_full
         ids_rect = None
         if frame.instance_ids is not None:
             ids_rect = sm.rectify_labels(frame.instance_ids, size)

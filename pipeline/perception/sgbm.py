@@ -80,6 +80,8 @@ def disparity_range(fx_px: float, baseline_m: float, min_depth_m: float, max_dep
 class SgbmMatcher:
     """`StereoMatcher` using `cv2.StereoSGBM` on grey rectified images (left view disparity, px)."""
 
+    needs_color = False  # RGB or grey inputs; matched as grey
+
     def __init__(self, options: SgbmOptions, fx_px: float, baseline_m: float):
         if not (fx_px > 0 and baseline_m > 0):
             raise ValueError(f"SgbmMatcher: fx_px and baseline_m must be > 0, got {fx_px}, {baseline_m}")
