@@ -164,6 +164,9 @@ class CameraService:
         if self._started:
             return
         self.board.connect()
+        # Simulated cameras render from the arm's state at each pulse: give them ours if they have none.
+        if hasattr(self.camera, "joint_state_fn") and getattr(self.camera, "joint_state_fn") is None:
+            self.camera.joint_state_fn = self.joint_state_fn
         self.camera.connect()
         n = self.node
         self._pub_stereo = n.publisher(topics.CAMERA_STEREO)

@@ -269,6 +269,8 @@ class HarvestersCameraConfig:
     clock_sync: "latch" maps each camera's chunk Timestamp to the host clock by latching the camera clock
         at start (TimestampLatch); "host" stamps frames at receipt (jitter of the USB transfer).
     queue_size: complete pairs buffered for grab().
+    left_calibration, right_calibration: camera_info YAML files of the pair ("" = the rig's bundled files,
+        ``calib.camera_info.RIG_LEFT``/``RIG_RIGHT``).
     pairing: pairing tolerances.
     """
 
@@ -282,6 +284,8 @@ class HarvestersCameraConfig:
     fetch_timeout_s: float = 0.1
     clock_sync: str = "latch"
     queue_size: int = 8
+    left_calibration: str = ""
+    right_calibration: str = ""
     pairing: PairingOptions = field(default_factory=PairingOptions)
 
     def __post_init__(self) -> None:
@@ -302,6 +306,10 @@ class HarvestersCameraConfig:
                     return ctis[0]
         raise StereoCameraError("no GenTL producer: set drivers.camera.cti_path or GENICAM_GENTL64_PATH "
                                 "(Spinnaker installs its producer there)")
+
+
+StereoCameraConfig = HarvestersCameraConfig
+"""The ``[cameras]`` config section (the real cameras are the GenTL ones)."""
 
 
 def frame_to_rgb(data: np.ndarray, width: int, height: int, data_format: str) -> np.ndarray:

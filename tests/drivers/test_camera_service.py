@@ -44,7 +44,7 @@ def service(bus_config):
     with FakeTriggerBoard() as fake:
         board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, timeout_s=0.5, open_settle_s=0.0,
                                                       value_delay_s=0.01))
-        cam = FakeStereoCamera(fake, TruthSource(W, H), arm_joint_state,
+        cam = FakeStereoCamera(fake, TruthSource(W, H),  # the service hands it the joint state function
                                pairing=PairingOptions(trigger_late_ns=100 * MS, max_wait_ns=150 * MS))
         drivers = Node("drivers", bus_config, role="hub")
         client = Node("client", bus_config)
@@ -99,6 +99,7 @@ def _get(q, pred=lambda m: True, timeout=5.0):
 
 def test_capture_request_publishes_one_paired_capture(service):
     fake, svc, client, got = service
+    assert svc.camera.joint_state_fn is arm_joint_state
     reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r1"), timeout_s=5.0)
     assert reply.ok and reply.request_id == "r1" and reply.capture_id, reply.message
     msg = _get(got["stereo"], lambda m: m.capture_id == reply.capture_id)
