@@ -288,7 +288,7 @@ def hemisphere_views(centroids: np.ndarray, R_ref: np.ndarray, options: Candidat
             offs = (np.sin(theta) * np.cos(phi))[:, None] * x0 + (np.sin(theta) * np.sin(phi))[:, None] * y0 \
                 - np.cos(theta)[:, None] * z0
             for p in c + r[:, None] * offs:
-                if all(float(np.sum((p - a) ** 2)) >= min_sq for a in accepted):
+                if not accepted or float(np.min(np.sum((np.asarray(accepted) - p) ** 2, axis=1))) >= min_sq:
                     accepted.append(p)
                     if len(accepted) == n_views:
                         break

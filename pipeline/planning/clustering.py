@@ -60,12 +60,10 @@ def kmeans(points: np.ndarray, k: int, seed: int, max_iterations: int = 50,
     k = min(k, n)
     rng = np.random.default_rng(seed)
     centres = kmeans_plus_plus(points, k, rng)
-    labels = np.zeros(n, dtype=np.int64)
     for _ in range(max_iterations):
-        _, labels = cKDTree(centres).query(points)
+        labels = _nearest(points, centres)
         counts = np.bincount(labels, minlength=k).astype(np.float64)
-        sums = np.zeros((k, 3))
-        np.add.at(sums, labels, points)
+        sums = np.stack([np.bincount(labels, weights=points[:, a], minlength=k) for a in range(3)], axis=1)
         new = centres.copy()
         nonempty = counts > 0
         new[nonempty] = sums[nonempty] / counts[nonempty, None]
@@ -73,8 +71,15 @@ def kmeans(points: np.ndarray, k: int, seed: int, max_iterations: int = 50,
         centres = new
         if shift < tolerance_m:
             break
-    _, labels = cKDTree(centres).query(points)
-    return centres, labels.astype(np.int64)
+    return centres, _nearest(points, centres)
+
+
+def _nearest(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Index (N,) of the nearest centre of each point: a dense distance matrix when small, else a k-d tree."""
+    if len(points) * len(centres) <= 2_000_000:
+        d2 = (np.sum(centres ** 2, axis=1)[None, :] - 2.0 * points @ centres.T)  # |p|^2 is the same per row
+        return np.argmin(d2, axis=1).astype(np.int64)
+    return cKDTree(centres).query(points)[1].astype(np.int64)
 
 
 def cluster_targets(points: np.ndarray, points_per_cluster: int, seed: int, max_iterations: int = 50,

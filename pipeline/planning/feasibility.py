@@ -8,6 +8,8 @@ Planning depends on a small callable interface, not on robot_model internals:
   applied to every candidate before gains are computed (UPSTREAM.md §3.3). Missing = all reachable.
 * ``workspace_sphere() -> (centre (3,), radius_m) | None`` (optional): the bounding sphere of the reachable
   workspace used by the frontier pre-filter (§2.4 item 2). Missing = no pre-filter.
+* ``camera_pose(q) -> T_map_cam`` (optional): forward kinematics, so a decision can say where the camera
+  really ends up (a roll-free IK may turn it about its optical axis).
 
 `RobotFeasibility` adapts robot_model's RobotModel (IK), CollisionModel and ReachabilityMap to it.
 """
@@ -112,6 +114,10 @@ class RobotFeasibility:
         if sphere is None:
             return None
         return sphere() if callable(sphere) else sphere
+
+    def camera_pose(self, q: np.ndarray) -> np.ndarray:
+        """T_map_cam (4,4) of the left optical frame at joints q (forward kinematics)."""
+        return np.asarray(self.robot_model.fk_camera(q), dtype=np.float64)
 
     def check(self, T_map_cam: np.ndarray, q_current: np.ndarray) -> np.ndarray | None:
         """Joint goal (6,) for T_map_cam (4,4) that is in limits and collision-free, or None."""

@@ -112,7 +112,8 @@ class InformationGain:
         n, r = len(T), self.num_rays
         if n == 0:
             return GainResult(np.zeros(0), np.zeros(0))
-        dirs = np.einsum("nij,rj->nri", T[:, :3, :3], self.rays_cam).reshape(-1, 3)
+        # (N,3,3) @ (3,R) -> (N,3,R) -> (N,R,3): world ray directions, candidate-major
+        dirs = np.matmul(T[:, :3, :3], self.rays_cam.T).transpose(0, 2, 1).reshape(-1, 3)
         origins = np.repeat(T[:, :3, 3], r, axis=0)
         # The map samples t = 0, step, ... up to max_range inclusive; a hair of slack keeps the last one.
         res = grid.cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs),

@@ -171,7 +171,12 @@ class CandidateSummary:
 
 @dataclass
 class ViewpointDecision:
-    """The next viewpoint: camera pose, joint goal, its gain and utility and why it was chosen."""
+    """The next viewpoint: camera pose, joint goal, its gain and utility and why it was chosen.
+
+    T_map_cam is the candidate pose that was scored; T_map_cam_reached is where the camera will really be at
+    q_goal (forward kinematics, if the feasibility object offers `camera_pose(q)`): with a roll-free IK it
+    can differ from T_map_cam by a roll about the optical axis.
+    """
 
     T_map_cam: np.ndarray
     q_goal: np.ndarray
@@ -179,6 +184,7 @@ class ViewpointDecision:
     utility: float
     reason: str
     summary: CandidateSummary
+    T_map_cam_reached: np.ndarray | None = None
 
 
 @dataclass
@@ -217,6 +223,11 @@ def _roi(grid: Any) -> tuple[np.ndarray, np.ndarray]:
                 np.asarray(grid.roi_max, dtype=np.float64).reshape(3))
     except AttributeError as e:
         raise TypeError(f"grid: needs roi_min and roi_max attributes ({type(grid).__name__})") from e
+
+
+def _reached_pose(feasibility: Any, q: np.ndarray) -> np.ndarray | None:
+    fn = getattr(feasibility, "camera_pose", None)
+    return None if fn is None else np.asarray(fn(q), dtype=np.float64)
 
 
 def _voxel_points(grid: Any, voxels: Any) -> np.ndarray:
@@ -330,7 +341,8 @@ class BaselinePlanner(_GridMixin):
             summary.timings_s = timer.finish()
             return ViewpointDecision(T.copy(), np.asarray(q, dtype=np.float64), g, u,
                                      f"baseline: next grid pose in lawnmower order "
-                                     f"({len(self._queue)} left, {summary.n_infeasible} skipped now)", summary)
+                                     f"({len(self._queue)} left, {summary.n_infeasible} skipped now)", summary,
+                                     _reached_pose(self.feasibility, q))
         summary.timings_s = timer.finish()
         return StopDecision(StopReason.GRID_EXHAUSTED, "baseline: every reachable grid pose has been visited",
                             summary)
@@ -445,7 +457,8 @@ class NbvPlanner(_GridMixin):
             return ViewpointDecision(
                 cands.T_map_cam[i].copy(), np.asarray(q, dtype=np.float64), float(gains[i]), float(utility[i]),
                 f"{self.kind}: best-utility feasible candidate (rank {rank} of {len(order)}, "
-                f"source {summary.chosen_source}, gain {gains[i]:.3f})", summary)
+                f"source {summary.chosen_source}, gain {gains[i]:.3f})", summary,
+                _reached_pose(self.feasibility, q))
         timer.add("feasibility", t)
         return stop(StopReason.NO_FEASIBLE,
                     f"{self.kind}: no feasible candidate among {summary.n_attempted} tried "

@@ -120,6 +120,7 @@ def test_real_robot_feasibility_returns_reachable_collision_free_goals():
         T = model.fk_camera(q)
         assert np.linalg.norm(T[:3, 3] - d.T_map_cam[:3, 3]) < 0.005
         assert np.degrees(np.arccos(np.clip(T[:3, 2] @ d.T_map_cam[:3, 2], -1, 1))) < 2.0
+        assert np.allclose(d.T_map_cam_reached, T)
 
 
 def _semantic_scene():
