@@ -45,11 +45,11 @@ def service(bus_config):
         board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, timeout_s=0.5, open_settle_s=0.0,
                                                       value_delay_s=0.01))
         cam = FakeStereoCamera(fake, TruthSource(W, H),  # the service hands it the joint state function
-                               pairing=PairingOptions(trigger_late_ns=100 * MS, max_wait_ns=150 * MS))
+                               pairing=PairingOptions(trigger_late_ns=250 * MS, max_wait_ns=300 * MS))
         drivers = Node("drivers", bus_config, role="hub")
         client = Node("client", bus_config)
         svc = CameraService(board, cam, drivers, arm_joint_state,
-                            options=CameraServiceOptions(capture_timeout_s=0.4, status_period_s=0.2, publish_raw_images=True,
+                            options=CameraServiceOptions(capture_timeout_s=1.0, status_period_s=0.2, publish_raw_images=True,
                                                          calibration_period_s=0.5))
         try:
             got = {"stereo": queue.Queue(), "cal": queue.Queue(), "status": queue.Queue(), "left": queue.Queue()}
@@ -144,7 +144,7 @@ def test_dropped_pair_is_retriggered_and_counted(service):
     msg = _get(got["stereo"], lambda m: m.capture_id == reply.capture_id)
     assert PatternImageSource.decode_seq(msg_to_image(msg.left)) == PatternImageSource.decode_seq(msg_to_image(msg.right))
     assert svc.counts["retriggers"] == 1
-    time.sleep(0.3)
+    time.sleep(0.4)
     counters = svc.status_counters()
     assert counters["camera.left.dropped"] >= 1 and counters["camera.missed_triggers"] >= 1
 

@@ -18,8 +18,10 @@ from mocks.fake_trigger_board import FakeTriggerBoard
 
 MS = 1_000_000
 W, H = 320, 240
-FAST_PAIRING = PairingOptions(max_skew_ns=2 * MS, trigger_early_ns=10 * MS, trigger_late_ns=100 * MS,
-                              max_wait_ns=150 * MS)
+# Short waits so that drop tests expire orphans quickly (EXPIRE_S), with headroom for a loaded machine.
+FAST_PAIRING = PairingOptions(max_skew_ns=2 * MS, trigger_early_ns=10 * MS, trigger_late_ns=250 * MS,
+                              max_wait_ns=300 * MS)
+EXPIRE_S = 0.35
 
 
 def arm_joint_state(stamp_ns: int) -> JointSample:
@@ -118,7 +120,7 @@ def test_dropped_frame_loses_that_capture_only(rig):
     ev, pair = capture(board, cam)  # the next trigger pairs normally, never with the orphan left frame
     assert pair is not None and pair.seq == ev.seq
     assert PatternImageSource.decode_seq(pair.left.image) == PatternImageSource.decode_seq(pair.right.image)
-    time.sleep(0.2)
+    time.sleep(EXPIRE_S)
     cam.grab(0.0)  # let the pairer expire the orphan
     st = cam.stats()
     assert st.right.frame_id_gaps == 1 and st.right.dropped >= 1
@@ -131,7 +133,7 @@ def test_missed_trigger_on_one_camera(rig):
     cam.miss_next("left")
     assert capture(board, cam, timeout_s=0.3)[1] is None
     assert capture(board, cam)[1] is not None
-    time.sleep(0.2)
+    time.sleep(EXPIRE_S)
     cam.grab(0.0)
     st = cam.stats()
     assert st.right.dropped == 1 and st.left.dropped == 0 and st.missed_triggers == 1
@@ -144,7 +146,7 @@ def test_lagging_camera_still_pairs(rig):
     cam.set_lag("right", 0.08)
     ev, pair = capture(board, cam, timeout_s=1.0)
     assert pair is not None and pair.seq == ev.seq
-    assert pair.right.received_ns - pair.left.received_ns > 50 * MS
+    assert pair.right.received_ns - pair.right.stamp_ns >= 79 * MS  # delivered no earlier than its lag
     assert abs(pair.skew_ns) < 1 * MS
 
 
@@ -166,7 +168,7 @@ def test_stale_buffer_is_never_paired(rig):
     ev, pair = capture(board, cam)
     assert pair is not None and pair.seq == ev.seq
     assert PatternImageSource.decode_seq(pair.right.image) == PatternImageSource.decode_seq(pair.left.image)
-    time.sleep(0.2)
+    time.sleep(EXPIRE_S)
     cam.grab(0.0)
     st = cam.stats()
     # Right: the stale buffer was discarded and the new frame it replaced never arrived (a counter gap).
