@@ -10,8 +10,9 @@ camera-frame direction (x', y', 1). So the images carry the lens distortion and 
 Shading (per hit, numba):
 
 - albedo from the face's material (:mod:`mocks.sim.tree`) modulated by a 3D solid value-noise texture
-  (4 octaves, finest 2.5 mm on wood) evaluated at the world hit point, so both cameras see the same surface
-  pattern and stereo matching has texture;
+  (4 octaves on differently rotated lattices, finest 2.5 mm on wood; lenticel spots on shoots; dark
+  crack lines on bark and, stronger, on cankers) evaluated at the world hit point, so both cameras see the
+  same surface pattern and stereo matching has texture;
 - Lambert with the flash at the camera: ``L = albedo * (ambient + (1 - ambient) |n . d|)`` with the smooth
   (barycentric-interpolated) vertex normal n and the ray direction d;
 - the paper's sim flash model (UPSTREAM.md §6.5): ``I = 255 L (0.1 + 2.5 exp(-6 min(Z/1.5, 1)^2))``,
@@ -95,6 +96,7 @@ _MAT_COLOR = np.zeros((8, 3))
 _MAT_LAMBDA = np.full(8, 0.004)
 _MAT_CONTRAST = np.full(8, 0.8)
 _MAT_SPOTS = np.zeros(8)
+_MAT_CRACKS = np.zeros(8)
 _MAT_COLOR[MATERIAL_BARK] = (0.42, 0.36, 0.30)     # grey-brown old bark
 _MAT_LAMBDA[MATERIAL_BARK], _MAT_CONTRAST[MATERIAL_BARK] = 0.0025, 1.0
 _MAT_COLOR[MATERIAL_SHOOT] = (0.50, 0.30, 0.20)    # reddish-brown one-year wood with lenticels
@@ -105,6 +107,9 @@ _MAT_COLOR[MATERIAL_CANKER] = (0.16, 0.08, 0.07)   # dark, reddish-black lesion 
 _MAT_LAMBDA[MATERIAL_CANKER], _MAT_CONTRAST[MATERIAL_CANKER] = 0.0025, 1.2
 _MAT_COLOR[MATERIAL_GROUND] = (0.30, 0.30, 0.20)   # soil and dead grass
 _MAT_LAMBDA[MATERIAL_GROUND], _MAT_CONTRAST[MATERIAL_GROUND] = 0.006, 1.2
+_MAT_CRACKS[MATERIAL_BARK], _MAT_CRACKS[MATERIAL_CANKER] = 0.15, 0.6
+# Fixed random rotations of the noise lattice per octave (seeded: images are reproducible).
+_OCTAVE_ROT = np.stack([np.linalg.qr(np.random.default_rng(o).normal(size=(3, 3)))[0] for o in range(4)])
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -146,7 +151,7 @@ def _value_noise(x: float, y: float, z: float, salt: np.int64) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _shade(prim, dirs, dz, origin, verts, faces, vnormals, face_mat, face_inst,
-           mat_color, mat_lambda, mat_contrast, mat_spots, ambient, gain, f_floor, f_peak, f_k, f_range,
+           mat_color, mat_lambda, mat_contrast, mat_spots, mat_cracks, octave_rot, ambient, gain, f_floor, f_peak, f_k, f_range,
            max_range, background, noise_std, noise_seed, rgb, depth, inst):
     """Fill rgb (N,3) uint8, depth (N,) float32 and inst (N,) int32 from Embree's hits (see module doc)."""
     n = prim.shape[0]
@@ -197,17 +202,26 @@ def _shade(prim, dirs, dz, origin, verts, faces, vnormals, face_mat, face_inst,
         m = face_mat[p]
         lam = mat_lambda[m]
         # fBm: 4 octaves from the finest wavelength up (x2.5 each), weights favouring the fine detail.
+        # Each octave's lattice is rotated differently so no axis-aligned blocks show.
         tex = 0.0
         wsum = 0.0
         s = 1.0 / lam
         w = 0.35
         for o in range(4):
-            tex += w * _value_noise(px * s, py * s, pz * s, o + 3 * m)
+            qx = octave_rot[o, 0, 0] * px + octave_rot[o, 0, 1] * py + octave_rot[o, 0, 2] * pz
+            qy = octave_rot[o, 1, 0] * px + octave_rot[o, 1, 1] * py + octave_rot[o, 1, 2] * pz
+            qz = octave_rot[o, 2, 0] * px + octave_rot[o, 2, 1] * py + octave_rot[o, 2, 2] * pz
+            tex += w * _value_noise(qx * s, qy * s, qz * s, o + 3 * m)
             wsum += w
             s *= 0.4
             w *= 0.85
         tex = tex / wsum - 0.5
         k = 1.0 + mat_contrast[m] * tex * 1.6
+        if mat_cracks[m] > 0.0:
+            # Cracks/fissures: dark lines where a 6 mm noise crosses its mid level.
+            cr = _value_noise(px * 160.0, py * 160.0, pz * 160.0, 55)
+            if abs(cr - 0.5) < 0.035:
+                k *= 1.0 - mat_cracks[m]
         if mat_spots[m] > 0.0:
             spot = _value_noise(px * 900.0, py * 900.0, pz * 900.0, 99)
             if spot > 0.82:
@@ -395,7 +409,7 @@ class StereoRenderer:
         o = self.options
         _shade(prim.astype(np.int64), dirs, self._rays_z[which], origin,
                self._verts, self._faces, self._vnormals, self._face_mat, self._face_inst,
-               _MAT_COLOR, _MAT_LAMBDA, _MAT_CONTRAST, _MAT_SPOTS,
+               _MAT_COLOR, _MAT_LAMBDA, _MAT_CONTRAST, _MAT_SPOTS, _MAT_CRACKS, _OCTAVE_ROT,
                o.ambient, o.exposure_gain, o.flash_floor, o.flash_peak, o.flash_falloff, o.flash_range_m,
                o.max_range_m, o.background_dn, o.noise_std_dn, np.int64(noise_seed) * 2 + (which == "right"),
                rgb, depth, inst)
