@@ -50,3 +50,34 @@ def test_visible_symptom_points_lie_at_ground_truth(sim, symptom_id):
     assert np.linalg.norm(pts.mean(axis=0) - gt) < 0.02
     # the points belong to the symptom itself: within its extent of the GT point (plus 1 cm of stereo error)
     assert np.percentile(dist, 90) < s.size_m / 2 + 0.01
+
+
+def test_background_rays_of_a_simulated_capture_never_create_occupied_voxels(sim):
+    """Integrate one capture into the semantic occupancy grid: every occupied voxel holds a measured endpoint;
+    voxels reached only by free-only rays (no disparity / beyond range) stay free."""
+    from pipeline.mapping.config import MapConfig
+    from pipeline.mapping.grid import SemanticOccupancyGrid
+
+    tree, renderer, perception = sim
+    s = tree.instance(5)
+    gt = np.asarray(s.position, dtype=np.float64)
+    T = look_at(gt + 0.6 * np.asarray(s.facing), gt)
+    f = renderer.render(T, noise_seed=11)
+    result = perception.process(StereoFrame(0, 0, f.left, f.right, T, f.instance_ids_left, f.instances, True))
+    cloud = result.cloud
+    assert cloud.free_only.sum() > 1000 and (~cloud.free_only).sum() > 1000  # both kinds present
+    # a map whose range exceeds the cloud's, so no measured endpoint is cut to free space by the map itself
+    cfg = MapConfig(max_range_m=perception.cfg.cloud.max_range_m + 0.5)
+    grid = SemanticOccupancyGrid(tree.roi_min, tree.roi_max, cfg)
+    grid.integrate(cloud.points_map, cloud.class_ids, cloud.confidences, cloud.free_only, cloud.origin_map)
+    res = grid.resolution_m
+    key = lambda p: {tuple(k) for k in np.floor(p / res).astype(np.int64)}  # noqa: E731
+    occupied = key(grid.occupied_voxel_centers())
+    measured = key(cloud.points_map[~cloud.free_only])
+    free_endpoints = key(cloud.points_map[cloud.free_only]) - measured
+    assert occupied, "the capture must occupy some voxels"
+    assert occupied <= measured
+    in_roi = {k for k in free_endpoints
+              if np.all((np.array(k) + 0.5) * res >= tree.roi_min) and np.all((np.array(k) + 0.5) * res <= tree.roi_max)}
+    assert in_roi, "some free-only endpoints must fall inside the ROI for this check to mean anything"
+    assert not (in_roi & occupied)
