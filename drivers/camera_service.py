@@ -257,6 +257,17 @@ class CameraService:
                     return False, "", 0, "continuous mode: no capture arrived in time"
                 self.counts["capture_ok"] += 1
                 return True, w.capture_id, 0, "continuous mode: next capture"
+            if not getattr(self.board, "connected", True):
+                # The board went away (USB unplugged) on an earlier request: try to reopen it once per request.
+                try:
+                    self.board.connect()
+                    self.camera.start(triggered=True)
+                    self._state, self._message = "running", ""
+                except TriggerBoardError as e:
+                    self.counts["trigger_errors"] += 1
+                    self.counts["capture_failed"] += 1
+                    self._state, self._message = "fault", f"trigger board reconnect failed: {e}"
+                    return False, "", 0, self._message
             last = ""
             for attempt in range(retries + 1):
                 if attempt:

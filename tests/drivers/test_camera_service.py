@@ -182,3 +182,15 @@ def test_continuous_mode_publishes_at_board_rate(service):
     while fake.continuous and time.monotonic() < deadline:
         time.sleep(0.01)
     assert not fake.continuous  # back in triggered mode, the board stopped pulsing
+
+
+def test_unplugged_board_is_a_reported_fault(service):
+    fake, svc, client, got = service
+    fake.unplug()
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r6"), timeout_s=5.0)
+    assert not reply.ok and "device gone" in reply.message
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r7"), timeout_s=5.0)
+    assert not reply.ok and "reconnect failed" in reply.message and "no device" in reply.message
+    st = _get(got["status"], lambda m: m.node == "drivers/camera" and m.state == "fault")
+    assert "reconnect failed" in st.message
+    assert svc.counts["trigger_errors"] == 2
