@@ -4,9 +4,10 @@
 
 Table 1 (through the bus): a spawned publisher process sends CAMERA_LEFT_IMAGE/CAMERA_RIGHT_IMAGE (foxglove
 RawImage, 4.67 MB each, newest-only/DROP as live) and ARM_JOINT_STATE; the recorder node (this process) writes
-them. Per configuration: frames sent, frames written, frames/s written, drops (sent - written, camera frames;
-includes drops on the publisher side under congestion), recorder queue drops, joint states lost, CPU of the
-recorder process (cores, from process CPU time), disk MB/s. Goal: zero drops at 10 Hz raw.
+them. Per configuration: camera frames sent / received by the recorder / written, frames/s written, frames
+lost on the bus (sent - received: newest-only publishers drop under congestion), recorder drops (received but
+not written: its queue was full), joint states lost (sent - written), CPU of the recorder process (cores, from
+process CPU time over the publishing window), disk MB/s. Goal: zero drops at 10 Hz raw.
 
 Table 2 (writers alone, no bus): ms per frame pair + 10 joint states written by the `mcap` package's own
 Writer, foxglove-sdk's Channel writer, and McapRecordWriter (both backends), on the same message bytes.
@@ -76,6 +77,7 @@ def _publisher_main(hub: str, robot: str, duration_s: float, start_delay_s: floa
                     pub.put(img)
                     sent[side] += 1
             i += 1
+        time.sleep(0.3)   # let the last samples leave before the session closes
     finally:
         node.close()
         result_q.put(sent)
@@ -115,12 +117,13 @@ def _bus_run(out_dir: Path, backend: str, compression: str, jpeg: int, duration_
     lk, rk, jk = (topics.CAMERA_LEFT_IMAGE.key("bench"), topics.CAMERA_RIGHT_IMAGE.key("bench"),
                   topics.ARM_JOINT_STATE.key("bench"))
     written_img = int(c.get(f"{lk}.written", 0) + c.get(f"{rk}.written", 0))
+    received_img = int(c.get(f"{lk}.received", 0) + c.get(f"{rk}.received", 0))
     sent_img = sent["left"] + sent["right"]
     size_mb = sum(p.stat().st_size for p in rec.writer.paths) / 1e6
     for p in rec.writer.paths:
         p.unlink()
     label = f"{backend} {'jpeg q%d' % jpeg if jpeg else compression}"
-    return [label, sent_img, written_img, written_img / duration_s, sent_img - written_img,
+    return [label, sent_img, received_img, written_img, written_img / duration_s, sent_img - received_img,
             int(c.get("dropped_total", 0)), sent["joint"] - int(c.get(f"{jk}.written", 0)),
             (cpu1 - cpu0) / (t1 - t0), size_mb / duration_s]
 
@@ -216,8 +219,8 @@ def main(argv: list[str]) -> None:
                 rows.append(_bus_run(out_dir, backend, comp, jpeg, a.duration_s))
             print_table(f"record through the bus: 2 x {W}x{H} RGB @ 10 Hz + joints @ 100 Hz, {a.duration_s:g} s, "
                         f"{os.cpu_count()} cores",
-                        ["writer", "frames sent", "written", "frames/s", "frame drops", "queue drops",
-                         "joint lost", "CPU cores", "disk MB/s"], rows, packages=PACKAGES)
+                        ["writer", "frames sent", "received", "written", "frames/s", "lost on bus",
+                         "recorder drops", "joints lost", "CPU cores", "disk MB/s"], rows, packages=PACKAGES)
         if not a.skip_writers:
             print_table("writers alone, same bytes (2 RawImage 4.67 MB + 10 JointState per step)",
                         ["writer", "ms/step", "frames/s"], _writer_rows(out_dir), packages=PACKAGES)
