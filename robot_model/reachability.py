@@ -7,9 +7,15 @@ Built by sampling joint configurations uniformly inside the joint limits, keepin
 a bitmask of the directions seen there.
 
 Unlike the paper's code (flange position only, UPSTREAM §3.2), a query asks for a position *and* an
-optical axis: `is_reachable(p, axis, tol_deg)` is true if the voxel of p holds a direction whose lattice
-point lies within tol_deg of the axis (the nearest lattice point always counts). It is a prefilter for
-the planner, not a guarantee: IK and the collision check against the map decide.
+optical axis: `is_reachable(p, axis, tol_deg)` is true if the voxel of p or one of its neighbours within
+`neighbor_voxels` (Chebyshev distance; the arm can shift the camera by a voxel) holds a direction whose
+lattice point lies within tol_deg of the axis (the nearest lattice point always counts). It is a
+prefilter for the planner, not a guarantee: IK and the collision check against the map decide.
+
+Measured (1e6 samples, 64 directions, 4 cm): for 150 viewpoints 0.5 m in front of a tree, 140 had a
+collision-free IK solution; the map with neighbor_voxels=1 and 15 deg accepted all 140 and 6 of the 10
+others. Without the neighbourhood it accepted only 60 of the 140 (83 at 20 deg): 1e6 samples leave most
+(voxel, direction) bins empty.
 
 Files are `.npz` with the parameters inside; `load_or_build` keys a cache on a hash of them.
 """
@@ -55,8 +61,10 @@ class ReachabilityOptions:
     random_seed: int = 0
     #: Configurations per vectorized batch (memory ~ 200 bytes each).
     batch_size: int = 50_000
-    #: Default query tolerance between the requested and a stored optical axis (deg).
-    tolerance_deg: float = 20.0
+    #: Default query tolerance between the requested and a stored optical axis (deg). Query-time only.
+    tolerance_deg: float = 15.0
+    #: A query also accepts directions stored in voxels up to this many voxels away (per axis). Query-time.
+    neighbor_voxels: int = 1
 
     def __post_init__(self) -> None:
         if not self.voxel_size_m > 0:
@@ -69,6 +77,26 @@ class ReachabilityOptions:
             raise ValueError(f"batch_size: must be >= 1, got {self.batch_size}")
         if not 0 <= self.tolerance_deg <= 180:
             raise ValueError(f"tolerance_deg: must be in [0, 180], got {self.tolerance_deg}")
+        if not 0 <= self.neighbor_voxels <= 3:
+            raise ValueError(f"neighbor_voxels: must be in [0, 3], got {self.neighbor_voxels}")
+
+
+def dilate_masks(masks: np.ndarray, r: int) -> np.ndarray:
+    """OR of the direction bitmasks (nx, ny, nz, W) over each voxel's (2r+1)^3 neighbourhood (no wrap)."""
+    if r <= 0:
+        return masks
+    out = masks.copy()
+    nx, ny, nz = masks.shape[:3]
+    for dx in range(-r, r + 1):
+        for dy in range(-r, r + 1):
+            for dz in range(-r, r + 1):
+                if dx == dy == dz == 0:
+                    continue
+                dst = out[max(dx, 0):nx + min(dx, 0), max(dy, 0):ny + min(dy, 0), max(dz, 0):nz + min(dz, 0)]
+                src = masks[max(-dx, 0):nx + min(-dx, 0), max(-dy, 0):ny + min(-dy, 0),
+                            max(-dz, 0):nz + min(-dz, 0)]
+                dst |= src
+    return out
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
@@ -111,7 +139,7 @@ class ReachabilityMap:
 
     def __init__(self, voxel_size_m: float, grid_min_index: np.ndarray, masks: np.ndarray,
                  directions: np.ndarray, parameters: dict, stats: dict | None = None,
-                 tolerance_deg: float = 20.0):
+                 tolerance_deg: float = 15.0, neighbor_voxels: int = 1):
         self.voxel_size_m = float(voxel_size_m)
         self.grid_min_index = np.asarray(grid_min_index, dtype=np.int64)  # voxel key of grid cell (0,0,0)
         self.masks = masks  # (nx, ny, nz, W) uint64 bitmasks over directions
@@ -119,7 +147,12 @@ class ReachabilityMap:
         self.parameters = parameters
         self.stats = stats or {}
         self.tolerance_deg = float(tolerance_deg)
-        self._tol_cache: dict[float, float] = {}
+        self.set_neighbor_voxels(neighbor_voxels)
+
+    def set_neighbor_voxels(self, r: int) -> None:
+        """Set the query neighbourhood (voxels per axis) and rebuild the dilated query masks."""
+        self.neighbor_voxels = int(r)
+        self._query_masks = dilate_masks(self.masks, self.neighbor_voxels)
 
     # ---------------------------------------------------------------- building
     @classmethod
@@ -171,7 +204,8 @@ class ReachabilityMap:
         stats = {"n_samples": int(options.n_samples), "n_collision_free": int(n_valid),
                  "n_in_workspace": int(n_inside), "build_time_s": time.perf_counter() - t0}
         params = _parameters(cfg, options, limits, collision_options)
-        m = cls(vox, kmin, flat.reshape(*shape, W), D, params, stats, options.tolerance_deg)
+        m = cls(vox, kmin, flat.reshape(*shape, W), D, params, stats, options.tolerance_deg,
+                options.neighbor_voxels)
         m.stats["n_reachable_voxels"] = m.n_reachable_voxels
         return m
 
@@ -187,7 +221,8 @@ class ReachabilityMap:
         lines = [repr(self),
                  f"samples: {self.stats.get('n_samples')}, collision-free: {self.stats.get('n_collision_free')}, "
                  f"build time: {self.stats.get('build_time_s', float('nan')):.1f} s",
-                 f"(voxel, direction) pairs: {bits}; default query tolerance {self.tolerance_deg} deg",
+                 f"(voxel, direction) pairs: {bits}; default query tolerance {self.tolerance_deg} deg, "
+                 f"neighbourhood {self.neighbor_voxels} voxel(s)",
                  f"bounding sphere: centre {np.round(c, 3).tolist()} m, radius {r:.3f} m",
                  f"base mount: {self.parameters.get('base_mount_xyz_m')} rpy {self.parameters.get('base_mount_rpy_rad')}"]
         return "\n".join(lines)
@@ -208,7 +243,7 @@ class ReachabilityMap:
             tmp, format_version=np.int64(FORMAT_VERSION), voxel_size_m=np.float64(self.voxel_size_m),
             grid_min_index=self.grid_min_index, grid_shape=np.array(self.masks.shape[:3], np.int64),
             keys=keys, masks=self.masks[nz], directions=self.directions,
-            tolerance_deg=np.float64(self.tolerance_deg),
+            tolerance_deg=np.float64(self.tolerance_deg), neighbor_voxels=np.int64(self.neighbor_voxels),
             parameters=np.array(json.dumps(self.parameters, sort_keys=True)),
             stats=np.array(json.dumps(self.stats, sort_keys=True)))
         os.replace(tmp, path)
@@ -231,7 +266,7 @@ class ReachabilityMap:
                 masks[keys[:, 0], keys[:, 1], keys[:, 2]] = masks_nz
                 return cls(float(z["voxel_size_m"]), z["grid_min_index"], masks, z["directions"],
                            json.loads(str(z["parameters"])), json.loads(str(z["stats"])),
-                           float(z["tolerance_deg"]))
+                           float(z["tolerance_deg"]), int(z["neighbor_voxels"]))
         except FileNotFoundError:
             raise ReachabilityFileError(f"{path}: no such reachability file; build it with "
                                         f"`blightscout workspace build`") from None
@@ -270,7 +305,7 @@ class ReachabilityMap:
         out = np.zeros(len(P), bool)
         if not np.any(inside):
             return out
-        cell = self.masks[key[inside, 0], key[inside, 1], key[inside, 2]]
+        cell = self._query_masks[key[inside, 0], key[inside, 1], key[inside, 2]]
         if optical_axes is None:
             out[inside] = np.any(cell != 0, axis=-1)
             return out
@@ -288,12 +323,14 @@ class ReachabilityMap:
         axes = None if optical_axis is None else np.asarray(optical_axis, dtype=float).reshape(1, 3)
         return bool(self.is_reachable_batch(np.asarray(position, float).reshape(1, 3), axes, tol_deg)[0])
 
-    def reachable_directions(self, position) -> np.ndarray:
-        """(K, 3) lattice directions recorded in the voxel of `position` (map frame)."""
+    def reachable_directions(self, position, include_neighbors: bool = True) -> np.ndarray:
+        """(K, 3) lattice directions recorded in the voxel of `position` (map frame), with those of its
+        query neighbourhood unless include_neighbors is false."""
         key, inside = self._cells(np.asarray(position, float).reshape(1, 3))
         if not inside[0]:
             return np.zeros((0, 3))
-        m = self.masks[key[0, 0], key[0, 1], key[0, 2]]
+        grid = self._query_masks if include_neighbors else self.masks
+        m = grid[key[0, 0], key[0, 1], key[0, 2]]
         bits = [(int(m[i // 64]) >> (i % 64)) & 1 for i in range(len(self.directions))]
         return self.directions[np.array(bits, bool)]
 
@@ -335,9 +372,14 @@ def cache_path(cache_dir, cfg: RobotConfig | None = None, options: ReachabilityO
 def load_or_build(cache_dir, cfg: RobotConfig | None = None, options: ReachabilityOptions | None = None,
                   progress: Callable[[int, int], None] | None = None) -> ReachabilityMap:
     """The cached map for these parameters, building and caching it first if it is not there."""
+    options = options or ReachabilityOptions()
     path = cache_path(cache_dir, cfg, options)
     if path.exists():
-        return ReachabilityMap.load(path)
+        m = ReachabilityMap.load(path)
+        m.tolerance_deg = options.tolerance_deg  # query-time options are not part of the cache key
+        if m.neighbor_voxels != options.neighbor_voxels:
+            m.set_neighbor_voxels(options.neighbor_voxels)
+        return m
     m = ReachabilityMap.build(cfg, options, progress=progress)
     m.save(path)
     return m

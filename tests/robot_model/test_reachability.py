@@ -109,3 +109,31 @@ def test_options_validation():
         ReachabilityOptions(voxel_size_m=0)
     with pytest.raises(ValueError, match="n_directions"):
         ReachabilityOptions(n_directions=0)
+
+
+def test_dilate_masks_ors_the_neighbourhood_without_wrapping():
+    from robot_model.reachability import dilate_masks
+
+    M = np.zeros((5, 5, 5, 1), np.uint64)
+    M[0, 0, 0, 0] = 1
+    M[4, 4, 4, 0] = 2
+    D = dilate_masks(M, 1)
+    assert D[1, 1, 1, 0] == 1 and D[0, 1, 0, 0] == 1
+    assert D[3, 3, 3, 0] == 2
+    assert D[2, 2, 2, 0] == 0  # two voxels from both
+    assert D[4, 0, 0, 0] == 0 and D[0, 4, 4, 0] == 0  # no wrap-around
+    np.testing.assert_array_equal(dilate_masks(M, 0), M)
+
+
+def test_neighbourhood_query_is_a_superset(small_map):
+    rng = np.random.default_rng(1)
+    P = rng.uniform([-0.8, -1.2, 0.4], [0.8, 0.5, 1.8], size=(400, 3))
+    A = rng.normal(size=(400, 3))
+    with_n = small_map.is_reachable_batch(P, A)
+    small_map.set_neighbor_voxels(0)
+    try:
+        without = small_map.is_reachable_batch(P, A)
+    finally:
+        small_map.set_neighbor_voxels(1)
+    assert np.all(with_n[without])
+    assert with_n.sum() > without.sum()
