@@ -1,0 +1,96 @@
+"""A SIMULATED capture end to end: fake board (pty) -> fake cameras rendering the sim tree at FK(q at the
+trigger) -> CameraService -> Zenoh -> client. The published capture carries the renderer's images, its
+ground truth (instance ids, classes, depth) and the calibration at the rendered resolution."""
+from __future__ import annotations
+
+import queue
+import time
+
+import numpy as np
+import pytest
+
+from bus import topics
+from bus.convert import msg_to_image
+from bus.messages import CaptureRequest
+from bus.node import BusTimeout, Node
+from calib.camera_info import RIG_LEFT, RIG_RIGHT, load_camera_info
+from calib.stereo_model import StereoModel, load_rig_stereo_model
+from drivers.camera_service import CameraService, CameraServiceOptions
+from drivers.joint_sample import JointSample
+from drivers.trigger_board import SerialTriggerBoard, TriggerBoardConfig
+from mocks.fake_cameras import FakeStereoCamera
+from mocks.fake_trigger_board import FakeTriggerBoard
+
+W, H = 360, 270
+
+pytestmark = pytest.mark.slow
+
+
+def test_simulated_capture_on_the_bus(bus_config):
+    from mocks.sim.benchmark_trees import benchmark_tree
+    from mocks.sim.camera_source import SimCameraSource
+    from mocks.sim.renderer import RenderOptions, StereoRenderer, scaled_camera_info
+    from robot_model.kinematics import RobotModel
+    from robot_model.xarm6 import HOME_Q
+
+    robot = RobotModel()
+    q_home = np.asarray(HOME_Q, dtype=float)
+
+    def joint_state(stamp_ns: int) -> JointSample:
+        return JointSample(stamp_ns, q_home, np.zeros(6))
+
+    model = StereoModel(scaled_camera_info(load_camera_info(RIG_LEFT), W, H),
+                        scaled_camera_info(load_camera_info(RIG_RIGHT), W, H))
+    with StereoRenderer(benchmark_tree(1), load_rig_stereo_model(), W, H, RenderOptions(noise_std_dn=0.0)) as renderer, \
+            FakeTriggerBoard() as fake:
+        board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, open_settle_s=0.0, value_delay_s=0.01))
+        cam = FakeStereoCamera(fake, SimCameraSource(renderer, robot))
+        drivers = Node("drivers", bus_config, role="hub")
+        client = Node("client", bus_config)
+        svc = CameraService(board, cam, drivers, joint_state, calibration=model,
+                            options=CameraServiceOptions(capture_timeout_s=5.0, calibration_period_s=0.5))
+        try:
+            stereo, cals = queue.Queue(), queue.Queue()
+            client.subscribe(topics.CAMERA_STEREO, stereo.put, newest_only=False)
+            client.subscribe(topics.CAMERA_CALIBRATION, cals.put)
+            svc.start()
+            deadline = time.monotonic() + 20
+            while True:
+                try:
+                    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="sim"), timeout_s=6.0)
+                    break
+                except BusTimeout:
+                    assert time.monotonic() < deadline, "camera service never answered"
+            assert reply.ok, reply.message
+            msg = None
+            end = time.monotonic() + 10
+            while time.monotonic() < end:
+                try:
+                    m = stereo.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                if m.capture_id == reply.capture_id:
+                    msg = m
+                    break
+            assert msg is not None, "capture not received"
+            cal = cals.get(timeout=5)
+        finally:
+            svc.stop()
+            client.close()
+            drivers.close()
+            board.disconnect()
+            cam.disconnect()
+
+        assert msg.simulated and msg.source.startswith("fake:sim:")
+        # Exactly what the renderer sees from FK(q at the trigger), with the pulse number as noise seed.
+        direct = renderer.render(robot.fk_camera(q_home), noise_seed=int(fake.pulses[-1].seq))
+        np.testing.assert_array_equal(msg_to_image(msg.left), direct.left)
+        np.testing.assert_array_equal(msg_to_image(msg.right), direct.right)
+        t = msg.sim_truth
+        ids = np.frombuffer(t.instance_ids, "<i4").reshape(t.height, t.width)
+        np.testing.assert_array_equal(ids, direct.instance_ids_left)
+        depth = np.frombuffer(t.depth, "<f4").reshape(t.height, t.width)
+        np.testing.assert_array_equal(depth, direct.depth_left)
+        assert dict(t.instance_class) == {int(k): int(v) for k, v in direct.instances.items()}
+        np.testing.assert_allclose(msg.joint_state.position, q_home)
+        assert (cal.width, cal.height) == (W, H)
