@@ -11,6 +11,7 @@ from pipeline.planning.planner import (
     Planner,
     PlannerConfig,
     PlannerState,
+    ScoredCandidate,
     SelectionOptions,
     StopDecision,
     StopReason,
@@ -23,6 +24,6 @@ __all__ = [
     "PLANNER_NAMES", "BaselineOptions", "BaselinePlanner", "CandidateOptions", "CandidateSet",
     "CandidateSummary", "Feasibility", "GainOptions", "GainResult", "InformationGain", "MidplaneGrid",
     "NbvPlanner", "Planner", "PlannerConfig", "PlannerState", "PlanningCameraOptions", "RayPatternOptions",
-    "RobotFeasibility", "RobotFeasibilityOptions", "SelectionOptions", "StopDecision", "StopReason",
+    "RobotFeasibility", "RobotFeasibilityOptions", "ScoredCandidate", "SelectionOptions", "StopDecision", "StopReason",
     "ViewpointDecision", "make_planner", "midplane_grid",
 ]

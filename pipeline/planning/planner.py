@@ -63,6 +63,7 @@ class SelectionOptions:
             also occupied ones (the paper's text, True).
         low_confidence_tau: semantic targets are occupied voxels with confidence <= tau (paper 1.0:
             every occupied voxel, background included).
+        report_top_k: the best-utility candidates listed in each decision's summary (for viewers/logs).
     """
 
     min_information_gain: float = 1.0
@@ -72,8 +73,11 @@ class SelectionOptions:
     max_feasibility_time_s: float | None = 10.0
     frontiers_include_occupied: bool = False
     low_confidence_tau: float = 1.0
+    report_top_k: int = 20
 
     def __post_init__(self) -> None:
+        if not isinstance(self.report_top_k, int) or self.report_top_k < 0:
+            raise ValueError(f"report_top_k: must be an integer >= 0, got {self.report_top_k!r}")
         if not self.min_information_gain >= 0.0:
             raise ValueError(f"min_information_gain: must be >= 0, got {self.min_information_gain}")
         if self.stop_rule not in STOP_RULES:
@@ -136,6 +140,18 @@ class PlannerState:
     T_map_cam_start: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class ScoredCandidate:
+    """One scored candidate as reported in a summary: pose (4,4), gain, utility, source name, and whether the
+    feasibility check accepted it (None = not tried)."""
+
+    T_map_cam: np.ndarray
+    gain: float
+    utility: float
+    source: str
+    feasible: bool | None = None
+
+
 @dataclass
 class CandidateSummary:
     """What one planning step looked at.
@@ -150,6 +166,7 @@ class CandidateSummary:
         chosen_rank: rank (0 = best utility) of the returned candidate, -1 if none.
         chosen_source: source name of the returned candidate ("" if none).
         timings_s: seconds spent in "generation", "gain", "feasibility" and "total".
+        top: the report_top_k best-utility candidates, best first, with their feasibility outcome.
     """
 
     generated: dict[str, int] = field(default_factory=dict)
@@ -163,6 +180,7 @@ class CandidateSummary:
     chosen_rank: int = -1
     chosen_source: str = ""
     timings_s: dict[str, float] = field(default_factory=dict)
+    top: list[ScoredCandidate] = field(default_factory=list)
 
     @property
     def n_generated(self) -> int:
@@ -434,10 +452,19 @@ class NbvPlanner(_GridMixin):
             if len(order) == 0:
                 return stop(StopReason.LOW_GAIN, f"{self.kind}: best gain {summary.best_gain:.3f} < "
                                                  f"{sel.min_information_gain}")
+        outcome: dict[int, bool] = {}
+
+        def report() -> None:
+            top = np.argsort(-utility, kind="stable")[:sel.report_top_k]
+            summary.top = [ScoredCandidate(cands.T_map_cam[j].copy(), float(gains[j]), float(utility[j]),
+                                           SOURCE_NAMES[int(cands.source[j])], outcome.get(int(j)))
+                           for j in top]
+
         deadline = None if sel.max_feasibility_time_s is None else t + sel.max_feasibility_time_s
         for rank, i in enumerate(order):
             if sel.stop_rule == "popped" and gains[i] < sel.min_information_gain:
                 timer.add("feasibility", t)
+                report()
                 return stop(StopReason.LOW_GAIN,
                             f"{self.kind}: popped candidate (rank {rank}) has gain {gains[i]:.3f} < "
                             f"{sel.min_information_gain} (paper's stop rule)")
@@ -447,10 +474,12 @@ class NbvPlanner(_GridMixin):
                 break
             summary.n_attempted += 1
             q = self.feasibility.check(cands.T_map_cam[i], state.q_current)
+            outcome[int(i)] = q is not None
             if q is None:
                 summary.n_infeasible += 1
                 continue
             timer.add("feasibility", t)
+            report()
             summary.chosen_rank = rank
             summary.chosen_source = SOURCE_NAMES[int(cands.source[i])]
             summary.timings_s = timer.finish()
@@ -460,6 +489,7 @@ class NbvPlanner(_GridMixin):
                 f"source {summary.chosen_source}, gain {gains[i]:.3f})", summary,
                 _reached_pose(self.feasibility, q))
         timer.add("feasibility", t)
+        report()
         return stop(StopReason.NO_FEASIBLE,
                     f"{self.kind}: no feasible candidate among {summary.n_attempted} tried "
                     f"({len(order)} scored)")
