@@ -99,3 +99,23 @@ def write_urdf(path, cfg: RobotConfig | None = None) -> None:
     """Write build_urdf(cfg) to a file."""
     with open(path, "w", encoding="utf-8") as f:
         f.write(build_urdf(cfg))
+
+
+#: The URDF of the default (paper's) robot, committed for external viewers; tests keep it current.
+DEFAULT_URDF_PATH = __import__("pathlib").Path(__file__).with_name("data") / "blightscout_xarm6.urdf"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m robot_model.urdf [OUT]`: write the default robot's URDF (default: the committed copy)."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    out = args[0] if args else DEFAULT_URDF_PATH
+    __import__("pathlib").Path(out).parent.mkdir(parents=True, exist_ok=True)
+    write_urdf(out)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -170,3 +170,10 @@ def test_nested_option_tables_from_dicts():
     assert cfg.ik.max_iterations == 50 and cfg.collision.margin_m == 0.02 and cfg.motion.velocity_scale == 0.5
     with pytest.raises(ValueError, match="velocity_scale"):
         RobotConfig(motion={"velocity_scale": 5.0})
+
+
+def test_committed_urdf_is_current():
+    from robot_model.urdf import DEFAULT_URDF_PATH
+
+    assert DEFAULT_URDF_PATH.read_text(encoding="utf-8") == build_urdf(RobotConfig()), (
+        f"{DEFAULT_URDF_PATH} is stale: regenerate it with `python -m robot_model.urdf`")
