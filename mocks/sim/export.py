@@ -23,11 +23,14 @@ _EXPORT_COLORS = {0: (120, 104, 88, 255), 1: (140, 84, 56, 255), 2: (30, 20, 15,
 _OVERLAY = {0: np.array([255, 220, 0]), 1: np.array([255, 0, 200])}
 
 
-def preview_pose(tree: SimTree, distance_m: float = 2.8) -> np.ndarray:
-    """A left-optical pose on the robot's side (+y) of the tree, ``distance_m`` from the trunk, looking at
-    the canopy's middle: the whole tree in view."""
+def preview_pose(tree: SimTree, distance_m: float | None = None) -> np.ndarray:
+    """A left-optical pose on the robot's side (+y) of the tree, ``distance_m`` from the trunk (default: the
+    ROI's height fits the rig's 34 deg vertical field of view with 15 % margin), looking at the ROI's middle."""
     tx, ty = tree.trunk_xy
     zc = 0.5 * (tree.roi_min[2] + tree.roi_max[2])
+    if distance_m is None:
+        half_h = 0.5 * float(tree.roi_max[2] - tree.roi_min[2])
+        distance_m = max(1.5, 1.15 * half_h / np.tan(np.radians(17.0)) + 0.3)
     return look_at([tx, ty + distance_m, zc], [tx, ty, zc])
 
 
