@@ -102,7 +102,7 @@ def write_urdf(path, cfg: RobotConfig | None = None) -> None:
 
 
 #: The URDF of the default (paper's) robot, committed for external viewers; tests keep it current.
-DEFAULT_URDF_PATH = __import__("pathlib").Path(__file__).with_name("data") / "blightscout_xarm6.urdf"
+DEFAULT_URDF_PATH = __import__("pathlib").Path(__file__).with_name("blightscout_xarm6.urdf")  # package data (*.urdf)
 
 
 def main(argv: list[str] | None = None) -> int:
