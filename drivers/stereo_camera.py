@@ -328,8 +328,10 @@ def frame_to_rgb(data: np.ndarray, width: int, height: int, data_format: str) ->
     if data_format.startswith("Bayer") and data_format.endswith("8"):
         import cv2
 
-        code = {"BayerRG8": cv2.COLOR_BayerRG2RGB, "BayerBG8": cv2.COLOR_BayerBG2RGB,
-                "BayerGR8": cv2.COLOR_BayerGR2RGB, "BayerGB8": cv2.COLOR_BayerGB2RGB}[data_format]
+        # GenICam names the pattern by its top-left 2x2 tile; OpenCV's legacy BayerXY codes are offset by one
+        # pixel (cv2's BayerRG == GenICam's BayerBG), so use the explicit RGGB-style codes.
+        code = {"BayerRG8": cv2.COLOR_BayerRGGB2RGB, "BayerBG8": cv2.COLOR_BayerBGGR2RGB,
+                "BayerGR8": cv2.COLOR_BayerGRBG2RGB, "BayerGB8": cv2.COLOR_BayerGBRG2RGB}[data_format]
         return cv2.cvtColor(a.reshape(height, width), code)
     raise StereoCameraError(f"unsupported pixel format {data_format!r}")
 

@@ -1,0 +1,47 @@
+"""GenTL image component -> RGB conversion and the camera config's validation (no device needed)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers.stereo_camera import HarvestersCameraConfig, StereoCameraConfig, StereoCameraError, frame_to_rgb
+from drivers.stereo_pairing import PairingOptions
+
+
+def test_pixel_formats():
+    rgb = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
+    np.testing.assert_array_equal(frame_to_rgb(rgb.reshape(-1), 3, 2, "RGB8"), rgb)
+    np.testing.assert_array_equal(frame_to_rgb(rgb[..., ::-1].reshape(-1), 3, 2, "BGR8"), rgb)
+    rgba = np.dstack([rgb, np.full((2, 3), 255, np.uint8)])
+    np.testing.assert_array_equal(frame_to_rgb(rgba.reshape(-1), 3, 2, "RGBa8"), rgb)
+    bgra = np.dstack([rgb[..., ::-1], np.full((2, 3), 255, np.uint8)])
+    np.testing.assert_array_equal(frame_to_rgb(bgra.reshape(-1), 3, 2, "BGRa8"), rgb)
+    mono = np.arange(6, dtype=np.uint8)
+    out = frame_to_rgb(mono, 3, 2, "Mono8")
+    assert out.shape == (2, 3, 3) and np.all(out[..., 0] == out[..., 2])
+    bayer = np.zeros((4, 4), np.uint8)
+    bayer[0::2, 0::2] = 200  # RG pattern: red sites
+    out = frame_to_rgb(bayer.reshape(-1), 4, 4, "BayerRG8")
+    assert out.shape == (4, 4, 3) and out[1, 1, 0] > out[1, 1, 2]
+    with pytest.raises(StereoCameraError, match="unsupported pixel format 'YUV422'"):
+        frame_to_rgb(mono, 3, 2, "YUV422")
+
+
+def test_output_does_not_alias_the_gentl_buffer():
+    buf = np.zeros(2 * 3 * 3, np.uint8)
+    out = frame_to_rgb(buf, 3, 2, "RGB8")
+    buf[:] = 9  # the producer reuses its buffer after queue()
+    assert out.max() == 0
+
+
+def test_config_validation(monkeypatch, tmp_path):
+    assert StereoCameraConfig is HarvestersCameraConfig
+    with pytest.raises(ValueError, match="clock_sync: must be 'latch' or 'host'"):
+        HarvestersCameraConfig(clock_sync="ptp")
+    cfg = HarvestersCameraConfig(pairing={"max_skew_ns": 5})
+    assert isinstance(cfg.pairing, PairingOptions) and cfg.pairing.max_skew_ns == 5
+    monkeypatch.setenv("GENICAM_GENTL64_PATH", str(tmp_path))
+    with pytest.raises(StereoCameraError, match="no GenTL producer"):
+        HarvestersCameraConfig().resolve_cti()
+    (tmp_path / "Spinnaker_GenTL.cti").write_bytes(b"")
+    assert HarvestersCameraConfig().resolve_cti().name == "Spinnaker_GenTL.cti"
