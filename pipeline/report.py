@@ -109,7 +109,7 @@ def plot_map_projections(grid: Any, symptoms: list[Symptom], ground_truth: Any |
     plt = _mpl()
     centers = grid.occupied_voxel_centers()
     idx = np.argwhere(grid.occupied_mask())
-    classes = grid.class_ids()[tuple(idx.T)] if len(idx) else np.zeros(0, int)
+    classes = grid.class_ids[tuple(idx.T)] if len(idx) else np.zeros(0, int)
     fig, axes = plt.subplots(1, 2, figsize=(13, 6.5))
     for ax, (a, b, name) in zip(axes, ((0, 1, "top view (x-y)"), (0, 2, "front view (x-z)"))):
         other = [c for c in np.unique(classes) if c not in (CLASS_SHEPHERDS_CROOK, CLASS_CANKER)]

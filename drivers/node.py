@@ -1,0 +1,79 @@
+"""The drivers node: the arm, the trigger board and the stereo camera on the bus.
+
+It composes the two device services — `ArmService` (joint state at 100 Hz, status, faults; serves arm/goal,
+arm/stop, arm/recover) and `CameraService` (serves camera/capture; publishes camera/stereo with the joint
+state sampled at each trigger, calibration, device status) — over one node and one Zenoh session. The
+devices may be real (xArm SDK, serial board, GenTL cameras) or fake at the protocol level; this node cannot
+tell, and neither can the pipeline on the other side of the bus.
+
+Shutdown order (stop event, SIGINT/SIGTERM in a node process): triggering stops, the arm is stopped and
+held, then every device is disconnected.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any
+
+from bus.node import Node
+from bus.session import BusConfig
+from drivers.arm_service import ArmService, ArmServiceConfig
+from drivers.camera_service import CameraService, CameraServiceOptions, subscribe_joint_history
+
+log = logging.getLogger(__name__)
+
+
+class DriversNode(Node):
+    """Serves `arm`, `board` and `camera` on the bus. `ready` is set once everything is up, or on failure
+    with `error` saying what did not start."""
+
+    def __init__(self, bus: BusConfig, arm: Any, board: Any, camera: Any, stereo_model: Any = None,
+                 role: str = "hub", description: str = "", arm_service: ArmServiceConfig | None = None,
+                 camera_service: CameraServiceOptions | None = None, name: str = "drivers"):
+        super().__init__(name, bus, role)
+        self.arm, self.board, self.camera = arm, board, camera
+        self.stereo_model = stereo_model
+        self.description = description
+        self.arm_service_config = arm_service
+        self.camera_service_options = camera_service
+        self.arm_service: ArmService | None = None
+        self.camera_service: CameraService | None = None
+        self.ready = threading.Event()
+        self.error = ""
+        self._connected: list[Any] = []
+
+    def setup(self) -> None:
+        try:
+            self.arm.connect()
+            self._connected.append(self.arm)
+            self.arm_service = ArmService(self.arm, self, self.arm_service_config).start()
+            history = subscribe_joint_history(self)
+            self.camera_service = CameraService(self.board, self.camera, self, history,
+                                                calibration=self.stereo_model,
+                                                options=self.camera_service_options)
+            self.camera_service.start()
+            self._connected += [self.camera, self.board]
+            log.info("drivers node up: %s", self.description)
+        except Exception as e:
+            self.error = f"{type(e).__name__}: {e}"
+            raise
+        finally:
+            self.ready.set()
+
+    def teardown(self) -> None:
+        if self.camera_service is not None:
+            try:
+                self.camera_service.stop()
+            except Exception:  # noqa: BLE001 - shutting down: keep going
+                log.exception("stopping the camera service")
+        try:
+            self.arm.stop()
+        except Exception:  # noqa: BLE001
+            log.exception("stopping the arm")
+        if self.arm_service is not None:
+            self.arm_service.close()
+        for dev in reversed(self._connected):
+            try:
+                dev.disconnect()
+            except Exception:  # noqa: BLE001
+                log.exception("disconnecting %r", dev)
