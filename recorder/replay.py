@@ -22,12 +22,14 @@ from pathlib import Path
 import zenoh
 
 from bus import topics
+from bus.messages import ArmGoalResult, CaptureReply, StereoCapture
 from bus.node import Node
 from bus.session import BusConfig
 from recorder.jpeg_reencode import restore_raw_images
 from recorder.mcap_reader import iter_recording, recording_files
 
 log = logging.getLogger(__name__)
+STEREO = "blightscout.StereoCapture"
 
 
 @dataclass
@@ -43,6 +45,11 @@ class ReplayOptions:
     robot: publish under this robot name instead of the recorded one ("" = keep).
     restore_raw_images: decode JPEG-re-encoded images back to rgb8 RawImage (see recorder.jpeg_reencode).
     wait_for_subscribers_s: before the first message, wait up to this long for a subscriber on each key.
+    answer_queries: stand in for the drivers node's services too: `camera/capture` publishes the NEXT recorded
+        stereo capture (now, instead of at its recorded time) and replies with its capture id; `arm/goal` and
+        `arm/stop` reply ok at once with the joint state of the next recorded capture as the final state. The
+        replay then keeps serving after the timed stream ends, until stopped. This lets a recorded inspection
+        be re-run through a different perception/mapping/planning configuration.
     """
 
     rate: float = 1.0
@@ -55,6 +62,7 @@ class ReplayOptions:
     robot: str = ""
     restore_raw_images: bool = True
     wait_for_subscribers_s: float = 2.0
+    answer_queries: bool = False
 
     def __post_init__(self) -> None:
         if self.rate < 0:
@@ -115,6 +123,58 @@ class ReplayNode(Node):
         self.loops = 0
         self.done = threading.Event()
         self._pubs: dict[str, zenoh.Publisher] = {}
+        self.captures_served = 0
+        self._captures: list[tuple[str, int]] = []    # (recorded key, log time) of every StereoCapture
+        self._capture_lock = threading.Lock()
+
+    def setup(self) -> None:
+        if not self.options.answer_queries:
+            return
+        self._captures = [(m.topic, m.log_time_ns) for m in iter_recording(self.files)
+                          if m.schema_name == STEREO and _selected(m.topic, self.options)]
+        robots = {k.split("/")[1] for k, _ in self._captures if k.startswith(topics.PREFIX + "/")}
+        robot = self.options.robot or (robots.pop() if len(robots) == 1 else self.bus.robot)
+        self.serve(topics.CAMERA_CAPTURE, self._on_capture, robot=robot)
+        self.serve(topics.ARM_GOAL, self._on_goal, robot=robot)
+        self.serve(topics.ARM_STOP, self._on_goal, robot=robot)
+
+    def _next_capture(self, consume: bool):
+        with self._capture_lock:
+            i = self.captures_served
+            if i >= len(self._captures):
+                return None
+            if consume:
+                self.captures_served += 1
+        key, t = self._captures[i]
+        for m in iter_recording(self.files, topics=[key], start_ns=t, end_ns=t + 1):
+            return m
+        return None
+
+    def _on_capture(self, req):
+        m = self._next_capture(consume=True)
+        if m is None:
+            return CaptureReply(request_id=req.request_id, ok=False,
+                                message=f"replay of {self.path.name}: all {len(self._captures)} recorded captures "
+                                        f"were served")
+        name, data = m.schema_name, m.data
+        if self.options.restore_raw_images:
+            restored = restore_raw_images(m.schema_name, m.schema_data, m.data)
+            if restored is not None:
+                name, _, data = restored
+        self._publisher(remap_key(m.topic, self.options)).put(data, attachment=name.encode())
+        self.published[m.topic] += 1
+        cap = StereoCapture.FromString(data)
+        return CaptureReply(request_id=req.request_id, ok=True, capture_id=cap.capture_id,
+                            trigger_seq=cap.trigger_seq, message="replayed")
+
+    def _on_goal(self, goal):
+        m = self._next_capture(consume=False)
+        res = ArmGoalResult(goal_id=goal.goal_id, ok=True, message="replay: motion assumed done")
+        if m is not None:
+            cap = StereoCapture.FromString(m.data)
+            if cap.HasField("joint_state"):
+                res.final_state.CopyFrom(cap.joint_state)
+        return res
 
     def _publisher(self, key: str) -> zenoh.Publisher:
         pub = self._pubs.get(key)
@@ -150,6 +210,9 @@ class ReplayNode(Node):
             self._replay()
         finally:
             self.done.set()
+        if self.options.answer_queries:      # keep serving captures and goals until stopped
+            while not self.stop_event.wait(0.1):
+                pass
 
     def _replay(self) -> None:
         o = self.options
@@ -162,7 +225,7 @@ class ReplayNode(Node):
             for m in iter_recording(self.files, start_ns=start_ns, end_ns=end_ns):
                 if self.stop_event.is_set():
                     return
-                if not _selected(m.topic, o):
+                if not _selected(m.topic, o) or (o.answer_queries and m.schema_name == STEREO):
                     continue
                 if t_log0 is None:
                     t_log0 = m.log_time_ns
@@ -196,7 +259,8 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
     """ReplayOptions from the `blightscout replay` flags (rate, start, end, loop, topics, remap)."""
     return ReplayOptions(rate=args.rate, start_s=args.start, end_s=args.end, loop=args.loop,
                          topics=list(args.topics or []), remap=list(args.remap or []),
-                         exclude=list(getattr(args, "exclude", None) or []), robot=getattr(args, "robot", "") or "")
+                         exclude=list(getattr(args, "exclude", None) or []), robot=getattr(args, "robot", "") or "",
+                         answer_queries=bool(getattr(args, "answer_queries", False)))
 
 
 def replay_main(args: argparse.Namespace, bus: BusConfig) -> int:

@@ -153,3 +153,46 @@ def test_selector_and_remap_rules():
         ReplayOptions(remap=["nope"])
     with pytest.raises(ValueError, match="rate"):
         ReplayOptions(rate=-1)
+
+
+def test_replay_answers_capture_and_goal_queries_like_the_drivers_node(tmp_path, bus_config):
+    from bus import codec
+    from bus.messages import ArmGoal, CaptureRequest
+    from bus.node import BusTimeout
+    from recorder.mcap_writer import McapRecordWriter, McapWriterOptions
+    path = tmp_path / "inspection.mcap"
+    with McapRecordWriter(path, McapWriterOptions(min_free_disk_mb=1)) as w:
+        for i in range(3):
+            st = StereoCapture(capture_id=f"c{i}", trigger_seq=10 + i, joint_state=JointState(position=[i] * 6))
+            st.left.CopyFrom(_image(i))
+            w.write(topics.CAMERA_STEREO.key("rec"), "blightscout.StereoCapture", "protobuf",
+                    codec.schema_for("blightscout.StereoCapture"), st.SerializeToString(), 1000 + i)
+            w.write(topics.ARM_JOINT_STATE.key("rec"), "blightscout.JointState", "protobuf",
+                    codec.schema_for("blightscout.JointState"), JointState(seq=i).SerializeToString(), 1000 + i)
+    got = []
+    player = ReplayNode(path, bus_config, ReplayOptions(rate=0, robot="test", answer_queries=True,
+                                                        wait_for_subscribers_s=0), role="hub")
+    tp = player.run_in_thread()
+    client = Node("pipeline", bus_config)
+    try:
+        client.subscribe(topics.CAMERA_STEREO, got.append, newest_only=False)
+        deadline = time.time() + 15
+        while True:
+            try:
+                res = client.request(topics.ARM_GOAL, ArmGoal(goal_id="g0"), timeout_s=1.0)
+                break
+            except BusTimeout:
+                assert time.time() < deadline, "replay never answered arm/goal"
+        assert res.ok and res.goal_id == "g0" and list(res.final_state.position) == [0] * 6
+        time.sleep(0.3)
+        replies = [client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id=f"r{i}"), timeout_s=5)
+                   for i in range(4)]
+        assert [r.capture_id for r in replies[:3]] == ["c0", "c1", "c2"] and all(r.ok for r in replies[:3])
+        assert not replies[3].ok and "all 3 recorded captures" in replies[3].message
+        _wait(lambda: len(got) == 3, what="the replayed captures")
+        assert [c.capture_id for c in got] == ["c0", "c1", "c2"] and got[1].left.data == _image(1).data
+        assert player.done.is_set() and tp.is_alive()        # timed stream over, still serving
+    finally:
+        client.close()
+        player.stop()
+        tp.join(timeout=10)
