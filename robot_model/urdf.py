@@ -8,6 +8,7 @@ and riser are boxes on base_footprint.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from xml.sax.saxutils import escape
 
 import numpy as np
@@ -102,7 +103,7 @@ def write_urdf(path, cfg: RobotConfig | None = None) -> None:
 
 
 #: The URDF of the default (paper's) robot, committed for external viewers; tests keep it current.
-DEFAULT_URDF_PATH = __import__("pathlib").Path(__file__).with_name("blightscout_xarm6.urdf")  # package data (*.urdf)
+DEFAULT_URDF_PATH = Path(__file__).with_name("blightscout_xarm6.urdf")  # package data (*.urdf)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -111,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = sys.argv[1:] if argv is None else argv
     out = args[0] if args else DEFAULT_URDF_PATH
-    __import__("pathlib").Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
     write_urdf(out)
     print(f"wrote {out}")
     return 0
