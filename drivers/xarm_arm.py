@@ -179,6 +179,9 @@ class XArmDriver:
         self._monitor_stop = threading.Event()
         self._monitor: threading.Thread | None = None
         self.last_jitter_p99_ms = 0.0
+        self._default_socket_timeout: float | None = None
+        self._report_count = 0
+        self._scale = 1.0
 
     def __repr__(self) -> str:
         return f"XArmDriver(ip={self.cfg.ip!r}, mode={self.cfg.control_mode}, connected={self.connected})"
@@ -238,6 +241,10 @@ class XArmDriver:
         if not api.connected:
             raise ArmConnectionError(f"xArm at {self.cfg.ip}: not connected after construction")
         api.set_timeout(self.cfg.call_timeout_s)
+        # The SDK's report thread re-creates its report socket after a drop, and SocketPort sets the 1 s
+        # process-wide default again; restore ours whenever the connection state changes.
+        self._default_socket_timeout = previous_default
+        api.register_connect_changed_callback(self._on_connect_changed)
         api.register_report_callback(self._on_report, report_cartesian=False, report_joints=True,
                                      report_state=False, report_error_code=False, report_warn_code=False,
                                      report_mtable=False, report_mtbrake=False, report_cmd_num=False)
@@ -249,6 +256,9 @@ class XArmDriver:
             self._meas_stamp_ns = time.time_ns()
             self._meas_mono = 0.0  # no velocity from the first report (no previous sample)
             self._q_cmd = None
+
+    def _on_connect_changed(self, item: dict) -> None:
+        socket.setdefaulttimeout(self._default_socket_timeout)
 
     def disconnect(self) -> None:
         """Stop any motion, stop the monitor and close the SDK's sockets."""
@@ -262,6 +272,7 @@ class XArmDriver:
         if api is not None:
             try:
                 api.release_report_callback(self._on_report)
+                api.release_connect_changed_callback(self._on_connect_changed)
             except Exception:  # noqa: BLE001 - best effort while tearing down
                 pass
             api.disconnect()
@@ -280,6 +291,7 @@ class XArmDriver:
             self._q_meas = q
             self._meas_mono = now
             self._meas_stamp_ns = time.time_ns()
+            self._report_count += 1
 
     # ------------------------------------------------------------------ state
     def _require_api(self):
@@ -355,9 +367,11 @@ class XArmDriver:
             code = fn()
             if code != 0:
                 raise self._fault_from_code(code, name)
+        # Judge by reports sent after set_state(0): one already in flight still says state 4 / old mode.
+        first_report = self._report_count + 2
         deadline = time.monotonic() + self.cfg.mode_switch_timeout_s
         while time.monotonic() < deadline:
-            if api.mode == mode and api.state in (1, 2):
+            if self._report_count >= first_report and api.mode == mode and api.state in (1, 2):
                 break
             time.sleep(0.005)
         else:
@@ -414,6 +428,7 @@ class XArmDriver:
                                  check_jerk=self.cfg.check_jerk)
         if not self._exec_lock.acquire(blocking=False):
             raise TargetRejected("another trajectory is executing; stop() or hold() it first")
+        self._scale = speed_scale * self.cfg.velocity_scale
         try:
             try:
                 self._ensure_mode()
@@ -474,8 +489,10 @@ class XArmDriver:
             return _SDK_NOT_CONNECTED
         if self.cfg.control_mode == "servo":
             return api.set_servo_angle_j(q.tolist(), is_radian=True)
-        return api.set_servo_angle(angle=q.tolist(), speed=float(np.min(self.limits.velocity)) * self.cfg.velocity_scale,
-                                   mvacc=float(np.min(self.limits.acceleration)), wait=False, is_radian=True)
+        # Mode 6: the controller re-plans to each sparse target under these caps (no jerk limit).
+        return api.set_servo_angle(angle=q.tolist(), speed=float(np.min(self.limits.velocity)) * self._scale,
+                                   mvacc=float(np.min(self.limits.acceleration)) * self._scale ** 2,
+                                   wait=False, is_radian=True)
 
     def _check_cycle(self, code: int, k: int) -> None:
         """Raise _Abort unless the call succeeded and the controller is still streaming, error-free."""
