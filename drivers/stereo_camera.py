@@ -268,6 +268,8 @@ class HarvestersCameraConfig:
     fetch_timeout_s: how long an acquisition thread waits for one buffer before re-checking for stop.
     clock_sync: "latch" maps each camera's chunk Timestamp to the host clock by latching the camera clock
         at start (TimestampLatch); "host" stamps frames at receipt (jitter of the USB transfer).
+    relatch_period_s: re-latch the camera clocks this often while acquiring (crystal drift of 10-50 ppm would
+        otherwise move the stamps by ~1 ms every 20-100 s and break pairing against the trigger window).
     queue_size: complete pairs buffered for grab().
     left_calibration, right_calibration: camera_info YAML files of the pair ("" = the rig's bundled files,
         ``calib.camera_info.RIG_LEFT``/``RIG_RIGHT``).
@@ -283,6 +285,7 @@ class HarvestersCameraConfig:
     strict: bool = True
     fetch_timeout_s: float = 0.1
     clock_sync: str = "latch"
+    relatch_period_s: float = 10.0
     queue_size: int = 8
     left_calibration: str = ""
     right_calibration: str = ""
@@ -291,6 +294,8 @@ class HarvestersCameraConfig:
     def __post_init__(self) -> None:
         if self.clock_sync not in ("latch", "host"):
             raise ValueError(f"clock_sync: must be 'latch' or 'host', got {self.clock_sync!r}")
+        if not self.relatch_period_s > 0:
+            raise ValueError(f"relatch_period_s: must be > 0, got {self.relatch_period_s}")
         if not self.fetch_timeout_s > 0:
             raise ValueError(f"fetch_timeout_s: must be > 0, got {self.fetch_timeout_s}")
         if isinstance(self.pairing, dict):
@@ -344,6 +349,7 @@ class _Device:
         self.settings = settings
         self.ia = ia
         self.offset_ns: int | None = None
+        self.latched_at = 0.0  # time.monotonic() of the last clock latch
         self.thread: threading.Thread | None = None
         self.skipped: list[str] = []
         self.errors = 0
@@ -497,6 +503,7 @@ class HarvestersStereoCamera(PairedStereoCamera):
     def _start_devices(self) -> None:
         for dev in self._devices.values():
             dev.offset_ns = self._latch_offset(dev) if self.config.clock_sync == "latch" else None
+            dev.latched_at = time.monotonic()
             self._stamp_source[dev.side] = "camera-clock" if dev.offset_ns is not None else "host-receive"
             dev.ia.start()
         for dev in self._devices.values():
@@ -517,6 +524,11 @@ class HarvestersStereoCamera(PairedStereoCamera):
     def _acquire(self, dev: _Device) -> None:
         nm = dev.ia.remote_device.node_map
         while self._running:
+            if dev.offset_ns is not None and time.monotonic() - dev.latched_at > self.config.relatch_period_s:
+                offset = self._latch_offset(dev)  # between fetches: this thread owns the device's node map now
+                dev.latched_at = time.monotonic()
+                if offset is not None:
+                    dev.offset_ns = offset
             try:
                 buf = dev.ia.try_fetch(timeout=self.config.fetch_timeout_s)
             except Exception as e:  # noqa: BLE001 - device error: count, keep trying until stopped

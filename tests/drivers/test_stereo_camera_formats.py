@@ -45,3 +45,36 @@ def test_config_validation(monkeypatch, tmp_path):
         HarvestersCameraConfig().resolve_cti()
     (tmp_path / "Spinnaker_GenTL.cti").write_bytes(b"")
     assert HarvestersCameraConfig().resolve_cti().name == "Spinnaker_GenTL.cti"
+
+
+class _Node:
+    def __init__(self, value=None, on_execute=None):
+        self.value = value
+        self._on_execute = on_execute
+
+    def execute(self):
+        self._on_execute()
+
+
+def test_clock_latch_maps_camera_time_to_host_time():
+    """TimestampLatch + TimestampLatchValue give offset = host time at the latch - camera time."""
+    from types import SimpleNamespace
+
+    from drivers.stereo_camera import HarvestersStereoCamera, _Device
+
+    host = [1_000_000_000_000]
+
+    def clock():
+        host[0] += 1000  # 1 us per read
+        return host[0]
+
+    value = _Node(0)
+    latch = _Node(on_execute=lambda: setattr(value, "value", host[0] - 7_000_000_000 + 500))  # camera 7 s behind
+    nm = SimpleNamespace(TimestampLatch=latch, TimestampLatchValue=value)
+    cam = HarvestersStereoCamera(HarvestersCameraConfig(), clock_ns=clock)
+    dev = _Device("left", cam.settings["left"], SimpleNamespace(remote_device=SimpleNamespace(node_map=nm)))
+    offset = cam._latch_offset(dev)
+    assert abs(offset - 7_000_000_000) <= 1000
+    no_latch = _Device("left", cam.settings["left"],
+                       SimpleNamespace(remote_device=SimpleNamespace(node_map=SimpleNamespace())))
+    assert cam._latch_offset(no_latch) is None
