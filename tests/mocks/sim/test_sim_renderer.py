@@ -114,16 +114,21 @@ def test_a_symptom_in_view_has_pixels_and_one_behind_the_trunk_has_none(renderer
     for iid in (9, 2):
         f = renderer.render(_front_of(tree, iid, 0.35))
         assert (f.instance_ids_left == iid).sum() > 100
-    s = tree.instance(9)
-    T_behind = look_at(s.position - 0.35 * s.facing, s.position)  # the trunk is between camera and lesion
-    f = renderer.render(T_behind)
-    # The GT point projects inside the image, at a finite depth nearer than the lesion: occluded.
-    p_cam = np.linalg.inv(T_behind) @ np.append(s.position, 1.0)
-    uv, _ = cv2.projectPoints(p_cam[None, :3], np.zeros(3), np.zeros(3), renderer.left_info.K, renderer.left_info.D)
-    u, v = np.round(uv.ravel()).astype(int)
-    assert 0 <= u < W and 0 <= v < H
-    assert f.depth_left[v, u] < p_cam[2] - 0.01
-    assert (f.instance_ids_left == 9).sum() == 0
+    # Canker 9 from behind (the trunk between camera and lesion); crook 2 from the far side of the trunk,
+    # on the line through the trunk's axis.
+    s9, s2 = tree.instance(9), tree.instance(2)
+    axis2 = np.array([*tree.trunk_xy, s2.position[2]])
+    for s, eye in ((s9, s9.position - 0.35 * s9.facing), (s2, axis2 + 0.5 * (axis2 - s2.position))):
+        T_behind = look_at(eye, s.position)
+        f = renderer.render(T_behind)
+        # The GT point projects inside the image, at a finite depth nearer than the symptom: occluded.
+        p_cam = np.linalg.inv(T_behind) @ np.append(s.position, 1.0)
+        uv, _ = cv2.projectPoints(p_cam[None, :3], np.zeros(3), np.zeros(3), renderer.left_info.K,
+                                  renderer.left_info.D)
+        u, v = np.round(uv.ravel()).astype(int)
+        assert 0 <= u < W and 0 <= v < H
+        assert f.depth_left[v, u] < p_cam[2] - 0.01
+        assert (f.instance_ids_left == s.id).sum() == 0, f"symptom {s.id} seen through the trunk"
 
 
 def test_flash_model_follows_the_papers_falloff(renderer, tree):
