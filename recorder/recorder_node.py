@@ -61,6 +61,26 @@ def software_metadata() -> dict[str, str]:
     return out
 
 
+MEDIA_TYPES = {".toml": "application/toml", ".yaml": "application/yaml", ".yml": "application/yaml",
+               ".json": "application/json", ".urdf": "application/xml", ".xml": "application/xml",
+               ".txt": "text/plain", ".npz": "application/octet-stream"}
+
+
+def file_attachments(paths) -> dict[str, tuple[str, bytes]]:
+    """Attachments (name -> (media type, bytes)) for files to store in the recording: calibration YAMLs, the
+    URDF (the viewer draws the arm from a `*.urdf` attachment), hand-eye TOML... Names are the file names."""
+    out: dict[str, tuple[str, bytes]] = {}
+    for p in map(Path, paths):
+        try:
+            data = p.read_bytes()
+        except OSError as e:
+            raise RecorderError(f"cannot attach {p}: {e}") from e
+        if p.name in out:
+            raise RecorderError(f"two attachments are named {p.name!r}; rename one of them")
+        out[p.name] = (MEDIA_TYPES.get(p.suffix.lower(), "application/octet-stream"), data)
+    return out
+
+
 class TopicSelector:
     """include/exclude globs over full keys and keys below the robot (`drivers/camera/*`)."""
 

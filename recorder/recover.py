@@ -147,7 +147,6 @@ def _partial_decompress(compression: str, data: bytes) -> bytes:
 
 class _Salvager:
     def __init__(self, writer, report: RecoveryReport):
-        from mcap.well_known import MessageEncoding  # noqa: F401  (import check: mcap is there)
         self.w = writer
         self.r = report
         self.schemas: dict[int, tuple[str, str, bytes]] = {}

@@ -34,6 +34,18 @@ def test_record_main_reports_a_missing_directory(tmp_path, bus_config, capsys):
     assert rc == 1 and "does not exist" in capsys.readouterr().out
 
 
+def test_file_attachments_name_and_type_files(tmp_path):
+    from recorder.mcap_writer import RecorderError
+    from recorder.recorder_node import file_attachments
+    (tmp_path / "left.yaml").write_text("camera_name: left\n")
+    (tmp_path / "robot.urdf").write_text("<robot/>")
+    att = file_attachments([tmp_path / "left.yaml", tmp_path / "robot.urdf"])
+    assert att == {"left.yaml": ("application/yaml", b"camera_name: left\n"),
+                   "robot.urdf": ("application/xml", b"<robot/>")}
+    with pytest.raises(RecorderError, match="cannot attach"):
+        file_attachments([tmp_path / "missing.yaml"])
+
+
 def test_record_flags_override_the_config_section():
     cfg = apply_record_flags(RecorderConfig(exclude=["pipeline/*"]), _record_args(
         "x.mcap", include=["drivers/*"], exclude=["drivers/camera/*"], compression="lz4", jpeg=True,
