@@ -32,6 +32,12 @@ class SgbmOptions:
     mode: "3way" (fastest, 3 directions: PERCEPTION.md §3.1), "sgbm" (5 directions), "hh", "hh4".
     speckle_max_size_px, speckle_max_diff_px: post-filter as the paper's code (blobs smaller than this many
         pixels whose disparity differs by <= diff px from their neighbours are removed); 0 size disables.
+    texture_threshold_dn, texture_window_px: pixels whose grey-level standard deviation over a
+        window x window neighbourhood of the left image is below this many digital numbers get no disparity.
+        SGBM's smoothness term otherwise spreads branch disparities over the dark, textureless background the
+        flash leaves behind the tree: on simulated captures of sim tree 1 at 448 x 336, 36 % of background
+        pixels got a (phantom) depth < 1.2 m without this filter and 6 % with 2 DN, at the cost of 2 % of
+        the valid tree pixels (benchmarks/perception.py). 0 disables.
     """
 
     min_depth_m: float = 0.25
@@ -45,6 +51,8 @@ class SgbmOptions:
     mode: str = "3way"
     speckle_max_size_px: int = 120
     speckle_max_diff_px: float = 1.0
+    texture_threshold_dn: float = 2.0
+    texture_window_px: int = 5
 
     def __post_init__(self) -> None:
         if not 0.0 < self.min_depth_m < self.max_depth_m:
@@ -65,6 +73,10 @@ class SgbmOptions:
             raise ValueError(f"speckle_max_size_px: must be >= 0, got {self.speckle_max_size_px}")
         if self.speckle_max_diff_px < 0:
             raise ValueError(f"speckle_max_diff_px: must be >= 0, got {self.speckle_max_diff_px}")
+        if self.texture_threshold_dn < 0:
+            raise ValueError(f"texture_threshold_dn: must be >= 0, got {self.texture_threshold_dn}")
+        if self.texture_window_px < 3 or self.texture_window_px % 2 != 1:
+            raise ValueError(f"texture_window_px: must be odd and >= 3, got {self.texture_window_px}")
 
 
 def disparity_range(fx_px: float, baseline_m: float, min_depth_m: float, max_depth_m: float) -> tuple[int, int]:
@@ -75,6 +87,16 @@ def disparity_range(fx_px: float, baseline_m: float, min_depth_m: float, max_dep
     d_max = int(math.ceil(fb / min_depth_m))
     num = max(16, int(math.ceil((d_max - d_min + 1) / 16.0)) * 16)
     return d_min, num
+
+
+def low_texture(grey: np.ndarray, window_px: int, threshold_dn: float) -> np.ndarray:
+    """Pixels whose grey-level standard deviation over a window_px x window_px box is below threshold_dn:
+    sqrt(E[g^2] - E[g]^2) < t."""
+    g = grey.astype(np.float32)
+    k = (window_px, window_px)
+    mean = cv2.boxFilter(g, -1, k, borderType=cv2.BORDER_REFLECT)
+    mean_sq = cv2.boxFilter(g * g, -1, k, borderType=cv2.BORDER_REFLECT)
+    return (mean_sq - mean * mean) < np.float32(threshold_dn * threshold_dn)
 
 
 class SgbmMatcher:
@@ -112,4 +134,6 @@ class SgbmMatcher:
         d = d16.astype(np.float32) / 16.0
         d[d16 < self.min_disparity * 16] = 0.0  # invalid = (minDisparity - 1) * 16
         d[d > np.arange(d.shape[1], dtype=np.float32)[None, :]] = 0.0
+        if self.options.texture_threshold_dn > 0:
+            d[low_texture(gl[:, pad:], self.options.texture_window_px, self.options.texture_threshold_dn)] = 0.0
         return filter_speckles(d, self.options.speckle_max_size_px, self.options.speckle_max_diff_px)

@@ -45,8 +45,8 @@ def render_pair(s: SyntheticScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def render_scene(s: SyntheticScene) -> dict[str, np.ndarray]:
-    """left, right (RGB uint8), depth_left (float32 m), surface_left (int8: 0 background, 1 box, 2 rod),
-    X_left, Y_left (float64 m: left-camera-frame coordinates of each left pixel's hit point)."""
+    """left, right (RGB uint8), depth_left (float32 m), surface_left / surface_right (int8: 0 background,
+    1 box, 2 rod), X_left, Y_left (float64 m: left-camera-frame coordinates of each left pixel's hit point)."""
     rng = np.random.default_rng(s.seed)
     textures = [_texture(rng) for _ in range(3)]
     tex_scale = 2000.0  # texture px per metre of surface
@@ -78,4 +78,4 @@ def render_scene(s: SyntheticScene) -> dict[str, np.ndarray]:
         out.append((rgb, depth.astype(np.float32), surf, Xw, Yw))
     (left, depth_left, surf, X, Y), right = out[0], out[1][0]
     return {"left": left, "right": right, "depth_left": depth_left, "surface_left": surf, "X_left": X,
-            "Y_left": Y}
+            "Y_left": Y, "surface_right": out[1][2]}

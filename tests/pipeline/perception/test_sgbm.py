@@ -7,7 +7,7 @@ import pytest
 from pipeline.perception.sgbm import SgbmMatcher, SgbmOptions, disparity_range
 from pipeline.perception.stereo import disparity_to_depth, filter_speckles
 
-from .synthetic_stereo import SyntheticScene, render_pair
+from .synthetic_stereo import SyntheticScene, render_pair, render_scene
 
 
 @pytest.fixture(scope="module")
@@ -82,3 +82,24 @@ def test_filter_speckles_removes_small_blobs_only():
 def test_options_are_validated(kwargs, field):
     with pytest.raises(ValueError, match=field):
         SgbmOptions(**kwargs)
+
+
+def test_textureless_background_gets_no_phantom_depth():
+    """A flat dark background (like the flash-lit night behind a tree) beside a textured rod: without the
+    texture filter SGBM smears the rod's disparity into the background; with it those pixels stay empty."""
+    scene = SyntheticScene(width=448, height=336, f_px=539.4, baseline_m=0.0604, box_xy_m=(0, 0, 0, 0))
+    r = render_scene(scene)
+    left, right, z_true = r["left"], r["right"], r["depth_left"]
+    rng = np.random.default_rng(0)
+    for img, surface in ((left, r["surface_left"]), (right, r["surface_right"])):
+        bg = surface == 0
+        img[bg] = 12 + rng.integers(0, 2, size=(int(bg.sum()), 1), dtype=np.uint8)  # 12 DN +- sensor noise
+    flat = r["surface_left"] == 0
+    on = SgbmMatcher(SgbmOptions(), scene.f_px, scene.baseline_m).compute(left, right)
+    off = SgbmMatcher(SgbmOptions(texture_threshold_dn=0), scene.f_px, scene.baseline_m).compute(left, right)
+    inner = flat.copy()
+    inner[:, :60] = False
+    assert (off[inner] > 0).mean() > 2 * (on[inner] > 0).mean()
+    assert (on[inner] > 0).mean() < 0.05
+    rod = z_true == scene.z_rod_m
+    assert (on[rod] > 0).mean() > 0.8  # the textured rod keeps its disparities
