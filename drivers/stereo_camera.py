@@ -378,6 +378,22 @@ def _chunk(nm, name: str):
         return None
 
 
+USBFS_MEMORY = Path("/sys/module/usbcore/parameters/usbfs_memory_mb")
+
+
+def usbfs_memory_warning(path: Path = USBFS_MEMORY, needed_mb: int = 1000) -> str | None:
+    """A warning when Linux's USB buffer pool is too small for two USB3 cameras (the default 16 MB drops
+    frames; FLIR's Linux setup raises it to 1000 MB), else None."""
+    try:
+        mb = int(path.read_text().strip())
+    except (OSError, ValueError):
+        return None
+    if mb == 0 or mb >= needed_mb:  # 0 = unlimited
+        return None
+    return (f"{path} is {mb} MB; two USB3 cameras need ~{needed_mb} MB or frames are dropped "
+            f"(echo {needed_mb} | sudo tee {path})")
+
+
 class HarvestersStereoCamera(PairedStereoCamera):
     """Two GenTL cameras opened by serial number, configured from the rig's Spinnaker YAML, paired."""
 
@@ -416,6 +432,9 @@ class HarvestersStereoCamera(PairedStereoCamera):
             from harvesters.core import Harvester
         except ImportError as e:  # pragma: no cover - harvesters is a pinned dependency
             raise StereoCameraError(f"harvesters is not installed: {e}") from None
+        warning = usbfs_memory_warning()
+        if warning:
+            log.warning("stereo camera: %s", warning)
         cti = self.config.resolve_cti()
         if not cti.is_file():
             raise StereoCameraError(f"GenTL producer {cti} does not exist")

@@ -78,3 +78,16 @@ def test_clock_latch_maps_camera_time_to_host_time():
     no_latch = _Device("left", cam.settings["left"],
                        SimpleNamespace(remote_device=SimpleNamespace(node_map=SimpleNamespace())))
     assert cam._latch_offset(no_latch) is None
+
+
+def test_usbfs_memory_warning(tmp_path):
+    from drivers.stereo_camera import usbfs_memory_warning
+
+    p = tmp_path / "usbfs_memory_mb"
+    p.write_text("16\n")
+    assert "16 MB" in usbfs_memory_warning(p)
+    p.write_text("1000\n")
+    assert usbfs_memory_warning(p) is None
+    p.write_text("0\n")
+    assert usbfs_memory_warning(p) is None
+    assert usbfs_memory_warning(tmp_path / "absent") is None
