@@ -1,8 +1,8 @@
 """Evaluation: predicted symptoms vs ground truth (paper and strict counting), coverage, metrics.csv."""
+from pipeline.evaluation.config import EvaluationConfig, EvaluationOptions
 from pipeline.evaluation.matching import (
     COUNTING_RULES,
     ClassMetrics,
-    EvaluationOptions,
     EvaluationResult,
     GroundTruthOutsideRoiError,
     GtMatch,
@@ -21,7 +21,7 @@ from pipeline.evaluation.metrics_csv import (
 )
 
 __all__ = [
-    "COUNTING_RULES", "METRICS_CSV_HEADER", "ClassMetrics", "EvaluationOptions", "EvaluationResult",
+    "COUNTING_RULES", "METRICS_CSV_HEADER", "ClassMetrics", "EvaluationConfig", "EvaluationOptions", "EvaluationResult",
     "GroundTruthOutsideRoiError", "GtMatch", "MetricsCsvWriter", "PredictedSymptom", "ViewpointMetrics",
     "check_gt_in_roi", "evaluate_grid", "format_rows", "match_clusters", "predicted_symptoms",
     "viewpoint_metrics",

@@ -32,36 +32,13 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from pipeline.evaluation.config import EvaluationOptions
+
 COUNTING_RULES = ("paper", "strict")
 
 
 class GroundTruthOutsideRoiError(ValueError):
     """A ground-truth point lies outside the map's ROI box (the paper's code aborts on this too)."""
-
-
-@dataclass(frozen=True)
-class EvaluationOptions:
-    """Evaluation parameters.
-
-    Fields:
-        radius_m: matching radius t, metres (paper text 0.10; its simulation runs 0.08).
-        min_cluster_voxels: clusters smaller than this are not predictions (paper 1: none dropped).
-        min_cluster_confidence: clusters whose mean voxel confidence is below this are dropped (paper 0.0).
-        require_gt_in_roi: raise GroundTruthOutsideRoiError for GT points outside the ROI (paper: yes).
-    """
-
-    radius_m: float = 0.10
-    min_cluster_voxels: int = 1
-    min_cluster_confidence: float = 0.0
-    require_gt_in_roi: bool = True
-
-    def __post_init__(self) -> None:
-        if not self.radius_m > 0.0:
-            raise ValueError(f"radius_m: must be > 0, got {self.radius_m}")
-        if not isinstance(self.min_cluster_voxels, int) or self.min_cluster_voxels < 1:
-            raise ValueError(f"min_cluster_voxels: must be an integer >= 1, got {self.min_cluster_voxels!r}")
-        if not 0.0 <= self.min_cluster_confidence <= 1.0:
-            raise ValueError(f"min_cluster_confidence: must be in [0, 1], got {self.min_cluster_confidence}")
 
 
 @dataclass(frozen=True)

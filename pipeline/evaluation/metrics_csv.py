@@ -58,19 +58,33 @@ class MetricsCsvWriter:
     """Appends one viewpoint's rows at a time to a metrics CSV with the paper's header.
 
     counting: "paper" (the paper's asymmetric counts) or "strict" (one-to-one); write two files for both.
+    append: continue an existing file (a resumed run): its header must be the paper's, and new viewpoints
+    must come after its last one; a missing or empty file is started fresh.
     Use as a context manager or call close().
     """
 
-    def __init__(self, path: str | os.PathLike, counting: str = "paper") -> None:
+    def __init__(self, path: str | os.PathLike, counting: str = "paper", append: bool = False) -> None:
         if counting not in ("paper", "strict"):
             raise ValueError(f"counting: must be 'paper' or 'strict', got {counting!r}")
         self.path = Path(path)
         self.counting = counting
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", encoding="utf-8", newline="")
-        self._f.write(METRICS_CSV_HEADER + "\n")
-        self._f.flush()
         self._last_viewpoint = -1
+        existing = self.path.read_text(encoding="utf-8").splitlines() if append and self.path.exists() else []
+        if existing:
+            if existing[0].strip() != METRICS_CSV_HEADER:
+                raise ValueError(f"{self.path}: cannot append, its header is not the metrics header "
+                                 f"(got {existing[0][:80]!r})")
+            for line in existing[1:]:
+                try:
+                    self._last_viewpoint = max(self._last_viewpoint, int(line.split(",", 1)[0]))
+                except ValueError:
+                    raise ValueError(f"{self.path}: cannot append, bad row {line[:80]!r}") from None
+            self._f = open(self.path, "a", encoding="utf-8", newline="")
+        else:
+            self._f = open(self.path, "w", encoding="utf-8", newline="")
+            self._f.write(METRICS_CSV_HEADER + "\n")
+            self._f.flush()
 
     def write(self, vm: ViewpointMetrics, result: EvaluationResult | None) -> None:
         """Append the rows of viewpoint vm (viewpoints must increase) and flush."""

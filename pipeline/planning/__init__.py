@@ -10,6 +10,7 @@ from pipeline.planning.planner import (
     NbvPlanner,
     Planner,
     PlannerConfig,
+    PlanningConfig,
     PlannerState,
     ScoredCandidate,
     SelectionOptions,
@@ -23,7 +24,7 @@ from pipeline.planning.rays import PlanningCameraOptions, RayPatternOptions
 __all__ = [
     "PLANNER_NAMES", "BaselineOptions", "BaselinePlanner", "CandidateOptions", "CandidateSet",
     "CandidateSummary", "Feasibility", "GainOptions", "GainResult", "InformationGain", "MidplaneGrid",
-    "NbvPlanner", "Planner", "PlannerConfig", "PlannerState", "PlanningCameraOptions", "RayPatternOptions",
+    "NbvPlanner", "Planner", "PlannerConfig", "PlanningConfig", "PlannerState", "PlanningCameraOptions", "RayPatternOptions",
     "RobotFeasibility", "RobotFeasibilityOptions", "ScoredCandidate", "SelectionOptions", "StopDecision", "StopReason",
     "ViewpointDecision", "make_planner", "midplane_grid",
 ]

@@ -86,3 +86,23 @@ def test_viewpoint_metrics_from_the_real_map():
     assert (vm1.occupied_voxels, vm1.free_voxels) == (c.occupied, c.free)
     assert vm1.occupied_voxels == 1 and vm1.free_voxels > 0
     assert vm1.coverage_percent == pytest.approx(100.0 * g.coverage())
+
+
+def test_append_continues_a_resumed_run(tmp_path):
+    path = tmp_path / "metrics.csv"
+    with MetricsCsvWriter(path) as w:
+        w.write(ViewpointMetrics(0, 0.0, 1, 1, 1.0), None)
+        w.write(ViewpointMetrics(1, 1.0, 1, 1, 1.0), None)
+    with MetricsCsvWriter(path, append=True) as w:
+        with pytest.raises(ValueError, match="viewpoint must increase"):
+            w.write(ViewpointMetrics(1, 2.0, 1, 1, 1.0), None)
+        w.write(ViewpointMetrics(2, 2.0, 1, 1, 1.0), None)
+    lines = path.read_text().splitlines()
+    assert lines[0] == METRICS_CSV_HEADER and lines.count(METRICS_CSV_HEADER) == 1
+    assert [ln.split(",")[0] for ln in lines[1:]] == ["0", "1", "2"]
+    with MetricsCsvWriter(tmp_path / "new.csv", append=True) as w:     # nothing to continue: fresh file
+        w.write(ViewpointMetrics(0, 0.0, 0, 0, 0.0), None)
+    assert (tmp_path / "new.csv").read_text().splitlines()[0] == METRICS_CSV_HEADER
+    (tmp_path / "other.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="header"):
+        MetricsCsvWriter(tmp_path / "other.csv", append=True)
