@@ -9,6 +9,8 @@ Geometry (map frame = base footprint):
 - mobile base / riser: exact point-to-box distance of the covering spheres (links 2..6 only: link_base and
   link1 sit on the riser and only rotate about its axis);
 - ground: sphere bottom below ground_z_m;
+- workspace: the camera (left optical origin) outside RobotConfig's workspace box counts as a collision
+  (CollisionOptions.enforce_workspace), so plans, IK acceptance and the reachability map all respect it;
 - map obstacles: each obstacle voxel is the cube [c - v/2, c + v/2]; a sphere collides when its distance
   to an occupied cube is < its radius + margin_m. The voxels live in a dense boolean grid, so a sphere
   tests only the few cells its box overlaps.
@@ -119,10 +121,18 @@ def _sphere_hits_grid(p, R, occ, origin, vox):
 
 @numba.njit(cache=True)
 def _in_collision(q, T_base, origins, cap_link, cap_a, cap_b, cap_r, pairs, self_margin,
-                  sph_cap, sph_t, sph_R, box_lo, box_hi, ground_z, margin, occ, grid_origin, vox,
+                  sph_cap, sph_t, sph_R, box_lo, box_hi, ground_z, margin, occ, grid_origin, vox, ws,
                   L, A, Bw):
-    """Core check for one configuration; L (7,4,4), A, Bw (C,3) are scratch arrays."""
+    """Core check for one configuration; L (7,4,4), A, Bw (C,3) are scratch arrays.
+
+    ws (3, 3): workspace box min, max (map frame) and the camera origin in the flange frame; a camera
+    outside the box counts as a collision (the workspace is a safety limit)."""
     link_poses_into(q, T_base, origins, L)
+    F = L[6]
+    for r in range(3):
+        c_r = F[r, 0] * ws[2, 0] + F[r, 1] * ws[2, 1] + F[r, 2] * ws[2, 2] + F[r, 3]
+        if c_r < ws[0, r] or c_r > ws[1, r]:
+            return True
     C = cap_link.shape[0]
     for c in range(C):
         T = L[cap_link[c]]
@@ -156,7 +166,7 @@ def _in_collision(q, T_base, origins, cap_link, cap_a, cap_b, cap_r, pairs, self
 
 @numba.njit(cache=True)
 def _batch_in_collision(Q, T_base, origins, cap_link, cap_a, cap_b, cap_r, pairs, self_margin,
-                        sph_cap, sph_t, sph_R, box_lo, box_hi, ground_z, margin, occ, grid_origin, vox):
+                        sph_cap, sph_t, sph_R, box_lo, box_hi, ground_z, margin, occ, grid_origin, vox, ws):
     n = Q.shape[0]
     out = np.empty(n, np.bool_)
     L = np.empty((7, 4, 4))
@@ -166,14 +176,14 @@ def _batch_in_collision(Q, T_base, origins, cap_link, cap_a, cap_b, cap_r, pairs
     for k in range(n):
         out[k] = _in_collision(Q[k], T_base, origins, cap_link, cap_a, cap_b, cap_r, pairs, self_margin,
                                sph_cap, sph_t, sph_R, box_lo, box_hi, ground_z, margin, occ, grid_origin,
-                               vox, L, A, Bw)
+                               vox, ws, L, A, Bw)
     return out
 
 
 @numba.njit(cache=True)
 def _segment_first_collision(q0, q1, step, T_base, origins, cap_link, cap_a, cap_b, cap_r, pairs,
                              self_margin, sph_cap, sph_t, sph_R, box_lo, box_hi, ground_z, margin, occ,
-                             grid_origin, vox):
+                             grid_origin, vox, ws):
     """Fraction in [0, 1] of the first colliding configuration on q0 -> q1 (checked every `step` rad,
     max-norm, ends included; the midpoint-first bisection order finds collisions early), or -1.0."""
     d = np.max(np.abs(q1 - q0))
@@ -216,7 +226,7 @@ def _segment_first_collision(q0, q1, step, T_base, origins, cap_link, cap_a, cap
             q[r] = q0[r] + f * (q1[r] - q0[r])
         if _in_collision(q, T_base, origins, cap_link, cap_a, cap_b, cap_r, pairs, self_margin,
                          sph_cap, sph_t, sph_R, box_lo, box_hi, ground_z, margin, occ, grid_origin,
-                         vox, L, A, Bw):
+                         vox, ws, L, A, Bw):
             if f < first:
                 first = f
             return first
@@ -259,6 +269,9 @@ class CollisionModel:
                  (self.cfg.riser_center_m, self.cfg.riser_size_m)]
         self._box_lo = np.array([np.subtract(c, np.multiply(sz, 0.5)) for c, sz in boxes], float)
         self._box_hi = np.array([np.add(c, np.multiply(sz, 0.5)) for c, sz in boxes], float)
+        self._ws = np.array([self.cfg.workspace_min_m, self.cfg.workspace_max_m, self.cfg.camera_mount_xyz_m], float)
+        if not self.options.enforce_workspace:
+            self._ws[0], self._ws[1] = -np.inf, np.inf
         self._pairs = np.zeros((0, 2), np.int64)
         self.clear_obstacles()
         self._pairs = self._self_collision_pairs()
@@ -363,7 +376,8 @@ class CollisionModel:
         o = self.options
         return (self._T_base, self._origins, self._cap_link, self._cap_a, self._cap_b, self._cap_r,
                 self._pairs, o.self_margin_m, self._sph_cap, self._sph_t, self._sph_R, self._box_lo,
-                self._box_hi, float(self.cfg.ground_z_m), o.margin_m, self._occ, self._grid_origin, self._vox)
+                self._box_hi, float(self.cfg.ground_z_m), o.margin_m, self._occ, self._grid_origin, self._vox,
+                self._ws)
 
     def in_collision_batch(self, Q) -> np.ndarray:
         """(B,) bool: configuration k of Q (B, 6) collides (self, base, ground or map). Limits not checked."""
@@ -405,6 +419,9 @@ class CollisionModel:
             rr = self._cap_r[i] + self._cap_r[j] + self.options.self_margin_m
             if _seg_seg_dist2(A[i], B[i], A[j], B[j]) < rr * rr:
                 out.append(f"self:{self.capsules[i].name}/{self.capsules[j].name}")
+        cam = L[6][:3, :3] @ self._ws[2] + L[6][:3, 3]
+        if np.any(cam < self._ws[0]) or np.any(cam > self._ws[1]):
+            out.append("workspace:camera")
         m = self.options.margin_m
         for c, t, R in zip(self._sph_cap, self._sph_t, self._sph_R):
             p = A[c] + t * (B[c] - A[c])

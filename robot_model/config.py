@@ -85,6 +85,8 @@ class CollisionOptions:
     include_unknown: bool = True
     #: Spacing of the covering spheres along each capsule axis (m).
     sample_spacing_m: float = 0.02
+    #: Treat a camera position outside RobotConfig's workspace box as a collision (a safety limit).
+    enforce_workspace: bool = True
     #: Largest joint step (rad, max-norm) between configurations checked along a joint-space segment.
     segment_resolution_rad: float = 0.02
 

@@ -123,7 +123,7 @@ def _parameters(cfg: RobotConfig, options: ReachabilityOptions, limits: JointLim
         "joint_origins": [list(map(list, o)) for o in xarm6.JOINT_ORIGINS],
         "capsules": [[c.name, c.link, list(c.a), list(c.b), c.radius_m] for c in ARM_CAPSULES],
         "collision_margin_m": collision.margin_m, "self_margin_m": collision.self_margin_m,
-        "sample_spacing_m": collision.sample_spacing_m,
+        "sample_spacing_m": collision.sample_spacing_m, "enforce_workspace": collision.enforce_workspace,
         "voxel_size_m": options.voxel_size_m, "n_directions": options.n_directions,
         "n_samples": options.n_samples, "random_seed": options.random_seed,
     }

@@ -187,3 +187,11 @@ def test_built_from_robot_model_uses_its_config_and_limits():
     q = xarm6.HOME_Q.copy()
     q[0] = 0.5
     assert not cm.in_collision(q) and not cm.is_valid(q)
+
+
+def test_camera_outside_workspace_box_is_invalid():
+    low_box = RobotConfig(workspace_min_m=(-1.2, -2.0, 0.05), workspace_max_m=(1.2, 0.8, 1.0))
+    cm = CollisionModel(low_box)
+    assert cm.in_collision(xarm6.HOME_Q)  # home camera at z = 1.42 m
+    assert cm.colliding_parts(xarm6.HOME_Q) == ["workspace:camera"]
+    assert not CollisionModel(low_box, CollisionOptions(enforce_workspace=False)).in_collision(xarm6.HOME_Q)
