@@ -124,8 +124,9 @@ class _FoxgloveFile:
                 message_encoding: str) -> object:
         ch = self._channels.get(topic)
         if ch is None:
-            schema = (self._foxglove.Schema(name=schema_name, encoding=schema_encoding, data=schema_data)
-                      if schema_name else None)   # no schema: an unknown type, stored as schemaless bytes
+            # an unknown type (no schema) gets an empty schema record: foxglove-sdk has no schemaless
+            # channels except JSON; readers see name "" and encoding "" as for schema id 0
+            schema = self._foxglove.Schema(name=schema_name, encoding=schema_encoding, data=schema_data)
             ch = self._foxglove.Channel(topic, schema=schema, message_encoding=message_encoding or "unknown",
                                         context=self._ctx)
             self._channels[topic] = ch

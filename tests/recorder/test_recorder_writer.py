@@ -162,3 +162,12 @@ def test_info_on_a_known_file(tmp_path, capsys):
     assert "blightscout.JointState" in text and "1 gaps" in text
     assert info_main([str(p)]) == 0
     assert "duration:  1.800 s" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("backend", ["foxglove", "mcap"])
+def test_messages_of_unknown_type_are_stored_schemaless(tmp_path, backend):
+    p = tmp_path / "u.mcap"
+    with McapRecordWriter(p, McapWriterOptions(backend=backend, min_free_disk_mb=1)) as w:
+        w.write("odd", "", "", b"", b"\x01\x02", 5, message_encoding="protobuf")
+    (m,) = list(iter_recording(p))
+    assert m.data == b"\x01\x02" and m.schema_name == "" and m.message_encoding == "protobuf"
