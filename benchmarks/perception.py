@@ -10,6 +10,7 @@ measured: ~4.1 GMAC at 640 x 640, YOLO26n-seg is ~4.55 GMAC).
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 from pathlib import Path
 
@@ -41,10 +42,11 @@ def simulated_captures(stereo_model, n_views: int):
     return frames, gt_depths
 
 
-def depth_quality(perception: Perception, frames, gt_depths, size) -> tuple[float, float]:
+def depth_quality(perception: Perception, frames, gt_depths, size) -> tuple[float, float, float]:
     """(% of pixels with true depth in the matcher's working range that get a depth within 2 %,
-    median |error| in mm of those measured)."""
-    good, total, errs = 0, 0, []
+    median |error| in mm of those measured, % of background pixels (nothing within 1.5 m) given a phantom
+    depth inside the working range)."""
+    good, total, errs, phantom, background = 0, 0, [], 0, 0
     o = perception.cfg.sgbm
     for f, gt in zip(frames, gt_depths):
         res = perception.process(f)
@@ -56,7 +58,11 @@ def depth_quality(perception: Perception, frames, gt_depths, size) -> tuple[floa
         good += int((rel < 0.02).sum())
         total += int(in_range.sum())
         errs.append(np.abs(z[ok] - z_true[ok]))
-    return 100.0 * good / max(total, 1), float(np.median(np.concatenate(errs)) * 1e3)
+        far = ~np.isfinite(z_true) | (z_true > 1.5)
+        background += int(far.sum())
+        phantom += int((far & np.isfinite(z) & (z <= o.max_depth_m)).sum())
+    return (100.0 * good / max(total, 1), float(np.median(np.concatenate(errs)) * 1e3),
+            100.0 * phantom / max(background, 1))
 
 
 def main(argv: list[str]) -> None:
@@ -81,14 +87,15 @@ def main(argv: list[str]) -> None:
                 t = perception.process(f).timings_s
                 for k in STAGES:
                     samples[k].append(t[k])
-        pct, med_mm = depth_quality(perception, frames, gt_depths, (w, h))
+        pct, med_mm, phantom = depth_quality(perception, frames, gt_depths, (w, h))
         mark = " (default)" if (w, h) == default.size else ""
         rows.append([f"{w}x{h}{mark}", perception.matcher.num_disparities,
                      *[percentile_ms(samples[k], 50) for k in STAGES], percentile_ms(samples["total"], 90),
-                     pct, med_mm])
+                     percentile_ms(samples["total"], 0), pct, med_mm, phantom])
+    print(f"load average before timing: {os.getloadavg()[0]:.2f} (the 2 cores are shared; min is closest to idle)")
     print_table("perception per capture: SGBM + oracle (SIMULATED captures of sim tree 1, raw 1440x1080), ms p50",
-                ["resolution", "ndisp", *[f"{k}_ms" for k in STAGES], "total_p90_ms", "depth_ok_2pct_%",
-                 "median_err_mm"], rows, packages=["opencv-python-headless", "onnxruntime"])
+                ["resolution", "ndisp", *[f"{k}_ms" for k in STAGES], "total_p90_ms", "total_min_ms",
+                 "depth_ok_2pct_%", "median_err_mm", "phantom_bg_%"], rows, packages=["opencv-python-headless", "onnxruntime"])
 
     from tests.pipeline.perception.onnx_graphs import random_yolo26_graph
 
