@@ -113,7 +113,8 @@ def test_cap_rotations_tilt_the_start_axis_by_the_shortest_arc():
     dirs = cap_directions(60.0, 30.0) @ R0.T        # directions in the map frame
     assert np.allclose(Rs[:, :, 2], dirs, atol=1e-12)
     # shortest arc: the rotation between R0 and R_k has angle == the tilt
-    ang = np.degrees(np.arccos(np.clip((np.trace(np.einsum("ij,njk->nik", R0.T, Rs), axis1=1, axis2=2) - 1) / 2, -1, 1)))
+    rel = np.einsum("ij,njk->nik", R0.T, Rs)
+    ang = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     assert np.allclose(ang, np.degrees(np.arccos(np.clip(dirs @ R0[:, 2], -1, 1))), atol=1e-6)
 
 
@@ -198,7 +199,8 @@ def test_paper_ray_pattern_is_32_off_centre_rays():
     d = ray_directions_cam(CAM, RayPatternOptions())
     assert np.allclose(np.linalg.norm(d, axis=1), 1.0)
     # the corner ray (0, 0) points up-left at the half FOV angles
-    assert math.degrees(math.atan2(-d[0, 0], d[0, 2])) == pytest.approx(math.degrees(math.atan(223.5 / 224 * math.tan(math.radians(22.5)))), abs=1e-9)
+    expected = math.degrees(math.atan(223.5 / 224 * math.tan(math.radians(22.5))))
+    assert math.degrees(math.atan2(-d[0, 0], d[0, 2])) == pytest.approx(expected, abs=1e-9)
     # not centred: pixels start at 0, so the mean ray leans left (-x) and up (-y)
     assert d[:, 0].mean() < -0.004 and d[:, 1].mean() < -0.04
 

@@ -155,7 +155,8 @@ def test_semantic_planner_prefers_the_low_confidence_cluster_view():
     straight = planner.gain.compute(grid, grid_poses[::18]).semantic
     assert d.gain > 1.5 * straight.max()
     # the volumetric planner sees nothing to explore in the same map
-    v = make_planner("volumetric", cfg, RuleFeasibility()).next_viewpoint(grid, PlannerState(paper_start_pose(), HOME_Q))
+    state = PlannerState(paper_start_pose(), HOME_Q)
+    v = make_planner("volumetric", cfg, RuleFeasibility()).next_viewpoint(grid, state)
     assert isinstance(v, StopDecision) and v.reason == StopReason.NO_FRONTIERS
 
 
@@ -233,7 +234,8 @@ def test_sphere_prefilter_drops_far_frontiers():
     grid = DenseGridDouble(*TREE1)
     grid.set_box([-0.55, -0.7, 0.1], [0.55, -0.45, 2.0], FREE)
     T0 = paper_start_pose()
-    d_all = make_planner("volumetric", PlannerConfig(), RuleFeasibility()).next_viewpoint(grid, PlannerState(T0, HOME_Q))
+    d_all = make_planner("volumetric", PlannerConfig(), RuleFeasibility()).next_viewpoint(
+        grid, PlannerState(T0, HOME_Q))
     far = RuleFeasibility(sphere=(np.array([0.0, 0.0, 1.0]), 0.3))   # frontier plane is ~0.6 m from the sphere
     d_far = make_planner("volumetric", PlannerConfig(), far).next_viewpoint(grid, PlannerState(T0, HOME_Q))
     assert d_all.summary.n_targets[0] == d_all.summary.n_targets[1] > 0
