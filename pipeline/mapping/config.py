@@ -57,6 +57,9 @@ class MapConfig:
         cluster_min_voxels: symptom clusters smaller than this many voxels are dropped (paper 0: none).
         cluster_min_confidence: symptom clusters whose mean voxel confidence is below this are dropped
             (paper 0.0: none).
+        parallel_min_items: kernels run on all numba threads only for at least this many points (integrate)
+            or rays (cast_rays), else on one thread; thread start-up and a busy CPU make small jobs slower in
+            parallel. 0 = always parallel. Results are identical either way.
     """
 
     resolution_m: float = 0.04
@@ -74,6 +77,7 @@ class MapConfig:
     frontier_include_occupied: bool = True
     cluster_min_voxels: int = 0
     cluster_min_confidence: float = 0.0
+    parallel_min_items: int = 200_000
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, what: str) -> None:
@@ -99,6 +103,8 @@ class MapConfig:
         need(isinstance(self.cluster_min_voxels, int) and self.cluster_min_voxels >= 0,
              "cluster_min_voxels", "an int >= 0")
         need(0.0 <= self.cluster_min_confidence <= 1.0, "cluster_min_confidence", "in [0, 1]")
+        need(isinstance(self.parallel_min_items, int) and self.parallel_min_items >= 0,
+             "parallel_min_items", "an int >= 0")
 
     # Log-odds as float32-rounded values, exactly as OctoMap stores them (float).
     @property

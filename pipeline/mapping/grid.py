@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from pipeline.mapping import kernels
@@ -38,16 +39,17 @@ class IntegrationStats:
     """What one `integrate` call did.
 
     points_in: points passed; points_dropped: non-finite, out of key range, or (not free-only) confidence
-    <= 0; endpoint_voxels: unique endpoint voxels (rays) after per-frame de-duplication (inside the grid
-    plus outside-but-reaching-the-box); rays_skipped_points: points outside the grid whose rays cannot
-    reach it; hits: occupied endpoint updates; free_updates: free updates; semantic_updates: voxels whose
-    semantics were fused; elapsed_s: wall time.
+    <= 0; endpoint_voxels: unique endpoint voxels after per-frame de-duplication (one ray each); rays: rays
+    walked; rays_skipped: rays of endpoints outside the grid that cannot reach it; hits: occupied endpoint
+    updates; free_updates: free updates; semantic_updates: voxels whose semantics were fused; elapsed_s:
+    wall time.
     """
 
     points_in: int
     points_dropped: int
     endpoint_voxels: int
-    rays_skipped_points: int
+    rays: int
+    rays_skipped: int
     hits: int
     free_updates: int
     semantic_updates: int
@@ -126,6 +128,13 @@ class VoxelList:
     states: np.ndarray
     class_ids: np.ndarray
     confidences: np.ndarray
+
+
+def _contiguous(a, accepted: tuple, fallback) -> np.ndarray:
+    arr = np.asarray(a)
+    if arr.dtype.type not in accepted:
+        arr = arr.astype(fallback)
+    return np.ascontiguousarray(arr)
 
 
 def _as_vec3(v, name: str) -> np.ndarray:
@@ -257,24 +266,29 @@ class SemanticOccupancyGrid:
         representative (class, confidence) with the paper's rule (gamma, lambda).
         """
         t0 = time.perf_counter()
-        pts = np.ascontiguousarray(np.asarray(points_map).reshape(-1, 3), dtype=np.float32)
+        # float32/float64 and int32/int64 pass through without a copy (the kernels round points to float32).
+        pts = _contiguous(points_map, (np.float32, np.float64), np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ValueError(f"points_map: must be (N, 3), got shape {pts.shape}")
         n = len(pts)
-        cls = np.ascontiguousarray(np.asarray(class_ids).reshape(-1), dtype=np.int32)
-        conf = np.ascontiguousarray(np.asarray(confidences).reshape(-1), dtype=np.float32)
-        fo = np.ascontiguousarray(np.asarray(free_only).reshape(-1), dtype=np.bool_)
+        cls = _contiguous(class_ids, (np.int32, np.int64), np.int64).reshape(-1)
+        conf = _contiguous(confidences, (np.float32, np.float64), np.float64).reshape(-1)
+        fo = _contiguous(free_only, (np.bool_,), np.bool_).reshape(-1)
         for name, arr in (("class_ids", cls), ("confidences", conf), ("free_only", fo)):
             if len(arr) != n:
                 raise ValueError(f"{name}: must have one entry per point ({n}), got {len(arr)}")
         o = _as_vec3(origin, "origin").astype(np.float32)
         cfg = self.cfg
+        chunks = self._chunks(n)
         keys, code = kernels.point_keys(pts, conf, fo, o, self.resolution_m, self._res_factor,
                                         cfg.max_range_m, self.key_min, self._shape_arr, self._box_lo,
-                                        self._box_hi)
+                                        self._box_hi, chunks)
         grid_list, out_keys = kernels.aggregate(keys, code, fo, cls, conf, self.key_min, self._shape_arr,
                                                 self._rep, self._gmark, cfg.detection_priority)
         n_rays, n_hits = kernels.mark_frame(o, grid_list, out_keys, self._gmark, self.resolution_m,
                                             self._res_factor, cfg.max_range_m, self.key_min,
-                                            self._shape_arr, self._flag)
+                                            self._shape_arr, self._flag, self._box_lo, self._box_hi,
+                                            chunks)
         f = self._f32
         n_free, _ = kernels.apply_frame(self._flag, self._log_odds, self._observed, f["hit"], f["miss"],
                                         f["cmin"], f["cmax"])
@@ -282,12 +296,20 @@ class SemanticOccupancyGrid:
                                    cls, conf, self._class_id, self._confidence, float(cfg.semantic_gamma),
                                    float(cfg.semantic_lambda), CLASS_UNSET)
         dropped = int(np.count_nonzero(code < 0))
-        skipped = int(np.count_nonzero(code == 2))
+        skipped = len(grid_list) + len(out_keys) - int(n_rays)
         self.frames_integrated += 1
         self.points_integrated += n - dropped
-        return IntegrationStats(points_in=n, points_dropped=dropped, endpoint_voxels=int(n_rays),
-                                rays_skipped_points=skipped, hits=int(n_hits), free_updates=int(n_free),
+        return IntegrationStats(points_in=n, points_dropped=dropped,
+                                endpoint_voxels=len(grid_list) + len(out_keys), rays=int(n_rays),
+                                rays_skipped=skipped, hits=int(n_hits), free_updates=int(n_free),
                                 semantic_updates=int(n_sem), elapsed_s=time.perf_counter() - t0)
+
+    def _chunks(self, n_items: int) -> int:
+        """Parallel chunk count for a job of n_items (1 = run on the calling thread)."""
+        threads = numba.get_num_threads()
+        if threads <= 1 or n_items < max(self.cfg.parallel_min_items, 1):
+            return 1
+        return threads * 4
 
     def clear(self) -> None:
         """Forget everything (all voxels unknown, semantics unset)."""
@@ -317,17 +339,18 @@ class SemanticOccupancyGrid:
                 raise ValueError(f"origins: must be (R,3) or (1,3) for directions (R,3), got {o.shape} vs {d.shape}")
         if not (math.isfinite(max_range_m) and max_range_m > 0):
             raise ValueError(f"max_range_m: must be finite and > 0, got {max_range_m}")
-        args = (self.key_min, self._shape_arr, self._observed, self._log_odds, self._f32["occ"],
-                self._class_id, self._confidence, CLASS_UNSET)
+        args = (self._res_factor, self.key_min, self._shape_arr, self._observed, self._log_odds,
+                self._f32["occ"], self._class_id, self._confidence, CLASS_UNSET)
+        chunks = self._chunks(len(o))
         if step_m is None or step_m == 0:
-            out = kernels.cast_rays_dda(np.ascontiguousarray(o, dtype=np.float32),
-                                        np.ascontiguousarray(d, dtype=np.float32), float(max_range_m),
-                                        self.resolution_m, self._res_factor, *args)
+            out = kernels.cast_rays(True, chunks, np.ascontiguousarray(o, dtype=np.float32),
+                                    np.ascontiguousarray(d, dtype=np.float32), float(max_range_m),
+                                    self.resolution_m, *args)
         else:
             if not step_m > 0:
                 raise ValueError(f"step_m: must be > 0 or None, got {step_m}")
-            out = kernels.cast_rays_sampled(np.ascontiguousarray(o), np.ascontiguousarray(d), float(max_range_m),
-                                            float(step_m), self._res_factor, *args)
+            out = kernels.cast_rays(False, chunks, np.ascontiguousarray(o), np.ascontiguousarray(d),
+                                    float(max_range_m), float(step_m), *args)
         return RayCastResult(*out)
 
     # ------------------------------------------------------------------------------------- queries

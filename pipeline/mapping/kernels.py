@@ -69,25 +69,18 @@ def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi):
     return True
 
 
-@njit(cache=True, parallel=True)
-def point_keys(pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi):
-    """Keys of all points and what each needs.
+@njit(cache=True)
+def _point_keys_range(i0, i1, pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi,
+                      keys, code):
+    """Keys of points [i0, i1) and what each needs, into keys (N,3) int32 and code (N,) int8.
 
-    Returns (keys (N,3) int32, code (N,) int8): code -1 = dropped (non-finite, key out of OctoMap's range,
-    or not free-only with confidence <= 0), 0 = endpoint voxel inside the grid, 1 = outside the grid but
-    its (range-cut) ray may cross the box [lo, hi] (already widened by a voxel), 2 = outside and its ray
-    cannot reach the box (skipped).
+    code -1 = dropped (non-finite, key out of OctoMap's range, or not free-only with confidence <= 0),
+    0 = endpoint voxel inside the grid, 1 = outside the grid.
     """
-    n = pts.shape[0]
-    keys = np.empty((n, 3), dtype=np.int32)
-    code = np.empty(n, dtype=np.int8)
-    ox = np.float64(origin[0])
-    oy = np.float64(origin[1])
-    oz = np.float64(origin[2])
-    for i in prange(n):
-        x = pts[i, 0]
-        y = pts[i, 1]
-        z = pts[i, 2]
+    for i in range(i0, i1):
+        x = np.float32(pts[i, 0])  # OctoMap's point3d is float
+        y = np.float32(pts[i, 1])
+        z = np.float32(pts[i, 2])
         if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (not free_only[i] and not conf[i] > 0):
             code[i] = -1
             keys[i, 0] = 0
@@ -107,21 +100,28 @@ def point_keys(pts, conf, free_only, origin, res, res_factor, max_range, kmin, s
         keys[i, 0] = kx
         keys[i, 1] = ky
         keys[i, 2] = kz
-        if _flat(kx, ky, kz, kmin, shape) >= 0:
-            code[i] = 0
-            continue
-        # Ray to the voxel centre, cut a voxel beyond max range: conservative reject test.
-        cx = (kx + 0.5) * res - ox
-        cy = (ky + 0.5) * res - oy
-        cz = (kz + 0.5) * res - oz
-        d = math.sqrt(cx * cx + cy * cy + cz * cz)
-        s = 1.0
-        if d > 0.0 and d > max_range + res:
-            s = (max_range + res) / d
-        if _segment_hits_box(ox, oy, oz, ox + s * cx, oy + s * cy, oz + s * cz, lo, hi):
-            code[i] = 1
-        else:
-            code[i] = 2
+        code[i] = 0 if _flat(kx, ky, kz, kmin, shape) >= 0 else 1
+
+
+@njit(cache=True, parallel=True)
+def _point_keys_parallel(nchunks, pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi,
+                         keys, code):
+    n = pts.shape[0]
+    for c in prange(nchunks):
+        _point_keys_range(c * n // nchunks, (c + 1) * n // nchunks, pts, conf, free_only, origin, res, res_factor,
+                          max_range, kmin, shape, lo, hi, keys, code)
+
+
+def point_keys(pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi, nchunks):
+    """Keys and codes of all points (see _point_keys_range); nchunks > 1 runs chunks in parallel."""
+    n = pts.shape[0]
+    keys = np.empty((n, 3), dtype=np.int32)
+    code = np.empty(n, dtype=np.int8)
+    args = (pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi, keys, code)
+    if nchunks > 1:
+        _point_keys_parallel(nchunks, *args)
+    else:
+        _point_keys_range(0, n, *args)
     return keys, code
 
 
@@ -146,7 +146,7 @@ def aggregate(keys, code, free_only, cls, conf, kmin, shape, rep, gmark, detecti
     de-duplicated with an open-addressing hash set.
 
     Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 unique
-    out-of-grid endpoint keys whose rays may reach the box).
+    out-of-grid endpoint keys).
     """
     n = keys.shape[0]
     n_out = 0
@@ -162,6 +162,7 @@ def aggregate(keys, code, free_only, cls, conf, kmin, shape, rep, gmark, detecti
     m = 0
     grid_list = np.empty(n, dtype=np.int64)
     g = 0
+    last = np.int64(-1)
     for i in range(n):
         c = code[i]
         if c == 0:
@@ -180,6 +181,9 @@ def aggregate(keys, code, free_only, cls, conf, kmin, shape, rep, gmark, detecti
         elif c == 1:
             packed = (((np.int64(keys[i, 0]) + _KEY_LIMIT) << 32) | ((np.int64(keys[i, 1]) + _KEY_LIMIT) << 16)
                       | (np.int64(keys[i, 2]) + _KEY_LIMIT))
+            if packed == last:  # neighbouring pixels often share a voxel: skip the hash probe
+                continue
+            last = packed
             h = (np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(20)
             slot = np.int64(h & mask)
             while True:
@@ -209,21 +213,47 @@ def _visit(kx, ky, kz, kmin, shape, flag):
 
 
 @njit(cache=True)
+def _axis_init(k, o, d, res, float_border):
+    """DDA set-up along one axis: (step, tMax, tDelta), as computeRayKeys/castRay compute them."""
+    if d > 0.0:
+        step = 1
+    elif d < 0.0:
+        step = -1
+    else:
+        return 0, _BIG, _BIG
+    border = (k + 0.5) * res
+    if float_border:  # computeRayKeys: voxelBorder += (float)(step * res * 0.5)
+        border += np.float64(_f32(step * res * 0.5))
+    else:  # castRay: voxelBorder += double(step * res * 0.5)
+        border += step * res * 0.5
+    return step, (border - o) / d, res / abs(d)
+
+
+@njit(cache=True)
 def walk_free(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, flag):
     """OctoMap computeRayKeys(origin, end) restricted to the grid: mark traversed voxels free (flag 1).
 
     The origin voxel is included and the end voxel excluded; voxels before the ray enters the grid are
     skipped and the walk stops when it leaves the grid after having been inside. o and e are float32.
+    Keys are tracked relative to the grid (i = key - key_min) with the flat index updated incrementally.
     """
-    kox = _key(ox, res_factor)
-    koy = _key(oy, res_factor)
-    koz = _key(oz, res_factor)
-    kex = _key(ex, res_factor)
-    key_ = _key(ey, res_factor)
-    kez = _key(ez, res_factor)
-    if kox == kex and koy == key_ and koz == kez:
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    ix = _key(ox, res_factor) - kmin[0]
+    iy = _key(oy, res_factor) - kmin[1]
+    iz = _key(oz, res_factor) - kmin[2]
+    iex = _key(ex, res_factor) - kmin[0]
+    iey = _key(ey, res_factor) - kmin[1]
+    iez = _key(ez, res_factor) - kmin[2]
+    if ix == iex and iy == iey and iz == iez:
         return
-    inside = _visit(kox, koy, koz, kmin, shape, flag) >= 0
+    v = (ix * ny + iy) * nz + iz
+    inside = False
+    if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+        inside = True
+        if flag[v] == 0:
+            flag[v] = 1
     dx = _f32(ex - ox)
     dy = _f32(ey - oy)
     dz = _f32(ez - oz)
@@ -231,41 +261,40 @@ def walk_free(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, flag):
     dx = _f32(dx / length)
     dy = _f32(dy / length)
     dz = _f32(dz / length)
-    k = np.array([kox, koy, koz], dtype=np.int64)
-    kend = (kex, key_, kez)
-    d = (np.float64(dx), np.float64(dy), np.float64(dz))
-    o = (np.float64(ox), np.float64(oy), np.float64(oz))
-    step = np.zeros(3, dtype=np.int64)
-    tmax = np.empty(3, dtype=np.float64)
-    tdelta = np.empty(3, dtype=np.float64)
-    for i in range(3):
-        if d[i] > 0.0:
-            step[i] = 1
-        elif d[i] < 0.0:
-            step[i] = -1
-        if step[i] != 0:
-            border = (k[i] + 0.5) * res
-            border += np.float64(_f32(step[i] * res * 0.5))
-            tmax[i] = (border - o[i]) / d[i]
-            tdelta[i] = res / abs(d[i])
-        else:
-            tmax[i] = _BIG
-            tdelta[i] = _BIG
+    sx, tx, ddx = _axis_init(ix + kmin[0], np.float64(ox), np.float64(dx), res, True)
+    sy, ty, ddy = _axis_init(iy + kmin[1], np.float64(oy), np.float64(dy), res, True)
+    sz, tz, ddz = _axis_init(iz + kmin[2], np.float64(oz), np.float64(dz), res, True)
+    vx = sx * ny * nz
+    vy = sy * nz
+    vz = sz
     flen = np.float64(length)
     while True:
-        if tmax[0] < tmax[1]:
-            dim = 0 if tmax[0] < tmax[2] else 2
+        if tx < ty:
+            if tx < tz:
+                ix += sx
+                v += vx
+                tx += ddx
+            else:
+                iz += sz
+                v += vz
+                tz += ddz
         else:
-            dim = 1 if tmax[1] < tmax[2] else 2
-        k[dim] += step[dim]
-        tmax[dim] += tdelta[dim]
-        if k[0] == kend[0] and k[1] == kend[1] and k[2] == kend[2]:
+            if ty < tz:
+                iy += sy
+                v += vy
+                ty += ddy
+            else:
+                iz += sz
+                v += vz
+                tz += ddz
+        if ix == iex and iy == iey and iz == iez:
             return
-        dist = min(tmax[0], min(tmax[1], tmax[2]))
-        if dist > flen:
+        if min(tx, min(ty, tz)) > flen:
             return
-        if _visit(k[0], k[1], k[2], kmin, shape, flag) >= 0:
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
             inside = True
+            if flag[v] == 0:
+                flag[v] = 1
         elif inside:
             return  # left the grid box: nothing further along can be inside (the box is convex)
 
@@ -294,12 +323,11 @@ def ray_end(kx, ky, kz, ox, oy, oz, res, max_range):
     return _f32(ox + _f32(ux * fmr)), _f32(oy + _f32(uy * fmr)), _f32(oz + _f32(uz * fmr)), False
 
 
-@njit(cache=True, parallel=True)
-def mark_frame(origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag):
-    """Mark this frame's occupied endpoints (flag 2) and then the free voxels of every ray (flag 1).
-
-    Returns (n_rays, n_hits).
-    """
+@njit(cache=True)
+def _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape, flag, lo, hi):
+    """Ray ends (float32, OctoMap's range cut) of all endpoint voxels; marks in-range occupied endpoints
+    (flag 2) first, so the (possibly parallel) free marking never overwrites them. Out-of-grid endpoints
+    whose ray cannot reach the grid are left out. Returns (ends, n_hits)."""
     ox = origin[0]
     oy = origin[1]
     oz = origin[2]
@@ -322,18 +350,50 @@ def mark_frame(origin, grid_list, out_keys, gmark, res, res_factor, max_range, k
         if in_range and (gmark[v] & 2) != 0:
             flag[v] = 2
             n_hits += 1
+    n = g
     for j in range(m):
         ex, ey, ez, in_range = ray_end(out_keys[j, 0], out_keys[j, 1], out_keys[j, 2], ox, oy, oz, res,
                                        max_range)
-        ends[g + j, 0] = ex
-        ends[g + j, 1] = ey
-        ends[g + j, 2] = ez
-    for j in prange(g + m):
-        walk_free(ox, oy, oz, ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin, shape, flag)
-    return g + m, n_hits
+        # Skip rays that cannot come near the grid (the box lo..hi is widened by a voxel: conservative).
+        if _segment_hits_box(np.float64(ox), np.float64(oy), np.float64(oz), np.float64(ex), np.float64(ey),
+                             np.float64(ez), lo, hi):
+            ends[n, 0] = ex
+            ends[n, 1] = ey
+            ends[n, 2] = ez
+            n += 1
+    return ends[:n], n_hits
+
+
+@njit(cache=True)
+def _walk_range(j0, j1, origin, ends, res, res_factor, kmin, shape, flag):
+    for j in range(j0, j1):
+        walk_free(origin[0], origin[1], origin[2], ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin,
+                  shape, flag)
 
 
 @njit(cache=True, parallel=True)
+def _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, flag):
+    # Benign race: concurrent writers only ever store flag 1 over flag 0.
+    n = ends.shape[0]
+    for c in prange(nchunks):
+        _walk_range(c * n // nchunks, (c + 1) * n // nchunks, origin, ends, res, res_factor, kmin, shape, flag)
+
+
+def mark_frame(origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag, lo, hi,
+               nchunks):
+    """Mark this frame's occupied endpoints (flag 2), then the free voxels of every ray (flag 1).
+
+    Returns (n_rays walked, n_hits).
+    """
+    ends, n_hits = _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape, flag, lo, hi)
+    if nchunks > 1:
+        _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, flag)
+    else:
+        _walk_range(0, len(ends), origin, ends, res, res_factor, kmin, shape, flag)
+    return len(ends), n_hits
+
+
+@njit(cache=True)
 def apply_frame(flag, log_odds, observed, hit, miss, cmin, cmax):
     """Apply one log-odds update per marked voxel (float32, OctoMap clamping).
 
@@ -342,7 +402,7 @@ def apply_frame(flag, log_odds, observed, hit, miss, cmin, cmax):
     """
     n_free = 0
     n_occ = 0
-    for v in prange(flag.shape[0]):
+    for v in range(flag.shape[0]):
         f = flag[v]
         if f == 0:
             continue
@@ -402,33 +462,41 @@ def fuse_frame(grid_list, gmark, rep, flag, log_odds, sem_thr, cls_pts, conf_pts
     return n
 
 
-@njit(cache=True, parallel=True)
-def cast_rays_dda(origins, dirs, max_range, res, res_factor, kmin, shape, observed, log_odds, occ_thr,
-                  class_id, confidence, unset):
-    """OctoMap castRay (ignoreUnknownCells=true) through the grid, plus unknown counting.
+@njit(cache=True)
+def _voxel_hit(v, observed, log_odds, occ_thr):
+    """0 unknown, 1 free, 2 occupied."""
+    if not observed[v]:
+        return 0
+    return 2 if log_odds[v] >= occ_thr else 1
+
+
+@njit(cache=True)
+def _center_dist_sq(kx, ky, kz, ox, oy, oz, res):
+    """castRay's range test: sum over axes of float((float)centre - origin)^2, accumulated in double."""
+    ax = _f32(_f32((kx + 0.5) * res) - ox)
+    ay = _f32(_f32((ky + 0.5) * res) - oy)
+    az = _f32(_f32((kz + 0.5) * res) - oz)
+    return np.float64(_f32(ax * ax)) + np.float64(_f32(ay * ay)) + np.float64(_f32(az * az))
+
+
+@njit(cache=True)
+def _cast_rays_dda_range(r0, r1, origins, dirs, max_range, res, res_factor, kmin, shape, observed, log_odds,
+                         occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
+    """OctoMap castRay (ignoreUnknownCells=true) through the grid, plus unknown counting, rays [r0, r1).
 
     Per ray (float32 origin and direction, normalized as point3d::normalized): the start voxel, then voxels
     by 3D DDA; a voxel whose centre is farther than max_range from the origin ends the ray (no hit); voxels
     outside the grid are skipped until the ray enters and end it once it leaves; unknown voxels inside
-    are counted; the first occupied voxel is the hit. Returns (unknown (R,), hit (R,), hit_index (R,3),
-    hit_class (R,), hit_conf (R,), hit_dist (R,)), hit_dist from the origin to the hit voxel's centre.
+    are counted; the first occupied voxel is the hit; hit_dist is origin -> hit voxel centre.
     """
-    nr = origins.shape[0]
-    unknown = np.zeros(nr, dtype=np.int32)
-    hit = np.zeros(nr, dtype=np.bool_)
-    hit_index = np.full((nr, 3), -1, dtype=np.int32)
-    hit_class = np.full(nr, unset, dtype=np.int32)
-    hit_conf = np.zeros(nr, dtype=np.float32)
-    hit_dist = np.full(nr, np.inf, dtype=np.float64)
     mr_sq = max_range * max_range
-    for r in prange(nr):
+    for r in range(r0, r1):
         ox = origins[r, 0]
         oy = origins[r, 1]
         oz = origins[r, 2]
-        k = np.empty(3, dtype=np.int64)
-        k[0] = _key(ox, res_factor)
-        k[1] = _key(oy, res_factor)
-        k[2] = _key(oz, res_factor)
+        kx = _key(ox, res_factor)
+        ky = _key(oy, res_factor)
+        kz = _key(oz, res_factor)
         dx = dirs[r, 0]
         dy = dirs[r, 1]
         dz = dirs[r, 2]
@@ -436,93 +504,75 @@ def cast_rays_dda(origins, dirs, max_range, res, res_factor, kmin, shape, observ
         if not ln > 0.0:
             continue
         fl = _f32(ln)
-        d = (np.float64(_f32(dx / fl)), np.float64(_f32(dy / fl)), np.float64(_f32(dz / fl)))
-        o = (np.float64(ox), np.float64(oy), np.float64(oz))
+        sx, tx, ddx = _axis_init(kx, np.float64(ox), np.float64(_f32(dx / fl)), res, False)
+        sy, ty, ddy = _axis_init(ky, np.float64(oy), np.float64(_f32(dy / fl)), res, False)
+        sz, tz, ddz = _axis_init(kz, np.float64(oz), np.float64(_f32(dz / fl)), res, False)
         inside = False
         cnt = 0
-        v = _flat(k[0], k[1], k[2], kmin, shape)
         done = False
+        v = _flat(kx, ky, kz, kmin, shape)
         if v >= 0:
             inside = True
-            if observed[v]:
-                if log_odds[v] >= occ_thr:
-                    done = True
-            else:
+            st = _voxel_hit(v, observed, log_odds, occ_thr)
+            if st == 2:
+                done = True
+            elif st == 0:
                 cnt += 1
-        step = np.zeros(3, dtype=np.int64)
-        tmax = np.empty(3, dtype=np.float64)
-        tdelta = np.empty(3, dtype=np.float64)
-        for i in range(3):
-            if d[i] > 0.0:
-                step[i] = 1
-            elif d[i] < 0.0:
-                step[i] = -1
-            if step[i] != 0:
-                border = (k[i] + 0.5) * res + step[i] * res * 0.5
-                tmax[i] = (border - o[i]) / d[i]
-                tdelta[i] = res / abs(d[i])
-            else:
-                tmax[i] = _BIG
-                tdelta[i] = _BIG
         while not done:
-            if tmax[0] < tmax[1]:
-                dim = 0 if tmax[0] < tmax[2] else 2
+            if tx < ty:
+                if tx < tz:
+                    kx += sx
+                    tx += ddx
+                else:
+                    kz += sz
+                    tz += ddz
             else:
-                dim = 1 if tmax[1] < tmax[2] else 2
-            k[dim] += step[dim]
-            tmax[dim] += tdelta[dim]
-            dsq = 0.0
-            for j in range(3):
-                e = _f32((k[j] + 0.5) * res)
-                dd = _f32(e - _f32(o[j]))
-                dsq += np.float64(_f32(dd * dd))
-            if dsq > mr_sq:
+                if ty < tz:
+                    ky += sy
+                    ty += ddy
+                else:
+                    kz += sz
+                    tz += ddz
+            if _center_dist_sq(kx, ky, kz, ox, oy, oz, res) > mr_sq:
                 break
-            v = _flat(k[0], k[1], k[2], kmin, shape)
+            v = _flat(kx, ky, kz, kmin, shape)
             if v < 0:
                 if inside:
                     break
                 continue
             inside = True
-            if observed[v]:
-                if log_odds[v] >= occ_thr:
-                    done = True
-            else:
+            st = _voxel_hit(v, observed, log_odds, occ_thr)
+            if st == 2:
+                done = True
+            elif st == 0:
                 cnt += 1
         unknown[r] = cnt
         if done:
             hit[r] = True
-            hit_index[r, 0] = k[0] - kmin[0]
-            hit_index[r, 1] = k[1] - kmin[1]
-            hit_index[r, 2] = k[2] - kmin[2]
+            hit_index[r, 0] = kx - kmin[0]
+            hit_index[r, 1] = ky - kmin[1]
+            hit_index[r, 2] = kz - kmin[2]
             hit_class[r] = class_id[v]
             hit_conf[r] = confidence[v]
-            ex = (k[0] + 0.5) * res - o[0]
-            ey = (k[1] + 0.5) * res - o[1]
-            ez = (k[2] + 0.5) * res - o[2]
+            ex = (kx + 0.5) * res - np.float64(ox)
+            ey = (ky + 0.5) * res - np.float64(oy)
+            ez = (kz + 0.5) * res - np.float64(oz)
             hit_dist[r] = math.sqrt(ex * ex + ey * ey + ez * ez)
-    return unknown, hit, hit_index, hit_class, hit_conf, hit_dist
 
 
-@njit(cache=True, parallel=True)
-def cast_rays_sampled(origins, dirs, max_range, step_m, res_factor, kmin, shape, observed, log_odds, occ_thr,
-                      class_id, confidence, unset):
-    """The paper's planner ray marching (UPSTREAM.md §2.4 item 7), in double precision.
+@njit(cache=True)
+def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_factor, kmin, shape, observed,
+                             log_odds, occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class,
+                             hit_conf, hit_dist):
+    """The paper's planner ray marching (UPSTREAM.md §2.4 item 7) in double precision, rays [r0, r1).
 
     Samples t_i = i * step_m for i = 0 .. floor(max_range / step_m + 1e-9) along the unit direction;
     samples outside the grid before the ray enters it are ignored, the ray ends at the first sample outside
     after it was inside; an unknown sample counts +1 (a voxel sampled twice counts twice, as in the paper);
-    the first occupied sample is the hit. Returns the same tuple as cast_rays_dda, hit_dist = t of the hit.
+    the first occupied sample is the hit; hit_dist is its t.
     """
-    nr = origins.shape[0]
     ns = int(math.floor(max_range / step_m + 1e-9)) + 1
-    unknown = np.zeros(nr, dtype=np.int32)
-    hit = np.zeros(nr, dtype=np.bool_)
-    hit_index = np.full((nr, 3), -1, dtype=np.int32)
-    hit_class = np.full(nr, unset, dtype=np.int32)
-    hit_conf = np.zeros(nr, dtype=np.float32)
-    hit_dist = np.full(nr, np.inf, dtype=np.float64)
-    for r in prange(nr):
+    for r in range(r0, r1):
         dx = np.float64(dirs[r, 0])
         dy = np.float64(dirs[r, 1])
         dz = np.float64(dirs[r, 2])
@@ -557,4 +607,45 @@ def cast_rays_sampled(origins, dirs, max_range, step_m, res_factor, kmin, shape,
                 hit_dist[r] = t
                 break
         unknown[r] = cnt
-    return unknown, hit, hit_index, hit_class, hit_conf, hit_dist
+
+
+@njit(cache=True, parallel=True)
+def _cast_rays_dda_parallel(nchunks, origins, dirs, max_range, res, res_factor, kmin, shape, observed, log_odds,
+                            occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
+    n = origins.shape[0]
+    for c in prange(nchunks):
+        _cast_rays_dda_range(c * n // nchunks, (c + 1) * n // nchunks, origins, dirs, max_range, res, res_factor,
+                             kmin, shape, observed, log_odds, occ_thr, class_id, confidence, unknown, hit,
+                             hit_index, hit_class, hit_conf, hit_dist)
+
+
+@njit(cache=True, parallel=True)
+def _cast_rays_sampled_parallel(nchunks, origins, dirs, max_range, step_m, res_factor, kmin, shape, observed,
+                                log_odds, occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class,
+                                hit_conf, hit_dist):
+    n = origins.shape[0]
+    for c in prange(nchunks):
+        _cast_rays_sampled_range(c * n // nchunks, (c + 1) * n // nchunks, origins, dirs, max_range, step_m,
+                                 res_factor, kmin, shape, observed, log_odds, occ_thr, class_id, confidence,
+                                 unknown, hit, hit_index, hit_class, hit_conf, hit_dist)
+
+
+def cast_rays(mode_dda, nchunks, origins, dirs, max_range, res_or_step, res_factor, kmin, shape, observed,
+              log_odds, occ_thr, class_id, confidence, unset):
+    """Cast rays with the DDA (mode_dda, origins/dirs float32) or sampled (float64) kernel; nchunks > 1 runs
+    chunks of rays in parallel. Returns (unknown, hit, hit_index, hit_class, hit_conf, hit_dist)."""
+    nr = origins.shape[0]
+    out = (np.zeros(nr, dtype=np.int32), np.zeros(nr, dtype=np.bool_), np.full((nr, 3), -1, dtype=np.int32),
+           np.full(nr, unset, dtype=np.int32), np.zeros(nr, dtype=np.float32), np.full(nr, np.inf))
+    args = (origins, dirs, max_range, res_or_step, res_factor, kmin, shape, observed, log_odds, occ_thr,
+            class_id, confidence)
+    if mode_dda:
+        if nchunks > 1:
+            _cast_rays_dda_parallel(nchunks, *args, *out)
+        else:
+            _cast_rays_dda_range(0, nr, *args, *out)
+    elif nchunks > 1:
+        _cast_rays_sampled_parallel(nchunks, *args, *out)
+    else:
+        _cast_rays_sampled_range(0, nr, *args, *out)
+    return out

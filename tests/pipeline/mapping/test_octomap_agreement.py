@@ -139,3 +139,27 @@ def test_max_range_cuts_rays_and_drops_the_endpoint():
     assert st.hits == 0 and grid.occupied_mask().sum() == 0
     free_x = np.flatnonzero(grid.free_mask()[:, 2, 2])
     assert free_x.min() == 0 and free_x.max() == 21  # the cut end (0.91 m) lies in voxel 22, excluded
+
+
+def test_parallel_kernels_give_identical_maps_and_rays():
+    """parallel_min_items=0 forces the chunked parallel kernels; results must equal the serial ones."""
+    rng = np.random.default_rng(21)
+    serial = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig())
+    parallel = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig(parallel_min_items=0))
+    for _ in range(3):
+        origin = rng.uniform(ROI_MIN - 0.3, ROI_MAX + 0.3)
+        pts = _random_cloud(rng, origin, 4000)
+        cls = rng.integers(-1, 2, len(pts))
+        conf = rng.uniform(0.2, 1.0, len(pts))
+        fo = rng.random(len(pts)) < 0.2
+        a = serial.integrate(pts, cls, conf, fo, origin)
+        b = parallel.integrate(pts, cls, conf, fo, origin)
+        assert (a.hits, a.free_updates, a.semantic_updates) == (b.hits, b.free_updates, b.semantic_updates)
+    for name in ("log_odds", "observed", "class_ids", "confidences"):
+        np.testing.assert_array_equal(getattr(serial, name), getattr(parallel, name))
+    o = rng.uniform(ROI_MIN, ROI_MAX, (2000, 3))
+    d = rng.normal(size=(2000, 3))
+    for step in (None, 0.04):
+        ra, rb = serial.cast_rays(o, d, 0.9, step), parallel.cast_rays(o, d, 0.9, step)
+        for f in ("unknown_count", "hit", "hit_index", "hit_class", "hit_confidence", "hit_distance_m"):
+            np.testing.assert_array_equal(getattr(ra, f), getattr(rb, f))
