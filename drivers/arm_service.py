@@ -4,7 +4,8 @@
   `status_hz`, from one thread with absolute-time deadlines;
 - serves `arm/goal` (ArmGoal -> ArmGoalResult): a trajectory (already time-parameterized and limit-checked
   by the sender; checked again here) or a joint target (time law by `plan_fn`, default a Ruckig
-  rest-to-rest straight joint move from the current joints, no collision check); `dry_run` checks only.
+  rest-to-rest straight joint move from the arm's commanded joints, no collision check); `dry_run` checks
+  only.
   It replies when the goal is reached, refused or failed;
 - serves `arm/stop` (stop now: controller state 4, motors hold) and `arm/recover` (clear faults,
   re-enable, hold);
@@ -219,6 +220,11 @@ class ArmService:
             reply.max_tracking_error_rad = result.max_tracking_error_rad
         return reply
 
+    def _start_q(self) -> np.ndarray:
+        """Where a new motion starts: the arm's commanded joints when it knows them, else the measured ones."""
+        q_cmd = getattr(self.arm, "commanded_q", None)
+        return np.asarray(q_cmd, dtype=float) if q_cmd is not None else self.arm.read_state().q
+
     def _on_goal(self, goal: m.ArmGoal) -> m.ArmGoalResult:
         gid = goal.goal_id
         scale = goal.speed_scale if goal.speed_scale > 0 else 1.0
@@ -227,13 +233,13 @@ class ArmService:
                 traj = trajectory_from_msg(goal.trajectory)
             elif len(goal.joint_target):
                 target = check_joint_target(np.asarray(goal.joint_target), self.limits)
-                traj = self.plan_fn(self.arm.read_state().q, target)
+                traj = self.plan_fn(self._start_q(), target)
             else:
                 raise TargetRejected("goal: has neither trajectory points nor a joint target")
             if goal.dry_run:
                 cfg = getattr(self.arm, "cfg", None)
                 period = 1.0 / float(getattr(cfg, "stream_rate_hz", 100.0))
-                prepare_stream(traj, self.limits, period, scale, self.arm.read_state().q,
+                prepare_stream(traj, self.limits, period, scale, self._start_q(),
                                float(getattr(cfg, "start_tolerance_rad", 0.01)),
                                getattr(self.arm, "workspace_check", None))
                 return self._reply(gid, True, f"dry run: accepted ({traj.duration_s / scale:.3f} s)")

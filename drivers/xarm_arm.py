@@ -318,6 +318,17 @@ class XArmDriver:
     def streaming(self) -> bool:
         return self._streaming
 
+    @property
+    def commanded_q(self) -> np.ndarray | None:
+        """The last joint target sent (rad), or None when unknown (after connect, a stop or a mode switch).
+        New motions start from it: integrating from the commanded state keeps the target sequence continuous."""
+        with self._lock:
+            return None if self._q_cmd is None else self._q_cmd.copy()
+
+    def _start_reference(self) -> np.ndarray:
+        q_cmd = self.commanded_q
+        return q_cmd if q_cmd is not None else self._measured_q()
+
     def _latch(self, err: ArmFaultError) -> None:
         if err.fault.is_request:
             return
@@ -424,7 +435,7 @@ class XArmDriver:
                                 self._fault.error_code, self._fault.warn_code)
         period = self.cfg.period_s
         samples = prepare_stream(traj, self.limits, period, speed_scale * self.cfg.velocity_scale,
-                                 self._measured_q(), self.cfg.start_tolerance_rad, self.workspace_check,
+                                 self._start_reference(), self.cfg.start_tolerance_rad, self.workspace_check,
                                  check_jerk=self.cfg.check_jerk)
         if not self._exec_lock.acquire(blocking=False):
             raise TargetRejected("another trajectory is executing; stop() or hold() it first")

@@ -119,6 +119,12 @@ class SimulatedArm:
     def streaming(self) -> bool:
         return self._streaming
 
+    @property
+    def commanded_q(self) -> np.ndarray:
+        """The last commanded joints (a perfect plant: equal to the joints)."""
+        with self._lock:
+            return self._q.copy()
+
     # ------------------------------------------------------------------ fault injection
     def inject_fault(self, fault: ArmFault, after_samples: int = 0) -> None:
         """Make the next execution fail with `fault` once `after_samples` samples have been played."""

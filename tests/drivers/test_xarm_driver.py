@@ -106,6 +106,9 @@ def test_streamed_trajectory_arrives_within_tolerance_and_never_exceeds_limits(f
     assert np.max(np.abs(fake.q - traj.q_end)) < 1e-4
     assert np.max(np.abs(res.final_q - traj.q_end)) <= driver.cfg.goal_tolerance_rad
     assert res.send_jitter_s.size == res.samples_sent
+    assert np.allclose(driver.commanded_q, traj.q_end)  # the next motion integrates from here
+    driver.stop()
+    assert driver.commanded_q is None  # after a stop only the measured joints are known
 
 
 def test_speed_scale_slows_the_stream_down(fake, driver):
