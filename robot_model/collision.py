@@ -408,10 +408,9 @@ class CollisionModel:
 
     def colliding_parts(self, q) -> list[str]:
         """Names of what collides at q (for messages): 'self:a/b', 'base', 'ground', 'map:<capsule>'."""
-        from robot_model.fast_fk import link_poses_into as lp
         q = np.asarray(q, dtype=float)
         L = np.empty((7, 4, 4))
-        lp(q, self._T_base, self._origins, L)
+        link_poses_into(q, self._T_base, self._origins, L)
         A = np.array([L[l][:3, :3] @ a + L[l][:3, 3] for l, a in zip(self._cap_link, self._cap_a)])
         B = np.array([L[l][:3, :3] @ b + L[l][:3, 3] for l, b in zip(self._cap_link, self._cap_b)])
         out = []
