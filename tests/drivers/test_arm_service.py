@@ -114,6 +114,22 @@ def test_xarm_driver_on_the_bus_with_stop(nodes):
             assert not box["r"].ok and box["r"].fault.name == "STOP_REQUESTED"
             assert fake.state == 4 and fake.is_holding()
             assert abs(fake.q[0] - long_move.q_end[0]) > 0.1  # it really stopped short
+            # an injected collision: failed reply + published fault, held, then arm/recover and move again
+            faults = queue.Queue()
+            client.subscribe(topics.ARM_FAULT, faults.put)
+            time.sleep(0.3)  # let the subscription propagate
+            fake.inject_error(31, after_servo_commands=10)
+            target = drv.read_state().q + np.array([0.3, 0, 0, 0, 0, 0])
+            r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="hit", joint_target=target.tolist()), timeout_s=20)
+            assert not r.ok and r.fault.name == "COLLISION" and r.fault.code == 31
+            f = faults.get(timeout=5)
+            assert f.name == "COLLISION" and f.code == 31 and f.goal_id == "hit"
+            assert fake.state == 4 and fake.is_holding()
+            r = client.request(topics.ARM_RECOVER, m.ArmGoal(goal_id="rec"), timeout_s=20)
+            assert r.ok, r.message
+            r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="again", joint_target=target.tolist()), timeout_s=20)
+            assert r.ok, r.message
+            assert np.allclose(fake.q, target, atol=drv.cfg.goal_tolerance_rad)
     finally:
         drv.disconnect()
         fake.stop()
