@@ -409,8 +409,23 @@ class BlightscoutViewer:
         self.rec.log("log", self.rr.TextLog(f"arm fault {f.name} ({f.code}): {f.message}", level="ERROR"))
 
 
+def default_blueprint():
+    """The layout: the 3D world; the left/right camera images; metrics, timings and the log."""
+    import rerun.blueprint as rrb
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="world"),
+            rrb.Vertical(rrb.Spatial2DView(origin="world/robot/camera/left", name="left camera"),
+                         rrb.Spatial2DView(origin="world/robot/camera/right", name="right camera")),
+            rrb.Vertical(rrb.TimeSeriesView(origin="metrics", name="F1 / coverage"),
+                         rrb.TimeSeriesView(origin="timing", name="timings (s)"),
+                         rrb.TextLogView(origin="log", name="log")),
+            column_shares=[3, 2, 2]),
+        collapse_panels=True)
+
+
 def new_recording(application_id: str = "blightscout", recording_id: str | None = None):
-    """An explicit RecordingStream (no global state)."""
+    """An explicit RecordingStream (no global state). Send `default_blueprint()` once a sink is set."""
     import rerun as rr
     return rr.RecordingStream(application_id, recording_id=recording_id)
 
@@ -447,8 +462,9 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, urdf_
     """Convert a recording into a Rerun .rrd by decoding our messages; returns messages logged per type.
 
     The URDF defaults to the recording's `*.urdf` attachment (if any)."""
-    rec = new_recording(recording_id=Path(mcap_path).stem)
-    rec.save(str(rrd_path))
+    rec = new_recording()                  # a fresh random recording id; the name says where it came from
+    rec.save(str(rrd_path), default_blueprint=default_blueprint())
+    rec.send_recording_name(Path(mcap_path).stem)
     try:
         viewer = BlightscoutViewer(rec, urdf_text if urdf_text is not None else urdf_from_recording(mcap_path),
                                    options)
@@ -550,7 +566,7 @@ def view_main(args: argparse.Namespace, bus=None, urdf_text: str | None = None) 
         return 2
     if args.input and urdf_text is None:
         urdf_text = urdf_from_recording(args.input)
-    rec = new_recording(recording_id=Path(args.input).stem if args.input else None)
+    rec = new_recording()
     server = None
     sinks = []
     if args.save:
@@ -563,6 +579,8 @@ def view_main(args: argparse.Namespace, bus=None, urdf_text: str | None = None) 
         rec.set_sinks(*sinks)
     else:
         rec.spawn()
+    rec.send_blueprint(default_blueprint())
+    rec.send_recording_name(Path(args.input).stem if args.input else "live")
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -79,8 +79,9 @@ def test_view_main_saves_an_rrd_from_a_recording(tmp_path, capsys):
     rrd = tmp_path / "run.rrd"
     assert view_main(argparse.Namespace(input=str(src), save=str(rrd), web=False, duration=None)) == 0
     summary = RrdReader(str(rrd)).store().summary()
-    timed = [ln for ln in summary.splitlines() if ln.startswith("/world/robot/arm/link6 ") and "'time'" in ln]
-    assert timed and "rows=2 " in timed[0], summary       # arm_every_n = 5: 2 of the 10 joint states are drawn
+    rows = sum(int(ln.split("rows=")[1].split()[0]) for ln in summary.splitlines()
+               if ln.startswith("/world/robot/arm/link6 "))
+    assert rows == 3, summary      # the initial pose + arm_every_n = 5: 2 of the 10 joint states are drawn
     assert "logged 10 blightscout.JointState" in capsys.readouterr().out
 
 
