@@ -73,6 +73,21 @@ def streaming_rows(rates_hz: tuple[float, ...] = (250.0,), duration_s: float = 2
     return rows
 
 
+def metric_rows(rates_hz: tuple[float, ...] = (250.0,), duration_s: float = 2.0) -> list[list]:
+    """The same measurement as rows [metric, value, unit, notes] (the layout of `benchmarks motion`)."""
+    out: list[list] = []
+    for r in streaming_rows(rates_hz, duration_s):
+        what, rate, n = r[0], r[1], r[2]
+        if n == 0:
+            out.append([f"servo stream jitter at {rate:g} Hz", float("nan"), "ms", r[-1]])
+            continue
+        note = f"XArmDriver + SDK -> fake controller (simulated), {n} samples, load {r[9]:.1f}"
+        out.append([f"servo stream jitter at {rate:g} Hz, p50", r[4], "ms", note])
+        out.append([f"servo stream jitter at {rate:g} Hz, p99", r[5], "ms", r[10]])
+        out.append([f"servo-j call round trip at {rate:g} Hz, p99", r[8], "ms", ""])
+    return out
+
+
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m benchmarks arm_streaming", description=__doc__.splitlines()[0])
     ap.add_argument("--rates", default="100,250", help="comma-separated stream rates in Hz (100-250)")
