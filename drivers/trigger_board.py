@@ -323,12 +323,16 @@ class SerialTriggerBoard:
             raise TriggerBoardGarbage(f"trigger board at {self.config.port}: unprintable reply to {cmd!r}: {raw[:64]!r}")
         return line
 
-    def _exchange(self, cmd: str, value: int | None, done: Callable[[str], bool],
-                  retries: int) -> tuple[list[str], int]:
-        """Send ``cmd`` (and its value line), read lines until ``done(line)``; returns (lines, write_ns).
-        Retries on no reply / garbage; an ERROR line raises TriggerBoardRefused."""
+    def _exchange(self, cmd: str, value: int | None, done: Callable[[str], bool], retries: int, expect: str,
+                  partial_ok: Callable[[list[str]], bool] | None = None) -> tuple[list[str], int]:
+        """Send ``cmd`` (and its value line) and read reply lines until ``done(line)``; returns (lines, write_ns).
+
+        Lines before the expected one are kept (a board may print a banner or an echo first). No reply or
+        garbage is retried up to ``retries`` times; readable lines that never include the expected one raise
+        TriggerBoardWrongDevice (unless ``partial_ok(lines)``); an ERROR line raises TriggerBoardRefused."""
         ser = self._need()
         last: TriggerBoardError | None = None
+        shown = cmd if value is None else f"{cmd} {value}"
         for _attempt in range(retries + 1):
             try:
                 ser.reset_input_buffer()  # drop late replies of an earlier timed-out exchange
@@ -345,13 +349,16 @@ class SerialTriggerBoard:
                 while True:
                     line = self._read_line(deadline, cmd)
                     if line is None:
-                        raise TriggerBoardNoReply(
-                            f"trigger board at {self.config.port}: no reply to {cmd!r} within "
-                            f"{self.config.timeout_s:.2f} s" + (f" (got {lines!r})" if lines else ""))
+                        if not lines:
+                            raise TriggerBoardNoReply(f"trigger board at {self.config.port}: no reply to {shown!r} "
+                                                      f"within {self.config.timeout_s:.2f} s")
+                        if partial_ok is not None and partial_ok(lines):
+                            return lines, t_write
+                        raise TriggerBoardWrongDevice(f"trigger board at {self.config.port}: {shown!r} answered "
+                                                      f"{lines!r}, expected {expect}: is this the trigger board?")
                     lines.append(line)
                     if "ERROR" in line.upper():
-                        raise TriggerBoardRefused(f"trigger board at {self.config.port}: {cmd!r}"
-                                                  f"{'' if value is None else ' ' + str(value)} refused: {line!r}")
+                        raise TriggerBoardRefused(f"trigger board at {self.config.port}: {shown!r} refused: {line!r}")
                     if done(line):
                         return lines, t_write
             except (TriggerBoardNoReply, TriggerBoardGarbage) as e:
@@ -362,13 +369,10 @@ class SerialTriggerBoard:
 
     # ---------------------------------------------------------------- protocol
     def identify(self) -> str:
-        """Send ``i``; the trigger board answers ``ih``. Raises TriggerBoardWrongDevice for any other readable
-        answer, TriggerBoardGarbage / TriggerBoardNoReply otherwise."""
+        """Send ``i``; the trigger board answers ``ih``. Raises TriggerBoardWrongDevice for other readable
+        answers, TriggerBoardGarbage / TriggerBoardNoReply otherwise."""
         with self._lock:
-            lines, _ = self._exchange("i", None, lambda line: True, self.config.retries)
-            if lines[-1].strip() != "ih":
-                raise TriggerBoardWrongDevice(f"trigger board at {self.config.port}: 'i' should give 'ih', "
-                                              f"got {lines[-1]!r}: is this the trigger board?")
+            self._exchange("i", None, lambda line: line.strip() == "ih", self.config.retries, "'ih'")
             return "ih"
 
     def trigger(self) -> TriggerEvent:
@@ -377,11 +381,9 @@ class SerialTriggerBoard:
             if self._continuous:
                 raise TriggerBoardError(f"trigger board at {self.config.port}: single trigger while continuous "
                                         "triggering runs; call stop_continuous() first")
-            lines, t_write = self._exchange("t", None, lambda line: True, retries=0)
+            _, t_write = self._exchange("t", None, lambda line: line.strip() == "Single trigger", 0,
+                                        "'Single trigger'")
             acked = self._clock_ns()
-            if lines[-1].strip() != "Single trigger":
-                raise TriggerBoardWrongDevice(f"trigger board at {self.config.port}: 't' should give "
-                                              f"'Single trigger', got {lines[-1]!r}")
             self._seq += 1
             # The firmware acts on the command's line end: 2 bytes at 10 bits per byte after the write.
             # (a pty or USB-CDC link is faster than the nominal baud rate: never later than the reply.)
@@ -419,7 +421,8 @@ class SerialTriggerBoard:
         ms = _check_flash(ms)
         with self._lock:
             def go() -> None:
-                self._exchange("f", ms, lambda line: line.startswith("Flash duration set to"), self.config.retries)
+                self._exchange("f", ms, lambda line: "Flash duration set to" in line, self.config.retries,
+                               "'Flash duration set to ...'")
             self._with_continuous_paused(go)
             self._flash_ms = ms
 
@@ -428,10 +431,14 @@ class SerialTriggerBoard:
         hz = _check_rate(hz)
         with self._lock:
             def go() -> None:
-                lines, _ = self._exchange("c", hz, lambda line: line.startswith("Camera trigger delay set to"),
-                                          self.config.retries)
-                freq = [ln for ln in lines if ln.startswith("Flash frequency set to")]
-                if not freq or freq[0].replace("Flash frequency set to", "").strip().rstrip("Hz").strip() != str(hz):
+                def has_freq(lines: list[str]) -> bool:
+                    return any("Flash frequency set to" in ln for ln in lines)
+
+                # The last line ("Camera trigger delay ...") ends the reply; without it the frequency line is enough.
+                lines, _ = self._exchange("c", hz, lambda line: "Camera trigger delay set to" in line,
+                                          self.config.retries, "'Flash frequency set to <Hz>Hz'", partial_ok=has_freq)
+                freq = [ln.split("Flash frequency set to", 1)[1] for ln in lines if "Flash frequency set to" in ln]
+                if not freq or freq[0].strip().removesuffix("Hz").strip() != str(hz):
                     raise TriggerBoardWrongDevice(f"trigger board at {self.config.port}: 'c {hz}' answered {lines!r}")
             self._with_continuous_paused(go)
             self._rate_hz = hz

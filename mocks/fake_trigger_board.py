@@ -30,6 +30,8 @@ class BoardFault(enum.Enum):
     GARBAGE = "garbage"            # answers with non-ASCII noise (as at a wrong baud rate)
     SLOW_REPLY = "slow_reply"      # answers after slow_reply_s
     WRONG_DEVICE = "wrong_device"  # some other serial gadget: readable, but not the protocol
+    BANNER = "banner"              # prints a boot/info line before each reply (firmware variants do)
+    TERSE = "terse"                # a firmware variant without the "Camera trigger delay" line after 'c'
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,7 @@ class FakeTriggerBoard:
         self.pulses: list[TriggerPulse] = []
         self.unplugged = False
         self._awaiting_value: str | None = None
+        self._variant = BoardFault.NONE
 
     # ---------------------------------------------------------------- lifecycle
     def start(self) -> "FakeTriggerBoard":
@@ -158,6 +161,8 @@ class FakeTriggerBoard:
 
     def _send(self, text: str | bytes, delay_s: float = 0.0) -> None:
         data = text if isinstance(text, bytes) else text.encode("ascii")
+        if self._variant is BoardFault.BANNER:
+            data = b"Trigger box firmware 1.0 (simulated)\r\n" + data
 
         def write() -> None:
             if delay_s:
@@ -256,6 +261,7 @@ class FakeTriggerBoard:
             self._send("Grbl 1.1h ['$' for help]\r\n" if line == "i" else "ok\r\n")
             return
         delay = self.slow_reply_s if fault is BoardFault.SLOW_REPLY else 0.0
+        self._variant = fault if fault in (BoardFault.BANNER, BoardFault.TERSE) else BoardFault.NONE
 
         if self._awaiting_value is not None:
             cmd, self._awaiting_value = self._awaiting_value, None
@@ -297,5 +303,6 @@ class FakeTriggerBoard:
                 self._send("ERROR: frequency must be 1-20 Hz\r\n", delay)
                 return
             self.rate_hz = v
-            self._send(f"I got...\r\n{v}\r\nFlash frequency set to {v}Hz\r\n"
-                       f"Camera trigger delay set to {1000.0 / v:.2f} milliseconds\r\n", delay)
+            tail = ("" if self._variant is BoardFault.TERSE
+                    else f"Camera trigger delay set to {1000.0 / v:.2f} milliseconds\r\n")
+            self._send(f"I got...\r\n{v}\r\nFlash frequency set to {v}Hz\r\n" + tail, delay)

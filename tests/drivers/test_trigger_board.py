@@ -111,7 +111,7 @@ def test_value_ranges_checked_before_sending(fake):
 def test_board_error_line_is_refusal(fake):
     with SerialTriggerBoard(_cfg(fake)) as board:
         with pytest.raises(TriggerBoardRefused, match="ERROR"):
-            board._exchange("x", None, lambda line: True, retries=0)
+            board._exchange("x", None, lambda line: True, retries=0, expect="anything")
 
 
 def test_no_device():
@@ -212,3 +212,16 @@ def test_port_path_is_a_real_tty(fake):
         assert os.isatty(fd)
     finally:
         os.close(fd)
+
+
+def test_lines_before_the_reply_are_tolerated(fake):
+    fake.set_fault(BoardFault.BANNER)
+    with SerialTriggerBoard(_cfg(fake)) as board:  # i, f, c all answered after a banner line
+        assert board.trigger().seq == 1
+
+
+def test_rate_reply_without_delay_line_is_accepted(fake):
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        fake.set_fault(BoardFault.TERSE)
+        board.set_rate_hz(7)  # waits for the (missing) last line until the timeout, then accepts
+        assert board.rate_hz == 7 and fake.rate_hz == 7
