@@ -22,10 +22,12 @@ class SgbmOptions:
     rounded up to a multiple of 16 (OpenCV's requirement). Pixels whose true depth lies outside
     [min_depth_m, max_depth_m] get no (or a wrong, then filtered) disparity.
 
-    block_size_px: matching window (odd, 1-11). 5 keeps 1 cm branches (8-30 px wide at 0.3-0.9 m) intact;
-        larger windows fatten thin structures against the background ("foreground fattening").
+    block_size_px: matching window (odd, 1-11). Small windows keep 1 cm branches (6-18 px wide at 0.3-0.9 m
+        at 448 x 336) intact; larger ones fatten thin structures against the background.
     p1_per_pixel, p2_per_pixel: smoothness penalties per window pixel: P1 = p1*block^2, P2 = p2*block^2
-        (OpenCV's recommended 8 and 32 for one channel).
+        (OpenCV suggests 8 and 32). Defaults 3 px with 4/16 were chosen on simulated captures of sim tree 1
+        at 448 x 336: wrong depths (> 2 % off) 4.9 % of the in-range pixels vs 7.0 % for 5 px with 8/32,
+        valid-and-right 69.5 % vs 68.7 %; 7 px was worse on both.
     uniqueness_ratio_pct: the best cost must beat the second best by this margin (%).
     disp12_max_diff_px: left-right consistency check tolerance (px); < 0 disables it.
     pre_filter_cap: clip of the x-derivative prefilter.
@@ -42,9 +44,9 @@ class SgbmOptions:
 
     min_depth_m: float = 0.25
     max_depth_m: float = 1.2
-    block_size_px: int = 5
-    p1_per_pixel: int = 8
-    p2_per_pixel: int = 32
+    block_size_px: int = 3
+    p1_per_pixel: int = 4
+    p2_per_pixel: int = 16
     uniqueness_ratio_pct: int = 10
     disp12_max_diff_px: int = 1
     pre_filter_cap: int = 31
