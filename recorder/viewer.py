@@ -182,6 +182,9 @@ class BlightscoutViewer:
     def _log_static(self) -> None:
         rr, rec = self.rr, self.rec
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        # detection masks: label = class_id + 1
+        rec.log("world/robot/camera/left/image/masks", rr.AnnotationContext(
+            [(c + 1, CLASS_NAMES[c], CLASS_COLORS[c]) for c in (0, 1)]), static=True)
         if self.chain is None:
             return
         for link, visuals in self.chain.visuals.items():
@@ -316,6 +319,20 @@ class BlightscoutViewer:
         self.rec.log("world/robot/camera/left/image/detections",
                      rr.Boxes2D(mins=np.reshape(mins, (-1, 2)), sizes=np.reshape(sizes, (-1, 2)),
                                 colors=colors or None, labels=labels or None))
+        masked = [d for d in det.detections if d.mask and d.mask_width and d.mask_height]
+        if masked:
+            W, H = self._raw_size or (w, h)
+            labels_img = np.zeros((H, W), np.uint8)          # 0 none, class_id + 1 inside a mask
+            for d in masked:
+                x1, y1 = int(round(d.x1 * sx)), int(round(d.y1 * sy))
+                x2, y2 = min(int(round(d.x2 * sx)), W), min(int(round(d.y2 * sy)), H)
+                if x2 <= x1 or y2 <= y1 or x1 < 0 or y1 < 0:
+                    continue
+                m = np.frombuffer(d.mask, np.uint8)[: d.mask_width * d.mask_height]
+                m = m.reshape(d.mask_height, d.mask_width)
+                m = cv2.resize(m, (x2 - x1, y2 - y1), interpolation=cv2.INTER_NEAREST)
+                labels_img[y1:y2, x1:x2][m > 0] = d.class_id + 1
+            self.rec.log("world/robot/camera/left/image/masks", rr.SegmentationImage(labels_img, opacity=0.5))
 
     def log_voxels(self, vl) -> None:
         centers = np.frombuffer(vl.centers, "<f4").reshape(-1, 3)

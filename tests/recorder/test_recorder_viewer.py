@@ -51,7 +51,8 @@ def _messages():
     cal = CameraCalibration(frame_id="camera_left_optical_frame", width=96, height=72,
                             K=[80, 0, 48, 0, 80, 36, 0, 0, 1])
     det = Detections(capture_id="c0", image_width=48, image_height=36, detections=[
-        Detection(class_id=1, class_name="canker", score=0.9, x1=5, y1=5, x2=20, y2=15)])
+        Detection(class_id=1, class_name="canker", score=0.9, x1=5, y1=5, x2=20, y2=15, mask_width=3,
+                  mask_height=2, mask=bytes([0, 1, 1, 1, 1, 0]))])
     centers = np.array([[0.0, 1.0, 1.0], [0.02, 1.0, 1.0], [0.04, 1.0, 1.0]], "<f4")
     vox = VoxelList(resolution_m=0.02, centers=centers.tobytes(), class_ids=np.array([0, 1, -1], np.int8).tobytes(),
                     confidences=np.array([0.9, 0.5, 0.2], "<f4").tobytes())
@@ -100,6 +101,7 @@ def test_mcap_to_rrd_has_the_expected_entities(recording, tmp_path):
             ("/world/robot/camera/left", "Pinhole"), ("/world/robot/camera/left", "Transform3D"),
             ("/world/robot/camera/left/image", "EncodedImage"), ("/world/robot/camera/right/image", "EncodedImage"),
             ("/world/robot/camera/left/depth", "DepthImage"), ("/world/robot/camera/left/image/detections", "Boxes2D"),
+            ("/world/robot/camera/left/image/masks", "SegmentationImage"),
             ("/world/robot/arm/link6", "Transform3D"), ("/world/robot/arm/link3/visual_0", "Cylinders3D"),
             ("/world/map/voxels", "Boxes3D"), ("/world/map/clusters", "Points3D"),
             ("/world/plan/candidates", "Arrows3D"), ("/world/plan/chosen", "Arrows3D"),
