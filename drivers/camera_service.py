@@ -169,13 +169,14 @@ class CameraService:
             self.camera.joint_state_fn = self.joint_state_fn
         self.camera.connect()
         n = self.node
-        self._pub_stereo = n.publisher(topics.CAMERA_STEREO)
-        self._pub_cal = n.publisher(topics.CAMERA_CALIBRATION)
-        self._pub_status = n.publisher(topics.DRIVERS_STATUS)
-        if self.options.publish_raw_images:
-            self._pub_left = n.publisher(topics.CAMERA_LEFT_IMAGE)
-            self._pub_right = n.publisher(topics.CAMERA_RIGHT_IMAGE)
-        n.serve(topics.CAMERA_CAPTURE, self._on_capture_request)
+        if self._pub_stereo is None:  # declared once: a stop() and start() again reuse them
+            self._pub_stereo = n.publisher(topics.CAMERA_STEREO)
+            self._pub_cal = n.publisher(topics.CAMERA_CALIBRATION)
+            self._pub_status = n.publisher(topics.DRIVERS_STATUS)
+            if self.options.publish_raw_images:
+                self._pub_left = n.publisher(topics.CAMERA_LEFT_IMAGE)
+                self._pub_right = n.publisher(topics.CAMERA_RIGHT_IMAGE)
+            n.serve(topics.CAMERA_CAPTURE, self._on_capture_request)
         self._stop.clear()
         self._started = True
         if self._mode == "continuous":
