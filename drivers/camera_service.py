@@ -247,6 +247,9 @@ class CameraService:
         timeout_s = timeout_s or self.options.capture_timeout_s
         with self._capture_lock:
             self.counts["capture_requests"] += 1
+            if not self._started:
+                self.counts["capture_failed"] += 1
+                return False, "", 0, "camera service is stopped"
             if self._mode == "continuous":
                 w = _Waiter()
                 with self._lock:

@@ -199,7 +199,9 @@ def test_unplugged_board_is_a_reported_fault(service):
 def test_stop_and_start_again(service):
     fake, svc, client, got = service
     svc.stop()
-    svc.start()
     reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r8"), timeout_s=5.0)
+    assert not reply.ok and "stopped" in reply.message
+    svc.start()
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r9"), timeout_s=5.0)
     assert reply.ok, reply.message
     assert _get(got["stereo"], lambda m: m.capture_id == reply.capture_id)
