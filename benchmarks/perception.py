@@ -105,13 +105,25 @@ def main(argv: list[str]) -> None:
         left_rect = sm.rectify(frames[0].left, "left")
         small = cv2.resize(left_rect, default.size, interpolation=cv2.INTER_AREA)
         rows = []
-        for name, img in (("full-res rectified 1440x1080", left_rect), (f"processing {default.width}x{default.height}", small)):
+        for name, img in (("full-res rectified 1440x1080", left_rect),
+                          (f"processing {default.width}x{default.height}", small)):
             s = time_calls(lambda: det.detect(img), args.repeat * 2, warmup=2)
-            rows.append([name, f"{macs / 1e9:.2f}", percentile_ms(s, 50), percentile_ms(s, 90)])
+            rows.append([f"detector alone, {name}", f"{macs / 1e9:.2f}", percentile_ms(s, 50),
+                         percentile_ms(s, 90)])
+        # the whole chain with the ONNX detector instead of the oracle (full-resolution left for the detector)
+        chain = Perception(PerceptionConfig(detector="yolo", yolo=YoloSegOptions(model_path=str(path))), sm)
+        chain.process(frames[0])
+        totals = {k: [] for k in STAGES}
+        for _ in range(args.repeat):
+            for f in frames:
+                for k, v in chain.process(f).timings_s.items():
+                    totals[k].append(v)
+        for k in STAGES:
+            rows.append([f"chain {default.width}x{default.height} SGBM + ONNX YOLO: {k}", f"{macs / 1e9:.2f}",
+                         percentile_ms(totals[k], 50), percentile_ms(totals[k], 90)])
     print_table("ONNX YOLO-seg detector (RANDOM-WEIGHT graph with YOLO26-seg I/O, 640x640, 2 ORT threads): "
-                "letterbox + inference + decode", ["input image", "GMAC", "p50_ms", "p90_ms"], rows,
+                "letterbox + inference + decode", ["what", "GMAC", "p50_ms", "p90_ms"], rows,
                 packages=["onnxruntime"])
-
 
 if __name__ == "__main__":
     import sys
