@@ -79,6 +79,8 @@ class XArmConfig:
       check_jerk: include the finite-difference jerk in the pre-send limit check.
       spin_s: the stream thread sleeps until this long before each deadline, then yield-spins (less
         wake-up jitter for a little CPU); 0 disables the spin.
+      sdk_info_log: keep the SDK's INFO chatter ("[set_state], xArm is ready to move", logger
+        "origin.print") on stdout; False raises that logger to WARNING. SDK errors are always shown.
     """
 
     ip: str = "192.168.1.185"
@@ -98,6 +100,7 @@ class XArmConfig:
     collision_sensitivity: int = -1
     check_jerk: bool = True
     spin_s: float = 0.0005
+    sdk_info_log: bool = False
 
     def __post_init__(self) -> None:
         if self.control_mode not in ("servo", "online"):
@@ -229,6 +232,8 @@ class XArmDriver:
             from xarm.wrapper import XArmAPI
         except ImportError as e:  # pragma: no cover - the SDK is a pinned dependency
             raise ArmConnectionError("xarm-python-sdk is not installed (pip install xarm-python-sdk==1.18.4)") from e
+        if not self.cfg.sdk_info_log:
+            logging.getLogger("origin.print").setLevel(logging.WARNING)
         previous_default = socket.getdefaulttimeout()
         try:
             api = XArmAPI(self.cfg.ip, is_radian=True, forbid_uds=True, report_type=self.cfg.report_type)

@@ -501,6 +501,21 @@ class FakeXArmController:
             except OSError:
                 pass
 
+    def external_command(self, mode: int | None = None, state: int | None = None) -> None:
+        """What another client (UFACTORY Studio, a second SDK) would do: set_mode(mode) + set_state(0), or
+        set_state(4) for state=4 (stop). The driver must notice it from the reports."""
+        with self._lock:
+            p = self._plant
+            if state == STATE_STOPPED:
+                p.stop()
+            if mode is not None:
+                p.pending_mode = int(mode)
+                if p.ready or p.state == STATE_STOPPED and p.error_code == 0 and p.enabled:
+                    p.mode = int(mode)
+                    p.state = STATE_STANDBY
+                    p.servo_target = None
+                    p.p2p_target = None
+
     def hang(self, duration_s: float | None = None, after_commands: int = 0) -> None:
         """Simulate a hung controller: after `after_commands` more commands, commands are received and
         logged but neither executed nor answered, for `duration_s` (None: until `unhang()`)."""

@@ -199,13 +199,22 @@ def test_disconnect_mid_stream_is_named_and_recovered_by_reconnecting(fake, driv
 
 
 def test_external_stop_mid_stream_is_named(fake, driver):
-    def external_stop():
-        with fake._lock:  # someone pressed stop in UFACTORY Studio
-            fake._plant.stop()
-    threading.Timer(0.15, external_stop).start()
+    threading.Timer(0.15, fake.external_command, kwargs={"state": 4}).start()  # stop pressed in Studio
     res = driver.execute(_move(driver))
     assert not res.ok and res.fault == ArmFault.STOPPED
     _assert_held_and_recoverable(fake, driver, ArmFault.STOPPED)
+
+
+@pytest.mark.filterwarnings("ignore:The 'warn' method is deprecated:DeprecationWarning")  # the SDK's own
+def test_external_mode_change_mid_stream_is_named(fake, driver):
+    # In mode 0 set_servo_angle_j returns 0 and only logs "The mode may be incorrect": the driver's own
+    # mode check must catch it.
+    threading.Timer(0.15, fake.external_command, kwargs={"mode": 0}).start()  # another client set mode 0
+    res = driver.execute(_move(driver))
+    assert not res.ok and res.fault == ArmFault.MODE_CHANGED and "mode 0" in res.message
+    assert fake.state == 4
+    _assert_held_and_recoverable(fake, driver, ArmFault.MODE_CHANGED)
+    assert fake.mode == 1
 
 
 def test_stop_request_stops_now_and_latches_nothing(fake, driver):
