@@ -209,7 +209,8 @@ class XArmDriver:
     def connect(self) -> None:
         """Connect, clear warnings, enable the motors and enter the configured streaming mode.
 
-        A controller error present at connect latches as a fault (clear_faults() clears it on purpose)."""
+        Raises ArmConnectionError when the controller cannot be reached. A controller error present at
+        connect, or a refused mode switch, latches as a fault instead (clear_faults() clears it on purpose)."""
         if self.connected:
             return
         self._open_api()
@@ -224,7 +225,10 @@ class XArmDriver:
         else:
             if self.cfg.collision_sensitivity >= 0:
                 api.set_collision_sensitivity(int(self.cfg.collision_sensitivity))
-            self._enter_mode()
+            try:
+                self._enter_mode()
+            except ArmFaultError as e:  # connected but not ready: report it as a fault, recover() may fix it
+                self._latch(e)
         self._start_monitor()
 
     def _open_api(self) -> None:

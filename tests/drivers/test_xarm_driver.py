@@ -270,3 +270,23 @@ def test_config_validation():
         XArmConfig(control_mode="velocity")
     with pytest.raises(ValueError, match="watchdog_cycles"):
         XArmConfig(watchdog_cycles=1)
+
+
+def test_error_present_at_connect_latches_until_cleared(fake):
+    fake.inject_error(22)  # self-collision left over from before
+    drv = _driver(fake)
+    try:
+        assert drv.fault is not None and drv.fault.fault == ArmFault.SELF_COLLISION
+        with pytest.raises(ArmFaultError, match="SELF_COLLISION"):
+            drv.execute(TimedTrajectory.stationary(drv.read_state().q))
+        drv.clear_faults()
+        assert drv.read_state().mode == 1 and drv.execute(TimedTrajectory.stationary(drv.read_state().q)).ok
+    finally:
+        drv.disconnect()
+
+
+def test_unreachable_controller_raises_a_connection_error():
+    from drivers.arm import ArmConnectionError
+    drv = XArmDriver(XArmConfig(ip="127.0.0.1"))  # nothing listens on 127.0.0.1:502 here (fakes use .20+)
+    with pytest.raises(ArmConnectionError, match="127.0.0.1"):
+        drv.connect()
