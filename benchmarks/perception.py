@@ -95,7 +95,8 @@ def main(argv: list[str]) -> None:
     print(f"load average before timing: {os.getloadavg()[0]:.2f} (the 2 cores are shared; min is closest to idle)")
     print_table("perception per capture: SGBM + oracle (SIMULATED captures of sim tree 1, raw 1440x1080), ms p50",
                 ["resolution", "ndisp", *[f"{k}_ms" for k in STAGES], "total_p90_ms", "total_min_ms",
-                 "depth_ok_2pct_%", "median_err_mm", "phantom_bg_%"], rows, packages=["opencv-python-headless", "onnxruntime"])
+                 "depth_ok_2pct_%", "median_err_mm", "phantom_bg_%"], rows,
+                packages=["opencv-python-headless", "onnxruntime"])
 
     from tests.pipeline.perception.onnx_graphs import random_yolo26_graph
 

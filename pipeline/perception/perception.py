@@ -4,7 +4,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from pipeline.perception.cloud import SemanticCloud, lift_semantic_cloud

@@ -3,9 +3,10 @@
 calib's `StereoModel.rectify_pair(left, right, size)` remaps at full resolution and then area-resizes: on the
 2-core target that is ~50 ms per RGB image plus ~30 ms per resize. Here the raw image is first halved with
 Gaussian pyramid steps (`cv2.pyrDown`, anti-aliased, ~2 ms) while the halved image is still at least the
-processing size (so the remap never shrinks by 2x or more), then remapped once, bilinearly, with maps built from the same calibration (K, D, R of each camera and
-the rectified P scaled to the processing resolution, `StereoModel.rectified_projection`). The result obeys
-`StereoModel.rectified_intrinsics(width, height)` exactly, like calib's path.
+processing size (so the remap never shrinks by 2x or more), then remapped once, bilinearly, with maps
+built from the same calibration (K, D, R of each camera and the rectified P scaled to the processing
+resolution, `StereoModel.rectified_projection`). The result obeys `StereoModel.rectified_intrinsics(width,
+height)` exactly, like calib's path.
 
 pyrDown's output pixel i is centred on source pixel 2i, so after k levels the raw intrinsics are
 fx' = fx / 2^k, cx' = cx / 2^k (same for y); D is unchanged (it acts on normalized coordinates).

@@ -77,7 +77,7 @@ def test_background_rays_of_a_simulated_capture_never_create_occupied_voxels(sim
     free_endpoints = key(cloud.points_map[cloud.free_only]) - measured
     assert occupied, "the capture must occupy some voxels"
     assert occupied <= measured
-    in_roi = {k for k in free_endpoints
-              if np.all((np.array(k) + 0.5) * res >= tree.roi_min) and np.all((np.array(k) + 0.5) * res <= tree.roi_max)}
+    centre = lambda k: (np.array(k) + 0.5) * res  # noqa: E731
+    in_roi = {k for k in free_endpoints if np.all(centre(k) >= tree.roi_min) and np.all(centre(k) <= tree.roi_max)}
     assert in_roi, "some free-only endpoints must fall inside the ROI for this check to mean anything"
     assert not (in_roi & occupied)
