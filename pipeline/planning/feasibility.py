@@ -63,13 +63,20 @@ class RobotFeasibilityOptions:
         position_tolerance_m: the IK solution's camera position must be within this of the target.
         axis_tolerance_deg: ... and its optical axis within this angle of the target's.
         use_reachability: pre-filter candidates with the reachability map (paper: yes).
+        ik_random_seeds: random IK seeds after the current joints and the paper's hints (paper: 0, its 9
+            hints fill its 10 seeds); None = the robot model's own default. Each failed seed costs a full IK
+            run: on 60 random tree-1 grid/cap candidates, 0 / 4 / 16 random seeds found the same 33
+            solutions at 77 / 145 / 348 ms per candidate.
     """
 
     position_tolerance_m: float = 0.005
     axis_tolerance_deg: float = 2.0
     use_reachability: bool = True
+    ik_random_seeds: int | None = 0
 
     def __post_init__(self) -> None:
+        if self.ik_random_seeds is not None and (not isinstance(self.ik_random_seeds, int) or self.ik_random_seeds < 0):
+            raise ValueError(f"ik_random_seeds: must be None or an integer >= 0, got {self.ik_random_seeds!r}")
         if not self.position_tolerance_m > 0.0:
             raise ValueError(f"position_tolerance_m: must be > 0, got {self.position_tolerance_m}")
         if not 0.0 < self.axis_tolerance_deg < 180.0:
@@ -124,7 +131,15 @@ class RobotFeasibility:
         self.n_checks += 1
         T = np.asarray(T_map_cam, dtype=np.float64)
         seeds = None if q_current is None else np.asarray(q_current, dtype=np.float64).reshape(1, -1)
-        q = self.robot_model.ik_camera(T, seeds=seeds, accept=self._collision_free)
+        n_random = self.options.ik_random_seeds
+        if n_random is None or not hasattr(self.robot_model, "ik_camera_solutions"):
+            q = self.robot_model.ik_camera(T, seeds=seeds, accept=self._collision_free)
+        else:
+            own = self.robot_model.default_seeds(n_random)
+            seeds = own if seeds is None else np.vstack([seeds, own])
+            sols = self.robot_model.ik_camera_solutions(T, seeds=seeds, accept=self._collision_free,
+                                                        max_solutions=1, use_default_seeds=False)
+            q = sols[0] if sols else None
         if q is None:
             return None
         q = np.asarray(q, dtype=np.float64)

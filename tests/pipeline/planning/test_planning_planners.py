@@ -251,3 +251,12 @@ def test_make_planner_rejects_bad_input():
         SelectionOptions(stop_rule="never")
     with pytest.raises(ValueError, match="max_feasibility_attempts"):
         SelectionOptions(max_feasibility_attempts=0)
+
+
+def test_robot_feasibility_options_validation():
+    from pipeline.planning import RobotFeasibilityOptions
+    with pytest.raises(ValueError, match="ik_random_seeds"):
+        RobotFeasibilityOptions(ik_random_seeds=-1)
+    with pytest.raises(ValueError, match="axis_tolerance_deg"):
+        RobotFeasibilityOptions(axis_tolerance_deg=0.0)
+    assert RobotFeasibilityOptions().ik_random_seeds == 0          # the paper: current joints + hints only
