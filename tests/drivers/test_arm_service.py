@@ -74,12 +74,9 @@ def test_simulated_arm_on_the_bus(nodes):
         assert r.ok
         r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g4", joint_target=HOME_Q.tolist()), timeout_s=10)
         assert r.ok
-        # rate: about 100 Hz
-        while not js.empty():
-            js.get_nowait()
-        time.sleep(0.5)
-        n = js.qsize()
-        assert 25 <= n <= 80, n  # loose: a shared CI machine; the rate goal is measured in benchmarks
+        # the stream goes on, in order (its rate is measured in benchmarks, not asserted here)
+        got = [js.get(timeout=5) for _ in range(5)]
+        assert all(b.seq > a.seq and b.stamp_ns >= a.stamp_ns for a, b in zip(got, got[1:]))
     arm.disconnect()
 
 
