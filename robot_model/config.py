@@ -52,6 +52,8 @@ class IKOptions:
     angle_tolerance_rad: float = 5e-3
     #: Largest joint step per iteration (rad), keeps DLS from jumping across the configuration space.
     max_step_rad: float = 0.5
+    #: A seed is abandoned when its error has not improved by 0.1% in this many iterations.
+    stall_iterations: int = 15
     #: Extra seeds drawn uniformly inside the joint limits after the caller's seeds and the paper's hints.
     n_random_seeds: int = 16
     #: Seed of the random generator for those seeds (deterministic IK for the same inputs).
@@ -68,6 +70,8 @@ class IKOptions:
             raise ValueError(f"angle_tolerance_rad: must be > 0, got {self.angle_tolerance_rad}")
         if not self.max_step_rad > 0:
             raise ValueError(f"max_step_rad: must be > 0, got {self.max_step_rad}")
+        if self.stall_iterations < 1:
+            raise ValueError(f"stall_iterations: must be >= 1, got {self.stall_iterations}")
         if self.n_random_seeds < 0:
             raise ValueError(f"n_random_seeds: must be >= 0, got {self.n_random_seeds}")
 

@@ -13,6 +13,8 @@ import pinocchio as pin
 
 from robot_model import xarm6
 from robot_model.config import RobotConfig
+from robot_model.dls_ik import dls_ik
+from robot_model.fast_fk import joint_origin_matrices
 from robot_model.urdf import ARM_BASE_LINK, CAMERA_LEFT_FRAME, CAMERA_RIGHT_FRAME, build_urdf
 from robot_model.xarm6 import XARM6_LIMITS, JointLimits
 
@@ -68,6 +70,13 @@ class RobotModel:
         self.T_flange_camera = self.cfg.T_flange_camera
         self.T_camera_flange = np.linalg.inv(self.T_flange_camera)
         self._rng = np.random.default_rng(self.cfg.ik.random_seed)
+        self._T_base_c = np.ascontiguousarray(self.T_map_armbase)
+        self._origins_c = np.ascontiguousarray(joint_origin_matrices())
+        self._T_cam_c = np.ascontiguousarray(self.T_flange_camera)
+        # no camera position farther than this from the shoulder (joint2 axis point) is reachable
+        self._shoulder = (self.T_map_armbase @ np.array([0.0, 0.0, xarm6.JOINT_ORIGINS[0][0][2], 1.0]))[:3]
+        self.max_reach_m = float(sum(np.linalg.norm(xarm6.JOINT_ORIGINS[i][0]) for i in (2, 3, 4, 5))
+                                 + np.linalg.norm(self.cfg.camera_mount_xyz_m))
 
     # ------------------------------------------------------------------ forward kinematics
     def _q(self, q) -> np.ndarray:
@@ -122,45 +131,22 @@ class RobotModel:
         return np.vstack([hints, rnd])
 
     def _solve_one(self, q0: np.ndarray, p_t: np.ndarray, z_t: np.ndarray, R_t: np.ndarray | None):
-        """DLS from seed q0. Returns (q, converged)."""
+        """DLS from seed q0 (compiled kernel, robot_model.dls_ik). Returns (q, converged); convergence is
+        re-checked with pinocchio's FK."""
         opt = self.cfg.ik
-        q = np.clip(q0, self.limits.lower, self.limits.upper)
-        lam2 = opt.damping ** 2
-        for _ in range(opt.max_iterations):
-            pin.framesForwardKinematics(self.model, self.data, q)
-            M = self.data.oMf[self._fid_cam]
-            p, R = M.translation, M.rotation
-            e_p = p_t - p
-            if R_t is None:
-                z = R[:, 2]
-                c = np.cross(z, z_t)
-                s = np.linalg.norm(c)
-                ang = math.atan2(s, float(z.dot(z_t)))
-                if s > 1e-12:
-                    e_w = c / s * ang
-                elif ang > 1.0:  # antiparallel: rotate about the camera x axis
-                    e_w = R[:, 0] * ang
-                else:
-                    e_w = np.zeros(3)
-            else:
-                e_w = pin.log3(R_t @ R.T)
-                ang = float(np.linalg.norm(e_w))
-            if np.linalg.norm(e_p) < opt.position_tolerance_m and ang < opt.angle_tolerance_rad:
-                return q, True
-            J = pin.computeFrameJacobian(self.model, self.data, q, self._fid_cam, pin.LOCAL_WORLD_ALIGNED)
-            if R_t is None:
-                # roll about the optical axis is free: keep only the angular rows orthogonal to z
-                P = np.eye(3) - np.outer(R[:, 2], R[:, 2])
-                J = np.vstack([J[:3], P @ J[3:]])
-                e = np.concatenate([e_p, P @ e_w])
-            else:
-                e = np.concatenate([e_p, e_w])
-            dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), e)
-            m = np.max(np.abs(dq))
-            if m > opt.max_step_rad:
-                dq *= opt.max_step_rad / m
-            q = np.clip(q + dq, self.limits.lower, self.limits.upper)
-        return q, False
+        mode = 0 if R_t is None else 1
+        q, ok, _ = dls_ik(np.asarray(q0, float), self.limits.lower, self.limits.upper, self._T_base_c,
+                          self._origins_c, self._T_cam_c, p_t, z_t, np.eye(3) if R_t is None else R_t, mode,
+                          opt.damping, opt.max_iterations, opt.position_tolerance_m, opt.angle_tolerance_rad,
+                          opt.max_step_rad, opt.stall_iterations)
+        if not ok:
+            return q, False
+        T = self.fk_camera(q)
+        ang_ok = (math.acos(float(np.clip(T[:3, 2] @ z_t, -1, 1))) if R_t is None
+                  else float(np.linalg.norm(pin.log3(R_t @ T[:3, :3].T))))
+        ok = np.linalg.norm(T[:3, 3] - p_t) < opt.position_tolerance_m * 1.01 and \
+            ang_ok < opt.angle_tolerance_rad * 1.01
+        return q, bool(ok)
 
     def _targets(self, target, optical_axis):
         target = np.asarray(target, dtype=float)
@@ -195,7 +181,7 @@ class RobotModel:
         (e.g. a collision check) are skipped. Targets outside the workspace box give [].
         """
         p_t, z_t, R_t = self._targets(target, optical_axis)
-        if not self.cfg.in_workspace(p_t):
+        if not self.cfg.in_workspace(p_t) or np.linalg.norm(p_t - self._shoulder) > self.max_reach_m + 1e-6:
             return []
         seed_list = [] if seeds is None else [self._q(s) for s in np.atleast_2d(np.asarray(seeds, dtype=float))]
         if use_default_seeds:

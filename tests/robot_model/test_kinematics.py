@@ -177,3 +177,24 @@ def test_committed_urdf_is_current():
 
     assert DEFAULT_URDF_PATH.read_text(encoding="utf-8") == build_urdf(RobotConfig()), (
         f"{DEFAULT_URDF_PATH} is stale: regenerate it with `python -m robot_model.urdf`")
+
+
+def test_compiled_log3_matches_pinocchio():
+    import pinocchio as pin
+
+    from robot_model.dls_ik import _log3
+
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        w = rng.normal(size=3)
+        w *= rng.uniform(0, np.pi - 1e-3) / np.linalg.norm(w)
+        R = pin.exp3(w)
+        np.testing.assert_allclose(_log3(R), pin.log3(R), atol=1e-7)
+    R = pin.exp3(np.array([0.0, 0.0, np.pi]))
+    np.testing.assert_allclose(np.abs(_log3(R)), [0, 0, np.pi], atol=1e-6)
+
+
+def test_targets_beyond_the_arm_reach_are_rejected_early(model):
+    assert 0.85 < model.max_reach_m < 0.95
+    far = np.array([0.0, -0.095 - 1.0, 0.973])  # 1.0 m in front of the shoulder
+    assert model.ik_camera_solutions(far, [0.0, -1.0, 0.0]) == []
