@@ -24,10 +24,11 @@ def _save(graph: onnx.GraphProto, path: Path, metadata: dict[str, str] | None = 
     return path
 
 
-def constant_yolo_graph(path: Path, output0: np.ndarray, output1: np.ndarray, input_hw: tuple[int, int],
+def constant_yolo_graph(path: Path, output0: np.ndarray, output1: np.ndarray, input_hw: tuple,
                         metadata: dict[str, str] | None = None,
                         output_names: tuple[str, str] = ("output0", "output1")) -> Path:
-    """A YOLO-seg-shaped model: input `images` float32 [1, 3, H, W]; outputs = the given arrays."""
+    """A YOLO-seg-shaped model: input `images` float32 [1, 3, H, W] (H, W may be symbolic names, i.e. a
+    dynamic export); outputs = the given arrays."""
     h, w = input_hw
     inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, h, w])
     outs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, list(a.shape))

@@ -188,3 +188,15 @@ def test_end2end_width_mismatch_is_reported(tmp_path):
     det = YoloSegDetector(YoloSegOptions(model_path=str(m)))
     with pytest.raises(ModelContractError, match=r"\[1, N, 38\] for 32 prototypes"):
         det.detect(image())
+
+
+def test_dynamic_input_size_uses_the_configured_letterbox(tmp_path):
+    rows = np.zeros((1, 300, 6 + NM), np.float32)
+    rows[0, 0, :6] = [*to_lb(BOX_A), 0.9, 0]
+    rows[0, 0, 6:] = coeffs(0)
+    m = constant_yolo_graph(tmp_path / "dyn.onnx", rows, prototypes(), ("height", "width"), {"names": NAMES})
+    det = YoloSegDetector(YoloSegOptions(model_path=str(m), input_width=IN, input_height=IN))
+    assert (det.input_width, det.input_height) == (IN, IN) and det.layout == "auto"
+    (a,) = det.detect(image())
+    np.testing.assert_allclose(a.box_xyxy, BOX_A, atol=1e-4)
+    assert_mask_a(a.mask)
