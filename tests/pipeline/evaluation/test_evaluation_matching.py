@@ -142,3 +142,13 @@ def test_evaluation_options_validation():
         EvaluationOptions(radius_m=-1.0)
     with pytest.raises(ValueError, match="min_cluster_voxels"):
         EvaluationOptions(min_cluster_voxels=0)
+
+
+@pytest.mark.parametrize("tree,roi", [
+    (1, ((-0.55, -1.55, 0.1), (0.55, -0.45, 2.0))), (2, ((-0.5, -1.5, 0.1), (0.5, -0.5, 1.9))),
+    (3, ((-0.4, -1.4, 0.1), (0.4, -0.6, 2.0))), (4, ((-0.5, -1.5, 0.1), (0.5, -0.5, 1.7))),
+    (5, ((-0.8, -1.6, 0.1), (0.8, -0.4, 1.2)))])
+def test_bundled_sim_gt_lies_inside_the_papers_roi(tree, roi):
+    gt = load_ground_truth(bundled_ground_truth_path(f"sim_tree_{tree}_gt"))
+    r = match_clusters([], gt, 0.08, roi=roi)             # raises if a marker is outside
+    assert sum(m.fn_points for m in r.paper.values()) == len(gt)
