@@ -78,7 +78,7 @@ class XArmConfig:
         -1 leaves it unchanged. Each setting blocks about 1 s in the SDK.
       check_jerk: include the finite-difference jerk in the pre-send limit check.
       spin_s: the stream thread sleeps until this long before each deadline, then yield-spins (less
-        wake-up jitter for a little CPU); 0 disables the spin.
+        wake-up jitter for CPU time; off by default: on a loaded host the GIL, not the sleep, dominates).
       sdk_info_log: keep the SDK's INFO chatter ("[set_state], xArm is ready to move", logger
         "origin.print") on stdout; False raises that logger to WARNING. SDK errors are always shown.
     """
@@ -99,7 +99,7 @@ class XArmConfig:
     error_poll_hz: float = 5.0
     collision_sensitivity: int = -1
     check_jerk: bool = True
-    spin_s: float = 0.0005
+    spin_s: float = 0.0
     sdk_info_log: bool = False
 
     def __post_init__(self) -> None:
