@@ -71,6 +71,7 @@ def build_scene(cfg: AppConfig) -> Scene:
 # ---------------------------------------------------------------------------------------------- bus
 def _port_free(host: str, port: int) -> bool:
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as Zenoh binds: TIME_WAIT is not "in use"
         try:
             s.bind((host, port))
             return True
@@ -139,10 +140,24 @@ def _can_bind(host: str, port: int) -> bool:
 
 
 def resolve_arm_kind(cfg: AppConfig) -> str:
+    """"auto" means the real SDK against the fake controller where port 502 can be bound (root), else the
+    pure simulated arm."""
     kind = cfg.drivers.arm
     if kind == "auto":
-        kind = "fake-xarm" if _can_bind(cfg.drivers.fake_controller_host, 502) else "simulated"
+        host = cfg.drivers.fake_controller_host
+        kind = "fake-xarm" if _can_bind("127.0.0.1" if host == "auto" else host, 502) else "simulated"
     return kind
+
+
+def start_fake_controller(cfg: AppConfig, stack: contextlib.ExitStack) -> Any:
+    from mocks.fake_xarm_controller import FakeXArmController
+
+    host = cfg.drivers.fake_controller_host
+    if host == "auto":
+        ctrl = FakeXArmController.on_free_loopback()
+        stack.callback(ctrl.stop)
+        return ctrl
+    return stack.enter_context(FakeXArmController(host=host))
 
 
 def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model: Any,
@@ -152,15 +167,14 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
 
     d = cfg.drivers
     arm_kind = resolve_arm_kind(cfg)
+    fake_controller = None
     if arm_kind in ("xarm", "fake-xarm"):
         from drivers.xarm_arm import XArmDriver
 
         arm_cfg = cfg.arm
         if arm_kind == "fake-xarm":
-            from mocks.fake_xarm_controller import FakeXArmController
-
-            ctrl = stack.enter_context(FakeXArmController(host=d.fake_controller_host))
-            arm_cfg = replace(arm_cfg, ip=ctrl.host)
+            fake_controller = start_fake_controller(cfg, stack)
+            arm_cfg = replace(arm_cfg, ip=fake_controller.host)
         arm = XArmDriver(arm_cfg, workspace_check=_fk_workspace_check(cfg, robot_model))
     else:
         from mocks.sim_arm import SimArmConfig, SimulatedArm
@@ -204,8 +218,11 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
         from drivers.stereo_camera import HarvestersStereoCamera
 
         camera = HarvestersStereoCamera(cfg.cameras)
-    return DriversNode(bus, arm, board, camera, stereo_model=stereo_model_for(cfg), role=role,
+    node = DriversNode(bus, arm, board, camera, stereo_model=stereo_model_for(cfg), role=role,
                        description=f"arm={arm_kind} trigger={d.trigger} cameras={d.cameras}")
+    node.fake_controller = fake_controller  # SIMULATED controller behind the real SDK (tests inject faults)
+    node.fake_board = fake_board
+    return node
 
 
 def _home(cfg: AppConfig) -> np.ndarray:
@@ -253,6 +270,7 @@ class RunResult:
     coverage: float
     mean_f1: float | None
     symptoms: int
+    faults: list[str]
 
 
 class _Progress:
@@ -279,12 +297,27 @@ class _Progress:
             self._bar.stop()
 
 
+def ask_operator_to_resume(result: m.ArmGoalResult) -> bool:
+    """On a terminal: ask whether to clear the fault and go on (the arm holds meanwhile)."""
+    import sys
+
+    if not sys.stdin or not sys.stdin.isatty():
+        return False
+    name = result.fault.name if result.HasField("fault") else "fault"
+    answer = input(f"\narm fault {name}: {result.message}\nThe arm holds. Check it, then type 'r' to clear the "
+                   "fault and resume here, or Enter to stop the run (it can be resumed later): ")
+    return answer.strip().lower() in ("r", "resume", "y", "yes")
+
+
 def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = None, progress: bool = True,
-                   stop_event: threading.Event | None = None) -> RunResult:
+                   stop_event: threading.Event | None = None,
+                   on_fault: Any = ask_operator_to_resume, on_drivers: Any = None) -> RunResult:
     """Run the whole inspection described by `cfg` into `run_dir` and write every output.
 
     Ctrl-C (KeyboardInterrupt in this thread) or `stop_event` stops the arm first (arm/stop), then ends the
-    loop; the recording, map and reports are still written and the run can be resumed."""
+    loop; the recording, map and reports are still written and the run can be resumed. `on_fault(result)`
+    decides whether to clear an arm fault and go on (default: ask on a terminal, else stop resumably);
+    `on_drivers(drivers_node)` is called once the devices are up (tests inject faults through it)."""
     from pipeline.evaluation.matching import EvaluationOptions
     from pipeline.evaluation.metrics_csv import MetricsCsvWriter
     from pipeline.inspection import InspectionLoop, LoopParts, MotionFeasibility, options_from_run
@@ -327,14 +360,19 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
     try:
         drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="hub")
         nodes.append((drivers, drivers.run_in_thread()))
-        if not drivers.ready.wait(60):
+        if not drivers.ready.wait(60) or drivers.error:
             raise RuntimeError(f"the drivers node did not start: {drivers.error or 'timeout'}")
+        if on_drivers is not None:
+            on_drivers(drivers)
         if cfg.run.record:
             from recorder.recorder_node import RecorderNode
 
             rec_name = "recording.mcap" if resume_from is None else f"recording-resume-{start_k}.mcap"
-            recorder = RecorderNode(run_dir / rec_name, bus, cfg.recorder,
-                                    attachments={"config.toml": ("application/toml", cfg.to_toml().encode())})
+            from blightscout.commands.recording import recording_attachments
+
+            att = recording_attachments(cfg)
+            att["config.toml"] = ("application/toml", cfg.to_toml().encode())
+            recorder = RecorderNode(run_dir / rec_name, bus, cfg.recorder, attachments=att)
             nodes.append((recorder, recorder.run_in_thread()))
             recorder.ready.wait(10)
         pipeline_node = Node("pipeline", bus).open()
@@ -350,7 +388,7 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
                 lp.request_stop()
 
         loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home(cfg)), run_dir,
-                              feasibility=feas, on_view=on_view, start_viewpoint=start_k)
+                              feasibility=feas, on_view=on_view, start_viewpoint=start_k, on_fault=on_fault)
         box: dict[str, Any] = {}
 
         def work() -> None:
@@ -427,8 +465,14 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
         summary["mean F1 (one-to-one)"] = f"{last.mean_f1_strict:.3f}"
     report.write_report(run_dir, f"blightscout inspection: {run_dir.name}", summary, symptoms, plots,
                         simulated=cfg.drivers.simulated)
+    if cfg.run.rerun and (run_dir / "recording.mcap").exists():
+        from recorder.viewer import mcap_to_rrd
+        from robot_model.urdf import build_urdf
+
+        mcap_to_rrd(run_dir / "recording.mcap", run_dir / "viewer.rrd", urdf_text=build_urdf(cfg.robot))
     next_k = (views[-1].viewpoint + 1) if views else 0
+    faults = [r.fault.name if r.HasField("fault") else r.message for r in (loop.faults if loop else [])]
     write_status(run_dir, state=state, reason=reason, next_viewpoint=next_k, coverage=grid.coverage(),
                  mean_f1=f1, symptoms=len(symptoms), finished=time.strftime("%Y-%m-%dT%H:%M:%S"),
-                 fault=None if outcome is None or outcome.fault is None else outcome.fault.name)
-    return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms))
+                 fault=None if outcome is None or outcome.fault is None else outcome.fault.name, faults=faults)
+    return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms), faults)

@@ -77,8 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", type=float, metavar="S", help="start at S seconds into the recording")
     p.add_argument("--end", type=float, metavar="S", help="stop at S seconds into the recording")
     p.add_argument("--loop", action="store_true")
-    p.add_argument("--topics", action="append", default=[], metavar="PATTERN")
-    p.add_argument("--remap", action="append", default=[], metavar="FROM=TO")
+    p.add_argument("--topics", action="append", default=[], metavar="PATTERN", help="only keys matching these")
+    p.add_argument("--exclude", action="append", default=[], metavar="PATTERN", help="skip keys matching these")
+    p.add_argument("--remap", action="append", default=[], metavar="FROM=TO", help="rename topics on the way out")
+    p.add_argument("--robot", default="", help="publish as this robot name (default: the recorded one)")
+    p.add_argument("--answer-queries", action="store_true",
+                   help="also answer camera/capture and arm/goal from the recording (re-run the pipeline on it)")
 
     p = sub.add_parser("recover", help="salvage a truncated or killed recording into a valid file")
     p.add_argument("input", metavar="IN.mcap")

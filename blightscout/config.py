@@ -84,13 +84,13 @@ class DriversConfig:
         cameras: "harvesters" (FLIR Firefly over GenTL), "sim" (fake cameras rendering the simulated tree) or
             "replay" (fake cameras replaying `replay_file`'s captures).
         replay_file: an MCAP recording, for cameras = "replay".
-        fake_controller_host: loopback address of the fake xArm controller.
+        fake_controller_host: loopback address of the fake xArm controller, or "auto" (a free 127.0.0.N).
     """
     arm: Literal["auto", "xarm", "fake-xarm", "simulated"] = "auto"
     trigger: Literal["serial", "fake"] = "fake"
     cameras: Literal["harvesters", "sim", "replay"] = "sim"
     replay_file: str = ""
-    fake_controller_host: str = "127.0.0.2"
+    fake_controller_host: str = "auto"
 
     @property
     def simulated(self) -> bool:

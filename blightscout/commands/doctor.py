@@ -49,9 +49,9 @@ def run(args: argparse.Namespace) -> int:
                 return OK, "SIMULATED in-process arm (no controller to check)"
             host = cfg.arm.ip
             if kind == "fake-xarm":
-                from mocks.fake_xarm_controller import FakeXArmController
+                from blightscout.app import start_fake_controller
 
-                host = stack.enter_context(FakeXArmController(host=d.fake_controller_host)).host
+                host = start_fake_controller(cfg, stack).host
             with socket.create_connection((host, 502), timeout=2.0):
                 pass
             from drivers.xarm_arm import XArmDriver

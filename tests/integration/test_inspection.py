@@ -1,0 +1,122 @@
+"""End-to-end simulated inspections: every output, a fault survived, Ctrl-C and resume.
+
+Real parts throughout: nodes on real Zenoh sessions over loopback, the trigger driver against the fake
+microcontroller on a pty, fake cameras rendering the simulated tree, the real xArm SDK against the fake
+controller (as root), MCAP read back with the `mcap` package's own reader.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from blightscout.app import run_inspection
+from blightscout.config import load_config
+from blightscout.config_loader import merge
+from tests.integration.conftest import SMALL_WORKSPACE
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _cfg(**sections):
+    return load_config(None, merge(SMALL_WORKSPACE, sections))
+
+
+def _topics(mcap_path: Path) -> dict[str, int]:
+    with open(mcap_path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = summary.statistics.channel_message_counts
+    return {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
+
+
+@pytest.mark.slow
+def test_simulated_inspection_writes_every_output_and_finds_symptoms(tmp_path):
+    cfg = _cfg(run={"viewpoints": 5}, sim={"tree": 3}, drivers={"arm": "simulated"})
+    r = run_inspection(cfg, tmp_path, progress=False, on_fault=None)
+    assert r.state == "completed" and r.views == 5
+    assert r.mean_f1 is not None and r.mean_f1 > 0, "the oracle detector should find something in 5 views"
+    for name in ("config.toml", "recording.mcap", "map.npz", "map.bt", "map.ot", "symptoms.csv", "symptoms.json",
+                 "metrics.csv", "timing.csv", "report.html", "run.json", "plots/map_projections.png",
+                 "plots/metrics.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    metrics = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert metrics[0].startswith("Viewpoint,Time,Occupied_Voxels") and len(metrics) == 1 + 5 * 2  # 2 GT classes
+    sym = json.loads((tmp_path / "symptoms.json").read_text())
+    assert sym["type"] == "FeatureCollection" and len(sym["features"]) == r.symptoms > 0
+    assert "SIMULATED" in (tmp_path / "report.html").read_text()
+    topics = _topics(tmp_path / "recording.mcap")
+    assert topics["blightscout/sim/drivers/camera/stereo"] == 5
+    assert topics["blightscout/sim/pipeline/evaluation/metrics"] == 5
+    assert topics["blightscout/sim/drivers/arm/joint_state"] > 10
+
+
+@pytest.mark.slow
+@pytest.mark.root
+def test_a_fault_injected_in_the_fake_arm_mid_move_is_survived(tmp_path):
+    """Real SDK + fake controller: C31 (collision current) a few servo commands into the move to viewpoint 1;
+    the arm holds, the fault is published and recorded, the operator resumes, and the run completes."""
+    if os.geteuid() != 0:
+        pytest.skip("binding the fake controller's port 502 on 127.0.0.N needs root")
+    cfg = _cfg(run={"viewpoints": 4}, sim={"tree": 3}, drivers={"arm": "fake-xarm"})
+    answers = []
+
+    def on_fault(result):
+        answers.append(result)
+        return True
+
+    def on_drivers(drivers):
+        # the fake starts at the home pose, so the first streamed trajectory is the move to viewpoint 1
+        drivers.fake_controller.inject_error(31, after_servo_commands=5)
+
+    r = run_inspection(cfg, tmp_path, progress=False, on_fault=on_fault, on_drivers=on_drivers)
+    assert answers and answers[0].fault.code == 31, "the fault reached the operator callback"
+    assert r.faults and r.state == "completed" and r.views == 4
+    assert _topics(tmp_path / "recording.mcap").get("blightscout/sim/drivers/arm/fault", 0) >= 1
+    status = json.loads((tmp_path / "run.json").read_text())
+    assert status["faults"] == r.faults
+
+
+@pytest.mark.slow
+def test_ctrl_c_leaves_a_readable_recording_and_a_resumable_run(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "blightscout.cli", "inspect", "--views", "8", "--tree", "3", "--out", str(tmp_path),
+           "--name", "ctrlc", "--set", "workspace.n_samples=20000", "--set", "drivers.arm='simulated'",
+           "--set", "sim.time_scale=1.0"]
+    p = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run_dir = None
+    deadline = time.time() + 180
+    while time.time() < deadline:
+        dirs = list(tmp_path.glob("*-ctrlc"))
+        if dirs and (dirs[0] / "timing.csv").exists() and len((dirs[0] / "timing.csv").read_text().splitlines()) >= 3:
+            run_dir = dirs[0]
+            break
+        if p.poll() is not None:
+            break
+        time.sleep(0.1)
+    assert run_dir is not None, p.communicate()[0][-3000:]
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 130, out[-3000:]
+    status = json.loads((run_dir / "run.json").read_text())
+    assert status["state"] == "interrupted", status
+    done = status["next_viewpoint"]
+    assert 2 <= done < 8
+    assert _topics(run_dir / "recording.mcap")["blightscout/sim/drivers/camera/stereo"] >= done
+    assert (run_dir / "report.html").exists() and (run_dir / "map.npz").exists()
+    # resume: continues from the saved map to the end of the budget
+    r = subprocess.run([sys.executable, "-m", "blightscout.cli", "inspect", "--resume", str(run_dir),
+                        "--set", "sim.time_scale=0.0"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    status = json.loads((run_dir / "run.json").read_text())
+    assert status["state"] == "completed" and status["next_viewpoint"] == 8
+    rows = [line.split(",")[0] for line in (run_dir / "metrics.csv").read_text().splitlines()[1:]]
+    assert sorted(set(int(v) for v in rows)) == list(range(8)), "metrics.csv holds every viewpoint once"
+    assert list(run_dir.glob("recording-resume-*.mcap")), "the resumed part is recorded too"
