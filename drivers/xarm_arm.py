@@ -217,6 +217,8 @@ class XArmDriver:
         api = self._api
         code, (err, warn) = api.get_err_warn_code()
         if code != 0:
+            self._api = None
+            api.disconnect()
             raise ArmConnectionError(f"xArm at {self.cfg.ip}: get_err_warn_code failed with code {code}")
         if warn:
             api.clean_warn()
@@ -248,6 +250,7 @@ class XArmDriver:
             # The SDK's SocketPort set a process-wide 1 s default; every later socket of ours must not inherit it.
             socket.setdefaulttimeout(previous_default)
         if not api.connected:
+            api.disconnect()
             raise ArmConnectionError(f"xArm at {self.cfg.ip}: not connected after construction")
         api.set_timeout(self.cfg.call_timeout_s)
         # The SDK's report thread re-creates its report socket after a drop, and SocketPort sets the 1 s
