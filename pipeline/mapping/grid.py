@@ -279,23 +279,20 @@ class SemanticOccupancyGrid:
                 raise ValueError(f"{name}: must have one entry per point ({n}), got {len(arr)}")
         o = _as_vec3(origin, "origin").astype(np.float32)
         cfg = self.cfg
-        chunks = self._chunks(n)
-        keys, code = kernels.point_keys(pts, conf, fo, o, self.resolution_m, self._res_factor,
-                                        cfg.max_range_m, self.key_min, self._shape_arr, self._box_lo,
-                                        self._box_hi, chunks)
-        grid_list, out_keys = kernels.aggregate(keys, code, fo, cls, conf, self.key_min, self._shape_arr,
-                                                self._rep, self._gmark, cfg.detection_priority)
+        grid_list, out_keys, dropped = kernels.keys_aggregate(pts, conf, fo, cls, self._res_factor, self.key_min,
+                                                              self._shape_arr, self._rep, self._gmark,
+                                                              cfg.detection_priority)
         n_rays, n_hits = kernels.mark_frame(o, grid_list, out_keys, self._gmark, self.resolution_m,
                                             self._res_factor, cfg.max_range_m, self.key_min,
                                             self._shape_arr, self._flag, self._box_lo, self._box_hi,
-                                            chunks)
+                                            self._chunks(len(grid_list) + len(out_keys)))
         f = self._f32
         n_free, _ = kernels.apply_frame(self._flag, self._log_odds, self._observed, f["hit"], f["miss"],
                                         f["cmin"], f["cmax"])
         n_sem = kernels.fuse_frame(grid_list, self._gmark, self._rep, self._flag, self._log_odds, f["sem"],
                                    cls, conf, self._class_id, self._confidence, float(cfg.semantic_gamma),
                                    float(cfg.semantic_lambda), CLASS_UNSET)
-        dropped = int(np.count_nonzero(code < 0))
+        dropped = int(dropped)
         skipped = len(grid_list) + len(out_keys) - int(n_rays)
         self.frames_integrated += 1
         self.points_integrated += n - dropped
@@ -339,8 +336,9 @@ class SemanticOccupancyGrid:
                 raise ValueError(f"origins: must be (R,3) or (1,3) for directions (R,3), got {o.shape} vs {d.shape}")
         if not (math.isfinite(max_range_m) and max_range_m > 0):
             raise ValueError(f"max_range_m: must be finite and > 0, got {max_range_m}")
-        args = (self._res_factor, self.key_min, self._shape_arr, self._observed, self._log_odds,
-                self._f32["occ"], self._class_id, self._confidence, CLASS_UNSET)
+        state = kernels.voxel_state(self._observed, self._log_odds, self._f32["occ"])
+        args = (self._res_factor, self.key_min, self._shape_arr, state, self._class_id, self._confidence,
+                CLASS_UNSET)
         chunks = self._chunks(len(o))
         if step_m is None or step_m == 0:
             out = kernels.cast_rays(True, chunks, np.ascontiguousarray(o, dtype=np.float32),

@@ -70,62 +70,6 @@ def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi):
 
 
 @njit(cache=True)
-def _point_keys_range(i0, i1, pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi,
-                      keys, code):
-    """Keys of points [i0, i1) and what each needs, into keys (N,3) int32 and code (N,) int8.
-
-    code -1 = dropped (non-finite, key out of OctoMap's range, or not free-only with confidence <= 0),
-    0 = endpoint voxel inside the grid, 1 = outside the grid.
-    """
-    for i in range(i0, i1):
-        x = np.float32(pts[i, 0])  # OctoMap's point3d is float
-        y = np.float32(pts[i, 1])
-        z = np.float32(pts[i, 2])
-        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (not free_only[i] and not conf[i] > 0):
-            code[i] = -1
-            keys[i, 0] = 0
-            keys[i, 1] = 0
-            keys[i, 2] = 0
-            continue
-        kx = _key(x, res_factor)
-        ky = _key(y, res_factor)
-        kz = _key(z, res_factor)
-        if (kx < -_KEY_LIMIT or ky < -_KEY_LIMIT or kz < -_KEY_LIMIT
-                or kx >= _KEY_LIMIT or ky >= _KEY_LIMIT or kz >= _KEY_LIMIT):
-            code[i] = -1
-            keys[i, 0] = 0
-            keys[i, 1] = 0
-            keys[i, 2] = 0
-            continue
-        keys[i, 0] = kx
-        keys[i, 1] = ky
-        keys[i, 2] = kz
-        code[i] = 0 if _flat(kx, ky, kz, kmin, shape) >= 0 else 1
-
-
-@njit(cache=True, parallel=True)
-def _point_keys_parallel(nchunks, pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi,
-                         keys, code):
-    n = pts.shape[0]
-    for c in prange(nchunks):
-        _point_keys_range(c * n // nchunks, (c + 1) * n // nchunks, pts, conf, free_only, origin, res, res_factor,
-                          max_range, kmin, shape, lo, hi, keys, code)
-
-
-def point_keys(pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi, nchunks):
-    """Keys and codes of all points (see _point_keys_range); nchunks > 1 runs chunks in parallel."""
-    n = pts.shape[0]
-    keys = np.empty((n, 3), dtype=np.int32)
-    code = np.empty(n, dtype=np.int8)
-    args = (pts, conf, free_only, origin, res, res_factor, max_range, kmin, shape, lo, hi, keys, code)
-    if nchunks > 1:
-        _point_keys_parallel(nchunks, *args)
-    else:
-        _point_keys_range(0, n, *args)
-    return keys, code
-
-
-@njit(cache=True)
 def _better(ci, si, cr, sr, detection_priority):
     """Whether point (ci, si) replaces the voxel's current representative (cr, sr) within one frame."""
     if detection_priority:
@@ -137,79 +81,104 @@ def _better(ci, si, cr, sr, detection_priority):
 
 
 @njit(cache=True)
-def aggregate(keys, code, free_only, cls, conf, kmin, shape, rep, gmark, detection_priority):
-    """Per-frame de-duplication of endpoints and per-voxel semantic aggregation.
+def _pack(kx, ky, kz):
+    return ((np.int64(kx) + _KEY_LIMIT) << 32) | ((np.int64(ky) + _KEY_LIMIT) << 16) | (np.int64(kz) + _KEY_LIMIT)
 
-    In-grid voxels are marked in `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and the
-    voxel's representative point index goes to `rep` (the highest-confidence detection, or with
-    detection_priority False the highest-confidence point of any class). Out-of-grid endpoints are
-    de-duplicated with an open-addressing hash set.
+
+@njit(cache=True)
+def _hash_insert(table, packed):
+    """Insert into an open-addressing set (size a power of two, -1 = empty); True if it was new."""
+    mask = table.shape[0] - 1
+    slot = np.int64((np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(24)) & mask
+    while True:
+        t = table[slot]
+        if t == -1:
+            table[slot] = packed
+            return True
+        if t == packed:
+            return False
+        slot = (slot + 1) & mask
+
+
+@njit(cache=True)
+def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmark, detection_priority):
+    """Key every point, de-duplicate endpoints per voxel and aggregate semantics per voxel (one frame).
+
+    Points are rounded to float32 (OctoMap's point3d) and keyed floor(res_factor * x). Dropped: non-finite,
+    key outside OctoMap's range, or (not free-only and) confidence <= 0. In-grid voxels are marked in
+    `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get a representative point index in
+    `rep`: the highest-confidence detection (class >= 0) over any background point when detection_priority,
+    else the highest confidence regardless of class (the paper). Out-of-grid endpoints are de-duplicated in
+    a growing hash set.
 
     Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 unique
-    out-of-grid endpoint keys).
+    out-of-grid endpoint keys, n_dropped).
     """
-    n = keys.shape[0]
-    n_out = 0
-    for i in range(n):
-        if code[i] == 1:
-            n_out += 1
-    cap = 16
-    while cap < 2 * n_out + 2:
-        cap *= 2
-    mask = np.uint64(cap - 1)
-    table = np.full(cap, -1, dtype=np.int64)
-    out_keys = np.empty((n_out, 3), dtype=np.int32)
-    m = 0
-    grid_list = np.empty(n, dtype=np.int64)
+    n = pts.shape[0]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    grid_list = np.empty(min(n, nx * ny * nz), dtype=np.int64)
     g = 0
+    table = np.full(1024, -1, dtype=np.int64)
+    out = np.empty(512, dtype=np.int64)
+    m = 0
     last = np.int64(-1)
+    dropped = 0
     for i in range(n):
-        c = code[i]
-        if c == 0:
-            v = _flat(keys[i, 0], keys[i, 1], keys[i, 2], kmin, shape)
+        x = np.float32(pts[i, 0])  # OctoMap's point3d is float
+        y = np.float32(pts[i, 1])
+        z = np.float32(pts[i, 2])
+        fo = free_only[i]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (not fo and not conf[i] > 0):
+            dropped += 1
+            continue
+        kx = _key(x, res_factor)
+        ky = _key(y, res_factor)
+        kz = _key(z, res_factor)
+        if (kx < -_KEY_LIMIT or ky < -_KEY_LIMIT or kz < -_KEY_LIMIT
+                or kx >= _KEY_LIMIT or ky >= _KEY_LIMIT or kz >= _KEY_LIMIT):
+            dropped += 1
+            continue
+        ix = kx - kmin[0]
+        iy = ky - kmin[1]
+        iz = kz - kmin[2]
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+            v = (ix * ny + iy) * nz + iz
             mk = gmark[v]
             if mk == 0:
                 grid_list[g] = v
                 g += 1
-            if free_only[i]:
+            if fo:
                 gmark[v] = mk | 1
             else:
                 gmark[v] = mk | 2
                 r = rep[v]
                 if r < 0 or _better(cls[i], conf[i], cls[r], conf[r], detection_priority):
                     rep[v] = i
-        elif c == 1:
-            packed = (((np.int64(keys[i, 0]) + _KEY_LIMIT) << 32) | ((np.int64(keys[i, 1]) + _KEY_LIMIT) << 16)
-                      | (np.int64(keys[i, 2]) + _KEY_LIMIT))
-            if packed == last:  # neighbouring pixels often share a voxel: skip the hash probe
-                continue
-            last = packed
-            h = (np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(20)
-            slot = np.int64(h & mask)
-            while True:
-                t = table[slot]
-                if t == -1:
-                    table[slot] = packed
-                    out_keys[m, 0] = keys[i, 0]
-                    out_keys[m, 1] = keys[i, 1]
-                    out_keys[m, 2] = keys[i, 2]
-                    m += 1
-                    break
-                if t == packed:
-                    break
-                slot = (slot + 1) & (cap - 1)
-    return grid_list[:g], out_keys[:m]
-
-
-@njit(cache=True)
-def _visit(kx, ky, kz, kmin, shape, flag):
-    """Mark a traversed voxel free for this frame unless already marked; -1 if outside the grid."""
-    v = _flat(kx, ky, kz, kmin, shape)
-    if v < 0:
-        return -1
-    if flag[v] == 0:
-        flag[v] = 1
-    return v
+            continue
+        packed = _pack(kx, ky, kz)
+        if packed == last:  # neighbouring pixels often share a voxel: skip the hash probe
+            continue
+        last = packed
+        if _hash_insert(table, packed):
+            if m == out.shape[0]:
+                bigger = np.empty(2 * m, dtype=np.int64)
+                bigger[:m] = out
+                out = bigger
+            out[m] = packed
+            m += 1
+            if 2 * m > table.shape[0]:  # keep the load factor <= 1/2
+                table = np.full(2 * table.shape[0], -1, dtype=np.int64)
+                for j in range(m):
+                    _hash_insert(table, out[j])
+    out_keys = np.empty((m, 3), dtype=np.int32)
+    for j in range(m):
+        p = out[j]
+        out_keys[j, 0] = ((p >> 32) & 0xFFFF) - _KEY_LIMIT
+        out_keys[j, 1] = ((p >> 16) & 0xFFFF) - _KEY_LIMIT
+        out_keys[j, 2] = (p & 0xFFFF) - _KEY_LIMIT
+    return grid_list[:g], out_keys, dropped
 
 
 @njit(cache=True)
@@ -463,14 +432,6 @@ def fuse_frame(grid_list, gmark, rep, flag, log_odds, sem_thr, cls_pts, conf_pts
 
 
 @njit(cache=True)
-def _voxel_hit(v, observed, log_odds, occ_thr):
-    """0 unknown, 1 free, 2 occupied."""
-    if not observed[v]:
-        return 0
-    return 2 if log_odds[v] >= occ_thr else 1
-
-
-@njit(cache=True)
 def _center_dist_sq(kx, ky, kz, ox, oy, oz, res):
     """castRay's range test: sum over axes of float((float)centre - origin)^2, accumulated in double."""
     ax = _f32(_f32((kx + 0.5) * res) - ox)
@@ -480,16 +441,23 @@ def _center_dist_sq(kx, ky, kz, ox, oy, oz, res):
 
 
 @njit(cache=True)
-def _cast_rays_dda_range(r0, r1, origins, dirs, max_range, res, res_factor, kmin, shape, observed, log_odds,
-                         occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
+def _cast_rays_dda_range(r0, r1, origins, dirs, max_range, res, res_factor, kmin, shape, state, class_id,
+                         confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
     """OctoMap castRay (ignoreUnknownCells=true) through the grid, plus unknown counting, rays [r0, r1).
 
     Per ray (float32 origin and direction, normalized as point3d::normalized): the start voxel, then voxels
     by 3D DDA; a voxel whose centre is farther than max_range from the origin ends the ray (no hit); voxels
     outside the grid are skipped until the ray enters and end it once it leaves; unknown voxels inside
     are counted; the first occupied voxel is the hit; hit_dist is origin -> hit voxel centre.
+    `state` is the flat voxel state (0 unknown, 1 free, 2 occupied).
     """
     mr_sq = max_range * max_range
+    # A voxel entered at ray length t has its centre within t + res * sqrt(3) of the origin: while that is
+    # clearly inside max range the exact (float) centre test cannot fail and is skipped.
+    safe_t = max_range - res * 1.7320508075688772 - 1e-6
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
     for r in range(r0, r1):
         ox = origins[r, 0]
         oy = origins[r, 1]
@@ -507,63 +475,76 @@ def _cast_rays_dda_range(r0, r1, origins, dirs, max_range, res, res_factor, kmin
         sx, tx, ddx = _axis_init(kx, np.float64(ox), np.float64(_f32(dx / fl)), res, False)
         sy, ty, ddy = _axis_init(ky, np.float64(oy), np.float64(_f32(dy / fl)), res, False)
         sz, tz, ddz = _axis_init(kz, np.float64(oz), np.float64(_f32(dz / fl)), res, False)
+        ix = kx - kmin[0]
+        iy = ky - kmin[1]
+        iz = kz - kmin[2]
+        v = (ix * ny + iy) * nz + iz
+        vx = sx * ny * nz
+        vy = sy * nz
+        vz = sz
         inside = False
         cnt = 0
         done = False
-        v = _flat(kx, ky, kz, kmin, shape)
-        if v >= 0:
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
             inside = True
-            st = _voxel_hit(v, observed, log_odds, occ_thr)
+            st = state[v]
             if st == 2:
                 done = True
             elif st == 0:
                 cnt += 1
+        t_entry = 0.0
         while not done:
             if tx < ty:
                 if tx < tz:
-                    kx += sx
+                    t_entry = tx
+                    ix += sx
+                    v += vx
                     tx += ddx
                 else:
-                    kz += sz
+                    t_entry = tz
+                    iz += sz
+                    v += vz
                     tz += ddz
             else:
                 if ty < tz:
-                    ky += sy
+                    t_entry = ty
+                    iy += sy
+                    v += vy
                     ty += ddy
                 else:
-                    kz += sz
+                    t_entry = tz
+                    iz += sz
+                    v += vz
                     tz += ddz
-            if _center_dist_sq(kx, ky, kz, ox, oy, oz, res) > mr_sq:
+            if t_entry > safe_t and _center_dist_sq(ix + kmin[0], iy + kmin[1], iz + kmin[2], ox, oy, oz,
+                                                    res) > mr_sq:
                 break
-            v = _flat(kx, ky, kz, kmin, shape)
-            if v < 0:
-                if inside:
-                    break
-                continue
-            inside = True
-            st = _voxel_hit(v, observed, log_odds, occ_thr)
-            if st == 2:
-                done = True
-            elif st == 0:
-                cnt += 1
+            if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+                inside = True
+                st = state[v]
+                if st == 2:
+                    done = True
+                elif st == 0:
+                    cnt += 1
+            elif inside:
+                break
         unknown[r] = cnt
         if done:
             hit[r] = True
-            hit_index[r, 0] = kx - kmin[0]
-            hit_index[r, 1] = ky - kmin[1]
-            hit_index[r, 2] = kz - kmin[2]
+            hit_index[r, 0] = ix
+            hit_index[r, 1] = iy
+            hit_index[r, 2] = iz
             hit_class[r] = class_id[v]
             hit_conf[r] = confidence[v]
-            ex = (kx + 0.5) * res - np.float64(ox)
-            ey = (ky + 0.5) * res - np.float64(oy)
-            ez = (kz + 0.5) * res - np.float64(oz)
+            ex = (ix + kmin[0] + 0.5) * res - np.float64(ox)
+            ey = (iy + kmin[1] + 0.5) * res - np.float64(oy)
+            ez = (iz + kmin[2] + 0.5) * res - np.float64(oz)
             hit_dist[r] = math.sqrt(ex * ex + ey * ey + ez * ez)
 
 
 @njit(cache=True)
-def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_factor, kmin, shape, observed,
-                             log_odds, occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class,
-                             hit_conf, hit_dist):
+def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_factor, kmin, shape, state,
+                             class_id, confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
     """The paper's planner ray marching (UPSTREAM.md §2.4 item 7) in double precision, rays [r0, r1).
 
     Samples t_i = i * step_m for i = 0 .. floor(max_range / step_m + 1e-9) along the unit direction;
@@ -595,9 +576,10 @@ def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_facto
                     break
                 continue
             inside = True
-            if not observed[v]:
+            st = state[v]
+            if st == 0:
                 cnt += 1
-            elif log_odds[v] >= occ_thr:
+            elif st == 2:
                 hit[r] = True
                 hit_index[r, 0] = kx - kmin[0]
                 hit_index[r, 1] = ky - kmin[1]
@@ -610,35 +592,43 @@ def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_facto
 
 
 @njit(cache=True, parallel=True)
-def _cast_rays_dda_parallel(nchunks, origins, dirs, max_range, res, res_factor, kmin, shape, observed, log_odds,
-                            occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
+def _cast_rays_dda_parallel(nchunks, origins, dirs, max_range, res, res_factor, kmin, shape, state, class_id,
+                            confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
     n = origins.shape[0]
     for c in prange(nchunks):
         _cast_rays_dda_range(c * n // nchunks, (c + 1) * n // nchunks, origins, dirs, max_range, res, res_factor,
-                             kmin, shape, observed, log_odds, occ_thr, class_id, confidence, unknown, hit,
-                             hit_index, hit_class, hit_conf, hit_dist)
+                             kmin, shape, state, class_id, confidence, unknown, hit, hit_index, hit_class,
+                             hit_conf, hit_dist)
 
 
 @njit(cache=True, parallel=True)
-def _cast_rays_sampled_parallel(nchunks, origins, dirs, max_range, step_m, res_factor, kmin, shape, observed,
-                                log_odds, occ_thr, class_id, confidence, unknown, hit, hit_index, hit_class,
-                                hit_conf, hit_dist):
+def _cast_rays_sampled_parallel(nchunks, origins, dirs, max_range, step_m, res_factor, kmin, shape, state,
+                                class_id, confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
     n = origins.shape[0]
     for c in prange(nchunks):
         _cast_rays_sampled_range(c * n // nchunks, (c + 1) * n // nchunks, origins, dirs, max_range, step_m,
-                                 res_factor, kmin, shape, observed, log_odds, occ_thr, class_id, confidence,
-                                 unknown, hit, hit_index, hit_class, hit_conf, hit_dist)
+                                 res_factor, kmin, shape, state, class_id, confidence, unknown, hit, hit_index,
+                                 hit_class, hit_conf, hit_dist)
 
 
-def cast_rays(mode_dda, nchunks, origins, dirs, max_range, res_or_step, res_factor, kmin, shape, observed,
-              log_odds, occ_thr, class_id, confidence, unset):
+@njit(cache=True)
+def voxel_state(observed, log_odds, occ_thr):
+    """Flat uint8 voxel states: 0 unknown, 1 free, 2 occupied (log-odds >= occ_thr)."""
+    out = np.zeros(observed.shape[0], dtype=np.uint8)
+    for v in range(observed.shape[0]):
+        if observed[v]:
+            out[v] = 2 if log_odds[v] >= occ_thr else 1
+    return out
+
+
+def cast_rays(mode_dda, nchunks, origins, dirs, max_range, res_or_step, res_factor, kmin, shape, state,
+              class_id, confidence, unset):
     """Cast rays with the DDA (mode_dda, origins/dirs float32) or sampled (float64) kernel; nchunks > 1 runs
     chunks of rays in parallel. Returns (unknown, hit, hit_index, hit_class, hit_conf, hit_dist)."""
     nr = origins.shape[0]
     out = (np.zeros(nr, dtype=np.int32), np.zeros(nr, dtype=np.bool_), np.full((nr, 3), -1, dtype=np.int32),
            np.full(nr, unset, dtype=np.int32), np.zeros(nr, dtype=np.float32), np.full(nr, np.inf))
-    args = (origins, dirs, max_range, res_or_step, res_factor, kmin, shape, observed, log_odds, occ_thr,
-            class_id, confidence)
+    args = (origins, dirs, max_range, res_or_step, res_factor, kmin, shape, state, class_id, confidence)
     if mode_dda:
         if nchunks > 1:
             _cast_rays_dda_parallel(nchunks, *args, *out)
