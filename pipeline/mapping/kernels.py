@@ -543,6 +543,27 @@ def _cast_rays_dda_range(r0, r1, origins, dirs, max_range, res, res_factor, kmin
 
 
 @njit(cache=True)
+def _slab(o0, o1, o2, d0, d1, d2, lo, hi):
+    """Parameter interval [t0, t1] of the line o + t d inside the box [lo, hi] (t0 > t1: misses)."""
+    t0 = -np.inf
+    t1 = np.inf
+    o = (o0, o1, o2)
+    d = (d0, d1, d2)
+    for a in range(3):
+        if d[a] == 0.0:
+            if o[a] < lo[a] or o[a] > hi[a]:
+                return 1.0, 0.0
+        else:
+            ta = (lo[a] - o[a]) / d[a]
+            tb = (hi[a] - o[a]) / d[a]
+            if ta > tb:
+                ta, tb = tb, ta
+            t0 = max(t0, ta)
+            t1 = min(t1, tb)
+    return t0, t1
+
+
+@njit(cache=True)
 def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_factor, kmin, shape, state,
                              class_id, confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
     """The paper's planner ray marching (UPSTREAM.md §2.4 item 7) in double precision, rays [r0, r1).
@@ -550,9 +571,19 @@ def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_facto
     Samples t_i = i * step_m for i = 0 .. floor(max_range / step_m + 1e-9) along the unit direction;
     samples outside the grid before the ray enters it are ignored, the ray ends at the first sample outside
     after it was inside; an unknown sample counts +1 (a voxel sampled twice counts twice, as in the paper);
-    the first occupied sample is the hit; hit_dist is its t.
+    the first occupied sample is the hit; hit_dist is its t. Samples a full step outside the grid box
+    widened by a voxel are skipped without changing any result.
     """
     ns = int(math.floor(max_range / step_m + 1e-9)) + 1
+    res = 1.0 / res_factor
+    k0 = kmin[0]
+    k1 = kmin[1]
+    k2 = kmin[2]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    lo = ((k0 - 1) * res, (k1 - 1) * res, (k2 - 1) * res)
+    hi = ((k0 + nx + 1) * res, (k1 + ny + 1) * res, (k2 + nz + 1) * res)
     for r in range(r0, r1):
         dx = np.float64(dirs[r, 0])
         dy = np.float64(dirs[r, 1])
@@ -563,27 +594,35 @@ def _cast_rays_sampled_range(r0, r1, origins, dirs, max_range, step_m, res_facto
         dx /= ln
         dy /= ln
         dz /= ln
+        ox = np.float64(origins[r, 0])
+        oy = np.float64(origins[r, 1])
+        oz = np.float64(origins[r, 2])
+        ta, tb = _slab(ox, oy, oz, dx, dy, dz, lo, hi)
+        if ta > tb or tb < 0.0:
+            continue
+        i0 = max(0, int(math.floor(ta / step_m)) - 1)
+        i1 = min(ns, int(math.ceil(tb / step_m)) + 2)
         inside = False
         cnt = 0
-        for i in range(ns):
+        for i in range(i0, i1):
             t = i * step_m
-            kx = int(math.floor((origins[r, 0] + t * dx) * res_factor))
-            ky = int(math.floor((origins[r, 1] + t * dy) * res_factor))
-            kz = int(math.floor((origins[r, 2] + t * dz) * res_factor))
-            v = _flat(kx, ky, kz, kmin, shape)
-            if v < 0:
+            ix = int(math.floor((ox + t * dx) * res_factor)) - k0
+            iy = int(math.floor((oy + t * dy) * res_factor)) - k1
+            iz = int(math.floor((oz + t * dz) * res_factor)) - k2
+            if not (0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz):
                 if inside:
                     break
                 continue
             inside = True
+            v = (ix * ny + iy) * nz + iz
             st = state[v]
             if st == 0:
                 cnt += 1
             elif st == 2:
                 hit[r] = True
-                hit_index[r, 0] = kx - kmin[0]
-                hit_index[r, 1] = ky - kmin[1]
-                hit_index[r, 2] = kz - kmin[2]
+                hit_index[r, 0] = ix
+                hit_index[r, 1] = iy
+                hit_index[r, 2] = iz
                 hit_class[r] = class_id[v]
                 hit_conf[r] = confidence[v]
                 hit_dist[r] = t
