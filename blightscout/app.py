@@ -105,11 +105,11 @@ def build_robot(cfg: AppConfig, speed_scale: float) -> RobotParts:
     """Kinematics, collision model, motion planner (limits scaled by the run's speed) and reachability map."""
     from robot_model.collision import CollisionModel
     from robot_model.kinematics import RobotModel
-    from robot_model.motion import MotionOptions, MotionPlanner
+    from robot_model.motion import MotionPlanner
 
     robot_model = RobotModel(cfg.robot)
     collision = CollisionModel(robot_model)
-    mo = getattr(cfg.robot, "motion", None) or MotionOptions()
+    mo = cfg.robot.motion
     mo = replace(mo, velocity_scale=mo.velocity_scale * speed_scale, acceleration_scale=mo.acceleration_scale * speed_scale)
     motion = MotionPlanner(robot_model, collision, mo)
     reach = load_reachability(cfg, robot_model)
@@ -218,8 +218,14 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
         from drivers.stereo_camera import HarvestersStereoCamera
 
         camera = HarvestersStereoCamera(cfg.cameras)
+    from robot_model.collision import CollisionModel
+    from robot_model.motion import MotionPlanner
+
+    # joint-target goals (arm/goal without a trajectory) are planned around the robot itself and its base
+    joint_planner = MotionPlanner(robot_model, CollisionModel(robot_model), cfg.robot.motion)
     node = DriversNode(bus, arm, board, camera, stereo_model=stereo_model_for(cfg), role=role,
-                       description=f"arm={arm_kind} trigger={d.trigger} cameras={d.cameras}")
+                       description=f"arm={arm_kind} trigger={d.trigger} cameras={d.cameras}",
+                       plan_fn=joint_planner.plan)
     node.fake_controller = fake_controller  # SIMULATED controller behind the real SDK (tests inject faults)
     node.fake_board = fake_board
     return node
@@ -297,6 +303,16 @@ class _Progress:
             self._bar.stop()
 
 
+def seeded(cfg: AppConfig) -> tuple[Any, Any]:
+    """The perception and planning configs with [run] seed added to their own seeds (oracle noise, k-means),
+    so runs of an experiment differ by their run seed alone (seed 0 leaves the sections' seeds unchanged)."""
+    perc, plan = cfg.perception, cfg.planning
+    if cfg.run.seed:
+        perc = replace(perc, oracle=replace(perc.oracle, seed=perc.oracle.seed + cfg.run.seed))
+        plan = replace(plan, candidates=replace(plan.candidates, seed=plan.candidates.seed + cfg.run.seed))
+    return perc, plan
+
+
 def ask_operator_to_resume(result: m.ArmGoalResult) -> bool:
     """On a terminal: ask whether to clear the fault and go on (the arm holds meanwhile)."""
     import sys
@@ -334,7 +350,8 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
     robot = build_robot(cfg, cfg.run.speed_scale)
     eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
     stereo_model = stereo_model_for(cfg)
-    perception = Perception(cfg.perception, stereo_model)
+    perc_cfg, plan_cfg = seeded(cfg)
+    perception = Perception(perc_cfg, stereo_model)
     start_k = 0
     if resume_from is not None:
         grid = SemanticOccupancyGrid.load_npz(Path(resume_from) / "map.npz")
@@ -344,7 +361,7 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
     else:
         grid = SemanticOccupancyGrid(scene.roi_min, scene.roi_max, cfg.mapping)
     feas = MotionFeasibility(RobotFeasibility(robot.robot_model, robot.collision, robot.reachability), robot.motion)
-    planner = make_planner(cfg.run.planner, cfg.planning, feas)
+    planner = make_planner(cfg.run.planner, plan_cfg, feas)
     parts = LoopParts(perception=perception, grid=grid, planner=planner, robot_model=robot.robot_model,
                       collision=robot.collision, motion=robot.motion, ground_truth=scene.ground_truth,
                       evaluation=eval_opts)

@@ -50,7 +50,8 @@ class RunConfig:
         record: write recording.mcap of every topic into the run directory.
         rerun: also write a Rerun recording (viewer.rrd) of the run.
         capture_retries: extra triggers when a capture is missed.
-        seed: seeds everything random in the run (planner k-means, oracle detector noise).
+        seed: added to the seeds of everything random in the run (planner k-means, the simulated oracle
+            detector's noise), so that repeated runs differ; 0 keeps the sections' own seeds.
     """
     name: str = "inspect"
     output_dir: str = "runs"

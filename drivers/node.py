@@ -29,13 +29,14 @@ class DriversNode(Node):
 
     def __init__(self, bus: BusConfig, arm: Any, board: Any, camera: Any, stereo_model: Any = None,
                  role: str = "hub", description: str = "", arm_service: ArmServiceConfig | None = None,
-                 camera_service: CameraServiceOptions | None = None, name: str = "drivers"):
+                 camera_service: CameraServiceOptions | None = None, name: str = "drivers", plan_fn: Any = None):
         super().__init__(name, bus, role)
         self.arm, self.board, self.camera = arm, board, camera
         self.stereo_model = stereo_model
         self.description = description
         self.arm_service_config = arm_service
         self.camera_service_options = camera_service
+        self.plan_fn = plan_fn  # joint-target goals: (q0, q1) -> TimedTrajectory, collision-checked
         self.arm_service: ArmService | None = None
         self.camera_service: CameraService | None = None
         self.ready = threading.Event()
@@ -46,7 +47,7 @@ class DriversNode(Node):
         try:
             self.arm.connect()
             self._connected.append(self.arm)
-            self.arm_service = ArmService(self.arm, self, self.arm_service_config).start()
+            self.arm_service = ArmService(self.arm, self, self.arm_service_config, plan_fn=self.plan_fn).start()
             history = subscribe_joint_history(self)
             self.camera_service = CameraService(self.board, self.camera, self, history,
                                                 calibration=self.stereo_model,

@@ -36,10 +36,12 @@ from bus import convert, topics
 from bus import messages as m
 from bus.node import BusTimeout, Node, RemoteError
 from pipeline.evaluation.matching import EvaluationOptions, EvaluationResult, evaluate_grid
+from pipeline.evaluation.messages import metrics_to_msg
 from pipeline.evaluation.metrics_csv import MetricsCsvWriter, ViewpointMetrics, viewpoint_metrics
 from pipeline.mapping.grid import SemanticOccupancyGrid
 from pipeline.perception.frame import StereoFrame
 from pipeline.perception.perception import Perception, PerceptionResult
+from pipeline.planning.messages import decision_to_msg
 from pipeline.planning.planner import PlannerState, StopDecision, ViewpointDecision
 from pipeline.symptom_views import SymptomViews
 
@@ -203,13 +205,15 @@ class InspectionLoop:
     def __init__(self, node: Node, parts: LoopParts, options: LoopOptions, run_dir: Path,
                  feasibility: MotionFeasibility | None = None,
                  on_view: Callable[[ViewRecord, "InspectionLoop"], None] | None = None,
-                 start_viewpoint: int = 0):
+                 start_viewpoint: int = 0, on_fault: Callable[[m.ArmGoalResult], bool] | None = None):
         self.node = node
         self.parts = parts
         self.options = options
         self.run_dir = Path(run_dir)
         self.feasibility = feasibility
         self.on_view = on_view
+        self.on_fault = on_fault
+        self.faults: list[m.ArmGoalResult] = []
         self.start_viewpoint = start_viewpoint
         self._stop = threading.Event()
         self._joint_lock = threading.Lock()
@@ -292,6 +296,28 @@ class InspectionLoop:
             raise InspectionError(f"no collision-free motion from {np.round(q0, 3)} to the start pose")
         return self.move(traj, goal_id)
 
+    def _recover(self, result: m.ArmGoalResult) -> bool:
+        """Offer the operator (on_fault) to resume after a fault: True = faults cleared, the loop goes on from
+        wherever the arm holds (the next capture is taken there)."""
+        if self.on_fault is None or not self.on_fault(result):
+            return False
+        try:
+            rr = self.node.request(topics.ARM_RECOVER, m.ArmGoal(goal_id="recover"), timeout_s=30.0)
+        except (BusTimeout, RemoteError) as e:
+            self.say(f"recovery failed: {e}", 4)
+            return False
+        if not rr.ok:
+            self.say(f"recovery refused: {rr.message}", 4)
+            return False
+        self.say("faults cleared; resuming from where the arm holds")
+        return True
+
+    def _start_pose(self) -> np.ndarray | None:
+        """The camera at the run's start pose (home joints), also on a resumed run; else the first view."""
+        if self.options.home_joints_rad is not None:
+            return np.asarray(self.parts.robot_model.fk_camera(np.asarray(self.options.home_joints_rad)))
+        return self.history[0] if self.history else None
+
     def _plan_or_none(self, q0: np.ndarray, q1: np.ndarray) -> Any | None:
         try:
             return self.parts.motion.plan(q0, q1)
@@ -357,31 +383,11 @@ class InspectionLoop:
             confidences=np.ascontiguousarray(vl.confidences, dtype="<f4").tobytes()))
 
     def _publish_metrics(self, vm: ViewpointMetrics, result: EvaluationResult | None, rec: ViewRecord) -> None:
-        msg = m.Metrics(stamp_ns=time.time_ns(), viewpoint=vm.viewpoint, time_s=vm.time_s,
-                        occupied=vm.occupied_voxels, free=vm.free_voxels,
-                        total=vm.occupied_voxels + vm.free_voxels, coverage_percent=vm.coverage_percent)
-        if result is not None:
-            for cid, cm in sorted(result.paper.items()):
-                msg.classes.add(class_id=cid, tp_clusters=cm.tp_clusters, fp_clusters=cm.fp_clusters,
-                                tp_points=cm.tp_points, fn_points=cm.fn_points, precision=cm.precision,
-                                recall=cm.recall, f1=cm.f1, strict_f1=result.strict[cid].f1)
-            msg.mean_f1 = result.mean_f1_paper
-        for phase, s in rec.timings_s.items():
-            msg.timings.add(phase=phase, seconds=s)
-        self._pub[topics.EVAL_METRICS].put(msg)
+        self._pub[topics.EVAL_METRICS].put(metrics_to_msg(vm, result, time.time_ns(), rec.timings_s))
 
-    def _publish_plan(self, viewpoint: int, decision: ViewpointDecision | StopDecision, seconds: float) -> None:
-        planner_name = getattr(self.parts.planner, "name", type(self.parts.planner).__name__)
-        msg = m.ViewpointPlan(stamp_ns=time.time_ns(), viewpoint=viewpoint, planner=str(planner_name),
-                              planning_time_s=seconds)
-        if isinstance(decision, StopDecision):
-            msg.stop, msg.reason = True, f"{decision.reason}: {decision.detail}"
-        else:
-            msg.reason = decision.reason
-            convert.pose_to_msg(decision.T_map_cam, msg.pose)
-            msg.joint_goal.extend(float(v) for v in decision.q_goal)
-            msg.gain, msg.utility = float(decision.gain), float(decision.utility)
-        self._pub[topics.PLAN_VIEWPOINT].put(msg)
+    def _publish_plan(self, viewpoint: int, decision: ViewpointDecision | StopDecision) -> None:
+        name = str(getattr(self.parts.planner, "name", type(self.parts.planner).__name__))
+        self._pub[topics.PLAN_VIEWPOINT].put(decision_to_msg(decision, viewpoint, name, time.time_ns()))
 
     # ---- the loop ----------------------------------------------------------------------------------
     def run(self, metrics: MetricsCsvWriter, timing_path: Path) -> LoopOutcome:
@@ -443,12 +449,12 @@ class InspectionLoop:
                     t0 = time.perf_counter()
                     self._update_obstacles()
                     q_now = rec.q if rec.q is not None else self.current_joints()
-                    state = PlannerState(T_map_cam=rec.T_map_cam, q_current=q_now, iteration=k + 1,
-                                         history=list(self.history),
-                                         T_map_cam_start=self.history[0] if self.history else None)
+                    # iteration = viewpoints planned so far; the start pose lays out the paper's grid
+                    state = PlannerState(T_map_cam=rec.T_map_cam, q_current=q_now, iteration=k,
+                                         history=list(self.history), T_map_cam_start=self._start_pose())
                     decision = self.parts.planner.next_viewpoint(self.parts.grid, state)
                     t["planning"] = time.perf_counter() - t0
-                    self._publish_plan(k + 1, decision, t["planning"])
+                    self._publish_plan(k + 1, decision)
                     if isinstance(decision, StopDecision):
                         rec.planner_reason = f"stop: {decision.reason}"
                         outcome = LoopOutcome("stopped", f"planner stopped: {decision.reason} ({decision.detail})",
@@ -467,8 +473,10 @@ class InspectionLoop:
                             t["motion"] = time.perf_counter() - t0
                             if not r.ok:
                                 fault = r.fault if r.HasField("fault") else None
-                                self.say(f"arm fault on the way to viewpoint {k + 1}: {r.message}", 4)
-                                outcome = LoopOutcome("fault", r.message, self.views, last_eval, fault)
+                                self.faults.append(r)
+                                self.say(f"arm fault on the way to viewpoint {k + 1}: {r.message}; the arm holds", 4)
+                                if not self._recover(r):
+                                    outcome = LoopOutcome("fault", r.message, self.views, last_eval, fault)
                             q_planned, T_planned = np.asarray(decision.q_goal), decision.T_map_cam
                 rec.timings_s = {p: t.get(p, 0.0) for p in PHASES}
                 tw.writerow([k, *[f"{rec.timings_s[p]:.4f}" for p in PHASES], f"{sum(rec.timings_s.values()):.4f}",

@@ -11,7 +11,6 @@ import base64
 import csv
 import html
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,28 +42,25 @@ class Symptom:
         return CLASS_NAMES.get(self.class_id, f"class {self.class_id}")
 
 
-def collect_symptoms(grid: Any, symptom_views: Any, evaluation_options: Any, ground_truth: Any | None,
-                     radius_m: float | None = None) -> list[Symptom]:
-    """Symptoms = the grid's clusters kept by the evaluation filters, with their views and best crop."""
-    radius = radius_m if radius_m is not None else float(getattr(evaluation_options, "radius_m", 0.1))
-    min_vox = int(getattr(evaluation_options, "min_cluster_voxels", 1))
-    min_conf = float(getattr(evaluation_options, "min_cluster_confidence", 0.0))
+def collect_symptoms(grid: Any, symptom_views: Any, evaluation_options: Any, ground_truth: Any | None) -> list[Symptom]:
+    """Symptoms = the evaluation's predicted symptoms (the map's clusters after its filters), each with the
+    views that detected it and the best crop; with ground truth, the marker the strict one-to-one matching
+    paired it with."""
+    from pipeline.evaluation.matching import EvaluationOptions, evaluate_grid, predicted_symptoms
+
+    opts = evaluation_options or EvaluationOptions()
+    if ground_truth is not None:
+        result = evaluate_grid(grid, ground_truth, opts)
+        preds, marker_of = list(result.predictions), dict(result.strict_pairs)
+    else:
+        preds, marker_of = predicted_symptoms(grid, opts), {}
     out = []
-    for cl in grid.clusters():
-        if cl.voxel_count < min_vox or cl.max_confidence < min_conf:
-            continue
-        obs = symptom_views.for_cluster(cl.class_id, cl.centroid, radius) if symptom_views else []
-        matched = None
-        if ground_truth is not None:
-            best = math.inf
-            for mk in ground_truth.markers:
-                d = float(np.linalg.norm(np.asarray(mk.position) - cl.centroid))
-                if mk.class_id == cl.class_id and d <= radius and d < best:
-                    best, matched = d, int(mk.id)
-        out.append(Symptom(len(out), int(cl.class_id), np.asarray(cl.centroid, dtype=float), int(cl.voxel_count),
-                           float(cl.mean_confidence), float(cl.max_confidence), len({o.viewpoint for o in obs}),
-                           obs[0].score if obs else 0.0, obs[0].crop_png if obs else b"", matched,
-                           any(o.simulated for o in obs)))
+    for i, p in enumerate(preds):
+        obs = symptom_views.for_cluster(p.class_id, p.centroid, opts.radius_m) if symptom_views else []
+        out.append(Symptom(i, int(p.class_id), np.asarray(p.centroid, dtype=float), int(p.voxel_count),
+                           float(p.mean_confidence), float(p.max_confidence), len({o.viewpoint for o in obs}),
+                           obs[0].score if obs else 0.0, obs[0].crop_png if obs else b"",
+                           marker_of.get(i), any(o.simulated for o in obs)))
     return out
 
 
