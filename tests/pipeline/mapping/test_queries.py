@@ -142,3 +142,20 @@ def test_config_validation_names_the_field():
         MapConfig.from_dict({"resolution": 0.04})
     with pytest.raises(ValueError, match="roi_max: must be > roi_min"):
         SemanticOccupancyGrid([0, 0, 0], [1, 0, 1])
+
+
+def test_bus_messages_round_trip_through_protobuf_bytes():
+    from bus import messages
+
+    from pipeline.mapping.messages import summary_message, voxel_list_message
+
+    g = _grid()
+    _set(g, [[1, 1, 1], [1, 1, 2]], "occ", 1, 0.6)
+    _set(g, [[5, 5, 5]], "occ", -1, 0.5)
+    m = messages.MapSummary.FromString(summary_message(g.summary(), 123, 4).SerializeToString())
+    assert (m.stamp_ns, m.viewpoint, m.occupied, m.unknown) == (123, 4, 3, 997)
+    assert len(m.clusters) == 1 and m.clusters[0].class_id == 1 and m.clusters[0].voxel_count == 2
+    assert m.clusters[0].centroid.z == pytest.approx(g.index_to_center([[1, 1, 1], [1, 1, 2]]).mean(0)[2])
+    v = messages.VoxelList.FromString(voxel_list_message(g.voxel_list(), 5).SerializeToString())
+    np.testing.assert_array_equal(np.frombuffer(v.centers, "<f4").reshape(-1, 3), g.voxel_list().centers)
+    assert np.frombuffer(v.class_ids, np.int8).tolist() == [1, 1, -1]
