@@ -225,7 +225,7 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
     joint_planner = MotionPlanner(robot_model, CollisionModel(robot_model), cfg.robot.motion)
     node = DriversNode(bus, arm, board, camera, stereo_model=stereo_model_for(cfg), role=role,
                        description=f"arm={arm_kind} trigger={d.trigger} cameras={d.cameras}",
-                       plan_fn=joint_planner.plan)
+                       plan_fn=joint_planner.plan, robot_model=robot_model)
     node.fake_controller = fake_controller  # SIMULATED controller behind the real SDK (tests inject faults)
     node.fake_board = fake_board
     return node
