@@ -241,3 +241,36 @@ def synthetic_stereo_views(left: CameraInfo, right: CameraInfo, T_left_right: np
         r_img = render_targets(right, [(target, T_right_left @ T)], rng=gen)
         pairs.append((f"view_{i:03d}", l_img, r_img))
     return pairs, poses
+
+
+def board_facing_camera(T_map_cam: np.ndarray, spec: BoardSpec, distance_m: float) -> np.ndarray:
+    """T_map_board of the ``spec`` board centred on the optical axis of a camera at ``T_map_cam``,
+    ``distance_m`` ahead, facing it (board z along the optical axis, board x/y along the camera's)."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(T_map_cam, float)[:3, :3]
+    w, h = spec.size_m
+    centre = T_map_cam[:3, 3] + distance_m * T_map_cam[:3, 2]
+    T[:3, 3] = centre - T[:3, :3] @ np.array([w / 2, h / 2, 0.0])
+    return T
+
+
+def random_arm_views(robot_model, q_center: np.ndarray, T_map_board: np.ndarray, spec: BoardSpec, cam: CameraInfo,
+                     n: int, rng: np.random.Generator | int = 0, spread_rad: float = 0.25, min_visible: float = 0.7,
+                     max_tries: int = 2000) -> list[np.ndarray]:
+    """``n`` joint configurations around ``q_center`` (uniform +-``spread_rad`` per joint) from which the left
+    camera (``robot_model.fk_camera``) sees at least ``min_visible`` of the board's corners."""
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    corners = board_corners_m(spec)
+    out: list[np.ndarray] = []
+    for _ in range(max_tries):
+        if len(out) == n:
+            break
+        q = np.asarray(q_center, float) + gen.uniform(-spread_rad, spread_rad, 6)
+        T_cam_board = np.linalg.inv(robot_model.fk_camera(q)) @ T_map_board
+        uv, z = project_points(cam, T_cam_board, corners)
+        inside = (z > 0.15) & (uv[:, 0] > 8) & (uv[:, 0] < cam.width - 9) & (uv[:, 1] > 8) & (uv[:, 1] < cam.height - 9)
+        if inside.mean() >= min_visible:
+            out.append(q)
+    if len(out) < n:
+        raise RuntimeError(f"random_arm_views: found only {len(out)} of {n} configurations seeing the board")
+    return out

@@ -1,0 +1,345 @@
+"""Hand-eye calibration: the left camera's optical frame on the flange, from arm poses and board views.
+
+Eye-in-hand: with ``A_i = T_base_flange_i`` (forward kinematics of the recorded joints) and
+``B_i = T_cam_board_i`` (solvePnP of the board corners in view i), the unknown ``X = T_flange_cam`` satisfies
+``A_i X B_i = T_base_board`` (the board does not move) for every i, i.e. ``A_ij X = X B_ij`` for pose pairs.
+``cv2.calibrateHandEye`` solves it with five methods (TSAI, PARK, HORAUD, ANDREFF, DANIILIDIS); each
+solution is scored by
+
+- the spread of ``T_base_board_i = A_i X B_i`` over the views (translation RMS in mm, rotation RMS in deg
+  about the chordal mean) and
+- the reprojection RMS (px) of the board corners through the predicted camera pose
+  ``(A_i X)^-1 T_base_board`` with the camera's K, D (when image points are given),
+
+and the best one (lowest reprojection RMS, else lowest translation spread) is chosen. ``X`` maps to
+``RobotConfig.camera_mount_xyz_m`` / ``camera_mount_rpy_rad`` (flange -> left optical, URDF
+``Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)``; :func:`matrix_to_xyz_rpy`).
+"""
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from calib.charuco import CharucoView
+from calib.errors import CalibrationFailed
+
+#: OpenCV's hand-eye methods by name.
+HAND_EYE_METHODS = {
+    "TSAI": cv2.CALIB_HAND_EYE_TSAI, "PARK": cv2.CALIB_HAND_EYE_PARK, "HORAUD": cv2.CALIB_HAND_EYE_HORAUD,
+    "ANDREFF": cv2.CALIB_HAND_EYE_ANDREFF, "DANIILIDIS": cv2.CALIB_HAND_EYE_DANIILIDIS,
+}
+
+
+@dataclass
+class HandEyeOptions:
+    """Options of ``calib handeye`` (TOML section ``[calib.handeye]``)."""
+
+    #: Methods to run and compare (names of HAND_EYE_METHODS).
+    methods: tuple[str, ...] = ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS")
+    #: Fewer usable poses than this is an error.
+    min_poses: int = 5
+    #: The poses must rotate the camera by at least this much (largest relative rotation, deg), about at
+    #: least two different axes; pure translations leave X's translation unobservable.
+    min_rotation_deg: float = 10.0
+    #: A board view needs this many corners for a pose (solvePnP).
+    min_corners: int = 12
+    #: Views whose PnP reprojection RMS exceeds this are dropped (px).
+    max_pnp_error_px: float = 1.0
+    #: With image points: refine the best closed-form solution jointly with the board pose by minimizing
+    #: the corner reprojection error over all views (Levenberg-Marquardt), added as method "REFINED".
+    #: Per-view PnP rotation errors (~0.05 deg for a partly visible board) otherwise dominate X.
+    refine: bool = True
+
+    def __post_init__(self) -> None:
+        self.methods = tuple(str(m).upper() for m in self.methods)
+        bad = [m for m in self.methods if m not in HAND_EYE_METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"methods: must be a non-empty subset of {list(HAND_EYE_METHODS)}, got {list(self.methods)}")
+        if self.min_poses < 3:
+            raise ValueError(f"min_poses: must be >= 3, got {self.min_poses}")
+        if not self.min_rotation_deg > 0:
+            raise ValueError(f"min_rotation_deg: must be > 0, got {self.min_rotation_deg}")
+        if self.min_corners < 6:
+            raise ValueError(f"min_corners: must be >= 6, got {self.min_corners}")
+        if not self.max_pnp_error_px > 0:
+            raise ValueError(f"max_pnp_error_px: must be > 0, got {self.max_pnp_error_px}")
+
+
+@dataclass
+class HandEyeSolution:
+    """One method's X = T_flange_cam (4,4) and its residuals."""
+
+    method: str
+    T_flange_camera: np.ndarray
+    spread_translation_mm: float
+    spread_rotation_deg: float
+    reprojection_rms_px: float | None
+    T_base_board: np.ndarray
+
+
+@dataclass
+class HandEyeResult:
+    """All methods' solutions, the chosen one (``best``), and which poses were used / dropped."""
+
+    best: HandEyeSolution
+    solutions: list[HandEyeSolution]
+    used: list[str]
+    dropped: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def xyz_rpy(self) -> tuple[np.ndarray, np.ndarray]:
+        return matrix_to_xyz_rpy(self.best.T_flange_camera)
+
+
+def rotation_angle_deg(R: np.ndarray) -> float:
+    """Angle (deg) of rotation matrix R: acos((tr R - 1) / 2)."""
+    return math.degrees(math.acos(float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def matrix_to_xyz_rpy(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(xyz (3,) m, rpy (3,) rad) with T = Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll) (URDF / RobotConfig)."""
+    R = np.asarray(T, float)[:3, :3]
+    roll = math.atan2(R[2, 1], R[2, 2])
+    pitch = math.atan2(-R[2, 0], math.hypot(R[2, 1], R[2, 2]))
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return np.asarray(T, float)[:3, 3].copy(), np.array([roll, pitch, yaw])
+
+
+def _rigid(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(t, float).reshape(3)
+    return T
+
+
+def _chordal_mean(Rs: list[np.ndarray]) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(np.sum(Rs, axis=0))
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = U @ Vt
+    return R
+
+
+def board_pose_from_view(view: CharucoView, K: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, float]:
+    """T_cam_board (4,4) of a board view by solvePnP (IPPE for the planar board, then Levenberg-Marquardt
+    refinement), and its reprojection RMS (px). Translation vectors are (3,1) as OpenCV 5 wants."""
+    obj = view.object_points.astype(np.float64).reshape(-1, 1, 3)
+    img = view.image_points.astype(np.float64).reshape(-1, 1, 2)
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, D, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        raise CalibrationFailed("<view>", "solvePnP", "no board pose found")
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, D, rvec, tvec.reshape(3, 1))
+    proj, _ = cv2.projectPoints(obj, rvec, tvec, K, D)
+    rms = float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - img.reshape(-1, 2)) ** 2, axis=1))))
+    return _rigid(cv2.Rodrigues(rvec)[0], tvec), rms
+
+
+def _check_motion(T_base_flange: list[np.ndarray], opts: HandEyeOptions, source: str) -> None:
+    rel = [np.linalg.inv(T_base_flange[0])[:3, :3] @ T[:3, :3] for T in T_base_flange[1:]]
+    angles = [rotation_angle_deg(R) for R in rel]
+    if not angles or max(angles) < opts.min_rotation_deg:
+        raise CalibrationFailed(source, "poses", f"the arm poses rotate the flange by at most "
+                                f"{max(angles, default=0):.1f} deg (need {opts.min_rotation_deg:g}): add poses tilted "
+                                f"about different axes around the board")
+    axes = []
+    for R in rel:
+        rv = cv2.Rodrigues(R)[0].ravel()
+        if np.linalg.norm(rv) > math.radians(2):
+            axes.append(rv / np.linalg.norm(rv))
+    if len(axes) < 2 or max(np.linalg.norm(np.cross(axes[0], a)) for a in axes) < math.sin(math.radians(5)):
+        raise CalibrationFailed(source, "poses", "all arm poses rotate about one axis: the hand-eye transform is "
+                                "not observable; add poses rotated about a second axis")
+
+
+def solve_hand_eye(T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray], opts: HandEyeOptions | None = None,
+                   *, board_points: list[np.ndarray] | None = None, image_points: list[np.ndarray] | None = None,
+                   K: np.ndarray | None = None, D: np.ndarray | None = None, names: list[str] | None = None,
+                   source: str = "<poses>") -> HandEyeResult:
+    """X = T_flange_cam from flange poses in a fixed base frame (m) and board poses in the camera frame (m),
+    one pair per view; every method of ``opts`` is run and scored (module docstring). With ``board_points``
+    (object points (N,3) per view), ``image_points`` (N,2) and K, D the reprojection RMS is computed."""
+    opts = opts or HandEyeOptions()
+    n = len(T_base_flange)
+    names = names or [f"pose_{i:03d}" for i in range(n)]
+    if len(T_cam_board) != n:
+        raise CalibrationFailed(source, "input", f"{n} arm poses but {len(T_cam_board)} board poses")
+    if n < opts.min_poses:
+        raise CalibrationFailed(source, "poses", f"too few poses with the board in view: {n} (need {opts.min_poses})")
+    _check_motion(T_base_flange, opts, source)
+    Rg = [np.asarray(T, float)[:3, :3] for T in T_base_flange]
+    tg = [np.asarray(T, float)[:3, 3].reshape(3, 1) for T in T_base_flange]
+    Rt = [np.asarray(T, float)[:3, :3] for T in T_cam_board]
+    tt = [np.asarray(T, float)[:3, 3].reshape(3, 1) for T in T_cam_board]
+    sols = []
+    for m in opts.methods:
+        R, t = cv2.calibrateHandEye(Rg, tg, Rt, tt, method=HAND_EYE_METHODS[m])
+        if R is None or not np.all(np.isfinite(R)) or not np.all(np.isfinite(t)):
+            continue
+        X = _rigid(R, t)
+        boards = [np.asarray(A, float) @ X @ np.asarray(B, float) for A, B in zip(T_base_flange, T_cam_board)]
+        t_mean = np.mean([Tb[:3, 3] for Tb in boards], axis=0)
+        R_mean = _chordal_mean([Tb[:3, :3] for Tb in boards])
+        T_board = _rigid(R_mean, t_mean)
+        spread_t = float(np.sqrt(np.mean([np.sum((Tb[:3, 3] - t_mean) ** 2) for Tb in boards]))) * 1e3
+        spread_r = float(np.sqrt(np.mean([rotation_angle_deg(R_mean.T @ Tb[:3, :3]) ** 2 for Tb in boards])))
+        reproj = None
+        if board_points is not None and image_points is not None and K is not None:
+            errs = []
+            for A, obj, img in zip(T_base_flange, board_points, image_points):
+                T_cb = np.linalg.inv(np.asarray(A, float) @ X) @ T_board
+                rv = cv2.Rodrigues(T_cb[:3, :3])[0]
+                proj, _ = cv2.projectPoints(np.asarray(obj, np.float64).reshape(-1, 3), rv, T_cb[:3, 3].reshape(3, 1),
+                                            K, D if D is not None else np.zeros(5))
+                errs.append(np.sum((proj.reshape(-1, 2) - np.asarray(img).reshape(-1, 2)) ** 2, axis=1))
+            reproj = float(np.sqrt(np.mean(np.concatenate(errs))))
+        sols.append(HandEyeSolution(m, X, spread_t, spread_r, reproj, T_board))
+    if not sols:
+        raise CalibrationFailed(source, "calibrateHandEye", "every method failed (degenerate poses?)")
+    if opts.refine and board_points is not None and image_points is not None and K is not None:
+        start = min(sols, key=lambda s: s.reprojection_rms_px)
+        sols.append(_refine(start, T_base_flange, board_points, image_points, K, D if D is not None else np.zeros(5),
+                            T_cam_board))
+    best = min(sols, key=lambda s: (s.reprojection_rms_px if s.reprojection_rms_px is not None else s.spread_translation_mm))
+    return HandEyeResult(best, sols, list(names))
+
+
+def _refine(start: HandEyeSolution, T_base_flange: list[np.ndarray], board_points: list[np.ndarray],
+            image_points: list[np.ndarray], K: np.ndarray, D: np.ndarray, T_cam_board: list[np.ndarray]
+            ) -> HandEyeSolution:
+    """Joint least squares over X = T_flange_cam and T_base_board (6 + 6 parameters, rotation vectors):
+    residuals are the pixel errors of every corner projected through (A_i X)^-1 T_base_board."""
+    from scipy.optimize import least_squares
+
+    A_inv = [np.linalg.inv(np.asarray(A, float)) for A in T_base_flange]
+    objs = [np.asarray(o, np.float64).reshape(-1, 3) for o in board_points]
+    imgs = [np.asarray(i, np.float64).reshape(-1, 2) for i in image_points]
+
+    def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (_rigid(cv2.Rodrigues(p[0:3])[0], p[3:6]), _rigid(cv2.Rodrigues(p[6:9])[0], p[9:12]))
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        X, Tb = unpack(p)
+        X_inv = np.linalg.inv(X)
+        out = []
+        for Ai, obj, img in zip(A_inv, objs, imgs):
+            T_cb = X_inv @ Ai @ Tb
+            proj, _ = cv2.projectPoints(obj, cv2.Rodrigues(T_cb[:3, :3])[0], T_cb[:3, 3].reshape(3, 1), K, D)
+            out.append((proj.reshape(-1, 2) - img).ravel())
+        return np.concatenate(out)
+
+    X0, Tb0 = start.T_flange_camera, start.T_base_board
+    p0 = np.concatenate([cv2.Rodrigues(X0[:3, :3])[0].ravel(), X0[:3, 3], cv2.Rodrigues(Tb0[:3, :3])[0].ravel(),
+                         Tb0[:3, 3]])
+    sol = least_squares(residuals, p0, method="lm", x_scale="jac")
+    X, Tb = unpack(sol.x)
+    r = sol.fun.reshape(-1, 2)
+    boards = [np.asarray(A, float) @ X @ np.asarray(B, float) for A, B in zip(T_base_flange, T_cam_board)]
+    spread_t = float(np.sqrt(np.mean([np.sum((b[:3, 3] - Tb[:3, 3]) ** 2) for b in boards]))) * 1e3
+    spread_r = float(np.sqrt(np.mean([rotation_angle_deg(Tb[:3, :3].T @ b[:3, :3]) ** 2 for b in boards])))
+    return HandEyeSolution("REFINED", X, spread_t, spread_r, float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))), Tb)
+
+
+def calibrate_hand_eye_from_views(T_base_flange: list[np.ndarray], views: list[CharucoView | None], K: np.ndarray,
+                                  D: np.ndarray, opts: HandEyeOptions | None = None, names: list[str] | None = None,
+                                  source: str = "<views>") -> HandEyeResult:
+    """Hand-eye from flange poses and board detections (None = no board in that view: dropped, with the
+    reason in ``result.dropped``); board poses by :func:`board_pose_from_view` with the raw left K, D."""
+    opts = opts or HandEyeOptions()
+    names = names or [f"pose_{i:03d}" for i in range(len(views))]
+    if len(T_base_flange) != len(views):
+        raise CalibrationFailed(source, "input", f"{len(T_base_flange)} arm poses but {len(views)} images")
+    dropped: dict[str, str] = {}
+    A, B, objs, imgs, used = [], [], [], [], []
+    for name, T, v in zip(names, T_base_flange, views):
+        if v is None:
+            dropped.setdefault(name, "no board detected")
+            continue
+        if len(v) < opts.min_corners:
+            dropped[name] = f"only {len(v)} corners (need {opts.min_corners})"
+            continue
+        T_cb, rms = board_pose_from_view(v, K, D)
+        if rms > opts.max_pnp_error_px:
+            dropped[name] = f"board pose reprojection RMS {rms:.2f} px > {opts.max_pnp_error_px} px"
+            continue
+        A.append(T)
+        B.append(T_cb)
+        objs.append(v.object_points)
+        imgs.append(v.image_points)
+        used.append(name)
+    if len(used) < opts.min_poses:
+        raise CalibrationFailed(source, "poses", f"too few poses with a usable board view: {len(used)} "
+                                f"(need {opts.min_poses}); dropped: "
+                                + ("; ".join(f"{k}: {r}" for k, r in dropped.items()) or "none"))
+    res = solve_hand_eye(A, B, opts, board_points=objs, image_points=imgs, K=K, D=D, names=used, source=source)
+    res.dropped = dropped
+    return res
+
+
+def format_hand_eye_report(res: HandEyeResult, T_reference: np.ndarray | None = None) -> str:
+    """Table of methods with residuals (and the difference to ``T_reference``, e.g. the configured mount)."""
+    lines = [f"{'method':11s} {'x':>9s} {'y':>9s} {'z':>9s} (mm)  {'roll':>7s} {'pitch':>7s} {'yaw':>7s} (deg)  "
+             f"board spread mm / deg   reproj px" + ("   vs config mm / deg" if T_reference is not None else "")]
+    for s in res.solutions:
+        xyz, rpy = matrix_to_xyz_rpy(s.T_flange_camera)
+        rp = "-" if s.reprojection_rms_px is None else f"{s.reprojection_rms_px:.3f}"
+        row = (f"{s.method:11s} {xyz[0] * 1e3:9.2f} {xyz[1] * 1e3:9.2f} {xyz[2] * 1e3:9.2f}       "
+               f"{math.degrees(rpy[0]):7.3f} {math.degrees(rpy[1]):7.3f} {math.degrees(rpy[2]):7.3f}        "
+               f"{s.spread_translation_mm:7.3f} / {s.spread_rotation_deg:6.3f}   {rp:>9s}")
+        if T_reference is not None:
+            d = np.linalg.inv(T_reference) @ s.T_flange_camera
+            row += f"   {np.linalg.norm(d[:3, 3]) * 1e3:7.2f} / {rotation_angle_deg(d[:3, :3]):6.3f}"
+        lines.append(row + ("   <- best" if s is res.best else ""))
+    lines.append(f"{len(res.used)} poses used" + (f"; dropped: " + "; ".join(f"{k}: {v}" for k, v in res.dropped.items())
+                                                  if res.dropped else ""))
+    return "\n".join(lines)
+
+
+def camera_mount_toml(res: HandEyeResult) -> str:
+    """The ``[robot]`` TOML snippet with the chosen solution (keys of RobotConfig)."""
+    xyz, rpy = res.xyz_rpy
+    b = res.best
+    rp = "n/a" if b.reprojection_rms_px is None else f"{b.reprojection_rms_px:.3f} px"
+    return (f"# blightscout calib handeye: {b.method}, {len(res.used)} poses, board spread "
+            f"{b.spread_translation_mm:.2f} mm / {b.spread_rotation_deg:.3f} deg, reprojection {rp}\n"
+            f"# flange (link6) -> left camera optical frame, T = Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)\n"
+            f"[robot]\n"
+            f"camera_mount_xyz_m = [{xyz[0]:.6f}, {xyz[1]:.6f}, {xyz[2]:.6f}]\n"
+            f"camera_mount_rpy_rad = [{rpy[0]:.6f}, {rpy[1]:.6f}, {rpy[2]:.6f}]\n")
+
+
+def write_camera_mount(res: HandEyeResult, path: str | Path) -> Path:
+    """Write the camera mount into ``path``: a new file gets the ``[robot]`` snippet; an existing TOML file
+    (a setup file) gets its ``[robot]`` camera_mount_xyz_m / camera_mount_rpy_rad lines replaced (or
+    added under ``[robot]``, or a ``[robot]`` table appended), everything else untouched."""
+    path = Path(path)
+    snippet = camera_mount_toml(res)
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(snippet)
+        return path
+    text = path.read_text()
+    try:
+        tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise CalibrationFailed(path, "toml", f"existing file is not valid TOML ({e}); not modified") from None
+    new_lines = [ln for ln in snippet.splitlines() if ln.startswith("camera_mount_")]
+    comment = [ln for ln in snippet.splitlines() if ln.startswith("#")][0]
+    lines = text.splitlines()
+    header = next((i for i, ln in enumerate(lines) if re.match(r"^\s*\[robot\]\s*(#.*)?$", ln)), None)
+    if header is None:
+        out = text.rstrip("\n") + "\n\n" + snippet
+    else:
+        end = next((i for i in range(header + 1, len(lines)) if re.match(r"^\s*\[", lines[i])), len(lines))
+        body = [ln for ln in lines[header + 1:end] 
+                if not re.match(r"^\s*(camera_mount_(xyz_m|rpy_rad)\s*=|# blightscout calib handeye)", ln)]
+        out = "\n".join(lines[:header + 1] + [comment] + new_lines + body + lines[end:]) + "\n"
+    tomllib.loads(out)
+    path.write_text(out)
+    return path
