@@ -10,6 +10,20 @@ The grid holds every voxel whose key lies between the keys of roi_min and roi_ma
 key-inclusive bounding box, as the paper's map); voxel (ix, iy, iz) has key key_min + (ix, iy, iz) and centre
 (key + 0.5) * res in the map frame (the robot base footprint), metres. Coverage counts only voxels whose
 centre lies inside [roi_min, roi_max], so it never exceeds 1 (§9.20).
+
+Integration per frame (`integrate`), matching the paper's SemanticPointCloudUpdater where it was right:
+1. Points are rounded to float32 and keyed; non-finite points and (not free-only) points with confidence
+   <= 0 are dropped (§1.4.1).
+2. Endpoints are de-duplicated per voxel (one ray per voxel, cast to its centre: OctoMap discretize=true).
+   A voxel's ray ends in a hit iff it holds a point that is not free-only and its centre is within
+   max_range_m; free-only points (flagged background) only carve free space, never occupy (§9.15).
+3. Free space along every ray inside the ROI box (rays from outside enter it; a ray stops once it leaves
+   it), occupied wins over free within the frame, one log-odds update per voxel (OctoMap's rules, exact).
+4. Per voxel and frame one representative (class, confidence): the highest-confidence detection, so
+   background pixels in the same voxel never erase a symptom (§7.5, `MapConfig.detection_priority`).
+5. The paper's fusion rule (gamma, lambda) with an explicit UNSET state instead of class 0 (§9.14), only
+   for voxels hit this frame and occupied after the update (the paper also fused voxels beyond max range
+   that were merely carved this frame; that is not done here).
 """
 from __future__ import annotations
 
