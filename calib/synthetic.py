@@ -274,3 +274,29 @@ def random_arm_views(robot_model, q_center: np.ndarray, T_map_board: np.ndarray,
     if len(out) < n:
         raise RuntimeError(f"random_arm_views: found only {len(out)} of {n} configurations seeing the board")
     return out
+
+
+def marker_scene_targets(markers: dict[int, np.ndarray], marker_m: float = 0.05, dictionary: str = "DICT_4X4_50"
+                         ) -> list[tuple[PlanarTarget, np.ndarray]]:
+    """SIMULATED marker plates: ``markers`` maps id -> T_map_marker (4,4), the code's centre and orientation
+    (z into the plate); returns (target, T_map_target) with the target frame at the plate's corner."""
+    out = []
+    for mid, T in markers.items():
+        target, centre = marker_plate_target(mid, marker_m, dictionary)
+        T_centre_corner = np.eye(4)
+        T_centre_corner[:3, 3] = -centre
+        out.append((target, np.asarray(T, float) @ T_centre_corner))
+    return out
+
+
+def render_stereo_scene(left: CameraInfo, right: CameraInfo, T_left_right: np.ndarray, T_map_cam: np.ndarray,
+                        scene: list[tuple[PlanarTarget, np.ndarray]], rng: np.random.Generator | int = 0
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """SIMULATED raw (left, right) grey images of planar targets given in the map frame, the left camera at
+    ``T_map_cam`` (raw left optical frame) and the right one at ``T_map_cam @ T_left_right``."""
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    T_cam_map = np.linalg.inv(T_map_cam)
+    T_right_map = np.linalg.inv(T_left_right) @ T_cam_map
+    l_img = render_targets(left, [(t, T_cam_map @ T) for t, T in scene], rng=gen)
+    r_img = render_targets(right, [(t, T_right_map @ T) for t, T in scene], rng=gen)
+    return l_img, r_img
