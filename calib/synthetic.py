@@ -115,14 +115,20 @@ def render_targets(info: CameraInfo, targets: list[tuple[PlanarTarget, np.ndarra
     zbuf = np.full((H, W), np.inf)
     for target, T in targets:
         T = np.asarray(T, dtype=np.float64)
+        window = _target_window(info, target, T, supersample, W, H)
+        if window is None:
+            continue
+        r0, r1, c0, c1 = window
+        xs, ys = x[r0:r1, c0:c1], y[r0:r1, c0:c1]
         Hm = np.column_stack([T[:3, 0], T[:3, 1], T[:3, 3]])
         Hinv = np.linalg.inv(Hm)
-        p0 = Hinv[0, 0] * x + Hinv[0, 1] * y + Hinv[0, 2]
-        p1 = Hinv[1, 0] * x + Hinv[1, 1] * y + Hinv[1, 2]
-        p2 = Hinv[2, 0] * x + Hinv[2, 1] * y + Hinv[2, 2]
+        p0 = Hinv[0, 0] * xs + Hinv[0, 1] * ys + Hinv[0, 2]
+        p1 = Hinv[1, 0] * xs + Hinv[1, 1] * ys + Hinv[1, 2]
+        p2 = Hinv[2, 0] * xs + Hinv[2, 1] * ys + Hinv[2, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             X, Y, depth = p0 / p2, p1 / p2, 1.0 / p2
-        hit = (p2 > 0) & (X >= 0) & (X <= target.width_m) & (Y >= 0) & (Y <= target.height_m) & (depth < zbuf)
+        zb = zbuf[r0:r1, c0:c1]
+        hit = (p2 > 0) & (X >= 0) & (X <= target.width_m) & (Y >= 0) & (Y <= target.height_m) & (depth < zb)
         if not hit.any():
             continue
         pix = target.pixel_m
@@ -130,8 +136,9 @@ def render_targets(info: CameraInfo, targets: list[tuple[PlanarTarget, np.ndarra
         mv = np.where(hit, Y / pix - 0.5, -10).astype(np.float32)
         tex = cv2.remap(target.texture.astype(np.float32), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         val = black + (white - black) * tex / 255.0
-        out[hit] = val[hit]
-        zbuf[hit] = depth[hit]
+        o = out[r0:r1, c0:c1]
+        o[hit] = val[hit]
+        zb[hit] = depth[hit]
     if supersample > 1:
         out = cv2.resize(out, (info.width, info.height), interpolation=cv2.INTER_AREA)
     if blur_sigma_px > 0:
@@ -140,6 +147,36 @@ def render_targets(info: CameraInfo, targets: list[tuple[PlanarTarget, np.ndarra
         gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         out = out + gen.normal(0.0, noise_sigma, out.shape).astype(np.float32)
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def _target_window(info: CameraInfo, target: PlanarTarget, T: np.ndarray, s: int, W: int, H: int
+                   ) -> tuple[int, int, int, int] | None:
+    """Rows/cols [r0, r1) x [c0, c1) of the supersampled image that can see ``target``: the bounding box of
+    points sampled densely along its outline (curved by distortion), plus a margin; the whole image when
+    part of the target is behind the camera; None when it is entirely behind."""
+    t = np.linspace(0.0, 1.0, 17)
+    w, h = target.width_m, target.height_m
+    outline = np.concatenate([np.stack([t * w, np.zeros_like(t)], 1), np.stack([t * w, np.full_like(t, h)], 1),
+                              np.stack([np.zeros_like(t), t * h], 1), np.stack([np.full_like(t, w), t * h], 1)])
+    pts = np.column_stack([outline, np.zeros(len(outline))])
+    uv, z = project_points(info, T, pts)
+    if np.all(z <= 0):
+        return None
+    if np.any(z <= 0.02) or not np.all(np.isfinite(uv)):
+        return 0, H, 0, W
+    # a barrel-distortion model folds back far outside the image: keep the window but never trust a bbox
+    # from points beyond the image by more than half its size
+    if np.any(np.abs(uv[:, 0] - info.width / 2) > info.width) or np.any(np.abs(uv[:, 1] - info.height / 2) > info.height):
+        return 0, H, 0, W
+    margin = 4
+    c0 = int(np.floor((uv[:, 0].min() + 0.5) * s)) - margin * s
+    c1 = int(np.ceil((uv[:, 0].max() + 0.5) * s)) + margin * s
+    r0 = int(np.floor((uv[:, 1].min() + 0.5) * s)) - margin * s
+    r1 = int(np.ceil((uv[:, 1].max() + 0.5) * s)) + margin * s
+    c0, c1, r0, r1 = max(c0, 0), min(c1, W), max(r0, 0), min(r1, H)
+    if c0 >= c1 or r0 >= r1:
+        return None
+    return r0, r1, c0, c1
 
 
 def project_points(info: CameraInfo, T_cam_obj: np.ndarray, points_obj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
