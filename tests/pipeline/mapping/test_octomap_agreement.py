@@ -163,3 +163,36 @@ def test_parallel_kernels_give_identical_maps_and_rays():
         ra, rb = serial.cast_rays(o, d, 0.9, step), parallel.cast_rays(o, d, 0.9, step)
         for f in ("unknown_count", "hit", "hit_index", "hit_class", "hit_confidence", "hit_distance_m"):
             np.testing.assert_array_equal(getattr(ra, f), getattr(rb, f))
+
+
+def test_lattice_aligned_rays_tie_break_like_octomap():
+    """Rays through voxel corners and along grid lines (DDA ties) from origins on the lattice, outside and
+    inside the box: integration and castRay must break ties exactly as OctoMap does."""
+    cfg = MapConfig()
+    res = cfg.resolution_m
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
+    tree = octree_for(cfg)
+    dirs = np.array([[a, b, c] for a in (-2, -1, 0, 1, 2) for b in (-2, -1, 0, 1, 2) for c in (-1, 0, 1)
+                     if (a, b, c) != (0, 0, 0)], dtype=np.float64)
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    for origin in ([0.0, -0.4, 0.6], [0.2, -1.0, 0.4], [-0.52, -1.52, 0.08]):  # corner points: k * res
+        origin = np.array(origin)
+        pts = np.concatenate([origin + dirs * r for r in (0.3, 0.5, 0.7, 1.0)])
+        grid.integrate(pts, np.zeros(len(pts), int), np.full(len(pts), 0.5), np.zeros(len(pts), bool), origin)
+        insert(tree, pts, origin, cfg.max_range_m)
+    _assert_same(grid, tree)
+    rtree = octree_for(cfg)
+    idx = np.argwhere(grid.observed)
+    for c, v in zip(grid.index_to_center(idx), grid.log_odds[tuple(idx.T)]):
+        rtree.updateNode(c, float(v), True)
+    rtree.updateInnerOccupancy()
+    origins = np.repeat(np.array([[0.0, -0.2, 0.6], [0.1, -0.9, 0.5], [res * 3, -res * 20, res * 12]]), len(dirs), 0)
+    d = np.tile(dirs, (3, 1))
+    res_ = grid.cast_rays(origins, d, 0.9)
+    end = np.zeros(3)
+    for i in range(len(d)):
+        h = rtree.castRay(origins[i], d[i], end, True, 0.9)
+        assert bool(h) == bool(res_.hit[i]), i
+        if h:
+            np.testing.assert_array_equal(grid.world_to_index(end[None])[0][0], res_.hit_index[i])
+    assert res_.hit.sum() > 20
