@@ -1,0 +1,199 @@
+"""`blightscout calib board|stereo|handeye|markers`: calibration targets, stereo, hand-eye, ArUco ground truth.
+
+INPUT of stereo/handeye/markers is a folder (``left_<key>.png``, ``right_<key>.png``, ``joints.yaml``; see
+``calib.captures``) or a recording (MCAP file, split series or run directory) whose ``blightscout.StereoCapture``
+messages carry both raw images and the joint state at the trigger.
+
+The stereo calibration used by handeye/markers is ``[cameras] left_calibration/right_calibration`` (default:
+the rig's bundled files); the robot model is ``[robot]``. SIMULATED captures at another resolution than the
+calibration get the calibration scaled to their size (as the simulator does); real captures must match.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from calib.errors import CalibrationError
+
+STEREO_CAPTURE = "blightscout.StereoCapture"
+
+
+def load_recording_captures(path: str | Path) -> list:
+    """StereoCaptureData of every StereoCapture message in a recording (JPEG-re-encoded images restored)."""
+    from bus import messages as m
+    from bus.convert import joint_positions, msg_to_image
+    from calib.captures import StereoCaptureData
+    from calib.errors import CalibrationFailed
+    from recorder.jpeg_reencode import restore_raw_images
+    from recorder.mcap_reader import RecordingReadError, iter_recording
+
+    out = []
+    try:
+        for rec in iter_recording(path):
+            if rec.schema_name != STEREO_CAPTURE:
+                continue
+            data = rec.data
+            restored = restore_raw_images(rec.schema_name, rec.schema_data, data)
+            if restored is not None:
+                data = restored[2]
+            msg = m.StereoCapture.FromString(data)
+            name = msg.capture_id or f"seq_{msg.trigger_seq:05d}"
+            try:
+                left, right = msg_to_image(msg.left), msg_to_image(msg.right)
+            except ValueError as e:
+                raise CalibrationFailed(f"{path}:{name}", "image", str(e)) from None
+            q = joint_positions(msg.joint_state) if msg.HasField("joint_state") and msg.joint_state.position else None
+            out.append(StereoCaptureData(name, left, right, q, bool(msg.simulated)))
+    except RecordingReadError as e:
+        raise CalibrationFailed(path, "recording", str(e)) from None
+    if not out:
+        raise CalibrationFailed(path, "recording", f"no {STEREO_CAPTURE} messages (record the camera/stereo topic "
+                                f"while capturing)")
+    return out
+
+
+def load_captures(path: str, need_joints: bool = False) -> list:
+    from calib.captures import load_capture_folder
+    from calib.errors import CalibrationFailed
+
+    p = Path(path)
+    if p.is_dir() and not any(p.glob("*.mcap")):
+        return load_capture_folder(p, need_joints)
+    caps = load_recording_captures(p)
+    if need_joints:
+        missing = [c.name for c in caps if c.joints is None]
+        if missing:
+            raise CalibrationFailed(path, "joint_state", f"{len(missing)} captures carry no joint state "
+                                    f"(first: {missing[0]}); hand-eye and marker surveys need it")
+    return caps
+
+
+def _stereo_model_for(cfg, size: tuple[int, int], simulated: bool):
+    """The configured stereo calibration; scaled to ``size`` for SIMULATED captures of another resolution."""
+    from calib.camera_info import RIG_LEFT, RIG_RIGHT, load_camera_info
+    from calib.stereo_model import StereoModel
+    from calib.synthetic import scaled_camera_info
+
+    lp = cfg.cameras.left_calibration or RIG_LEFT
+    rp = cfg.cameras.right_calibration or RIG_RIGHT
+    left, right = load_camera_info(lp), load_camera_info(rp)
+    if left.size != tuple(size) and simulated:
+        print(f"SIMULATED captures at {size[0]}x{size[1]}: calibration {left.width}x{left.height} scaled to them")
+        left, right = scaled_camera_info(left, *size), scaled_camera_info(right, *size)
+    return StereoModel(left, right)
+
+
+def _board(args):
+    from calib.board import BoardSpec
+
+    return BoardSpec.from_cli(args.squares, args.square_mm, args.marker_mm)
+
+
+def _run_board(args) -> int:
+    from calib.board import write_board_files, write_marker_sheet
+
+    spec = _board(args)
+    paths = write_board_files(spec, args.out, dpi=args.dpi)
+    paths.update(write_marker_sheet(args.out, ids=range(12), marker_mm=50.0, dpi=args.dpi))
+    print(f"{spec.describe()}: {spec.size_m[0] * 1e3:.0f} x {spec.size_m[1] * 1e3:.0f} mm at {args.dpi} dpi; "
+          f"ArUco sheet: DICT_4X4_50 ids 0-11, 50 mm codes")
+    for k, p in paths.items():
+        print(f"  {k:12s} {p}")
+    return 0
+
+
+def _run_stereo(args, cfg) -> int:
+    from calib.camera_info import RIG_LEFT, RIG_RIGHT, load_camera_info
+    from calib.stereo_calibration import calibrate_stereo, format_stereo_report, write_stereo_calibration
+
+    spec = _board(args)
+    caps = load_captures(args.input)
+    names = []
+    for path, default in ((cfg.cameras.left_calibration, RIG_LEFT), (cfg.cameras.right_calibration, RIG_RIGHT)):
+        try:
+            names.append(load_camera_info(path or default).camera_name)
+        except (OSError, CalibrationError):
+            names.append("")
+    names = (names[0] or "left", names[1] or "right")
+    if names[0] == names[1]:
+        names = (names[0] + "_left", names[1] + "_right")
+    res = calibrate_stereo([(c.name, c.left, c.right) for c in caps], spec, camera_names=names, source=args.input)
+    paths = write_stereo_calibration(res, args.out)
+    if any(c.simulated for c in caps):
+        print("(SIMULATED captures)")
+    print(format_stereo_report(res))
+    for k, p in paths.items():
+        print(f"  {k:7s} {p}")
+    return 0
+
+
+def _run_handeye(args, cfg) -> int:
+    from calib.charuco import CharucoBoardDetector
+    from calib.handeye import calibrate_hand_eye_from_views, format_hand_eye_report, write_camera_mount
+    from robot_model.kinematics import RobotModel
+
+    spec = _board(args)
+    caps = load_captures(args.input, need_joints=True)
+    size = (caps[0].left.shape[1], caps[0].left.shape[0])
+    stereo = _stereo_model_for(cfg, size, any(c.simulated for c in caps))
+    det = CharucoBoardDetector(spec)
+    model = RobotModel(cfg.robot)
+    views, flanges, names, dropped = [], [], [], {}
+    for c in caps:
+        v, why = det.try_detect(c.left, f"{args.input}:{c.name}:left")
+        if v is None:
+            dropped[c.name] = why
+        views.append(v)
+        flanges.append(model.fk_flange(c.joints))
+        names.append(c.name)
+    res = calibrate_hand_eye_from_views(flanges, views, stereo.left.K, stereo.left.D, names=names, source=args.input)
+    res.dropped.update(dropped)  # the detector's reason instead of 'no board detected'
+    path = write_camera_mount(res, args.out)
+    print(format_hand_eye_report(res, model.T_flange_camera))
+    print(f"camera mount written to {path} ([robot] camera_mount_xyz_m / camera_mount_rpy_rad)")
+    return 0
+
+
+def _run_markers(args, cfg) -> int:
+    from calib.ground_truth import save_ground_truth
+    from calib.markers import MarkerSurveyOptions, format_marker_report, survey_markers
+    from robot_model.kinematics import RobotModel
+
+    caps = load_captures(args.input, need_joints=True)
+    size = (caps[0].left.shape[1], caps[0].left.shape[0])
+    simulated = any(c.simulated for c in caps)
+    stereo = _stereo_model_for(cfg, size, simulated)
+    model = RobotModel(cfg.robot)
+    opts = MarkerSurveyOptions(marker_m=args.marker_mm / 1000.0)
+    res = survey_markers([(c.name, c.left, c.right, model.fk_camera(c.joints)) for c in caps], stereo, opts,
+                         source=args.input)
+    comment = (f"ArUco marker positions surveyed by `blightscout calib markers` from {len(caps)} captures of "
+               f"{args.input}{' (SIMULATED)' if simulated else ''}\nclass: ids < {opts.crook_ids_below} "
+               f"shepherd's crook (0), others canker (1)")
+    path = save_ground_truth(res.ground_truth, args.out, comment=comment)
+    print(format_marker_report(res))
+    print(f"{len(res.ground_truth)} markers written to {path}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    verb = getattr(args, "calib_verb", None)
+    if verb not in ("board", "stereo", "handeye", "markers"):
+        print("usage: blightscout calib board|stereo|handeye|markers (see --help)", file=sys.stderr)
+        return 2
+    try:
+        if verb == "board":
+            return _run_board(args)
+        from blightscout.commands.common import config_from_args
+
+        cfg = config_from_args(args)
+        return {"stereo": _run_stereo, "handeye": _run_handeye, "markers": _run_markers}[verb](args, cfg)
+    except CalibrationError as e:
+        print(f"calib {verb}: {e}", file=sys.stderr)
+        return 1
+    except ValueError as e:  # an option out of range (BoardSpec, --squares, ...)
+        print(f"calib {verb}: {e}", file=sys.stderr)
+        return 2

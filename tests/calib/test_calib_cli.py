@@ -1,0 +1,153 @@
+"""`blightscout calib ...` end to end: board files, stereo from a folder of SIMULATED pairs, hand-eye from a
+real MCAP recording of StereoCapture messages, markers from a folder with joints.yaml, and the errors."""
+from __future__ import annotations
+
+import tomllib
+
+import cv2
+import numpy as np
+import pytest
+
+from blightscout.cli import main
+from calib.board import BoardSpec
+from calib.camera_info import load_camera_info, save_camera_info
+from calib.captures import StereoCaptureData, load_capture_folder, save_capture_folder
+from calib.errors import CalibrationFailed
+from calib.ground_truth import load_ground_truth
+from calib.stereo_model import StereoModel, load_rig_stereo_model
+from calib.synthetic import (board_facing_camera, charuco_target, marker_scene_targets, random_arm_views,
+                             render_stereo_scene, render_targets, scaled_camera_info, synthetic_stereo_views)
+from robot_model.config import RobotConfig
+from robot_model.kinematics import RobotModel
+
+SPEC = BoardSpec()
+HOME = np.radians([0, -45, -45, 0, 0, 90])
+
+
+@pytest.fixture(scope="module")
+def rig720():
+    rig = load_rig_stereo_model()
+    return scaled_camera_info(rig.left, 720, 540), scaled_camera_info(rig.right, 720, 540)
+
+
+def test_board(tmp_path, capsys):
+    assert main(["calib", "board", "--out", str(tmp_path), "--dpi", "100"]) == 0
+    for name in ("charuco_board.png", "charuco_board.pdf", "charuco_board.json", "aruco_sheet_0.png",
+                 "aruco_sheet.json"):
+        assert (tmp_path / name).is_file(), name
+    assert "8x11 ChArUco" in capsys.readouterr().out
+    assert main(["calib", "board", "--out", str(tmp_path), "--squares", "8by11"]) == 2
+
+
+def test_stereo_from_folder(tmp_path, rig720, capsys):
+    left, right = rig720
+    sm = StereoModel(left, right)
+    pairs, _ = synthetic_stereo_views(left, right, sm.T_left_right, SPEC, 8, rng=21)
+    folder = save_capture_folder([StereoCaptureData(n, l, r) for n, l, r in pairs], tmp_path / "pairs")
+    out = tmp_path / "calib"
+    assert main(["calib", "stereo", str(folder), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "epipolar check" in text and "view_007" in text
+    est = load_camera_info(out / "firefly_left.yaml")
+    assert est.camera_name == "firefly_left" and est.size == (720, 540)
+    assert est.K[0, 0] == pytest.approx(left.K[0, 0], abs=2.0)
+    assert StereoModel(est, load_camera_info(out / "firefly_right.yaml")).baseline_m == pytest.approx(sm.baseline_m,
+                                                                                                     abs=1e-3)
+    assert (out / "stereo_report.json").is_file()
+    # a folder of images without a board: one clear error, exit code 1
+    blank = np.full((540, 720), 60, np.uint8)
+    empty = save_capture_folder([StereoCaptureData(f"{i}", blank, blank) for i in range(3)], tmp_path / "blank")
+    assert main(["calib", "stereo", str(empty), "--out", str(tmp_path / "x")]) == 1
+    assert "found in none of 3 pairs" in capsys.readouterr().err
+
+
+def test_capture_folder_errors(tmp_path):
+    img = np.zeros((10, 10), np.uint8)
+    cv2.imwrite(str(tmp_path / "left_000.png"), img)
+    with pytest.raises(CalibrationFailed, match="left_000.png has no partner right_000"):
+        load_capture_folder(tmp_path)
+    cv2.imwrite(str(tmp_path / "right_000.png"), img)
+    with pytest.raises(CalibrationFailed, match="joints.yaml.*missing"):
+        load_capture_folder(tmp_path, need_joints=True)
+    (tmp_path / "joints.yaml").write_text("'000': [1, 2, 3]\n")
+    with pytest.raises(CalibrationFailed, match="6 finite joint angles"):
+        load_capture_folder(tmp_path, need_joints=True)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CalibrationFailed, match="no left_<key>"):
+        load_capture_folder(tmp_path / "empty")
+
+
+def test_handeye_from_a_recording(tmp_path, rig720, capsys):
+    from bus import codec, topics
+    from bus import messages as m
+    from bus.convert import image_to_msg, joint_state_msg
+    from recorder.mcap_writer import McapRecordWriter, McapWriterOptions
+
+    left, _right = rig720
+    rm = RobotModel()  # the configured (default) mount is the truth of this SIMULATED set
+    T_map_board = board_facing_camera(rm.fk_camera(HOME), SPEC, 0.5)
+    qs = random_arm_views(rm, HOME, T_map_board, SPEC, left, 7, rng=2, spread_rad=0.4, min_visible=0.5)
+    target = charuco_target(SPEC)
+    rec = tmp_path / "handeye.mcap"
+    with McapRecordWriter(rec, McapWriterOptions(min_free_disk_mb=1)) as w:
+        for i, q in enumerate(qs):
+            grey = render_targets(left, [(target, np.linalg.inv(rm.fk_camera(q)) @ T_map_board)], rng=i)
+            rgb = np.repeat(grey[:, :, None], 3, axis=2)
+            stamp = 1_000_000_000 * (i + 1)
+            msg = m.StereoCapture(capture_id=f"cap{i}", trigger_seq=i, simulated=True, source="test:synthetic")
+            msg.left.CopyFrom(image_to_msg(rgb, stamp, "left"))
+            msg.right.CopyFrom(image_to_msg(rgb, stamp, "right"))
+            msg.joint_state.CopyFrom(joint_state_msg(q, stamp))
+            w.write(topics.CAMERA_STEREO.key("sim"), "blightscout.StereoCapture", "protobuf",
+                    codec.schema_for("blightscout.StereoCapture"), msg.SerializeToString(), stamp)
+    out = tmp_path / "mount.toml"
+    assert main(["calib", "handeye", str(rec), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "SIMULATED captures at 720x540" in text and "REFINED" in text
+    robot = tomllib.loads(out.read_text())["robot"]
+    T = RobotConfig(**robot).T_flange_camera
+    d = np.linalg.inv(RobotConfig().T_flange_camera) @ T
+    assert np.linalg.norm(d[:3, 3]) < 2e-3
+    assert np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1))) < 0.2
+    # a recording without StereoCapture messages
+    empty = tmp_path / "empty.mcap"
+    with McapRecordWriter(empty, McapWriterOptions(min_free_disk_mb=1)) as w:
+        w.write(topics.ARM_JOINT_STATE.key("sim"), "blightscout.JointState", "protobuf",
+                codec.schema_for("blightscout.JointState"), joint_state_msg(HOME, 1).SerializeToString(), 1)
+    assert main(["calib", "handeye", str(empty), "--out", str(out)]) == 1
+    assert "no blightscout.StereoCapture messages" in capsys.readouterr().err
+
+
+def test_markers_from_a_folder_with_a_configured_calibration(tmp_path, rig720, capsys):
+    left, right = rig720
+    save_camera_info(left, tmp_path / "left.yaml")
+    save_camera_info(right, tmp_path / "right.yaml")
+    stereo = StereoModel(left, right)
+    rm = RobotModel()
+    Tc = rm.fk_camera(HOME)
+    markers = {}
+    for k, mid in enumerate([1, 7, 8]):
+        T = np.eye(4)
+        T[:3, :3] = Tc[:3, :3]
+        T[:3, 3] = Tc[:3, 3] + Tc[:3, :3] @ np.array([(k - 1) * 0.12, 0.02 * k, 0.5])
+        markers[mid] = T
+    scene = marker_scene_targets(markers)
+    caps = []
+    for i, dq in enumerate([np.zeros(6), np.radians([2, 1, -1, 2, 2, 0]), np.radians([-2, -1, 1, 0, -2, 3])]):
+        q = HOME + dq
+        l_img, r_img = render_stereo_scene(left, right, stereo.T_left_right, rm.fk_camera(q), scene, rng=i)
+        caps.append(StereoCaptureData(f"{i:03d}", l_img, r_img, q))
+    folder = save_capture_folder(caps, tmp_path / "survey")
+    out = tmp_path / "gt.yaml"
+    argv = ["calib", "markers", str(folder), "--out", str(out), "--set", f'cameras.left_calibration="{tmp_path / "left.yaml"}"',
+            "--set", f'cameras.right_calibration="{tmp_path / "right.yaml"}"']
+    assert main(argv) == 0
+    gt = load_ground_truth(out)
+    assert sorted(gt.ids.tolist()) == [1, 7, 8]
+    assert {mk.id: mk.class_id for mk in gt.markers} == {1: 0, 7: 1, 8: 1}
+    for mk in gt.markers:
+        assert np.linalg.norm(mk.position - markers[mk.id][:3, 3]) < 5e-3
+    assert "spread" in capsys.readouterr().out
+    # the same real (not simulated) folder against the full-resolution rig calibration: size mismatch named
+    assert main(["calib", "markers", str(folder), "--out", str(out)]) == 1
+    assert "720x540" in capsys.readouterr().err
