@@ -8,8 +8,8 @@ tree-1 ROI box, 30 % background pixels at 5 m flagged free-only, as the paper's 
 points and origin; OctoMap runs `insertPointCloud(points, origin, 0.9, lazy_eval=True, discretize=True)`
 plus `updateInnerOccupancy()` (the paper's call, the same semantics as the grid) and, for reference, with
 per-point rays (discretize=False). "default" runs one thread below MapConfig.parallel_min_items points
-(robust on a busy machine), "all threads" forces the chunked parallel kernels. Agreement = share of grid voxels whose unknown/free/occupied state is
-identical after one frame, and the largest log-odds difference.
+(robust on a busy machine), "all threads" forces the chunked parallel kernels. Agreement = share of grid
+voxels whose unknown/free/occupied state is identical after one frame, and the largest log-odds difference.
 
 Ray casting: the planner's batch (990 candidate poses x 32 rays, 0.9 m) through the mapped grid, in the
 exact DDA mode and the paper's sampled mode, beside OctoMap `castRay(ignoreUnknownCells=True)` called in
