@@ -39,6 +39,7 @@ from pipeline.evaluation.matching import EvaluationOptions, EvaluationResult, ev
 from pipeline.evaluation.messages import metrics_to_msg
 from pipeline.evaluation.metrics_csv import MetricsCsvWriter, ViewpointMetrics, viewpoint_metrics
 from pipeline.mapping.grid import SemanticOccupancyGrid
+from pipeline.mapping.messages import summary_message, voxel_list_message
 from pipeline.perception.frame import StereoFrame
 from pipeline.perception.perception import Perception, PerceptionResult
 from pipeline.planning.messages import decision_to_msg
@@ -364,23 +365,8 @@ class InspectionLoop:
 
     def _publish_map(self, viewpoint: int) -> None:
         g = self.parts.grid
-        s = g.summary()
-        msg = m.MapSummary(stamp_ns=time.time_ns(), viewpoint=viewpoint, resolution_m=s.resolution_m,
-                           occupied=s.occupied, free=s.free, unknown=s.unknown, coverage=s.coverage,
-                           points_integrated=s.points_integrated)
-        msg.roi_min.x, msg.roi_min.y, msg.roi_min.z = (float(v) for v in s.roi_min)
-        msg.roi_max.x, msg.roi_max.y, msg.roi_max.z = (float(v) for v in s.roi_max)
-        for cl in s.clusters:
-            item = msg.clusters.add(class_id=cl.class_id, voxel_count=cl.voxel_count,
-                                    mean_confidence=cl.mean_confidence, max_confidence=cl.max_confidence)
-            item.centroid.x, item.centroid.y, item.centroid.z = (float(v) for v in cl.centroid)
-        self._pub[topics.MAP_SUMMARY].put(msg)
-        vl = g.voxel_list()
-        self._pub[topics.MAP_VOXELS].put(m.VoxelList(
-            stamp_ns=time.time_ns(), resolution_m=vl.resolution_m,
-            centers=np.ascontiguousarray(vl.centers, dtype="<f4").tobytes(),
-            class_ids=np.ascontiguousarray(vl.class_ids, dtype=np.int8).tobytes(),
-            confidences=np.ascontiguousarray(vl.confidences, dtype="<f4").tobytes()))
+        self._pub[topics.MAP_SUMMARY].put(summary_message(g.summary(), time.time_ns(), viewpoint))
+        self._pub[topics.MAP_VOXELS].put(voxel_list_message(g.voxel_list(), time.time_ns()))
 
     def _publish_metrics(self, vm: ViewpointMetrics, result: EvaluationResult | None, rec: ViewRecord) -> None:
         self._pub[topics.EVAL_METRICS].put(metrics_to_msg(vm, result, time.time_ns(), rec.timings_s))
