@@ -88,6 +88,7 @@ class FakeTriggerBoard:
         return self
 
     def stop(self) -> None:
+        """Stop pulsing and serving, and close both pty ends."""
         self._stop.set()
         self._stop_continuous()
         if self._serve_thread is not None:
@@ -111,18 +112,7 @@ class FakeTriggerBoard:
         """Simulate pulling the USB cable: stop pulsing and close both pty ends (the driver's next read/write
         fails with EIO and the tty path disappears)."""
         self.unplugged = True
-        self._stop.set()
-        self._stop_continuous()
-        if self._serve_thread is not None:
-            self._serve_thread.join(timeout=2.0)
-            self._serve_thread = None
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
+        self.stop()
 
     # ---------------------------------------------------------------- configuration / inspection
     def add_listener(self, fn: Callable[[TriggerPulse], None]) -> None:
