@@ -9,6 +9,7 @@ from robot_model.collision import (CollisionModel, CollisionOptions, _seg_seg_di
 from robot_model.config import RobotConfig
 from robot_model.fast_fk import frame_poses_batch, joint_origin_matrices
 from robot_model.kinematics import RobotModel
+from tests.robot_model.voxel_blocks import voxel_block
 
 
 @pytest.fixture(scope="module")
@@ -19,12 +20,6 @@ def cm():
 @pytest.fixture(scope="module")
 def model():
     return RobotModel()
-
-
-def _block(center, half_cells, v=0.04):
-    g = np.arange(-half_cells, half_cells + 1) * v
-    C = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    return C + np.round(np.asarray(center) / v) * v
 
 
 def test_home_and_zero_are_free(cm):
@@ -75,11 +70,11 @@ def test_fast_fk_agrees_with_pinocchio(model):
 def test_map_obstacle_at_camera_collides_and_far_one_does_not(model):
     cm = CollisionModel()
     p = model.fk_camera(xarm6.HOME_Q)[:3, 3]
-    cm.set_obstacles(_block(p, 2), 0.04)
+    cm.set_obstacles(voxel_block(p, 2), 0.04)
     assert cm.n_obstacles == 125
     assert cm.in_collision(xarm6.HOME_Q)
     assert "map:stereo_camera" in cm.colliding_parts(xarm6.HOME_Q)
-    cm.set_obstacles(_block(p + [0.0, -0.5, 0.0], 2), 0.04)
+    cm.set_obstacles(voxel_block(p + [0.0, -0.5, 0.0], 2), 0.04)
     assert not cm.in_collision(xarm6.HOME_Q)
     cm.clear_obstacles()
     assert cm.n_obstacles == 0 and not cm.in_collision(xarm6.HOME_Q)
@@ -106,8 +101,8 @@ def test_margin_option(model):
 
 def test_unknown_voxels_are_obstacles_unless_disabled(model):
     p = model.fk_camera(xarm6.HOME_Q)[:3, 3]
-    far = _block(p + [0.0, -0.8, 0.0], 1)
-    near = _block(p, 1)
+    far = voxel_block(p + [0.0, -0.8, 0.0], 1)
+    near = voxel_block(p, 1)
     cm = CollisionModel()
     cm.set_obstacles(far, 0.04)
     assert not cm.in_collision(xarm6.HOME_Q)
@@ -135,7 +130,7 @@ def test_segment_check_finds_obstacle_between_free_ends(model):
     q1[0] += 2.0
     qm = q0.copy()
     qm[0] += 1.0
-    cm.set_obstacles(_block(model.fk_camera(qm)[:3, 3], 1), 0.04)
+    cm.set_obstacles(voxel_block(model.fk_camera(qm)[:3, 3], 1), 0.04)
     assert not cm.in_collision(q0) and not cm.in_collision(q1) and cm.in_collision(qm)
     f = cm.segment_first_collision(q0, q1)
     assert f is not None and 0.2 < f < 0.8

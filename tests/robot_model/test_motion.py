@@ -9,17 +9,12 @@ from robot_model.collision import CollisionModel
 from robot_model.kinematics import RobotModel
 from robot_model.motion import MotionOptions, MotionPlanner, PlanningError, time_parameterize
 from robot_model.xarm6 import XARM6_LIMITS
+from tests.robot_model.voxel_blocks import voxel_block
 
 
 @pytest.fixture(scope="module")
 def model():
     return RobotModel()
-
-
-def _block(center, half_cells, v=0.04):
-    g = np.arange(-half_cells, half_cells + 1) * v
-    C = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    return C + np.round(np.asarray(center) / v) * v
 
 
 def _blocked_problem(model):
@@ -30,7 +25,7 @@ def _blocked_problem(model):
     qm = q0.copy()
     qm[0] += 1.0
     cm = CollisionModel()
-    cm.set_obstacles(_block(model.fk_camera(qm)[:3, 3], 1), 0.04)
+    cm.set_obstacles(voxel_block(model.fk_camera(qm)[:3, 3], 1), 0.04)
     return cm, q0, q1
 
 
