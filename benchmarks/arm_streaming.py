@@ -77,7 +77,7 @@ def metric_rows(rates_hz: tuple[float, ...] = (250.0,), duration_s: float = 2.0)
     """The same measurement as rows [metric, value, unit, notes] (the layout of `benchmarks motion`)."""
     out: list[list] = []
     for r in streaming_rows(rates_hz, duration_s):
-        what, rate, n = r[0], r[1], r[2]
+        rate, n = r[1], r[2]
         if n == 0:
             out.append([f"servo stream jitter at {rate:g} Hz", float("nan"), "ms", r[-1]])
             continue

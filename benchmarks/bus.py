@@ -52,10 +52,9 @@ class EchoNode(Node):
         self.subscribe_raw("bench/ping/*", on_ping)
         self.subscribe_raw("bench/burst/*", on_burst, capacity=1 << 16)
 
-        from bus.messages import ArmGoalResult, NodeStatus  # noqa: F401
+        from bus.messages import ArmGoalResult
 
         def report(req):
-            from bus.messages import ArmGoalResult
             return ArmGoalResult(goal_id=req.goal_id, message=repr(self.counts))
 
         self.serve(topics.ARM_STOP, report)

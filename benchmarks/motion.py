@@ -133,7 +133,7 @@ def main(argv: list[str]) -> None:
         rows.append([f"collision checks/s, ours, single call, {label}", single, "1/s", "self+base+ground+map"])
         rows.append([f"collision checks/s, ours, batch, {label}", batch, "1/s", "numba, 1 thread"])
     try:
-        rows.append([f"collision checks/s, coal OcTree, single call, tree map", _coal_rate(model, voxels, Q[:reps]),
+        rows.append(["collision checks/s, coal OcTree, single call, tree map", _coal_rate(model, voxels, Q[:reps]),
                      "1/s", "map only; pinocchio FK + 12 coal capsules"])
     except Exception as e:  # noqa: BLE001 - the comparison is optional
         rows.append(["collision checks/s, coal OcTree", "n/a", "", f"{type(e).__name__}: {e}"])

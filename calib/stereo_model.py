@@ -74,7 +74,7 @@ class StereoModel:
         self.left = left
         self.right = right
         self._check_pair()
-        Pl, Pr = left.P, right.P
+        Pr = right.P
         self.baseline_m: float = float(-Pr[0, 3] / Pr[0, 0])
         self.width, self.height = left.width, left.height
         # Rectified frames differ by +B along x (right camera sits at +x of the left).

@@ -660,7 +660,7 @@ class FakeXArmController:
         if reg in (REG_MOVE_SERVOJ, REG_MOVE_JOINT) and len(params) >= 40:
             return struct.unpack("<10f", params[:40])
         if reg == REG_VC_SET_JOINTV and len(params) >= 28:
-            return struct.unpack(f"<7f", params[:28]) + tuple(params[28:29])
+            return struct.unpack("<7f", params[:28]) + tuple(params[28:29])
         if reg in (REG_SET_TCP_OFFSET,) and len(params) >= 24:
             return struct.unpack("<6f", params[:24])
         return tuple(params)

@@ -523,7 +523,6 @@ class _TreeGrower:
         rng = self.rng
         p = spec.position
         axis = self.trunk_point(float(np.clip(p[2], 0.05, self.o.canopy_top_m)))
-        radial = _unit(np.array([p[0] - axis[0], p[1] - axis[1], 0.0]))
         dist = float(np.linalg.norm(p[:2] - axis[:2]))
         z_a = float(np.clip(p[2] - rng.uniform(0.0, 0.25) * dist, 0.1, self.o.canopy_top_m - 0.05))
         a = self.trunk_point(z_a)
