@@ -4,6 +4,11 @@ INPUT of stereo/handeye/markers is a folder (``left_<key>.png``, ``right_<key>.p
 ``calib.captures``) or a recording (MCAP file, split series or run directory) whose ``blightscout.StereoCapture``
 messages carry both raw images and the joint state at the trigger.
 
+INPUT ``live`` (handeye only) talks to a running drivers node (`blightscout drivers`, same ``--config``): one
+capture at the current pose locates the board (with the configured camera mount), then the arm visits a
+safe set of poses around it (``calib.handeye_poses``: IK, collision-checked, each move planned by the drivers
+node), capturing at each; the captures are also saved as a folder ``<out stem>_captures/`` for offline reruns.
+
 The stereo calibration used by handeye/markers is ``[cameras] left_calibration/right_calibration`` (default:
 the rig's bundled files); the robot model is ``[robot]``. SIMULATED captures at another resolution than the
 calibration get the calibration scaled to their size (as the simulator does); real captures must match.
@@ -12,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -130,13 +136,142 @@ def _run_stereo(args, cfg) -> int:
     return 0
 
 
+class LiveRig:
+    """The arm and cameras of a running drivers node, seen from the bus: current joints, joint-target moves
+    (planned and collision-checked by the drivers node), captures with their joint state."""
+
+    def __init__(self, bus_cfg, timeout_s: float = 10.0, settle_s: float = 0.5):
+        import threading
+
+        from bus import topics
+        from bus.node import Node
+
+        self.timeout_s, self.settle_s = timeout_s, settle_s
+        self.node = Node("calib", bus_cfg)
+        self._lock = threading.Condition()
+        self._q: np.ndarray | None = None
+        self._captures: dict[str, object] = {}
+        self.node.subscribe(topics.ARM_JOINT_STATE, self._on_joints)
+        self.node.subscribe(topics.CAMERA_STEREO, self._on_capture, newest_only=False)
+
+    def _on_joints(self, msg) -> None:
+        with self._lock:
+            self._q = np.asarray(msg.position, dtype=float)
+            self._lock.notify_all()
+
+    def _on_capture(self, msg) -> None:
+        with self._lock:
+            self._captures[msg.capture_id] = msg
+            self._lock.notify_all()
+
+    def joints(self) -> np.ndarray:
+        from calib.errors import CalibrationFailed
+
+        with self._lock:
+            if not self._lock.wait_for(lambda: self._q is not None, self.timeout_s):
+                raise CalibrationFailed("live", "arm", f"no joint state within {self.timeout_s:.0f} s: is "
+                                        f"`blightscout drivers` running with the same --config?")
+            return self._q.copy()
+
+    def move_to(self, q: np.ndarray, goal_id: str) -> None:
+        from bus import messages as m
+        from bus import topics
+        from calib.errors import CalibrationFailed
+
+        goal = m.ArmGoal(goal_id=goal_id, joint_target=[float(v) for v in q], speed_scale=0.5)
+        reply = self.node.request(topics.ARM_GOAL, goal, timeout_s=60.0)
+        if not reply.ok:
+            raise CalibrationFailed("live", "arm", f"move {goal_id} failed: {reply.message}")
+        # The capture pairs the images with the joint state at the trigger: trigger only once the streamed
+        # joint state shows the arm at the target, and after it has settled (no motion blur, no sway).
+        target = np.asarray(q, dtype=float)
+        with self._lock:
+            if not self._lock.wait_for(lambda: self._q is not None and np.max(np.abs(self._q - target)) < 2e-3,
+                                       self.timeout_s):
+                raise CalibrationFailed("live", "arm", f"move {goal_id}: the joint state never reached the target "
+                                        f"(last {np.round(self._q, 4) if self._q is not None else None})")
+        time.sleep(self.settle_s)
+
+    def capture(self, name: str):
+        from bus import messages as m
+        from bus import topics
+        from bus.convert import joint_positions, msg_to_image
+        from calib.captures import StereoCaptureData
+        from calib.errors import CalibrationFailed
+
+        reply = self.node.request(topics.CAMERA_CAPTURE, m.CaptureRequest(request_id=name, retries=2,
+                                                                          timeout_s=self.timeout_s),
+                                  timeout_s=self.timeout_s + 2.0)
+        if not reply.ok:
+            raise CalibrationFailed("live", "capture", f"{name}: {reply.message}")
+        with self._lock:
+            if not self._lock.wait_for(lambda: reply.capture_id in self._captures, self.timeout_s):
+                raise CalibrationFailed("live", "capture", f"{name}: capture {reply.capture_id} acknowledged but "
+                                        f"never arrived on camera/stereo")
+            msg = self._captures.pop(reply.capture_id)
+        return StereoCaptureData(name, msg_to_image(msg.left), msg_to_image(msg.right),
+                                 joint_positions(msg.joint_state), bool(msg.simulated))
+
+    def close(self) -> None:
+        self.node.close()
+
+
+def live_handeye_captures(cfg, spec, rig: LiveRig, n_poses: int = 12) -> list:
+    """Locate the board from the current pose, visit a safe pose set around it, capture at each; the
+    arm returns to its start pose at the end."""
+    from calib.charuco import CharucoBoardDetector
+    from calib.errors import CalibrationFailed
+    from calib.handeye import board_pose_from_view
+    from calib.handeye_poses import HandEyePoseOptions, handeye_pose_set
+    from robot_model.collision import CollisionModel
+    from robot_model.kinematics import RobotModel
+
+    model = RobotModel(cfg.robot)
+    det = CharucoBoardDetector(spec)
+    q0 = rig.joints()
+    first = rig.capture("start")
+    stereo = _stereo_model_for(cfg, (first.left.shape[1], first.left.shape[0]), first.simulated)
+    view, why = det.try_detect(first.left, "live:start:left")
+    if view is None:
+        raise CalibrationFailed("live", "board", f"the board is not in view from the start pose ({why}): "
+                                f"jog the arm so the left camera sees the board, then rerun")
+    T_cam_board, _ = board_pose_from_view(view, stereo.left.K, stereo.left.D)
+    T_map_board = model.fk_camera(first.joints if first.joints is not None else q0) @ T_cam_board
+    poses = handeye_pose_set(model, T_map_board, spec, stereo.left, q0, HandEyePoseOptions(n_poses=n_poses),
+                             collision=CollisionModel(model))
+    caps = [first]
+    try:
+        for i, q in enumerate(poses):
+            rig.move_to(q, f"handeye-{i:02d}")
+            caps.append(rig.capture(f"{i:03d}"))
+            print(f"  pose {i + 1}/{len(poses)} captured")
+    except BaseException:
+        try:
+            rig.move_to(q0, "handeye-return")
+        except Exception as e:  # noqa: BLE001 - report, but keep the original error
+            print(f"calib handeye: could not return to the start pose: {e}", file=sys.stderr)
+        raise
+    rig.move_to(q0, "handeye-return")
+    return caps
+
+
 def _run_handeye(args, cfg) -> int:
+    from calib.captures import save_capture_folder
     from calib.charuco import CharucoBoardDetector
     from calib.handeye import calibrate_hand_eye_from_views, format_hand_eye_report, write_camera_mount
     from robot_model.kinematics import RobotModel
 
     spec = _board(args)
-    caps = load_captures(args.input, need_joints=True)
+    if args.input == "live":
+        rig = LiveRig(cfg.bus)
+        try:
+            caps = live_handeye_captures(cfg, spec, rig)
+        finally:
+            rig.close()
+        folder = save_capture_folder(caps, Path(args.out).with_name(Path(args.out).stem + "_captures"))
+        print(f"{len(caps)} captures saved to {folder} (rerun offline: blightscout calib handeye {folder} ...)")
+    else:
+        caps = load_captures(args.input, need_joints=True)
     size = (caps[0].left.shape[1], caps[0].left.shape[0])
     stereo = _stereo_model_for(cfg, size, any(c.simulated for c in caps))
     det = CharucoBoardDetector(spec)
