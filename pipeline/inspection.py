@@ -319,6 +319,14 @@ class InspectionLoop:
             return np.asarray(self.parts.robot_model.fk_camera(np.asarray(self.options.home_joints_rad)))
         return self.history[0] if self.history else None
 
+    def _dry_check(self, traj: Any, goal_id: str) -> m.ArmGoalResult:
+        """A dry run's check of a trajectory that does not start at the arm: the joint limits it was timed with."""
+        try:
+            traj.check_limits(self.parts.motion.time_limits)
+        except Exception as e:  # noqa: BLE001 - a limit violation is the answer
+            return m.ArmGoalResult(goal_id=goal_id, ok=False, message=f"dry run: {e}")
+        return m.ArmGoalResult(goal_id=goal_id, ok=True, message="dry run: within limits, not executed")
+
     def _plan_or_none(self, q0: np.ndarray, q1: np.ndarray) -> Any | None:
         try:
             return self.parts.motion.plan(q0, q1)
@@ -455,8 +463,16 @@ class InspectionLoop:
                             outcome = LoopOutcome("stopped", "no collision-free motion to the chosen view",
                                                   self.views, last_eval)
                         else:
-                            r = self.move(traj, f"view-{k + 1}")
+                            if opts.dry_run and k > self.start_viewpoint:
+                                # the arm is still at the first view: later dry-run trajectories start from
+                                # the previous *planned* pose, so they are checked here, not by the drivers
+                                r = self._dry_check(traj, f"view-{k + 1}")
+                            else:
+                                r = self.move(traj, f"view-{k + 1}")
                             t["motion"] = time.perf_counter() - t0
+                            if opts.dry_run:
+                                self.say(f"dry run: viewpoint {k + 1} planned ({decision.reason}); "
+                                         f"{traj.duration_s:.1f} s motion, not executed")
                             if not r.ok:
                                 fault = r.fault if r.HasField("fault") else None
                                 self.faults.append(r)

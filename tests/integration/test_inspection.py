@@ -120,3 +120,20 @@ def test_ctrl_c_leaves_a_readable_recording_and_a_resumable_run(tmp_path):
     rows = [line.split(",")[0] for line in (run_dir / "metrics.csv").read_text().splitlines()[1:]]
     assert sorted(set(int(v) for v in rows)) == list(range(8)), "metrics.csv holds every viewpoint once"
     assert list(run_dir.glob("recording-resume-*.mcap")), "the resumed part is recorded too"
+
+
+@pytest.mark.slow
+def test_dry_run_plans_every_view_and_moves_nothing(tmp_path):
+    cfg = _cfg(run={"viewpoints": 3, "dry_run": True}, sim={"tree": 2}, drivers={"arm": "simulated"})
+    r = run_inspection(cfg, tmp_path, progress=False, on_fault=None)
+    assert r.state == "completed" and r.views == 3
+    topics = _topics(tmp_path / "recording.mcap")
+    assert topics["blightscout/sim/drivers/camera/stereo"] == 1, "a dry run observes once"
+    assert topics["blightscout/sim/pipeline/planning/viewpoint"] == 2
+    from mcap.reader import make_reader as mr
+    from mcap_protobuf.decoder import DecoderFactory
+
+    with open(tmp_path / "recording.mcap", "rb") as f:
+        q = [list(msg.position) for _, _, _, msg in mr(f, decoder_factories=[DecoderFactory()])
+             .iter_decoded_messages(topics=["blightscout/sim/drivers/arm/joint_state"])]
+    assert len(q) > 5 and max(abs(a - b) for a, b in zip(q[0], q[-1])) < 1e-9, "the arm never moved"
