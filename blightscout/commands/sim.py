@@ -30,6 +30,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             q = np.deg2rad([float(v) for v in args.joints_deg.split(",")])
             w, h = (int(v) for v in args.size.lower().split("x"))
+            if q.shape != (6,):
+                raise ValueError
         except ValueError:
             print(f"--joints-deg / --size: expected six numbers and WxH, got {args.joints_deg!r}, {args.size!r}")
             return 2
