@@ -4,10 +4,11 @@ INPUT of stereo/handeye/markers is a folder (``left_<key>.png``, ``right_<key>.p
 ``calib.captures``) or a recording (MCAP file, split series or run directory) whose ``blightscout.StereoCapture``
 messages carry both raw images and the joint state at the trigger.
 
-INPUT ``live`` (handeye only) talks to a running drivers node (`blightscout drivers`, same ``--config``): one
-capture at the current pose locates the board (with the configured camera mount), then the arm visits a
-safe set of poses around it (``calib.handeye_poses``: IK, collision-checked, each move planned by the drivers
-node), capturing at each; the captures are also saved as a folder ``<out stem>_captures/`` for offline reruns.
+INPUT ``live`` (stereo, handeye) talks to a running drivers node (`blightscout drivers`, same ``--config``):
+one capture at the current pose locates the board (with the configured calibration and camera mount), then
+the arm visits a safe set of poses around the fixed board (``calib.handeye_poses``: IK, collision-checked,
+each move planned by the drivers node), capturing at each once the arm has settled; the captures are also
+saved as a folder (handeye: ``<out stem>_captures/``, stereo: ``OUT/captures/``) for offline reruns.
 
 The stereo calibration used by handeye/markers is ``[cameras] left_calibration/right_calibration`` (default:
 the rig's bundled files); the robot model is ``[robot]``. SIMULATED captures at another resolution than the
@@ -116,7 +117,21 @@ def _run_stereo(args, cfg) -> int:
     from calib.stereo_calibration import calibrate_stereo, format_stereo_report, write_stereo_calibration
 
     spec = _board(args)
-    caps = load_captures(args.input)
+    if args.input == "live":
+        from calib.captures import save_capture_folder
+        from calib.handeye_poses import HandEyePoseOptions
+
+        # the board stays put, the arm moves the rig: wider aim offsets spread the corners over the image
+        rig = _live_rig(cfg)
+        try:
+            caps = live_board_captures(cfg, spec, rig, HandEyePoseOptions(n_poses=15, aim_offset_m=0.08,
+                                                                          min_visible=0.5))
+        finally:
+            rig.close()
+        folder = save_capture_folder(caps, Path(args.out) / "captures")
+        print(f"{len(caps)} captures saved to {folder}")
+    else:
+        caps = load_captures(args.input)
     names = []
     for path, default in ((cfg.cameras.left_calibration, RIG_LEFT), (cfg.cameras.right_calibration, RIG_RIGHT)):
         try:
@@ -216,9 +231,15 @@ class LiveRig:
         self.node.close()
 
 
-def live_handeye_captures(cfg, spec, rig: LiveRig, n_poses: int = 12) -> list:
-    """Locate the board from the current pose, visit a safe pose set around it, capture at each; the
-    arm returns to its start pose at the end."""
+def _live_rig(cfg) -> LiveRig:
+    # a real arm sways for a moment after a move; the simulated arm in instantaneous mode does not
+    instant = cfg.drivers.arm == "simulated" and cfg.sim.time_scale == 0
+    return LiveRig(cfg.bus, settle_s=0.0 if instant else 0.5)
+
+
+def live_board_captures(cfg, spec, rig: LiveRig, pose_options=None) -> list:
+    """Locate the board from the current pose, visit a safe pose set around it (``pose_options``:
+    calib.handeye_poses.HandEyePoseOptions), capture at each; the arm returns to its start pose at the end."""
     from calib.charuco import CharucoBoardDetector
     from calib.errors import CalibrationFailed
     from calib.handeye import board_pose_from_view
@@ -237,7 +258,7 @@ def live_handeye_captures(cfg, spec, rig: LiveRig, n_poses: int = 12) -> list:
                                 f"jog the arm so the left camera sees the board, then rerun")
     T_cam_board, _ = board_pose_from_view(view, stereo.left.K, stereo.left.D)
     T_map_board = model.fk_camera(first.joints if first.joints is not None else q0) @ T_cam_board
-    poses = handeye_pose_set(model, T_map_board, spec, stereo.left, q0, HandEyePoseOptions(n_poses=n_poses),
+    poses = handeye_pose_set(model, T_map_board, spec, stereo.left, q0, pose_options or HandEyePoseOptions(),
                              collision=CollisionModel(model))
     caps = [first]
     try:
@@ -263,9 +284,9 @@ def _run_handeye(args, cfg) -> int:
 
     spec = _board(args)
     if args.input == "live":
-        rig = LiveRig(cfg.bus)
+        rig = _live_rig(cfg)
         try:
-            caps = live_handeye_captures(cfg, spec, rig)
+            caps = live_board_captures(cfg, spec, rig)
         finally:
             rig.close()
         folder = save_capture_folder(caps, Path(args.out).with_name(Path(args.out).stem + "_captures"))

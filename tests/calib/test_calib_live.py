@@ -1,4 +1,4 @@
-"""`blightscout calib handeye live` against a drivers node on a real loopback Zenoh bus: SIMULATED arm,
+"""`blightscout calib handeye live` and `calib stereo live` against a drivers node on a real loopback Zenoh bus: SIMULATED arm,
 fake trigger board on a pty, fake cameras that render the ChArUco board (SIMULATED) at FK of the joint state
 at each trigger. The tool locates the board, drives the arm through its safe pose set, captures, solves."""
 from __future__ import annotations
@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from calib.board import BoardSpec
+from calib.camera_info import load_camera_info
 from calib.stereo_model import StereoModel, load_rig_stereo_model
 from calib.synthetic import board_facing_camera, charuco_target, render_stereo_scene, scaled_camera_info
 from robot_model.config import RobotConfig
@@ -63,10 +64,15 @@ def test_live_handeye_through_the_drivers_node(bus_config, tmp_path, capsys):
             assert node.ready.wait(20) and not node.error, node.error
             out = tmp_path / "mount.toml"
             rc = main(["calib", "handeye", "live", "--out", str(out), "--set", f'bus.hub="{bus_config.hub}"',
-                       "--set", f'bus.robot="{bus_config.robot}"', "--set", 'drivers.cameras="sim"'])
+                       "--set", f'bus.robot="{bus_config.robot}"', "--set", 'drivers.cameras="sim"', "--set", 'drivers.arm="simulated"'])
             text = capsys.readouterr()
             assert rc == 0, text.err
             q_end = np.asarray(arm.read_state().q)
+            calib_dir = tmp_path / "stereo"
+            rc = main(["calib", "stereo", "live", "--out", str(calib_dir), "--set", f'bus.hub="{bus_config.hub}"',
+                       "--set", f'bus.robot="{bus_config.robot}"', "--set", 'drivers.cameras="sim"', "--set", 'drivers.arm="simulated"'])
+            stereo_text = capsys.readouterr()
+            assert rc == 0, stereo_text.err
         finally:
             node.stop()
             thread.join(20)
@@ -79,3 +85,10 @@ def test_live_handeye_through_the_drivers_node(bus_config, tmp_path, capsys):
     assert "left_start.png" in saved and "joints.yaml" in saved and len(saved) == 2 * 13 + 1
     assert np.max(np.abs(q_end - home)) < 1e-3  # back at the start pose
     assert "REFINED" in text.out and "<- best" in text.out
+    # stereo live: the arm moved the rig around the fixed board; the rig's (scaled) calibration comes back
+    est = load_camera_info(calib_dir / "firefly_left.yaml")
+    assert est.K[0, 0] == pytest.approx(stereo.left.K[0, 0], abs=2.0)
+    assert est.K[0, 2] == pytest.approx(stereo.left.K[0, 2], abs=2.0)
+    assert StereoModel(est, load_camera_info(calib_dir / "firefly_right.yaml")).baseline_m == pytest.approx(
+        stereo.baseline_m, abs=5e-4)
+    assert "pose 15/15 captured" in stereo_text.out and (calib_dir / "captures" / "joints.yaml").is_file()
