@@ -60,7 +60,8 @@ class HandEyeOptions:
         self.methods = tuple(str(m).upper() for m in self.methods)
         bad = [m for m in self.methods if m not in HAND_EYE_METHODS]
         if bad or not self.methods:
-            raise ValueError(f"methods: must be a non-empty subset of {list(HAND_EYE_METHODS)}, got {list(self.methods)}")
+            raise ValueError(f"methods: must be a non-empty subset of {list(HAND_EYE_METHODS)}, "
+                             f"got {list(self.methods)}")
         if self.min_poses < 3:
             raise ValueError(f"min_poses: must be >= 3, got {self.min_poses}")
         if not self.min_rotation_deg > 0:
@@ -206,7 +207,8 @@ def solve_hand_eye(T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray
         start = min(sols, key=lambda s: s.reprojection_rms_px)
         sols.append(_refine(start, T_base_flange, board_points, image_points, K, D if D is not None else np.zeros(5),
                             T_cam_board))
-    best = min(sols, key=lambda s: (s.reprojection_rms_px if s.reprojection_rms_px is not None else s.spread_translation_mm))
+    best = min(sols, key=lambda s: (s.reprojection_rms_px if s.reprojection_rms_px is not None
+                                    else s.spread_translation_mm))
     return HandEyeResult(best, sols, list(names))
 
 
@@ -296,8 +298,8 @@ def format_hand_eye_report(res: HandEyeResult, T_reference: np.ndarray | None = 
             d = np.linalg.inv(T_reference) @ s.T_flange_camera
             row += f"   {np.linalg.norm(d[:3, 3]) * 1e3:7.2f} / {rotation_angle_deg(d[:3, :3]):6.3f}"
         lines.append(row + ("   <- best" if s is res.best else ""))
-    lines.append(f"{len(res.used)} poses used" + (f"; dropped: " + "; ".join(f"{k}: {v}" for k, v in res.dropped.items())
-                                                  if res.dropped else ""))
+    dropped = "; ".join(f"{k}: {v}" for k, v in res.dropped.items())
+    lines.append(f"{len(res.used)} poses used" + (f"; dropped: {dropped}" if dropped else ""))
     return "\n".join(lines)
 
 

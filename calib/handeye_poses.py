@@ -4,9 +4,10 @@ Given an estimate of the board pose in the map frame (e.g. from one view at the 
 configured camera mount), camera viewpoints are laid on a spherical cap above the board: the camera at
 distance d from the board centre, its optical axis through the centre (plus a small aim offset so the board
 also lands off-centre in the image), view directions tilted ``tilt`` from the board normal at evenly spread
-azimuths. Each viewpoint is solved with ``RobotModel.ik_camera_solutions`` (seeded from the previous pose, the nearest of up
-to four solutions kept, so the arm moves little between poses) and kept only if the configuration is collision-free (``CollisionModel``, when
-given: robot, base, ground, workspace box), and the board projects into the image with at least
+azimuths. Each viewpoint is solved with ``RobotModel.ik_camera_solutions`` (seeded from the previous pose,
+the nearest of up to four solutions kept, so the arm moves little between poses) and kept only if the
+configuration is collision-free (``CollisionModel``, when given: robot, base, ground, workspace box), and
+the board projects into the image with at least
 ``min_visible`` of its corners. Hand-eye needs rotations about different axes: the spread azimuths give them.
 """
 from __future__ import annotations

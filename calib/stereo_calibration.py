@@ -43,7 +43,8 @@ class StereoCalibrationOptions:
     #: Fix the radial k3 term at 0 (plumb_bob with 5 coefficients, as the rig's files); free k3 overfits
     #: with few views.
     fix_k3: bool = True
-    #: cv2.stereoRectify alpha: 0 = only valid pixels in the rectified image, 1 = all source pixels, -1 = OpenCV default.
+    #: cv2.stereoRectify alpha: 0 = only valid pixels in the rectified image, 1 = all source pixels,
+    #: -1 = OpenCV's default.
     rectify_alpha: float = 0.0
     #: Coverage grid (columns, rows) over the image for the coverage measure.
     coverage_grid: tuple[int, int] = (8, 6)
@@ -291,7 +292,8 @@ def calibrate_stereo(pairs: list[tuple[str, np.ndarray, np.ndarray]], spec: Boar
     epi_rms, epi_max = float(np.sqrt(np.mean(dv ** 2))), float(np.abs(dv).max())
     if epi_rms > opts.max_epipolar_rms_px:
         raise CalibrationFailed(source, "rectification check",
-                                f"epipolar error RMS {epi_rms:.2f} px (max {epi_max:.2f}) > {opts.max_epipolar_rms_px} px: "
+                                f"epipolar error RMS {epi_rms:.2f} px (max {epi_max:.2f}) > "
+                                f"{opts.max_epipolar_rms_px} px: "
                                 f"images of a pair not simultaneous, or the cameras moved between captures")
     cov_l, empty_l = corner_coverage([det_l[n].image_points for n in used_stereo], size, opts.coverage_grid)
     cov_r, empty_r = corner_coverage([det_r[n].image_points for n in used_stereo], size, opts.coverage_grid)
@@ -349,7 +351,8 @@ def format_stereo_report(result: StereoCalibrationResult) -> str:
                      f"D {np.round(info.D, 5).tolist()}  RMS {rms:.3f} px  coverage {cov:.0%}")
     lines.append(f"stereo baseline {result.baseline_m * 1000:.2f} mm  T {np.round(result.T, 5).tolist()} m  "
                  f"RMS {result.rms_stereo_px:.3f} px  rectified f {result.left.P[0, 0]:.2f} px")
-    lines.append(f"epipolar check: |v_left - v_right| RMS {result.epipolar_rms_px:.3f} px, max {result.epipolar_max_px:.3f} px")
+    lines.append(f"epipolar check: |v_left - v_right| RMS {result.epipolar_rms_px:.3f} px, "
+                 f"max {result.epipolar_max_px:.3f} px")
     lines.append("views:")
     for v in result.views:
         errs = " ".join(f"{k} {e:.3f}" for k, e in (("L", v.error_left_px), ("R", v.error_right_px),

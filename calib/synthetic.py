@@ -166,7 +166,8 @@ def _target_window(info: CameraInfo, target: PlanarTarget, T: np.ndarray, s: int
         return 0, H, 0, W
     # a barrel-distortion model folds back far outside the image: keep the window but never trust a bbox
     # from points beyond the image by more than half its size
-    if np.any(np.abs(uv[:, 0] - info.width / 2) > info.width) or np.any(np.abs(uv[:, 1] - info.height / 2) > info.height):
+    if (np.any(np.abs(uv[:, 0] - info.width / 2) > info.width)
+            or np.any(np.abs(uv[:, 1] - info.height / 2) > info.height)):
         return 0, H, 0, W
     margin = 4
     c0 = int(np.floor((uv[:, 0].min() + 0.5) * s)) - margin * s
@@ -251,7 +252,8 @@ def random_board_poses(spec: BoardSpec, cams: list[CameraInfo], n: int, rng: np.
         ok = True
         for info, T_fc in zip(cams, T_first_cam):
             uv, z = project_points(info, np.linalg.inv(T_fc) @ T_cam_board, corners)
-            inside = (z > 0) & (uv[:, 0] > 8) & (uv[:, 0] < info.width - 9) & (uv[:, 1] > 8) & (uv[:, 1] < info.height - 9)
+            inside = ((z > 0) & (uv[:, 0] > 8) & (uv[:, 0] < info.width - 9)
+                      & (uv[:, 1] > 8) & (uv[:, 1] < info.height - 9))
             if inside.mean() < min_visible:
                 ok = False
                 break

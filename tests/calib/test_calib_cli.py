@@ -139,7 +139,8 @@ def test_markers_from_a_folder_with_a_configured_calibration(tmp_path, rig720, c
         caps.append(StereoCaptureData(f"{i:03d}", l_img, r_img, q))
     folder = save_capture_folder(caps, tmp_path / "survey")
     out = tmp_path / "gt.yaml"
-    argv = ["calib", "markers", str(folder), "--out", str(out), "--set", f'cameras.left_calibration="{tmp_path / "left.yaml"}"',
+    argv = ["calib", "markers", str(folder), "--out", str(out),
+            "--set", f'cameras.left_calibration="{tmp_path / "left.yaml"}"',
             "--set", f'cameras.right_calibration="{tmp_path / "right.yaml"}"']
     assert main(argv) == 0
     gt = load_ground_truth(out)

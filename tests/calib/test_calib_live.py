@@ -1,6 +1,7 @@
-"""`blightscout calib handeye live` and `calib stereo live` against a drivers node on a real loopback Zenoh bus: SIMULATED arm,
-fake trigger board on a pty, fake cameras that render the ChArUco board (SIMULATED) at FK of the joint state
-at each trigger. The tool locates the board, drives the arm through its safe pose set, captures, solves."""
+"""`blightscout calib handeye live` and `calib stereo live` against a drivers node on a real loopback Zenoh
+bus: SIMULATED arm, fake trigger board on a pty, fake cameras that render the ChArUco board (SIMULATED) at
+FK of the joint state at each trigger. The tool locates the board, drives the arm through its safe pose
+set, captures, solves."""
 from __future__ import annotations
 
 import tomllib
@@ -63,14 +64,14 @@ def test_live_handeye_through_the_drivers_node(bus_config, tmp_path, capsys):
         try:
             assert node.ready.wait(20) and not node.error, node.error
             out = tmp_path / "mount.toml"
-            rc = main(["calib", "handeye", "live", "--out", str(out), "--set", f'bus.hub="{bus_config.hub}"',
-                       "--set", f'bus.robot="{bus_config.robot}"', "--set", 'drivers.cameras="sim"', "--set", 'drivers.arm="simulated"'])
+            live_flags = ["--set", f'bus.hub="{bus_config.hub}"', "--set", f'bus.robot="{bus_config.robot}"',
+                          "--set", 'drivers.cameras="sim"', "--set", 'drivers.arm="simulated"']
+            rc = main(["calib", "handeye", "live", "--out", str(out), *live_flags])
             text = capsys.readouterr()
             assert rc == 0, text.err
             q_end = np.asarray(arm.read_state().q)
             calib_dir = tmp_path / "stereo"
-            rc = main(["calib", "stereo", "live", "--out", str(calib_dir), "--set", f'bus.hub="{bus_config.hub}"',
-                       "--set", f'bus.robot="{bus_config.robot}"', "--set", 'drivers.cameras="sim"', "--set", 'drivers.arm="simulated"'])
+            rc = main(["calib", "stereo", "live", "--out", str(calib_dir), *live_flags])
             stereo_text = capsys.readouterr()
             assert rc == 0, stereo_text.err
         finally:
