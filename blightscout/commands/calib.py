@@ -78,16 +78,37 @@ def load_captures(path: str, need_joints: bool = False) -> list:
     return caps
 
 
+def capture_size(caps: list, source: str) -> tuple[int, int]:
+    """The common (width, height) of all images of ``caps``; CalibrationFailed naming the first that differs."""
+    from calib.errors import CalibrationFailed
+
+    size = (caps[0].left.shape[1], caps[0].left.shape[0])
+    for c in caps:
+        for which, img in (("left", c.left), ("right", c.right)):
+            if (img.shape[1], img.shape[0]) != size:
+                raise CalibrationFailed(f"{source}:{c.name}", "image size",
+                                        f"{which} image is {img.shape[1]}x{img.shape[0]}, the first capture's is "
+                                        f"{size[0]}x{size[1]}: all captures must come from the same cameras")
+    return size
+
+
 def _stereo_model_for(cfg, size: tuple[int, int], simulated: bool):
-    """The configured stereo calibration; scaled to ``size`` for SIMULATED captures of another resolution."""
+    """The configured stereo calibration; scaled to ``size`` for SIMULATED captures of another resolution,
+    CalibrationFailed for real captures of another resolution."""
     from calib.camera_info import RIG_LEFT, RIG_RIGHT, load_camera_info
+    from calib.errors import CalibrationFailed
     from calib.stereo_model import StereoModel
     from calib.synthetic import scaled_camera_info
 
     lp = cfg.cameras.left_calibration or RIG_LEFT
     rp = cfg.cameras.right_calibration or RIG_RIGHT
     left, right = load_camera_info(lp), load_camera_info(rp)
-    if left.size != tuple(size) and simulated:
+    if left.size != tuple(size):
+        if not simulated:
+            raise CalibrationFailed(lp, "image_width/image_height",
+                                    f"the calibration is for {left.width}x{left.height}, the captures are "
+                                    f"{size[0]}x{size[1]}: set [cameras] left_calibration/right_calibration to "
+                                    f"the files of `blightscout calib stereo` for these cameras")
         print(f"SIMULATED captures at {size[0]}x{size[1]}: calibration {left.width}x{left.height} scaled to them")
         left, right = scaled_camera_info(left, *size), scaled_camera_info(right, *size)
     return StereoModel(left, right)
@@ -293,8 +314,7 @@ def _run_handeye(args, cfg) -> int:
         print(f"{len(caps)} captures saved to {folder} (rerun offline: blightscout calib handeye {folder} ...)")
     else:
         caps = load_captures(args.input, need_joints=True)
-    size = (caps[0].left.shape[1], caps[0].left.shape[0])
-    stereo = _stereo_model_for(cfg, size, any(c.simulated for c in caps))
+    stereo = _stereo_model_for(cfg, capture_size(caps, args.input), any(c.simulated for c in caps))
     det = CharucoBoardDetector(spec)
     model = RobotModel(cfg.robot)
     views, flanges, names, dropped = [], [], [], {}
@@ -319,9 +339,8 @@ def _run_markers(args, cfg) -> int:
     from robot_model.kinematics import RobotModel
 
     caps = load_captures(args.input, need_joints=True)
-    size = (caps[0].left.shape[1], caps[0].left.shape[0])
     simulated = any(c.simulated for c in caps)
-    stereo = _stereo_model_for(cfg, size, simulated)
+    stereo = _stereo_model_for(cfg, capture_size(caps, args.input), simulated)
     model = RobotModel(cfg.robot)
     opts = MarkerSurveyOptions(marker_m=args.marker_mm / 1000.0)
     res = survey_markers([(c.name, c.left, c.right, model.fk_camera(c.joints)) for c in caps], stereo, opts,

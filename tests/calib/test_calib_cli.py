@@ -151,4 +151,9 @@ def test_markers_from_a_folder_with_a_configured_calibration(tmp_path, rig720, c
     assert "spread" in capsys.readouterr().out
     # the same real (not simulated) folder against the full-resolution rig calibration: size mismatch named
     assert main(["calib", "markers", str(folder), "--out", str(out)]) == 1
-    assert "720x540" in capsys.readouterr().err
+    assert "calibration is for 1440x1080, the captures are 720x540" in capsys.readouterr().err
+    # captures of different sizes
+    caps[1].right = caps[1].right[::2, ::2]
+    mixed = save_capture_folder(caps, tmp_path / "mixed")
+    assert main(argv[:2] + [str(mixed)] + argv[3:]) == 1
+    assert "001: image size: right image is 360x270" in capsys.readouterr().err
