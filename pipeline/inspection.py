@@ -219,6 +219,7 @@ class InspectionLoop:
         self._stop = threading.Event()
         self._joint_lock = threading.Lock()
         self._joints: np.ndarray | None = None
+        self._joints_stamp_ns = 0
         self._captures = _CaptureWaiter()
         self.views: list[ViewRecord] = []
         self.symptom_views = SymptomViews()
@@ -234,6 +235,19 @@ class InspectionLoop:
     def _on_joints(self, msg: m.JointState) -> None:
         with self._joint_lock:
             self._joints = convert.joint_positions(msg)
+            self._joints_stamp_ns = int(msg.stamp_ns)
+
+    def wait_settled(self, q_goal: np.ndarray, after_ns: int, tol_rad: float = 0.01, timeout_s: float = 5.0) -> bool:
+        """Wait for a joint state stamped after `after_ns` within tol_rad of q_goal on every joint: the arm has
+        arrived and the drivers' joint history (which stamps the next capture) already knows it."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._joint_lock:
+                q, stamp = self._joints, self._joints_stamp_ns
+            if q is not None and stamp > after_ns and float(np.max(np.abs(q - q_goal))) <= tol_rad:
+                return True
+            time.sleep(0.005)
+        return False
 
     def current_joints(self, timeout_s: float = 10.0) -> np.ndarray:
         deadline = time.monotonic() + timeout_s
@@ -295,7 +309,10 @@ class InspectionLoop:
         traj = self._plan_or_none(q0, np.asarray(q_goal))
         if traj is None:
             raise InspectionError(f"no collision-free motion from {np.round(q0, 3)} to the start pose")
-        return self.move(traj, goal_id)
+        r = self.move(traj, goal_id)
+        if r.ok:
+            self.wait_settled(np.asarray(traj.q[-1]), time.time_ns())
+        return r
 
     def _recover(self, result: m.ArmGoalResult) -> bool:
         """Offer the operator (on_fault) to resume after a fault: True = faults cleared, the loop goes on from
@@ -469,6 +486,9 @@ class InspectionLoop:
                                 r = self._dry_check(traj, f"view-{k + 1}")
                             else:
                                 r = self.move(traj, f"view-{k + 1}")
+                                if r.ok and not opts.dry_run and not self.wait_settled(
+                                        np.asarray(traj.q[-1]), time.time_ns()):
+                                    self.say(f"the arm did not settle at viewpoint {k + 1} within 5 s", 3)
                             t["motion"] = time.perf_counter() - t0
                             if opts.dry_run:
                                 self.say(f"dry run: viewpoint {k + 1} planned ({decision.reason}); "
