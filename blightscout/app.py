@@ -23,7 +23,7 @@ from blightscout.config_loader import ConfigError
 from blightscout.rundir import write_status
 from bus import topics
 from bus import messages as m
-from bus.node import BusTimeout, Node
+from bus.node import Node
 from bus.session import BusConfig
 
 log = logging.getLogger(__name__)
@@ -135,17 +135,13 @@ def load_reachability(cfg: AppConfig, robot_model: Any, progress: bool = False) 
 
 
 # ---------------------------------------------------------------------------------------------- drivers
-def _can_bind(host: str, port: int) -> bool:
-    return _port_free(host, port)
-
-
 def resolve_arm_kind(cfg: AppConfig) -> str:
     """"auto" means the real SDK against the fake controller where port 502 can be bound (root), else the
     pure simulated arm."""
     kind = cfg.drivers.arm
     if kind == "auto":
         host = cfg.drivers.fake_controller_host
-        kind = "fake-xarm" if _can_bind("127.0.0.1" if host == "auto" else host, 502) else "simulated"
+        kind = "fake-xarm" if _port_free("127.0.0.1" if host == "auto" else host, 502) else "simulated"
     return kind
 
 
@@ -449,7 +445,7 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
 def _stop_arm(node: Node) -> None:
     try:
         node.request(topics.ARM_STOP, m.ArmGoal(goal_id="operator-stop"), timeout_s=2.0)
-    except (BusTimeout, Exception) as e:  # noqa: BLE001 - best effort: the drivers also stop on shutdown
+    except Exception as e:  # noqa: BLE001 - BusTimeout or RemoteError; best effort: the drivers also stop on shutdown
         log.warning("arm/stop got no answer: %s", e)
 
 
