@@ -339,7 +339,7 @@ def write_camera_mount(res: HandEyeResult, path: str | Path) -> Path:
         out = text.rstrip("\n") + "\n\n" + snippet
     else:
         end = next((i for i in range(header + 1, len(lines)) if re.match(r"^\s*\[", lines[i])), len(lines))
-        body = [ln for ln in lines[header + 1:end] 
+        body = [ln for ln in lines[header + 1:end]
                 if not re.match(r"^\s*(camera_mount_(xyz_m|rpy_rad)\s*=|# blightscout calib handeye)", ln)]
         out = "\n".join(lines[:header + 1] + [comment] + new_lines + body + lines[end:]) + "\n"
     tomllib.loads(out)

@@ -218,8 +218,8 @@ def survey_markers(captures: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]
         raise CalibrationFailed(source, "input", "no stereo captures")
     det = ArucoMarkerDetector(opts.dictionary)
     sightings, rejected = [], []
-    for name, l, r, T in captures:
-        s, rej = triangulate_markers(l, r, stereo, T, opts, det, capture=name)
+    for name, left, right, T in captures:
+        s, rej = triangulate_markers(left, right, stereo, T, opts, det, capture=name)
         sightings += s
         rejected += rej
     if not sightings:

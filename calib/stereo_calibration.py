@@ -204,8 +204,8 @@ def calibrate_stereo(pairs: list[tuple[str, np.ndarray, np.ndarray]], spec: Boar
     if not pairs:
         raise CalibrationFailed(source, "input", "no image pairs")
     size = None
-    for name, l, r in pairs:
-        for which, img in (("left", l), ("right", r)):
+    for name, left_img, right_img in pairs:
+        for which, img in (("left", left_img), ("right", right_img)):
             s = (img.shape[1], img.shape[0])
             if size is None:
                 size = s
@@ -218,11 +218,11 @@ def calibrate_stereo(pairs: list[tuple[str, np.ndarray, np.ndarray]], spec: Boar
     reports: dict[str, ViewReport] = {}
     det_l: dict[str, CharucoView] = {}
     det_r: dict[str, CharucoView] = {}
-    for name, l, r in pairs:
+    for name, left_img, right_img in pairs:
         rep = ViewReport(name)
         reports[name] = rep
         reasons = []
-        for which, img, store in (("left", l, det_l), ("right", r, det_r)):
+        for which, img, store in (("left", left_img, det_l), ("right", right_img, det_r)):
             v, why = det.try_detect(img, f"{source}/{name}:{which}", opts.min_corners)
             if v is not None:
                 store[name] = v

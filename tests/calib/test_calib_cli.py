@@ -43,7 +43,7 @@ def test_stereo_from_folder(tmp_path, rig720, capsys):
     left, right = rig720
     sm = StereoModel(left, right)
     pairs, _ = synthetic_stereo_views(left, right, sm.T_left_right, SPEC, 8, rng=21)
-    folder = save_capture_folder([StereoCaptureData(n, l, r) for n, l, r in pairs], tmp_path / "pairs")
+    folder = save_capture_folder([StereoCaptureData(n, a, b) for n, a, b in pairs], tmp_path / "pairs")
     out = tmp_path / "calib"
     assert main(["calib", "stereo", str(folder), "--out", str(out)]) == 0
     text = capsys.readouterr().out

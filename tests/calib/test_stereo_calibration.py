@@ -90,8 +90,8 @@ def test_other_camera_and_a_bad_view_is_rejected():
 
 def test_inconsistent_image_sizes(rig_truth):
     pairs = list(rig_truth[3][:6])
-    name, l, r = pairs[2]
-    pairs[2] = (name, l[:480, :640], r)
+    name, left_img, right_img = pairs[2]
+    pairs[2] = (name, left_img[:480, :640], right_img)
     with pytest.raises(CalibrationFailed, match=r"view_002.*640x480.*720x540"):
         calibrate_stereo(pairs, SPEC)
 
@@ -108,7 +108,7 @@ def test_no_board_anywhere():
 
 
 def test_swapped_cameras_are_named(rig_truth):
-    pairs = [(n, r, l) for n, l, r in rig_truth[3]]
+    pairs = [(n, b, a) for n, a, b in rig_truth[3]]
     with pytest.raises(CalibrationFailed, match="swapped"):
         calibrate_stereo(pairs, SPEC)
 
