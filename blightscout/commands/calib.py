@@ -10,6 +10,9 @@ the arm visits a safe set of poses around the fixed board (``calib.handeye_poses
 each move planned by the drivers node), capturing at each once the arm has settled; the captures are also
 saved as a folder (handeye: ``<out stem>_captures/``, stereo: ``OUT/captures/``) for offline reruns.
 
+Options come from the ``[calib]`` section (``calib.config.CalibConfig``) when the setup has one, else its defaults;
+the board geometry and the marker size come from the verb's flags.
+
 The stereo calibration used by handeye/markers is ``[cameras] left_calibration/right_calibration`` (default:
 the rig's bundled files); the robot model is ``[robot]``. SIMULATED captures at another resolution than the
 calibration get the calibration scaled to their size (as the simulator does); real captures must match.
@@ -17,6 +20,7 @@ calibration get the calibration scaled to their size (as the simulator does); re
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -76,6 +80,14 @@ def load_captures(path: str, need_joints: bool = False) -> list:
             raise CalibrationFailed(path, "joint_state", f"{len(missing)} captures carry no joint state "
                                     f"(first: {missing[0]}); hand-eye and marker surveys need it")
     return caps
+
+
+def calib_config(cfg):
+    """The ``[calib]`` section (calib.config.CalibConfig) when the setup has one, else the defaults."""
+    from calib.config import CalibConfig
+
+    c = getattr(cfg, "calib", None)
+    return c if isinstance(c, CalibConfig) else CalibConfig()
 
 
 def capture_size(caps: list, source: str) -> tuple[int, int]:
@@ -140,13 +152,10 @@ def _run_stereo(args, cfg) -> int:
     spec = _board(args)
     if args.input == "live":
         from calib.captures import save_capture_folder
-        from calib.handeye_poses import HandEyePoseOptions
 
-        # the board stays put, the arm moves the rig: wider aim offsets spread the corners over the image
         rig = _live_rig(cfg)
         try:
-            caps = live_board_captures(cfg, spec, rig, HandEyePoseOptions(n_poses=15, aim_offset_m=0.08,
-                                                                          min_visible=0.5))
+            caps = live_board_captures(cfg, spec, rig, calib_config(cfg).live.stereo_poses)
         finally:
             rig.close()
         folder = save_capture_folder(caps, Path(args.out) / "captures")
@@ -162,7 +171,8 @@ def _run_stereo(args, cfg) -> int:
     names = (names[0] or "left", names[1] or "right")
     if names[0] == names[1]:
         names = (names[0] + "_left", names[1] + "_right")
-    res = calibrate_stereo([(c.name, c.left, c.right) for c in caps], spec, camera_names=names, source=args.input)
+    res = calibrate_stereo([(c.name, c.left, c.right) for c in caps], spec, calib_config(cfg).stereo,
+                           camera_names=names, source=args.input)
     paths = write_stereo_calibration(res, args.out)
     if any(c.simulated for c in caps):
         print("(SIMULATED captures)")
@@ -176,13 +186,13 @@ class LiveRig:
     """The arm and cameras of a running drivers node, seen from the bus: current joints, joint-target moves
     (planned and collision-checked by the drivers node), captures with their joint state."""
 
-    def __init__(self, bus_cfg, timeout_s: float = 10.0, settle_s: float = 0.5):
+    def __init__(self, bus_cfg, timeout_s: float = 10.0, settle_s: float = 0.5, speed_scale: float = 0.5):
         import threading
 
         from bus import topics
         from bus.node import Node
 
-        self.timeout_s, self.settle_s = timeout_s, settle_s
+        self.timeout_s, self.settle_s, self.speed_scale = timeout_s, settle_s, speed_scale
         self.node = Node("calib", bus_cfg)
         self._lock = threading.Condition()
         self._q: np.ndarray | None = None
@@ -214,7 +224,7 @@ class LiveRig:
         from bus import topics
         from calib.errors import CalibrationFailed
 
-        goal = m.ArmGoal(goal_id=goal_id, joint_target=[float(v) for v in q], speed_scale=0.5)
+        goal = m.ArmGoal(goal_id=goal_id, joint_target=[float(v) for v in q], speed_scale=self.speed_scale)
         reply = self.node.request(topics.ARM_GOAL, goal, timeout_s=60.0)
         if not reply.ok:
             raise CalibrationFailed("live", "arm", f"move {goal_id} failed: {reply.message}")
@@ -254,8 +264,10 @@ class LiveRig:
 
 def _live_rig(cfg) -> LiveRig:
     # a real arm sways for a moment after a move; the simulated arm in instantaneous mode does not
+    live = calib_config(cfg).live
     instant = cfg.drivers.arm == "simulated" and cfg.sim.time_scale == 0
-    return LiveRig(cfg.bus, settle_s=0.0 if instant else 0.5)
+    return LiveRig(cfg.bus, timeout_s=live.timeout_s, settle_s=0.0 if instant else live.settle_s,
+                   speed_scale=live.speed_scale)
 
 
 def live_board_captures(cfg, spec, rig: LiveRig, pose_options=None) -> list:
@@ -307,7 +319,7 @@ def _run_handeye(args, cfg) -> int:
     if args.input == "live":
         rig = _live_rig(cfg)
         try:
-            caps = live_board_captures(cfg, spec, rig)
+            caps = live_board_captures(cfg, spec, rig, calib_config(cfg).live.handeye_poses)
         finally:
             rig.close()
         folder = save_capture_folder(caps, Path(args.out).with_name(Path(args.out).stem + "_captures"))
@@ -325,7 +337,8 @@ def _run_handeye(args, cfg) -> int:
         views.append(v)
         flanges.append(model.fk_flange(c.joints))
         names.append(c.name)
-    res = calibrate_hand_eye_from_views(flanges, views, stereo.left.K, stereo.left.D, names=names, source=args.input)
+    res = calibrate_hand_eye_from_views(flanges, views, stereo.left.K, stereo.left.D, calib_config(cfg).handeye,
+                                        names=names, source=args.input)
     res.dropped.update(dropped)  # the detector's reason instead of 'no board detected'
     path = write_camera_mount(res, args.out)
     print(format_hand_eye_report(res, model.T_flange_camera))
@@ -335,14 +348,14 @@ def _run_handeye(args, cfg) -> int:
 
 def _run_markers(args, cfg) -> int:
     from calib.ground_truth import save_ground_truth
-    from calib.markers import MarkerSurveyOptions, format_marker_report, survey_markers
+    from calib.markers import format_marker_report, survey_markers
     from robot_model.kinematics import RobotModel
 
     caps = load_captures(args.input, need_joints=True)
     simulated = any(c.simulated for c in caps)
     stereo = _stereo_model_for(cfg, capture_size(caps, args.input), simulated)
     model = RobotModel(cfg.robot)
-    opts = MarkerSurveyOptions(marker_m=args.marker_mm / 1000.0)
+    opts = dataclasses.replace(calib_config(cfg).markers, marker_m=args.marker_mm / 1000.0)
     res = survey_markers([(c.name, c.left, c.right, model.fk_camera(c.joints)) for c in caps], stereo, opts,
                          source=args.input)
     comment = (f"ArUco marker positions surveyed by `blightscout calib markers` from {len(caps)} captures of "
