@@ -238,25 +238,36 @@ class LiveRig:
                                         f"(last {np.round(self._q, 4) if self._q is not None else None})")
         time.sleep(self.settle_s)
 
-    def capture(self, name: str):
+    def capture(self, name: str, attempts: int = 3):
+        """One stereo capture with its joint state. A capture the camera acknowledged but whose (large)
+        message never arrived (a dropped sample, or the subscription not yet routed just after start-up) is
+        requested again, up to ``attempts`` times."""
         from bus import messages as m
         from bus import topics
         from bus.convert import joint_positions, msg_to_image
+        from bus.node import BusTimeout
         from calib.captures import StereoCaptureData
         from calib.errors import CalibrationFailed
 
-        reply = self.node.request(topics.CAMERA_CAPTURE, m.CaptureRequest(request_id=name, retries=2,
-                                                                          timeout_s=self.timeout_s),
-                                  timeout_s=self.timeout_s + 2.0)
-        if not reply.ok:
-            raise CalibrationFailed("live", "capture", f"{name}: {reply.message}")
-        with self._lock:
-            if not self._lock.wait_for(lambda: reply.capture_id in self._captures, self.timeout_s):
-                raise CalibrationFailed("live", "capture", f"{name}: capture {reply.capture_id} acknowledged but "
-                                        f"never arrived on camera/stereo")
-            msg = self._captures.pop(reply.capture_id)
-        return StereoCaptureData(name, msg_to_image(msg.left), msg_to_image(msg.right),
-                                 joint_positions(msg.joint_state), bool(msg.simulated))
+        problem = ""
+        for attempt in range(attempts):
+            req = m.CaptureRequest(request_id=f"{name}-{attempt}", retries=2, timeout_s=self.timeout_s)
+            try:
+                reply = self.node.request(topics.CAMERA_CAPTURE, req, timeout_s=self.timeout_s + 2.0)
+            except BusTimeout as e:
+                problem = str(e)
+                continue
+            if not reply.ok:
+                problem = reply.message
+                continue
+            with self._lock:
+                if not self._lock.wait_for(lambda: reply.capture_id in self._captures, self.timeout_s):
+                    problem = f"capture {reply.capture_id} acknowledged but never arrived on camera/stereo"
+                    continue
+                msg = self._captures.pop(reply.capture_id)
+            return StereoCaptureData(name, msg_to_image(msg.left), msg_to_image(msg.right),
+                                     joint_positions(msg.joint_state), bool(msg.simulated))
+        raise CalibrationFailed("live", "capture", f"{name}: no capture after {attempts} attempts: {problem}")
 
     def close(self) -> None:
         self.node.close()
