@@ -137,9 +137,10 @@ def _run_board(args) -> int:
 
     spec = _board(args)
     paths = write_board_files(spec, args.out, dpi=args.dpi)
-    paths.update(write_marker_sheet(args.out, ids=range(12), marker_mm=50.0, dpi=args.dpi))
+    # 20 markers, as the paper's worlds provide (UPSTREAM.md §10); its trees carry up to 15
+    paths.update(write_marker_sheet(args.out, ids=range(20), marker_mm=50.0, dpi=args.dpi))
     print(f"{spec.describe()}: {spec.size_m[0] * 1e3:.0f} x {spec.size_m[1] * 1e3:.0f} mm at {args.dpi} dpi; "
-          f"ArUco sheet: DICT_4X4_50 ids 0-11, 50 mm codes")
+          f"ArUco sheet: DICT_4X4_50 ids 0-19, 50 mm codes")
     for k, p in paths.items():
         print(f"  {k:12s} {p}")
     return 0
