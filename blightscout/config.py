@@ -15,6 +15,7 @@ this module only names the sections and composes them:
     [planning]   pipeline.planning.config.PlanningConfig
     [evaluation] pipeline.evaluation.config.EvaluationConfig
     [recorder]   recorder.config.RecorderConfig
+    [calib]      calib.config.CalibConfig (stereo, hand-eye, marker survey, live capture)
 
 `load_config(path, overrides)` reads the embedded simulation default (`configs/sim_default.toml`), merges the
 file over it, then the CLI overrides; an unknown section or key, a wrong type or an out-of-range value is
@@ -165,6 +166,7 @@ SECTIONS: dict[str, str] = {
     "planning": "pipeline.planning.config:PlanningConfig",
     "evaluation": "pipeline.evaluation.config:EvaluationConfig",
     "recorder": "recorder.config:RecorderConfig",
+    "calib": "calib.config:CalibConfig",
 }
 
 
