@@ -49,12 +49,13 @@ class Publisher:
         newest = topic.newest_only if topic else False
         self.key = key
         self.topic = topic
+        # the type name travels as the attachment; computed once per publisher
         self._attachment = (type_name or codec.type_name(topic.message_type)).encode() if (type_name or topic) else b""
+        # no `express`: Zenoh sends at once when its queue is idle anyway, and batching keeps bursts fast
         self._pub = session.declare_publisher(
             key,
             congestion_control=zenoh.CongestionControl.DROP if newest else zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.DATA if newest else zenoh.Priority.DATA_HIGH,
-            express=not newest,
         )
         self.count = 0
 
@@ -62,12 +63,13 @@ class Publisher:
         if self.topic is not None and not isinstance(msg, self.topic.message_type):
             raise TypeError(f"{self.key} carries {self.topic.message_type.DESCRIPTOR.full_name}, "
                             f"got {type(msg).DESCRIPTOR.full_name}")
-        self._pub.put(msg.SerializeToString(), attachment=codec.attachment_for(msg))
+        self._pub.put(msg.SerializeToString(), attachment=self._attachment or codec.attachment_for(msg))
         self.count += 1
 
     def put_bytes(self, payload: bytes, type_name: str) -> None:
         """Publish already-encoded bytes (replay: the exact bytes that were recorded)."""
-        self._pub.put(payload, attachment=type_name.encode())
+        self._pub.put(payload, attachment=self._attachment if type_name.encode() == self._attachment
+                      else type_name.encode())
         self.count += 1
 
     def undeclare(self) -> None:
