@@ -15,6 +15,8 @@ Joint positions in rad, velocities rad/s, stamps integer nanoseconds of `time.ti
 """
 from __future__ import annotations
 
+import logging
+
 import enum
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -196,3 +198,21 @@ class Arm(Protocol):
     def hold(self) -> None: ...
 
     def clear_faults(self) -> None: ...
+
+
+class FaultListeners:
+    """The callbacks an `Arm` calls with each fault as it latches; a failing listener never breaks the driver."""
+
+    def __init__(self) -> None:
+        self._listeners: list = []
+
+    def add(self, listener) -> None:
+        """`listener(ArmFaultError)` is called from the thread that saw the fault."""
+        self._listeners.append(listener)
+
+    def notify(self, err: "ArmFaultError") -> None:
+        for listener in list(self._listeners):
+            try:
+                listener(err)
+            except Exception:  # noqa: BLE001 - a listener must not break the driver
+                logging.getLogger(__name__).exception("fault listener failed")

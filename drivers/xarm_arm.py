@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.arm import (ArmConnectionError, ArmFault, ArmFaultError, ArmState, ExecutionResult,
+from drivers.arm import (ArmConnectionError, ArmFault, ArmFaultError, ArmState, ExecutionResult, FaultListeners,
                          TargetRejected, describe_error_code, describe_warn_code, fault_for_error_code)
 from drivers.arm_checks import WorkspaceCheck, prepare_stream
 from drivers.joint_motion import braking
@@ -167,7 +167,7 @@ class XArmDriver:
         self._lock = threading.RLock()         # driver state (not the SDK's own lock)
         self._exec_lock = threading.Lock()     # one execution at a time
         self._fault: ArmFaultError | None = None
-        self._listeners: list[FaultListener] = []
+        self._listeners = FaultListeners()
         self._q_meas = np.zeros(6)
         self._dq_meas = np.zeros(6)
         self._meas_stamp_ns = 0
@@ -204,7 +204,7 @@ class XArmDriver:
 
     def add_fault_listener(self, listener: FaultListener) -> None:
         """Call `listener(ArmFaultError)` on every fault as it latches (from the thread that saw it)."""
-        self._listeners.append(listener)
+        self._listeners.add(listener)
 
     def connect(self) -> None:
         """Connect, clear warnings, enable the motors and enter the configured streaming mode.
@@ -350,11 +350,7 @@ class XArmDriver:
                 self._fault = err
         if first:
             log.error("xArm %s fault latched: %s", self.cfg.ip, err)
-            for listener in list(self._listeners):
-                try:
-                    listener(err)
-                except Exception:  # noqa: BLE001 - a listener must not break the driver
-                    log.exception("fault listener failed")
+            self._listeners.notify(err)
 
     def _fault_from_code(self, code: int, what: str) -> ArmFaultError:
         """Name the fault behind a nonzero SDK return code (queries the controller for code 1)."""

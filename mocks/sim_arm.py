@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.arm import ArmFault, ArmFaultError, ArmState, ExecutionResult, TargetRejected
+from drivers.arm import ArmFault, ArmFaultError, ArmState, ExecutionResult, FaultListeners, TargetRejected
 from drivers.arm_checks import WorkspaceCheck, prepare_stream
 from drivers.joint_motion import braking
 from robot_model.trajectory import TimedTrajectory
@@ -78,7 +78,7 @@ class SimulatedArm:
         self._request: ArmFault | None = None
         self._injection: tuple[ArmFault, int] | None = None
         self._streaming = False
-        self._listeners: list = []
+        self._listeners = FaultListeners()
         self.sent_log: list[tuple[int, np.ndarray]] = []  # (time.monotonic_ns, q) of every "sent" sample
 
     def __repr__(self) -> str:
@@ -105,7 +105,7 @@ class SimulatedArm:
         self.disconnect()
 
     def add_fault_listener(self, listener) -> None:
-        self._listeners.append(listener)
+        self._listeners.add(listener)
 
     @property
     def connected(self) -> bool:
@@ -159,11 +159,7 @@ class SimulatedArm:
             self._qd[:] = 0.0
             self._qdd[:] = 0.0
         log.error("simulated arm fault latched: %s", err)
-        for listener in list(self._listeners):
-            try:
-                listener(err)
-            except Exception:  # noqa: BLE001
-                log.exception("fault listener failed")
+        self._listeners.notify(err)
 
     # ------------------------------------------------------------------ motion
     def execute(self, traj: TimedTrajectory, speed_scale: float = 1.0) -> ExecutionResult:
