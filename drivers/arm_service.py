@@ -110,8 +110,9 @@ class ArmService:
     publishing thread (the node closes the session)."""
 
     def __init__(self, arm: Arm, node: Node, config: ArmServiceConfig | None = None,
-                 plan_fn: PlanFn | None = None) -> None:
+                 plan_fn: PlanFn | None = None, on_state: Callable[[ArmState], None] | None = None) -> None:
         self.arm = arm
+        self.on_state = on_state  # every sampled state, before it is published (e.g. the trigger-time history)
         self.node = node
         self.cfg = config or ArmServiceConfig()
         self.limits = getattr(arm, "limits", XARM6_LIMITS)
@@ -163,6 +164,8 @@ class ArmService:
                 state = None
             try:
                 if state is not None:
+                    if self.on_state is not None:
+                        self.on_state(state)
                     self._seq += 1
                     self._pub_js.put(joint_state_msg(state, self._seq))
                 if k % status_every == 0:

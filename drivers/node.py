@@ -24,7 +24,8 @@ from bus.convert import rotation_to_quaternion
 from bus.node import Node
 from bus.session import BusConfig
 from drivers.arm_service import ArmService, ArmServiceConfig
-from drivers.camera_service import CameraService, CameraServiceOptions, subscribe_joint_history
+from drivers.camera_service import CameraService, CameraServiceOptions
+from drivers.joint_sample import JointStateHistory
 
 log = logging.getLogger(__name__)
 
@@ -56,8 +57,12 @@ class DriversNode(Node):
         try:
             self.arm.connect()
             self._connected.append(self.arm)
-            self.arm_service = ArmService(self.arm, self, self.arm_service_config, plan_fn=self.plan_fn).start()
-            history = subscribe_joint_history(self)
+            # the joint state at each trigger comes straight from the arm samples (not back over the bus, whose
+            # reader thread can lag on a busy host and would stamp a capture with where the arm was)
+            history = JointStateHistory()
+            self.arm_service = ArmService(
+                self.arm, self, self.arm_service_config, plan_fn=self.plan_fn,
+                on_state=lambda st: history.add_values(int(st.stamp_ns), st.q, st.dq)).start()
             self.camera_service = CameraService(self.board, self.camera, self, history,
                                                 calibration=self.stereo_model,
                                                 options=self.camera_service_options)

@@ -5,6 +5,8 @@ otherwise. The camera frame is the left optical frame (z = optical axis, x right
 """
 from __future__ import annotations
 
+import threading
+
 import math
 from collections.abc import Callable, Iterable
 
@@ -52,14 +54,17 @@ def camera_roll_deg(R_map_camera: np.ndarray, up=(0.0, 0.0, 1.0)) -> float:
 
 
 class RobotModel:
-    """pinocchio model of the robot built from the generated URDF (robot_model.urdf.build_urdf)."""
+    """pinocchio model of the robot built from the generated URDF (robot_model.urdf.build_urdf).
+
+    Thread-safe: every thread gets its own pinocchio Data (the FK/IK work buffers), so the camera thread
+    rendering at FK(q), the drivers' tf publisher and the inspection loop can share one model."""
 
     def __init__(self, cfg: RobotConfig | None = None, limits: JointLimits = XARM6_LIMITS):
         self.cfg = cfg or RobotConfig()
         self.limits = limits
         self.urdf = build_urdf(self.cfg)
         self.model = pin.buildModelFromXML(self.urdf)
-        self.data = self.model.createData()
+        self._local = threading.local()
         if self.model.nq != xarm6.N_JOINTS:
             raise RuntimeError(f"URDF model has nq={self.model.nq}, expected {xarm6.N_JOINTS}")
         self._fid_flange = self.model.getFrameId(xarm6.FLANGE_LINK)
@@ -68,6 +73,7 @@ class RobotModel:
         self._fid_cam_right = self.model.getFrameId(CAMERA_RIGHT_FRAME)
         self.T_map_armbase = self.cfg.T_footprint_armbase
         self.T_flange_camera = self.cfg.T_flange_camera
+
         self.T_camera_flange = np.linalg.inv(self.T_flange_camera)
         self._rng = np.random.default_rng(self.cfg.ik.random_seed)
         self._T_base_c = np.ascontiguousarray(self.T_map_armbase)
@@ -77,6 +83,14 @@ class RobotModel:
         self._shoulder = (self.T_map_armbase @ np.array([0.0, 0.0, xarm6.JOINT_ORIGINS[0][0][2], 1.0]))[:3]
         self.max_reach_m = float(sum(np.linalg.norm(xarm6.JOINT_ORIGINS[i][0]) for i in (2, 3, 4, 5))
                                  + np.linalg.norm(self.cfg.camera_mount_xyz_m))
+
+    @property
+    def data(self) -> "pin.Data":
+        """This thread's pinocchio Data (created on first use in each thread)."""
+        d = getattr(self._local, "data", None)
+        if d is None:
+            d = self._local.data = self.model.createData()
+        return d
 
     # ------------------------------------------------------------------ forward kinematics
     def _q(self, q) -> np.ndarray:

@@ -80,7 +80,7 @@ def test_live_handeye_through_the_drivers_node(bus_config, tmp_path, capsys):
     assert "pose 12/12 captured" in text.out
     robot = tomllib.loads(out.read_text())["robot"]
     d = np.linalg.inv(RobotConfig().T_flange_camera) @ RobotConfig(**robot).T_flange_camera
-    assert np.linalg.norm(d[:3, 3]) < 2e-3
+    assert np.linalg.norm(d[:3, 3]) < 2e-3, text.out
     assert np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1, 1))) < 0.2
     saved = sorted(p.name for p in (tmp_path / "mount_captures").iterdir())
     assert "left_start.png" in saved and "joints.yaml" in saved and len(saved) == 2 * 13 + 1
