@@ -30,6 +30,12 @@ def _config_args(p: argparse.ArgumentParser) -> None:
                    help="override one config value, e.g. --set mapping.resolution_m=0.02 (repeatable)")
 
 
+def _board_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--squares", default="8x11", help="ChArUco squares (cols x rows)")
+    p.add_argument("--square-mm", type=float, default=25.0, help="printed square size (measure it!)")
+    p.add_argument("--marker-mm", type=float, default=18.0, help="printed ArUco marker size inside a square")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="blightscout",
@@ -102,22 +108,18 @@ def build_parser() -> argparse.ArgumentParser:
     csub = p.add_subparsers(dest="calib_verb", metavar="STEP")
     c = csub.add_parser("board", help="print a ChArUco board and an ArUco marker sheet")
     c.add_argument("--out", required=True, metavar="DIR")
-    c.add_argument("--squares", default="8x11", help="ChArUco squares (cols x rows)")
-    c.add_argument("--square-mm", type=float, default=25.0)
-    c.add_argument("--marker-mm", type=float, default=18.0)
+    _board_args(c)
     c.add_argument("--dpi", type=int, default=300)
-    c = csub.add_parser("stereo", help="stereo intrinsics/extrinsics from image pairs or a recording")
-    c.add_argument("input", metavar="DIR_OR_MCAP")
+    c = csub.add_parser("stereo", help="stereo intrinsics/extrinsics from image pairs, a recording, or 'live' "
+                                       "(through a running drivers node)")
+    c.add_argument("input", metavar="DIR_OR_MCAP_OR_live")
     c.add_argument("--out", required=True, metavar="DIR")
-    c.add_argument("--squares", default="8x11")
-    c.add_argument("--square-mm", type=float, default=25.0)
-    c.add_argument("--marker-mm", type=float, default=18.0)
-    c = csub.add_parser("handeye", help="camera-on-flange transform from arm poses and board views")
-    c.add_argument("input", metavar="DIR_OR_MCAP")
+    _board_args(c)
+    c = csub.add_parser("handeye", help="camera-on-flange transform from arm poses and board views, or 'live' "
+                                        "(drives the arm through a safe pose set)")
+    c.add_argument("input", metavar="DIR_OR_MCAP_OR_live")
     c.add_argument("--out", required=True, metavar="FILE.toml")
-    c.add_argument("--squares", default="8x11")
-    c.add_argument("--square-mm", type=float, default=25.0)
-    c.add_argument("--marker-mm", type=float, default=18.0)
+    _board_args(c)
     c = csub.add_parser("markers", help="triangulate ArUco markers into the paper's GT YAML")
     c.add_argument("input", metavar="DIR_OR_MCAP")
     c.add_argument("--out", required=True, metavar="GT.yaml")
