@@ -22,6 +22,8 @@ stream makes no progress for `watchdog_cycles` periods (a stalled thread or a bl
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import socket
 import threading
@@ -153,6 +155,20 @@ class _Abort(Exception):
         self.err = err
 
 
+class _LoggedStdout(contextlib.redirect_stdout):
+    """redirect_stdout into a buffer whose text is logged at debug level on exit."""
+
+    def __init__(self) -> None:
+        self._buf = io.StringIO()
+        super().__init__(self._buf)
+
+    def __exit__(self, *exc):
+        out = super().__exit__(*exc)
+        for line in self._buf.getvalue().splitlines():
+            log.debug("xarm sdk: %s", line)
+        return out
+
+
 class XArmDriver:
     """`Arm` implementation for a real xArm6 (or the fake controller) through `xarm.wrapper.XArmAPI`."""
 
@@ -233,16 +249,25 @@ class XArmDriver:
                 self._latch(e)
         self._start_monitor()
 
+    def _sdk_stdout(self):
+        """The SDK print()s its version at import and the controller's identity at connect: keep that out of
+        the CLI's output (logged at debug instead) unless sdk_info_log is set."""
+        if self.cfg.sdk_info_log:
+            return contextlib.nullcontext()
+        return _LoggedStdout()
+
     def _open_api(self) -> None:
         try:
-            from xarm.wrapper import XArmAPI
+            with self._sdk_stdout():
+                from xarm.wrapper import XArmAPI
         except ImportError as e:  # pragma: no cover - the SDK is a pinned dependency
             raise ArmConnectionError("xarm-python-sdk is not installed (pip install xarm-python-sdk==1.18.4)") from e
         if not self.cfg.sdk_info_log:
             logging.getLogger("origin.print").setLevel(logging.WARNING)
         previous_default = socket.getdefaulttimeout()
         try:
-            api = XArmAPI(self.cfg.ip, is_radian=True, forbid_uds=True, report_type=self.cfg.report_type)
+            with self._sdk_stdout():
+                api = XArmAPI(self.cfg.ip, is_radian=True, forbid_uds=True, report_type=self.cfg.report_type)
         except Exception as e:  # the SDK raises bare Exception('connect socket failed')
             raise ArmConnectionError(f"xArm at {self.cfg.ip}: cannot connect ({e}); is the controller on and "
                                      f"reachable on port 502?") from e
