@@ -175,7 +175,7 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
     else:
         from mocks.sim_arm import SimArmConfig, SimulatedArm
 
-        arm = SimulatedArm(SimArmConfig(time_scale=cfg.sim.time_scale, initial_q_rad=tuple(_home(cfg))),
+        arm = SimulatedArm(SimArmConfig(time_scale=cfg.sim.time_scale, initial_q_rad=tuple(_home())),
                            workspace_check=_fk_workspace_check(cfg, robot_model))
 
     if d.trigger == "fake":
@@ -227,7 +227,8 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
     return node
 
 
-def _home(cfg: AppConfig) -> np.ndarray:
+def _home() -> np.ndarray:
+    """The paper's start pose [0, -45, -45, 0, 0, 90] deg (the fake controller powers up there too)."""
     from robot_model.xarm6 import HOME_Q
 
     return np.asarray(HOME_Q, dtype=float)
@@ -400,7 +401,7 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
             if stop_event is not None and stop_event.is_set():
                 lp.request_stop()
 
-        loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home(cfg)), run_dir,
+        loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home()), run_dir,
                               feasibility=feas, on_view=on_view, start_viewpoint=start_k, on_fault=on_fault)
         box: dict[str, Any] = {}
 

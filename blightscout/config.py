@@ -23,7 +23,6 @@ one ConfigError naming the file and the key.
 """
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import pathlib
 import tomllib
@@ -257,9 +256,6 @@ def load_config(path: str | pathlib.Path | None = None, overrides: dict | None =
     return AppConfig(sections, source)
 
 
-def replace(cfg_section: Any, **changes: Any) -> Any:
-    return dataclasses.replace(cfg_section, **changes)
-
 
 __all__ = ["AppConfig", "ConfigError", "DriversConfig", "RunConfig", "SimConfig", "load_config",
-           "parse_override", "field"]
+           "parse_override"]

@@ -63,17 +63,14 @@ class LoopOptions:
         viewpoints: view budget including viewpoint 0 (the start pose).
         dry_run: capture once, then plan every viewpoint and have the drivers check each trajectory
             (ArmGoal.dry_run) without moving; the map is not updated after the first view.
-        speed_scale: the run's speed scale (already applied to the motion planner's limits; kept for logs).
         capture_retries: extra capture requests when one is missed.
         capture_timeout_s: how long to wait for a requested capture to arrive.
         motion_timeout_margin_s: an arm goal's reply may take the trajectory's duration plus this.
         home_joints_rad: the start pose (the paper's [0,-45,-45,0,0,90] deg); None = start where the arm is.
-        obstacle_margin_m: voxels near the tree that the motion planner keeps away from (collision model).
         unknown_as_obstacle: also treat unknown voxels of the ROI as obstacles for motion.
     """
     viewpoints: int = 30
     dry_run: bool = False
-    speed_scale: float = 1.0
     capture_retries: int = 2
     capture_timeout_s: float = 10.0
     motion_timeout_margin_s: float = 10.0
@@ -517,7 +514,7 @@ class InspectionLoop:
 
 def options_from_run(run_cfg: Any, home_joints_rad: Any | None) -> LoopOptions:
     """LoopOptions from the [run] section."""
-    return LoopOptions(viewpoints=run_cfg.viewpoints, dry_run=run_cfg.dry_run, speed_scale=run_cfg.speed_scale,
+    return LoopOptions(viewpoints=run_cfg.viewpoints, dry_run=run_cfg.dry_run,
                        capture_retries=run_cfg.capture_retries,
                        home_joints_rad=None if home_joints_rad is None else tuple(float(v) for v in home_joints_rad))
 

@@ -154,11 +154,7 @@ def _run_stereo(args, cfg) -> int:
     if args.input == "live":
         from calib.captures import save_capture_folder
 
-        rig = _live_rig(cfg)
-        try:
-            caps = live_board_captures(cfg, spec, rig, calib_config(cfg).live.stereo_poses)
-        finally:
-            rig.close()
+        caps = _live_captures(cfg, spec, calib_config(cfg).live.stereo_poses)
         folder = save_capture_folder(caps, Path(args.out) / "captures")
         print(f"{len(caps)} captures saved to {folder}")
     else:
@@ -321,6 +317,15 @@ def live_board_captures(cfg, spec, rig: LiveRig, pose_options=None) -> list:
     return caps
 
 
+def _live_captures(cfg, spec, pose_options) -> list:
+    """Board captures from a running drivers node, the arm driven through `pose_options`' safe pose set."""
+    rig = _live_rig(cfg)
+    try:
+        return live_board_captures(cfg, spec, rig, pose_options)
+    finally:
+        rig.close()
+
+
 def _run_handeye(args, cfg) -> int:
     from calib.captures import save_capture_folder
     from calib.charuco import CharucoBoardDetector
@@ -329,11 +334,7 @@ def _run_handeye(args, cfg) -> int:
 
     spec = _board(args)
     if args.input == "live":
-        rig = _live_rig(cfg)
-        try:
-            caps = live_board_captures(cfg, spec, rig, calib_config(cfg).live.handeye_poses)
-        finally:
-            rig.close()
+        caps = _live_captures(cfg, spec, calib_config(cfg).live.handeye_poses)
         folder = save_capture_folder(caps, Path(args.out).with_name(Path(args.out).stem + "_captures"))
         print(f"{len(caps)} captures saved to {folder} (rerun offline: blightscout calib handeye {folder} ...)")
     else:
