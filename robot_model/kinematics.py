@@ -62,7 +62,7 @@ class RobotModel:
     def __init__(self, cfg: RobotConfig | None = None, limits: JointLimits = XARM6_LIMITS):
         self.cfg = cfg or RobotConfig()
         self.limits = limits
-        self.urdf = build_urdf(self.cfg)
+        self.urdf = build_urdf(self.cfg, digits=None)  # exact numbers: FK equals the DH table to round-off
         self.model = pin.buildModelFromXML(self.urdf)
         self._local = threading.local()
         if self.model.nq != xarm6.N_JOINTS:

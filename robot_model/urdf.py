@@ -23,8 +23,25 @@ CAMERA_LEFT_FRAME = "camera_left_optical_frame"
 CAMERA_RIGHT_FRAME = "camera_right_optical_frame"
 
 
-def _f(v) -> str:
-    return " ".join(repr(float(x)) for x in v)
+#: Significant digits of every number in a written URDF. The last digits of computed values (an acos, a
+#: norm) differ between CPUs' floating-point paths; 9 digits (nanometres, nanoradians) are far below any
+#: tolerance of the robot and make the file identical on every machine.
+URDF_DIGITS = 9
+
+
+def _num(x, digits: int | None) -> str:
+    """One number as URDF text: ``digits`` significant digits with -0 and round-off noise (< 1e-12) written
+    as 0; ``digits=None`` writes the exact shortest round-trip repr (for the in-memory kinematic model)."""
+    x = float(x)
+    if digits is None:
+        return repr(x)
+    if abs(x) < 1e-12:
+        return "0"
+    return f"{x:.{digits}g}"
+
+
+def _nums(v, digits: int | None) -> str:
+    return " ".join(_num(x, digits) for x in v)
 
 
 def _cylinder_origin(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float], float]:
@@ -41,48 +58,61 @@ def _cylinder_origin(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, tuple[fl
     return mid, (0.0, pitch, yaw), length
 
 
-def _geometry_block(tag: str, xyz, rpy, geom: str) -> str:
-    return (f'    <{tag}>\n      <origin xyz="{_f(xyz)}" rpy="{_f(rpy)}"/>\n'
+def _geometry_block(tag: str, xyz, rpy, geom: str, digits: int | None) -> str:
+    return (f'    <{tag}>\n      <origin xyz="{_nums(xyz, digits)}" rpy="{_nums(rpy, digits)}"/>\n'
             f'      <geometry>{geom}</geometry>\n    </{tag}>\n')
 
 
-def _link(name: str, shapes: list[tuple[tuple, tuple, str]]) -> str:
-    body = "".join(_geometry_block(tag, xyz, rpy, g) for xyz, rpy, g in shapes for tag in ("visual", "collision"))
+def _link(name: str, shapes: list[tuple[tuple, tuple, str]], digits: int | None) -> str:
+    body = "".join(_geometry_block(tag, xyz, rpy, g, digits)
+                   for xyz, rpy, g in shapes for tag in ("visual", "collision"))
     return f'  <link name="{escape(name)}">\n{body}  </link>\n'
 
 
-def build_urdf(cfg: RobotConfig | None = None, robot_name: str = "blightscout_xarm6") -> str:
-    """The URDF XML string of the robot for a RobotConfig (defaults: the paper's robot)."""
+def build_urdf(cfg: RobotConfig | None = None, robot_name: str = "blightscout_xarm6",
+               digits: int | None = URDF_DIGITS) -> str:
+    """The URDF XML string of the robot for a RobotConfig (defaults: the paper's robot).
+
+    Numbers (metres, radians, N m, rad/s) have ``digits`` significant digits (URDF_DIGITS: the same text on
+    every CPU); ``digits=None`` keeps every float exact, which the kinematic model uses so that its FK equals
+    the DH table to round-off."""
     cfg = cfg or RobotConfig()
+
+    def f(v) -> str:
+        return _nums(v, digits)
+
+    def n(x) -> str:
+        return _num(x, digits)
+
     shapes: dict[str, list] = {xarm6.LINK_NAMES[i]: [] for i in range(7)}
     for c in ARM_CAPSULES:
         a, b = np.array(c.a), np.array(c.b)
         mid, rpy, length = _cylinder_origin(a, b)
         link = xarm6.LINK_NAMES[c.link]
         if length > 0:
-            shapes[link].append((mid, rpy, f'<cylinder radius="{float(c.radius_m)!r}" length="{float(length)!r}"/>'))
+            shapes[link].append((mid, rpy, f'<cylinder radius="{n(c.radius_m)}" length="{n(length)}"/>'))
         for p in (a, b):
-            shapes[link].append((p, (0, 0, 0), f'<sphere radius="{float(c.radius_m)!r}"/>'))
+            shapes[link].append((p, (0, 0, 0), f'<sphere radius="{n(c.radius_m)}"/>'))
 
     out = [f'<?xml version="1.0"?>\n<robot name="{escape(robot_name)}">\n']
     out.append(_link(ROOT_LINK, [
-        (cfg.mobile_base_center_m, (0, 0, 0), f'<box size="{_f(cfg.mobile_base_size_m)}"/>'),
-        (cfg.riser_center_m, (0, 0, 0), f'<box size="{_f(cfg.riser_size_m)}"/>'),
-    ]))
-    out.append(_link(ARM_BASE_LINK, shapes[ARM_BASE_LINK]))
+        (cfg.mobile_base_center_m, (0, 0, 0), f'<box size="{f(cfg.mobile_base_size_m)}"/>'),
+        (cfg.riser_center_m, (0, 0, 0), f'<box size="{f(cfg.riser_size_m)}"/>'),
+    ], digits))
+    out.append(_link(ARM_BASE_LINK, shapes[ARM_BASE_LINK], digits))
     out.append(f'  <joint name="arm_base_mount" type="fixed">\n    <parent link="{ROOT_LINK}"/>'
                f'<child link="{ARM_BASE_LINK}"/>\n'
-               f'    <origin xyz="{_f(cfg.base_mount_xyz_m)}" rpy="{_f(cfg.base_mount_rpy_rad)}"/>\n  </joint>\n')
+               f'    <origin xyz="{f(cfg.base_mount_xyz_m)}" rpy="{f(cfg.base_mount_rpy_rad)}"/>\n  </joint>\n')
     parent = ARM_BASE_LINK
     for i, name in enumerate(xarm6.JOINT_NAMES):
         child = xarm6.LINK_NAMES[i + 1]
         xyz, rpy = xarm6.JOINT_ORIGINS[i]
-        out.append(_link(child, shapes[child]))
+        out.append(_link(child, shapes[child], digits))
         out.append(
             f'  <joint name="{name}" type="revolute">\n    <parent link="{parent}"/><child link="{child}"/>\n'
-            f'    <origin xyz="{_f(xyz)}" rpy="{_f(rpy)}"/>\n    <axis xyz="0 0 1"/>\n'
-            f'    <limit lower="{float(xarm6.JOINT_LOWER[i])!r}" upper="{float(xarm6.JOINT_UPPER[i])!r}" '
-            f'effort="{float(xarm6.JOINT_EFFORT_LIMIT[i])!r}" velocity="{float(xarm6.JOINT_VELOCITY_LIMIT[i])!r}"/>\n'
+            f'    <origin xyz="{f(xyz)}" rpy="{f(rpy)}"/>\n    <axis xyz="0 0 1"/>\n'
+            f'    <limit lower="{n(xarm6.JOINT_LOWER[i])}" upper="{n(xarm6.JOINT_UPPER[i])}" '
+            f'effort="{n(xarm6.JOINT_EFFORT_LIMIT[i])}" velocity="{n(xarm6.JOINT_VELOCITY_LIMIT[i])}"/>\n'
             f'  </joint>\n')
         parent = child
     T_left = cfg.T_flange_camera
@@ -91,7 +121,7 @@ def build_urdf(cfg: RobotConfig | None = None, robot_name: str = "blightscout_xa
         out.append(f'  <link name="{frame}"/>\n')
         out.append(f'  <joint name="{frame}_joint" type="fixed">\n    <parent link="{xarm6.FLANGE_LINK}"/>'
                    f'<child link="{frame}"/>\n'
-                   f'    <origin xyz="{_f(xyz)}" rpy="{_f(cfg.camera_mount_rpy_rad)}"/>\n  </joint>\n')
+                   f'    <origin xyz="{f(xyz)}" rpy="{f(cfg.camera_mount_rpy_rad)}"/>\n  </joint>\n')
     out.append("</robot>\n")
     return "".join(out)
 

@@ -173,10 +173,54 @@ def test_nested_option_tables_from_dicts():
 
 
 def test_committed_urdf_is_current():
+    """The committed URDF means what a fresh generation means (numbers within 1e-8 relative, 1e-9 absolute:
+    a CPU's last-bit differences do not make it stale; a changed mount, link or limit does)."""
+    from robot_model.urdf import DEFAULT_URDF_PATH
+    from tests.semantic_compare import xml_differences
+
+    diffs = xml_differences(DEFAULT_URDF_PATH.read_text(encoding="utf-8"), build_urdf(RobotConfig()))
+    assert diffs == [], (f"{DEFAULT_URDF_PATH} is stale: regenerate it with `python -m robot_model.urdf`\n"
+                         + "\n".join(diffs[:10]))
+
+
+def test_semantic_urdf_comparison_catches_a_changed_mount():
+    """The staleness check can fail: a moved camera mount and a removed link are differences."""
+    from tests.semantic_compare import xml_differences
+
+    ref = build_urdf(RobotConfig())
+    moved = build_urdf(RobotConfig(camera_mount_xyz_m=(0.0, -0.0425, 0.041)))
+    assert any("camera_left_optical_frame_joint" in d for d in xml_differences(ref, moved))
+    fewer = ref.replace('  <link name="camera_right_optical_frame"/>\n', "")
+    assert xml_differences(ref, fewer)
+
+
+def test_urdf_numbers_do_not_carry_cpu_round_off():
+    """Values that differ only in their last bits on two CPUs (the issue's two cases) print the same, and
+    -0 and 1e-17 noise print as 0: the written URDF is the same file on every machine."""
+    from robot_model.urdf import URDF_DIGITS, _num
+
+    assert _num(0.3947911196997614, URDF_DIGITS) == _num(0.39479111969976194, URDF_DIGITS) == "0.39479112"
+    assert _num(0.06500000000000002, URDF_DIGITS) == _num(0.065, URDF_DIGITS) == "0.065"
+    assert _num(-0.0, URDF_DIGITS) == _num(1e-17, URDF_DIGITS) == _num(-3e-16, URDF_DIGITS) == "0"
+    assert _num(-1.5707963267948966, URDF_DIGITS) == "-1.57079633"
+    assert _num(0.1 + 0.2, None) == repr(0.1 + 0.2)  # the kinematic model keeps exact floats
+
+
+def test_committed_urdf_gives_the_models_kinematics():
+    """The 9-digit committed file, loaded by pinocchio, has the exact model's FK to well below a micrometre."""
+    import pinocchio as pin
+
     from robot_model.urdf import DEFAULT_URDF_PATH
 
-    assert DEFAULT_URDF_PATH.read_text(encoding="utf-8") == build_urdf(RobotConfig()), (
-        f"{DEFAULT_URDF_PATH} is stale: regenerate it with `python -m robot_model.urdf`")
+    exact = RobotModel()
+    committed = pin.buildModelFromXML(DEFAULT_URDF_PATH.read_text(encoding="utf-8"))
+    data = committed.createData()
+    fid = committed.getFrameId(CAMERA_LEFT_FRAME)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(-2.0, 2.0, 6)
+        pin.framesForwardKinematics(committed, data, q)
+        np.testing.assert_allclose(data.oMf[fid].homogeneous, exact.fk_camera(q), atol=1e-7)
 
 
 def test_compiled_log3_matches_pinocchio():
