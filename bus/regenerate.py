@@ -11,6 +11,7 @@ module name belongs to foxglove-sdk).
 from __future__ import annotations
 
 import argparse
+import ast
 import difflib
 import importlib
 import pathlib
@@ -73,13 +74,30 @@ def _files(root: pathlib.Path) -> dict[str, str]:
     return {str(p.relative_to(root)): p.read_text() for p in root.rglob("*_pb2.py*")}
 
 
+def _meaning(name: str, text: str):
+    """What a generated file means, for comparison: a ``_pb2.py`` is its FileDescriptorProto (the wire
+    contract, parsed from the serialized descriptor it embeds) and its import lines (they must load); a
+    ``.pyi`` stub is its text (protoc's deterministic output, no numbers). Header comments such as protoc's
+    version stamp are not part of the meaning."""
+    if not name.endswith("_pb2.py"):
+        return text
+    m = re.search(r"AddSerializedFile\((b'(?:[^'\\]|\\.)*')\)", text)
+    if m is None:
+        return text
+    fdp = descriptor_pb2.FileDescriptorProto.FromString(ast.literal_eval(m.group(1)))
+    imports = tuple(line for line in text.splitlines() if line.startswith(("from ", "import ")))
+    return fdp, imports
+
+
 def check() -> list[str]:
-    """Names of generated files that differ from what the .proto files produce now (empty when current)."""
+    """Names of generated files whose meaning differs from what the .proto files produce now (empty when
+    current): the message descriptors and imports of each ``_pb2.py``, the text of each ``.pyi``."""
     with tempfile.TemporaryDirectory() as tmp:
         fresh = pathlib.Path(tmp)
         generate(fresh)
         new, old = _files(fresh), _files(OUT_DIR)
-    stale = sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))
+    stale = sorted(k for k in set(new) | set(old)
+                   if k not in new or k not in old or _meaning(k, new[k]) != _meaning(k, old[k]))
     for k in stale:
         sys.stderr.writelines(difflib.unified_diff(old.get(k, "").splitlines(True), new.get(k, "").splitlines(True),
                                                    f"committed/{k}", f"fresh/{k}", n=1))

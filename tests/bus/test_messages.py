@@ -71,3 +71,16 @@ def test_generated_code_is_current():
     from bus.regenerate import check
 
     assert check() == [], "bus/generated is stale: run python -m bus.regenerate"
+
+
+def test_generated_code_is_compared_by_meaning():
+    """The staleness check compares the embedded message descriptors: a renamed message is stale, a different
+    protoc version stamp in the header comment is not."""
+    from bus.regenerate import OUT_DIR, _meaning
+
+    text = (OUT_DIR / "blightscout" / "messages_pb2.py").read_text()
+    assert "JointState" in text
+    ref = _meaning("messages_pb2.py", text)
+    restamped = text.replace("# Protobuf Python Version:", "# Protobuf Python Version: 0 /")
+    assert _meaning("messages_pb2.py", restamped) == ref
+    assert _meaning("messages_pb2.py", text.replace("JointState", "JointStatX")) != ref
