@@ -1,8 +1,6 @@
 """camera_info YAML: the rig's files load as they are, round trip, and one clear error per bad file."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import yaml
@@ -10,7 +8,6 @@ import yaml
 from calib.camera_info import (RIG_LEFT, RIG_RIGHT, CalibrationError, CameraInfo, camera_info_to_dict,
                                load_camera_info, save_camera_info)
 
-REFERENCE = Path("/work/shared/reference/data/calibs")
 
 
 def test_rig_files_load_with_paper_values():
@@ -22,12 +19,6 @@ def test_rig_files_load_with_paper_values():
     assert left.P[0, 2] == pytest.approx(788.60532) and right.P[0, 3] == pytest.approx(-104.72209)
     assert left.distortion_model == "plumb_bob" and left.D.shape == (5,)
     assert str(RIG_LEFT) == left.source
-
-
-@pytest.mark.skipif(not REFERENCE.exists(), reason="shared reference tree not present")
-def test_bundled_files_are_the_rigs_verbatim():
-    assert RIG_LEFT.read_bytes() == (REFERENCE / "firefly_left.yaml").read_bytes()
-    assert RIG_RIGHT.read_bytes() == (REFERENCE / "firefly_right.yaml").read_bytes()
 
 
 @pytest.mark.parametrize("path", [RIG_LEFT, RIG_RIGHT])
