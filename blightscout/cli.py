@@ -9,31 +9,55 @@ import argparse
 import importlib
 import logging
 import sys
+from typing import Any
 
 from blightscout.config_loader import ConfigError
 
 EPILOG = """\
 examples:
-  blightscout inspect                         simulated inspection of benchmark tree 1 (fake hardware)
+  # simulated inspection of benchmark tree 1 (fake hardware)
+  blightscout inspect
   blightscout inspect --planner volumetric --views 10 --tree 3
-  blightscout inspect --config field.toml     the real robot: xArm, trigger box, FLIR cameras
-  blightscout experiment --runs 2             the paper's experiment (trees 1-5 x 3 planners)
-  blightscout doctor --config field.toml      check a field setup before a run
-  blightscout info runs/<run>/recording.mcap  what a recording holds
+  # the real robot: xArm, trigger box, FLIR cameras
+  blightscout inspect --config field.toml
+  # the paper's experiment (trees 1-5 x 3 planners)
+  blightscout experiment --runs 2
+  # check a field setup before a run
+  blightscout doctor --config field.toml
+  # what a recording holds
+  blightscout info runs/<run>/recording.mcap
 """
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Wraps descriptions to the terminal; keeps "examples:" epilogs exactly as written."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("examples:"):
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
+def _verb(sub: Any, name: str, help: str, description: str, examples: str) -> argparse.ArgumentParser:
+    """One verb's parser: its one-line help, a description and an "examples:" epilog (lines under 80 columns)."""
+    return sub.add_parser(name, help=help, description=description, epilog="examples:\n" + examples,
+                          formatter_class=_HelpFormatter)
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", "-c", metavar="FILE.toml",
                    help="setup file (default: the embedded simulation default); see blightscout/configs/")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one config value, e.g. --set mapping.resolution_m=0.02 (repeatable)")
+                   help="override one config value, e.g. --set mapping.resolution_m=0.02 "
+                        "(repeatable; default: none)")
 
 
 def _board_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--squares", default="8x11", help="ChArUco squares (cols x rows)")
-    p.add_argument("--square-mm", type=float, default=25.0, help="printed square size (measure it!)")
-    p.add_argument("--marker-mm", type=float, default=18.0, help="printed ArUco marker size inside a square")
+    p.add_argument("--squares", default="8x11", help="ChArUco squares, cols x rows (default: 8x11)")
+    p.add_argument("--square-mm", type=float, default=25.0,
+                   help="printed square size in mm, measure it! (default: 25)")
+    p.add_argument("--marker-mm", type=float, default=18.0,
+                   help="printed ArUco marker size inside a square in mm (default: 18)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,124 +65,260 @@ def build_parser() -> argparse.ArgumentParser:
         prog="blightscout",
         description="Active perception for fire blight: drive the xArm6 + flash stereo rig, map symptoms on a "
                     "tree, record everything. Without hardware, fake devices and a simulated orchard stand in.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+        epilog=EPILOG, formatter_class=_HelpFormatter)
+    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging (default: warnings only)")
     sub = ap.add_subparsers(dest="verb", metavar="VERB")
 
-    p = sub.add_parser("inspect", help="run the perception-action loop (default: simulated tree 1, semantic NBV)",
-                       description="Move to the start pose, capture, integrate, plan, move... until the view "
-                                   "budget, the planner's stop rule or Ctrl-C. Writes a run directory.")
+    p = _verb(sub, "inspect", "run the perception-action loop (default: simulated tree 1, semantic NBV)",
+              "Move to the start pose, capture, integrate, plan, move... until the view budget, the planner's "
+              "stop rule or Ctrl-C. Writes a run directory runs/<timestamp>-<name>/ with report.html, "
+              "symptoms.csv/.json, metrics.csv, the map and recording.mcap. Defaults come from the config "
+              "([run], [sim]); the flags override them.", """\
+  # simulated tree 1, semantic planner, 30 viewpoints
+  blightscout inspect
+  blightscout inspect --planner volumetric --views 10 --tree 3
+  # print and save the planned views, move nothing
+  blightscout inspect --dry-run --views 5
+  blightscout inspect --config field.toml --speed-scale 0.5
+  blightscout inspect --resume runs/20260101-120000-inspect
+""")
     _config_args(p)
-    p.add_argument("--planner", choices=["baseline", "volumetric", "semantic"], help="viewpoint planner")
-    p.add_argument("--views", type=int, metavar="N", help="view budget (viewpoint 0 is the start pose)")
-    p.add_argument("--tree", type=int, metavar="N", help="simulated benchmark tree 1-5, or 0 for a random tree")
-    p.add_argument("--seed", type=int, help="random tree seed (with --tree 0) and run seed")
-    p.add_argument("--out", metavar="DIR", help="parent directory of the run directory (default runs/)")
-    p.add_argument("--name", help="run name (the run directory is <timestamp>-<name>)")
-    p.add_argument("--dry-run", action="store_true", help="plan and show each viewpoint, move nothing")
-    p.add_argument("--speed-scale", type=float, metavar="S", help="scale arm speed limits, 0 < S <= 1")
-    p.add_argument("--resume", metavar="RUN_DIR", help="continue a stopped run from its saved map")
-    p.add_argument("--rerun", action="store_true", help="also write a Rerun recording (viewer.rrd)")
-    p.add_argument("--no-record", action="store_true", help="do not write recording.mcap")
+    p.add_argument("--planner", choices=["baseline", "volumetric", "semantic"],
+                   help="viewpoint planner (default: [run] planner, semantic)")
+    p.add_argument("--views", type=int, metavar="N",
+                   help="view budget, viewpoint 0 is the start pose (default: [run] viewpoints, 30)")
+    p.add_argument("--tree", type=int, metavar="N",
+                   help="simulated benchmark tree 1-5, or 0 for a random tree (default: [sim] tree, 1)")
+    p.add_argument("--seed", type=int, help="random tree seed (with --tree 0) and run seed (default: 0)")
+    p.add_argument("--out", metavar="DIR", help="parent directory of the run directory (default: runs/)")
+    p.add_argument("--name", help="run name; the run directory is <timestamp>-<name> (default: inspect)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="capture once, plan every viewpoint, check each trajectory, move nothing; prints the "
+                        "planned views and writes them to planned_views.csv (default: off)")
+    p.add_argument("--speed-scale", type=float, metavar="S", help="scale arm speed limits, 0 < S <= 1 (default: 1)")
+    p.add_argument("--resume", metavar="RUN_DIR",
+                   help="continue a stopped run from its saved map (default: start a new run)")
+    p.add_argument("--rerun", action="store_true", help="also write a Rerun recording, viewer.rrd (default: off)")
+    p.add_argument("--no-record", action="store_true", help="do not write recording.mcap (default: record)")
 
-    p = sub.add_parser("drivers", help="run the drivers node alone (arm, trigger board, cameras) on the bus")
+    p = _verb(sub, "drivers", "run the drivers node alone (arm, trigger board, cameras) on the bus",
+              "The devices of the config (real or fake) as one node on the bus, for setups where the pipeline, "
+              "recorder or viewer run in other processes or on other hosts. Runs until Ctrl-C.", """\
+  # on the robot: the first process, listens on [bus] hub
+  blightscout drivers --config field.toml --hub
+  # fake devices and the simulated tree
+  blightscout drivers
+""")
     _config_args(p)
-    p.add_argument("--hub", action="store_true", help="listen on the bus hub endpoint (first process to start)")
+    p.add_argument("--hub", action="store_true",
+                   help="listen on the bus hub endpoint, as the first process to start (default: connect to it)")
 
-    p = sub.add_parser("record", help="record bus topics to MCAP")
+    p = _verb(sub, "record", "record bus topics to MCAP",
+              "Record every bus topic (or the ones matching --include and not --exclude) with its schema until "
+              "Ctrl-C or --duration. Defaults come from the [recorder] section.", """\
+  # everything, until Ctrl-C
+  blightscout record run.mcap
+  blightscout record cams.mcap --include '*/camera/*' --duration 60
+  blightscout record long.mcap --split-size-mb 2048 --compression lz4
+""")
     _config_args(p)
-    p.add_argument("output", metavar="OUT.mcap")
-    p.add_argument("--include", action="append", default=[], metavar="PATTERN", help="topic key patterns")
-    p.add_argument("--exclude", action="append", default=[], metavar="PATTERN")
-    p.add_argument("--compression", choices=["none", "lz4", "zstd"], default=None)
-    p.add_argument("--jpeg", action="store_true", help="re-encode RGB images as JPEG (lossy; off by default)")
-    p.add_argument("--split-size-mb", type=float)
-    p.add_argument("--split-duration-s", type=float)
+    p.add_argument("output", metavar="OUT.mcap", help="the recording to write")
+    p.add_argument("--include", action="append", default=[], metavar="PATTERN",
+                   help="record only topic keys matching this pattern (repeatable; default: all topics)")
+    p.add_argument("--exclude", action="append", default=[], metavar="PATTERN",
+                   help="skip topic keys matching this pattern (repeatable; default: none)")
+    p.add_argument("--compression", choices=["none", "lz4", "zstd"], default=None,
+                   help="chunk compression (default: [recorder] compression, zstd)")
+    p.add_argument("--jpeg", action="store_true", help="re-encode RGB images as JPEG, lossy (default: off)")
+    p.add_argument("--split-size-mb", type=float, metavar="MB",
+                   help="start a new file after MB megabytes (default: [recorder] split_size_mb, 0 = never)")
+    p.add_argument("--split-duration-s", type=float, metavar="S",
+                   help="start a new file after S seconds of log time "
+                        "(default: [recorder] split_duration_s, 0 = never)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
 
-    p = sub.add_parser("replay", help="publish a recording back onto the bus")
+    p = _verb(sub, "replay", "publish a recording back onto the bus",
+              "Publish a recording's messages on the bus with their original timing (scaled by --rate), so "
+              "viewers, the recorder or the pipeline see them as if the robot were there.", """\
+  # once, in real time
+  blightscout replay run.mcap
+  blightscout replay run.mcap --rate 0 --topics '*/camera/stereo'
+  # also serve captures and goals: re-run the pipeline on the recording
+  blightscout replay run.mcap --answer-queries
+""")
     _config_args(p)
-    p.add_argument("input", metavar="FILE.mcap")
-    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (0 = as fast as possible)")
-    p.add_argument("--start", type=float, metavar="S", help="start at S seconds into the recording")
-    p.add_argument("--end", type=float, metavar="S", help="stop at S seconds into the recording")
-    p.add_argument("--loop", action="store_true")
-    p.add_argument("--topics", action="append", default=[], metavar="PATTERN", help="only keys matching these")
-    p.add_argument("--exclude", action="append", default=[], metavar="PATTERN", help="skip keys matching these")
-    p.add_argument("--remap", action="append", default=[], metavar="FROM=TO", help="rename topics on the way out")
+    p.add_argument("input", metavar="FILE.mcap", help="the recording to publish")
+    p.add_argument("--rate", type=float, default=1.0,
+                   help="playback speed factor, 0 = as fast as possible (default: 1)")
+    p.add_argument("--start", type=float, metavar="S", help="start at S seconds into the recording (default: 0)")
+    p.add_argument("--end", type=float, metavar="S", help="stop at S seconds into the recording (default: its end)")
+    p.add_argument("--loop", action="store_true",
+                   help="start again after the end, until Ctrl-C (default: play once)")
+    p.add_argument("--topics", action="append", default=[], metavar="PATTERN",
+                   help="only keys matching this pattern (repeatable; default: all)")
+    p.add_argument("--exclude", action="append", default=[], metavar="PATTERN",
+                   help="skip keys matching this pattern (repeatable; default: none)")
+    p.add_argument("--remap", action="append", default=[], metavar="FROM=TO",
+                   help="rename topics on the way out (repeatable; default: none)")
     p.add_argument("--robot", default="", help="publish as this robot name (default: the recorded one)")
     p.add_argument("--answer-queries", action="store_true",
-                   help="also answer camera/capture and arm/goal from the recording (re-run the pipeline on it)")
+                   help="also answer camera/capture and arm/goal from the recording, to re-run the pipeline on "
+                        "it (default: off)")
 
-    p = sub.add_parser("recover", help="salvage a truncated or killed recording into a valid file")
-    p.add_argument("input", metavar="IN.mcap")
-    p.add_argument("output", metavar="OUT.mcap")
+    p = _verb(sub, "recover", "salvage a truncated or killed recording into a valid file",
+              "Read every complete chunk and message of a recording whose writer was killed and write them to "
+              "a new, indexed file. The input is never modified.", """\
+  blightscout recover runs/<run>/recording.mcap salvaged.mcap
+""")
+    p.add_argument("input", metavar="IN.mcap", help="the damaged recording (read only)")
+    p.add_argument("output", metavar="OUT.mcap", help="the salvaged recording to write")
 
-    p = sub.add_parser("info", help="topics, schemas, counts, rates, duration and gaps of a recording")
-    p.add_argument("input", metavar="FILE.mcap")
+    p = _verb(sub, "info", "topics, schemas, counts, rates, duration and gaps of a recording",
+              "Summarise a recording: its topics with schema, message count and rate, its duration, gaps and "
+              "attachments.", """\
+  blightscout info runs/<run>/recording.mcap
+""")
+    p.add_argument("input", metavar="FILE.mcap", help="the recording")
 
-    p = sub.add_parser("view", help="the Rerun viewer, live from the bus or from a recording")
+    p = _verb(sub, "view", "the Rerun viewer, live from the bus or from a recording",
+              "Show the arm, the camera images, detections, clouds and the map in Rerun, live from the bus or "
+              "from a recording; on a headless machine save a .rrd or serve the web viewer on 127.0.0.1.", """\
+  blightscout view runs/<run>/recording.mcap --save run.rrd
+  # live from the bus, web viewer on 127.0.0.1
+  blightscout view --web
+""")
     _config_args(p)
     p.add_argument("input", nargs="?", metavar="FILE.mcap", help="a recording (default: live from the bus)")
-    p.add_argument("--save", metavar="FILE.rrd", help="write a Rerun recording instead of/as well as showing")
-    p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1")
-    p.add_argument("--duration", type=float, metavar="S", help="live: stop after S seconds")
+    p.add_argument("--save", metavar="FILE.rrd",
+                   help="write a Rerun recording instead of/as well as showing (default: show only)")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 (default: native viewer)")
+    p.add_argument("--duration", type=float, metavar="S", help="live: stop after S seconds (default: until Ctrl-C)")
 
-    p = sub.add_parser("calib", help="calibration: boards, stereo, hand-eye, ArUco ground truth")
+    p = _verb(sub, "calib", "calibration: boards, stereo, hand-eye, ArUco ground truth",
+              "Calibration steps, in order: print a board, calibrate the stereo pair, the hand-eye transform, "
+              "then triangulate the ArUco markers of the ground truth.", """\
+  blightscout calib board --out boards/
+  blightscout calib stereo pairs/ --out calib/
+  blightscout calib handeye live --out handeye.toml --config field.toml
+  blightscout calib markers survey.mcap --out gt.yaml
+""")
     csub = p.add_subparsers(dest="calib_verb", metavar="STEP")
-    c = csub.add_parser("board", help="print a ChArUco board and an ArUco marker sheet")
-    c.add_argument("--out", required=True, metavar="DIR")
+    c = _verb(csub, "board", "print a ChArUco board and an ArUco marker sheet",
+              "Write the calibration board and the ground-truth marker sheet as printable files.", """\
+  blightscout calib board --out boards/ --square-mm 25 --marker-mm 18
+""")
+    c.add_argument("--out", required=True, metavar="DIR", help="directory for the printable files (required)")
     _board_args(c)
-    c.add_argument("--dpi", type=int, default=300)
-    c = csub.add_parser("stereo", help="stereo intrinsics/extrinsics from image pairs, a recording, or 'live' "
-                                       "(through a running drivers node)")
-    c.add_argument("input", metavar="DIR_OR_MCAP_OR_live")
-    c.add_argument("--out", required=True, metavar="DIR")
+    c.add_argument("--dpi", type=int, default=300, help="print resolution (default: 300)")
+    c = _verb(csub, "stereo", "stereo intrinsics/extrinsics from image pairs, a recording, or 'live' "
+                              "(through a running drivers node)",
+              "Detect the ChArUco board in left/right pairs and calibrate both cameras and their extrinsics; "
+              "writes ROS camera_info YAML files.", """\
+  # a folder of left_<key>.png / right_<key>.png pairs
+  blightscout calib stereo pairs/ --out calib/
+  blightscout calib stereo board.mcap --out calib/
+  blightscout calib stereo live --out calib/ --config field.toml
+""")
+    c.add_argument("input", metavar="DIR_OR_MCAP_OR_live", help="image pairs, a recording, or live")
+    c.add_argument("--out", required=True, metavar="DIR", help="directory for the calibration files (required)")
     _board_args(c)
-    c = csub.add_parser("handeye", help="camera-on-flange transform from arm poses and board views, or 'live' "
-                                        "(drives the arm through a safe pose set)")
-    c.add_argument("input", metavar="DIR_OR_MCAP_OR_live")
-    c.add_argument("--out", required=True, metavar="FILE.toml")
+    c = _verb(csub, "handeye", "camera-on-flange transform from arm poses and board views, or 'live' "
+                               "(drives the arm through a safe pose set)",
+              "Solve the camera-on-flange transform from board views taken at known arm poses.", """\
+  blightscout calib handeye handeye.mcap --out handeye.toml
+  blightscout calib handeye live --out handeye.toml --config field.toml
+""")
+    c.add_argument("input", metavar="DIR_OR_MCAP_OR_live", help="poses and images, a recording, or live")
+    c.add_argument("--out", required=True, metavar="FILE.toml", help="the hand-eye result to write (required)")
     _board_args(c)
-    c = csub.add_parser("markers", help="triangulate ArUco markers into the paper's GT YAML")
-    c.add_argument("input", metavar="DIR_OR_MCAP")
-    c.add_argument("--out", required=True, metavar="GT.yaml")
-    c.add_argument("--marker-mm", type=float, default=50.0)
+    c = _verb(csub, "markers", "triangulate ArUco markers into the paper's GT YAML",
+              "Triangulate the ArUco markers placed next to symptoms into a ground-truth file.", """\
+  blightscout calib markers survey.mcap --out gt.yaml
+""")
+    c.add_argument("input", metavar="DIR_OR_MCAP", help="stereo pairs with arm poses, or a recording")
+    c.add_argument("--out", required=True, metavar="GT.yaml", help="the ground-truth file to write (required)")
+    c.add_argument("--marker-mm", type=float, default=50.0, help="printed marker size in mm (default: 50)")
     for c in csub.choices.values():
         _config_args(c)
 
-    p = sub.add_parser("experiment", help="the paper's experiment: trees x planners x runs, tables and figures")
+    p = _verb(sub, "experiment", "the paper's experiment: trees x planners x runs, tables and figures",
+              "The paper's simulated experiment. By default 150 runs: 5 benchmark trees x 3 planners x 10 runs, "
+              "30 viewpoints each, in parallel processes; then the table and the F1/coverage figures. It "
+              "resumes: run the same command again and finished runs are kept, unfinished ones start over.",
+              """\
+  # 150 runs: 5 trees x 3 planners x 10
+  blightscout experiment
+  blightscout experiment --runs 2 --trees 1,2 --views 10
+  blightscout experiment --planners semantic --jobs 2 --out runs/semantic-only
+""")
     _config_args(p)
-    p.add_argument("--trees", default="1,2,3,4,5", help="comma-separated benchmark trees (0 = random seeds)")
-    p.add_argument("--planners", default="baseline,volumetric,semantic")
-    p.add_argument("--runs", type=int, default=10, help="runs per tree and planner")
-    p.add_argument("--views", type=int, default=30)
-    p.add_argument("--out", default="runs/experiment", metavar="DIR")
-    p.add_argument("--jobs", type=int, default=0, help="parallel processes (default: cores)")
+    p.add_argument("--trees", default="1,2,3,4,5",
+                   help="comma-separated benchmark trees, 0 = random trees by seed (default: 1,2,3,4,5)")
+    p.add_argument("--planners", default="baseline,volumetric,semantic",
+                   help="comma-separated planners (default: baseline,volumetric,semantic)")
+    p.add_argument("--runs", type=int, default=10, help="runs per tree and planner (default: 10)")
+    p.add_argument("--views", type=int, default=30, help="viewpoints per run (default: 30)")
+    p.add_argument("--out", default="runs/experiment", metavar="DIR",
+                   help="experiment directory; rerunning with the same one resumes (default: runs/experiment)")
+    p.add_argument("--jobs", type=int, default=0, help="parallel processes (default: 0 = one per core)")
 
-    p = sub.add_parser("workspace", help="the reachability map: build / show")
+    p = _verb(sub, "workspace", "the reachability map: build / info",
+              "The reachability map the planners use to skip unreachable viewpoints. `inspect` builds it on "
+              "first use and caches it under ~/.cache/blightscout (or $BLIGHTSCOUT_CACHE_DIR).", """\
+  # build it now into the cache
+  blightscout workspace build
+  blightscout workspace build --samples 200000 --out reach.npz
+  blightscout workspace info ~/.cache/blightscout/reachability_<hash>.npz
+""")
     wsub = p.add_subparsers(dest="workspace_verb", metavar="STEP")
-    w = wsub.add_parser("build", help="sample collision-free configurations into the reachability map")
+    w = _verb(wsub, "build", "sample collision-free configurations into the reachability map",
+              "Sample joint configurations, keep the collision-free ones inside the workspace box, and store "
+              "camera positions and optical axes.", """\
+  blightscout workspace build --samples 1000000
+""")
     _config_args(w)
-    w.add_argument("--samples", type=int, default=1_000_000)
-    w.add_argument("--out", metavar="FILE.npz", help="default: the cache path for these parameters")
-    w = wsub.add_parser("info", help="what a reachability map holds")
-    w.add_argument("input", metavar="FILE.npz")
+    w.add_argument("--samples", type=int, default=1_000_000, help="configurations to sample (default: 1000000)")
+    w.add_argument("--out", metavar="FILE.npz",
+                   help="where to write it (default: the cache path for these parameters)")
+    w = _verb(wsub, "info", "what a reachability map holds", "Load a reachability map and describe it.", """\
+  blightscout workspace info reach.npz
+""")
+    w.add_argument("input", metavar="FILE.npz", help="a reachability map")
 
-    p = sub.add_parser("sim", help="the simulated orchard: export trees, render stereo pairs")
+    p = _verb(sub, "sim", "the simulated orchard: export trees, render stereo pairs",
+              "The simulated orchard that stands in for a real tree: export a tree, render what the cameras "
+              "would see from a joint configuration.", """\
+  blightscout sim tree --tree 1 --out tree1/
+  blightscout sim render --tree 2 --joints-deg 0,-45,-45,0,0,90 --out pair/
+""")
     ssub = p.add_subparsers(dest="sim_verb", metavar="STEP")
-    s = ssub.add_parser("tree", help="export a tree (mesh, GT YAML, ROI) and a preview image")
-    s.add_argument("--tree", type=int, default=0, help="benchmark tree 1-5, or 0 for a random tree by --seed")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--out", required=True, metavar="DIR")
-    s = ssub.add_parser("render", help="render a stereo pair from a joint configuration")
-    s.add_argument("--tree", type=int, default=1)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--joints-deg", default="0,-45,-45,0,0,90", help="six joint angles in degrees")
-    s.add_argument("--size", default="1440x1080", help="WxH")
-    s.add_argument("--out", required=True, metavar="DIR")
+    s = _verb(ssub, "tree", "export a tree (mesh, GT YAML, ROI) and a preview image",
+              "Export a SIMULATED tree: mesh, ground-truth YAML, ROI box and a preview image.", """\
+  blightscout sim tree --tree 3 --out tree3/
+  blightscout sim tree --tree 0 --seed 7 --out random7/
+""")
+    s.add_argument("--tree", type=int, default=0,
+                   help="benchmark tree 1-5, or 0 for a random tree by --seed (default: 0)")
+    s.add_argument("--seed", type=int, default=0, help="random tree seed (default: 0)")
+    s.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
+    s = _verb(ssub, "render", "render a stereo pair from a joint configuration",
+              "Render the SIMULATED stereo pair the cameras would take at the given joint angles.", """\
+  blightscout sim render --joints-deg 0,-45,-45,0,0,90 --size 720x540 --out p/
+""")
+    s.add_argument("--tree", type=int, default=1, help="benchmark tree 1-5, or 0 for a random tree (default: 1)")
+    s.add_argument("--seed", type=int, default=0, help="random tree seed with --tree 0 (default: 0)")
+    s.add_argument("--joints-deg", default="0,-45,-45,0,0,90",
+                   help="six joint angles in degrees (default: 0,-45,-45,0,0,90, the start pose)")
+    s.add_argument("--size", default="1440x1080", help="image size WxH (default: 1440x1080)")
+    s.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
 
-    p = sub.add_parser("doctor", help="check a setup before a run: arm, trigger board, cameras, calibration, disk")
+    p = _verb(sub, "doctor", "check a setup before a run: arm, trigger board, cameras, calibration, disk",
+              "Check every part a run needs and print one line per check: OK, or what is wrong.", """\
+  # the simulated setup
+  blightscout doctor
+  # every line must say OK before a field run
+  blightscout doctor --config field.toml
+""")
     _config_args(p)
     return ap
 

@@ -33,3 +33,50 @@ def test_config_error_is_one_line(tmp_path, capsys):
 def test_console_entry_point_runs_as_module():
     r = subprocess.run([sys.executable, "-m", "blightscout.cli", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "blightscout" in r.stdout
+
+
+def _all_parsers(parser, path=()):
+    """(verb path, parser) for every verb and step, depth first."""
+    import argparse
+
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _all_parsers(sub, (*path, name))
+
+
+def test_every_verb_has_examples_and_every_option_a_default():
+    """Each verb's help ends with runnable examples that fit 80 columns; each option says its default (or that
+    it is required); positionals say what they are."""
+    import argparse
+
+    parsers = list(_all_parsers(build_parser()))
+    assert len(parsers) > 15
+    for path, p in parsers:
+        name = " ".join(path) or "blightscout"
+        assert p.epilog and p.epilog.startswith("examples:"), f"{name}: no examples"
+        runnable = [ln.strip() for ln in p.epilog.splitlines()[1:] if ln.strip().startswith("blightscout")]
+        assert runnable and all(ln.startswith("blightscout " + " ".join(path)) for ln in runnable), name
+        assert all(len(ln) <= 80 for ln in p.format_help().splitlines() if "blightscout" in ln and "#" not in ln
+                   and ln.startswith("  blightscout")), name
+        for a in p._actions:
+            if isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)):
+                continue
+            assert a.help, f"{name} {a.dest}: no help text"
+            if a.option_strings:
+                assert "default" in a.help or "required" in a.help, f"{name} {a.option_strings[0]}: no default"
+
+
+def test_experiment_help_says_how_many_runs_and_that_it_resumes(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["experiment", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "150 runs" in out and "resumes" in out
+
+
+def test_workspace_help_names_its_steps(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--help"])
+    out = capsys.readouterr().out
+    assert "build / info" in out and "build / show" not in out
