@@ -53,11 +53,17 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 
 
 def _board_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--squares", default="8x11", help="ChArUco squares, cols x rows (default: 8x11)")
-    p.add_argument("--square-mm", type=float, default=25.0,
-                   help="printed square size in mm, measure it! (default: 25)")
-    p.add_argument("--marker-mm", type=float, default=18.0,
+    # defaults of None fall back to the setup's [calib.board] (calib.config.BoardOptions), then to these
+    p.add_argument("--squares", help="ChArUco squares, cols x rows (default: [calib.board], 8x11)")
+    p.add_argument("--square-mm", type=float, help="printed square size in mm, measure it! (default: 25)")
+    p.add_argument("--marker-mm", type=float,
                    help="printed ArUco marker size inside a square in mm (default: 18)")
+    p.add_argument("--dictionary", metavar="DICT",
+                   help="the board's ArUco dictionary, any OpenCV predefined one, e.g. DICT_5X5_100, "
+                        "DICT_6X6_250, DICT_APRILTAG_36h11 (default: DICT_4X4_50)")
+    p.add_argument("--legacy-pattern", action="store_true", default=None,
+                   help="a board made by OpenCV <= 4.5 (other chessboard pattern when the row count is even; "
+                        "default: off)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -209,7 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
 """)
     c.add_argument("--out", required=True, metavar="DIR", help="directory for the printable files (required)")
     _board_args(c)
-    c.add_argument("--dpi", type=int, default=300, help="print resolution (default: 300)")
+    c.add_argument("--dpi", type=int, default=300, help="resolution of the PNG files; the PDF is vector (default: 300)")
+    c.add_argument("--page", default="A4", help="page: A4, Letter, A3 or fit (board plus margins); the board is "
+                                                "checked to fit (default: A4)")
     c = _verb(csub, "stereo", "stereo intrinsics/extrinsics from image pairs, a recording, or 'live' "
                               "(through a running drivers node)",
               "Detect the ChArUco board in left/right pairs and calibrate both cameras and their extrinsics; "
@@ -224,20 +232,35 @@ def build_parser() -> argparse.ArgumentParser:
     _board_args(c)
     c = _verb(csub, "handeye", "camera-on-flange transform from arm poses and board views, or 'live' "
                                "(drives the arm through a safe pose set)",
-              "Solve the camera-on-flange transform from board views taken at known arm poses.", """\
+              "Solve the camera-on-flange transform from board views taken at known arm poses. A quality gate "
+              "checks every view's residuals before anything is written and names the views whose joint state "
+              "does not belong to their image; --force writes a failed result anyway, marked FORCED.", """\
   blightscout calib handeye handeye.mcap --out handeye.toml
   blightscout calib handeye live --out handeye.toml --config field.toml
 """)
     c.add_argument("input", metavar="DIR_OR_MCAP_OR_live", help="poses and images, a recording, or live")
     c.add_argument("--out", required=True, metavar="FILE.toml", help="the hand-eye result to write (required)")
     _board_args(c)
+    c.add_argument("--force", action="store_true",
+                   help="write the mount even if the quality gate fails, marked FORCED (default: refuse)")
     c = _verb(csub, "markers", "triangulate ArUco markers into the paper's GT YAML",
-              "Triangulate the ArUco markers placed next to symptoms into a ground-truth file.", """\
+              "Triangulate the ArUco markers placed next to symptoms into a ground-truth file. Marker classes: "
+              "an id below --crook-ids-below (default 6) is a shepherd's crook (class 0), any other id a canker "
+              "(class 1), unless --class ID=CLASS (or [calib.markers] class_overrides) says otherwise; the "
+              "paper's trees number crooks first: below 4 (tree 1), 6 (trees 2, 3, 5), 8 (tree 4), 7 (lab "
+              "tree). The map as applied is printed and written in the file's header.", """\
   blightscout calib markers survey.mcap --out gt.yaml
 """)
     c.add_argument("input", metavar="DIR_OR_MCAP", help="stereo pairs with arm poses, or a recording")
     c.add_argument("--out", required=True, metavar="GT.yaml", help="the ground-truth file to write (required)")
     c.add_argument("--marker-mm", type=float, default=50.0, help="printed marker size in mm (default: 50)")
+    c.add_argument("--dictionary", metavar="DICT", help="the markers' ArUco dictionary (default: DICT_4X4_50)")
+    c.add_argument("--crook-ids-below", type=int, metavar="N",
+                   help="ids below N are shepherd's crooks, the others cankers (default: 6)")
+    c.add_argument("--class", dest="classes", action="append", default=[], metavar="ID=CLASS",
+                   help="class of one id: 0/shepherds_crook or 1/canker, repeatable (default: the rule)")
+    c.add_argument("--min-sightings", type=int, metavar="N",
+                   help="markers seen in fewer captures are listed as unconfirmed, not written (default: 2)")
     for c in csub.choices.values():
         _config_args(c)
 

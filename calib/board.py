@@ -16,10 +16,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-#: Dictionaries by name (the paper's markers are DICT_4X4_50, UPSTREAM.md §10).
-DICTIONARIES = {name: getattr(cv2.aruco, name) for name in (
-    "DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_5X5_50", "DICT_5X5_100", "DICT_5X5_250",
-    "DICT_6X6_50", "DICT_6X6_250", "DICT_APRILTAG_36h11")}
+#: Every predefined ArUco dictionary of OpenCV by name (the paper's markers are DICT_4X4_50, UPSTREAM.md §10).
+#: OpenCV spells some AprilTag names twice (DICT_APRILTAG_36h11 / DICT_APRILTAG_36H11): both are accepted.
+DICTIONARIES = {name: getattr(cv2.aruco, name) for name in sorted(
+    (n for n in dir(cv2.aruco) if n.startswith("DICT_") and isinstance(getattr(cv2.aruco, n), int)),
+    key=lambda n: (getattr(cv2.aruco, n), n))}
 
 MM_PER_INCH = 25.4
 

@@ -68,13 +68,12 @@ def load_capture_folder(folder: str | Path, need_joints: bool = False) -> list[S
     joints = None
     jpath = folder / "joints.yaml"
     if jpath.exists():
-        try:
-            doc = yaml.safe_load(jpath.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise CalibrationFailed(jpath, "<yaml>", f"not valid YAML: {e}") from None
-        if not isinstance(doc, dict):
-            raise CalibrationFailed(jpath, "<document>", "expected a mapping <key>: [q1..q6] (rad)")
-        joints = {str(k): v for k, v in doc.items()}
+        joints = read_joints_yaml(jpath)
+        extra = sorted(set(joints) - set(left))
+        if extra and need_joints:
+            raise CalibrationFailed(jpath, extra[0], f"{len(joints)} joint states for {len(left)} image pairs: "
+                                    f"no left_<key>/right_<key> images for key(s) {extra[:5]} (keys are matched "
+                                    f"as written, e.g. '010' with left_010.png)")
     elif need_joints:
         raise CalibrationFailed(jpath, "joints", "missing: hand-eye and marker surveys need the joint state of "
                                 "every capture (<key>: [q1, ..., q6] in rad)")
@@ -94,6 +93,59 @@ def load_capture_folder(folder: str | Path, need_joints: bool = False) -> list[S
                     raise CalibrationFailed(jpath, k, f"expected 6 finite joint angles (rad), got {joints[k]!r}")
         out.append(StereoCaptureData(k, _read(left[k]), _read(right[k]), q))
     return out
+
+
+def read_joints_yaml(path: Path) -> dict[str, object]:
+    """``<key>: [q1..q6]`` of a joints.yaml, keys exactly as written (``010`` stays "010": YAML 1.1 would read
+    it as the octal integer 8, ``1_0`` as 10); one CalibrationFailed for invalid YAML, a non-mapping
+    document, or a key written twice."""
+    text = path.read_text()
+    loader = yaml.SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return {}
+        if not isinstance(node, yaml.MappingNode):
+            raise CalibrationFailed(path, "<document>", "expected a mapping <key>: [q1, ..., q6] (rad)")
+        out: dict[str, object] = {}
+        for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise CalibrationFailed(path, "<key>", f"line {key_node.start_mark.line + 1}: a key must be "
+                                        f"a capture key such as 000, got a {key_node.tag.rsplit(':', 1)[-1]}")
+            key = key_node.value
+            if key in out:
+                raise CalibrationFailed(path, key, f"line {key_node.start_mark.line + 1}: key written twice")
+            out[key] = loader.construct_object(value_node, deep=True)
+        return out
+    except yaml.YAMLError as e:
+        raise CalibrationFailed(path, "<yaml>", "not valid YAML: " + " ".join(str(e).split())) from None
+    finally:
+        loader.dispose()
+
+
+def check_joint_states(captures: list[StereoCaptureData], lower: np.ndarray, upper: np.ndarray,
+                       source: str | Path) -> None:
+    """Every capture's joint state (rad) inside the arm's position limits [lower, upper] (rad, (6,)); values
+    beyond 2 pi (no xArm joint turns further) that fit the limits read as degrees are refused as degrees.
+    One CalibrationFailed naming the capture and the joint."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    qs = [(c.name, np.asarray(c.joints, float)) for c in captures if c.joints is not None]
+    outside = [(n, q) for n, q in qs if np.any(q < lower - 1e-6) or np.any(q > upper + 1e-6)]
+    if not outside:
+        return
+    n, q = max(outside, key=lambda nq: float(np.abs(nq[1]).max()))
+    if np.abs(q).max() > 2 * np.pi + 1e-6:  # beyond any xArm joint's range: not radians
+        as_deg = [np.radians(q) for _n, q in qs]
+        hint = ("they look like degrees (inside the limits when read as degrees): joint states must be in radians "
+                "(convert with numpy.radians)" if all(np.all(r >= lower - 1e-6) and np.all(r <= upper + 1e-6)
+                                                     for r in as_deg) else "not radians (nor degrees)")
+        raise CalibrationFailed(source, "joint states", f"{len(outside)} of {len(qs)} joint states hold values "
+                                f"beyond 2 pi (e.g. {n}: {np.round(q, 3).tolist()}): {hint}")
+    n, q = outside[0]
+    j = int(np.argmax((q < lower - 1e-6) | (q > upper + 1e-6)))
+    raise CalibrationFailed(source, "joint states", f"{n}: joint {j + 1} = {q[j]:.4f} rad is outside the arm's "
+                            f"limits [{lower[j]:.4f}, {upper[j]:.4f}] ({len(outside)} of {len(qs)} joint states "
+                            f"outside): not this arm's joint states, or wrong units")
 
 
 def save_capture_folder(captures: list[StereoCaptureData], folder: str | Path) -> Path:

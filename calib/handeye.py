@@ -14,6 +14,15 @@ solution is scored by
 and the best one (lowest reprojection RMS, else lowest translation spread) is chosen. ``X`` maps to
 ``RobotConfig.camera_mount_xyz_m`` / ``camera_mount_rpy_rad`` (flange -> left optical, URDF
 ``Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)``; :func:`matrix_to_xyz_rpy`).
+
+Quality gate (:func:`assess_hand_eye`, in ``result.quality``): every view's residuals under the chosen
+solution -- its corners' reprojection RMS (px) and its board pose ``A_i X B_i`` against the common board
+pose (mm / deg) -- are compared with ``HandEyeOptions``' per-view limits. When views exceed them, a greedy
+leave-one-out search (closed-form fits without each view; the view whose held-out board pose is worst is
+removed, until the rest agree) names the views whose joint state does not belong to their image (swapped
+or mislabelled pairs); when no subset agrees, joint states shifted by 1-2 captures against the images are
+tried and a shift that makes every view agree is reported. :func:`write_camera_mount` refuses a result that
+fails the gate unless forced (and then marks the file as forced).
 """
 from __future__ import annotations
 
@@ -55,6 +64,17 @@ class HandEyeOptions:
     #: the corner reprojection error over all views (Levenberg-Marquardt), added as method "REFINED".
     #: Per-view PnP rotation errors (~0.05 deg for a partly visible board) otherwise dominate X.
     refine: bool = True
+    #: Quality gate, per view, under the chosen solution (module docstring). Board pose consistency: a view's
+    #: board position A_i X B_i may differ from the common one by this much (mm). Rationale: the xArm6's
+    #: repeatability is +-0.1 mm and an uncalibrated arm's kinematic error a few mm at most; PnP noise at
+    #: 0.3-0.8 m adds < 1 mm; a joint state of another capture moves the board by tens of mm.
+    max_view_translation_mm: float = 5.0
+    #: ... and its orientation by this much (deg): PnP rotation noise ~0.05 deg, kinematic error ~0.2 deg.
+    max_view_rotation_deg: float = 1.0
+    #: A view's corner reprojection RMS through the fitted chain (A_i X)^-1 T_base_board may be this much
+    #: (px). Rationale: clean sets give 0.1-0.5 px; 5 mm of kinematic error at 0.5 m is ~10 px at f=1000 px,
+    #: so the limit is set by the mm limit above, not tighter: 10 px.
+    max_view_reprojection_px: float = 10.0
 
     def __post_init__(self) -> None:
         self.methods = tuple(str(m).upper() for m in self.methods)
@@ -68,8 +88,10 @@ class HandEyeOptions:
             raise ValueError(f"min_rotation_deg: must be > 0, got {self.min_rotation_deg}")
         if self.min_corners < 6:
             raise ValueError(f"min_corners: must be >= 6, got {self.min_corners}")
-        if not self.max_pnp_error_px > 0:
-            raise ValueError(f"max_pnp_error_px: must be > 0, got {self.max_pnp_error_px}")
+        for name in ("max_pnp_error_px", "max_view_translation_mm", "max_view_rotation_deg",
+                     "max_view_reprojection_px"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
 
 
 @dataclass
@@ -84,14 +106,55 @@ class HandEyeSolution:
     T_base_board: np.ndarray
 
 
+@dataclass(frozen=True)
+class CaptureOrder:
+    """Every capture of a set in capture order (those without a usable board view too): flange poses (4,4),
+    names, and for each used view its index here. Lets the quality gate try joint states shifted against
+    the images."""
+
+    flanges: list[np.ndarray]
+    names: list[str]
+    view_index: list[int]
+
+
+@dataclass
+class ViewResidual:
+    """One view under a solution: corner reprojection RMS (px; None without image points) and the
+    difference of its board pose A_i X B_i to the common board pose (mm, deg)."""
+
+    name: str
+    reprojection_px: float | None
+    translation_mm: float
+    rotation_deg: float
+
+
+@dataclass
+class HandEyeQuality:
+    """The quality gate's verdict (module docstring): per-view residuals of the chosen solution, the views
+    whose joint state does not belong to their image (name -> why), a joint-state shift that explains the
+    set (captures; None if none found), and the problems that make the result untrustworthy."""
+
+    views: list[ViewResidual]
+    suspects: dict[str, str] = field(default_factory=dict)
+    shift: int | None = None
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return not self.problems
+
+
 @dataclass
 class HandEyeResult:
-    """All methods' solutions, the chosen one (``best``), and which poses were used / dropped."""
+    """All methods' solutions, the chosen one (``best``), which poses were used / dropped, methods that
+    failed (name -> OpenCV's reason), and the quality gate's verdict."""
 
     best: HandEyeSolution
     solutions: list[HandEyeSolution]
     used: list[str]
     dropped: dict[str, str] = field(default_factory=dict)
+    failed_methods: dict[str, str] = field(default_factory=dict)
+    quality: HandEyeQuality | None = None
 
     @property
     def xyz_rpy(self) -> tuple[np.ndarray, np.ndarray]:
@@ -162,10 +225,11 @@ def _check_motion(T_base_flange: list[np.ndarray], opts: HandEyeOptions, source:
 def solve_hand_eye(T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray], opts: HandEyeOptions | None = None,
                    *, board_points: list[np.ndarray] | None = None, image_points: list[np.ndarray] | None = None,
                    K: np.ndarray | None = None, D: np.ndarray | None = None, names: list[str] | None = None,
-                   source: str = "<poses>") -> HandEyeResult:
+                   source: str = "<poses>", order: CaptureOrder | None = None) -> HandEyeResult:
     """X = T_flange_cam from flange poses in a fixed base frame (m) and board poses in the camera frame (m),
     one pair per view; every method of ``opts`` is run and scored (module docstring). With ``board_points``
-    (object points (N,3) per view), ``image_points`` (N,2) and K, D the reprojection RMS is computed."""
+    (object points (N,3) per view), ``image_points`` (N,2) and K, D the reprojection RMS is computed.
+    ``result.quality`` is the quality gate's verdict (:func:`assess_hand_eye`; ``order`` as there)."""
     opts = opts or HandEyeOptions()
     n = len(T_base_flange)
     names = names or [f"pose_{i:03d}" for i in range(n)]
@@ -178,10 +242,15 @@ def solve_hand_eye(T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray
     tg = [np.asarray(T, float)[:3, 3].reshape(3, 1) for T in T_base_flange]
     Rt = [np.asarray(T, float)[:3, :3] for T in T_cam_board]
     tt = [np.asarray(T, float)[:3, 3].reshape(3, 1) for T in T_cam_board]
-    sols = []
+    sols, failed = [], {}
     for m in opts.methods:
-        R, t = cv2.calibrateHandEye(Rg, tg, Rt, tt, method=HAND_EYE_METHODS[m])
+        try:
+            R, t = cv2.calibrateHandEye(Rg, tg, Rt, tt, method=HAND_EYE_METHODS[m])
+        except cv2.error as e:  # e.g. ANDREFF's linear system on inconsistent poses
+            failed[m] = _cv_reason(e)
+            continue
         if R is None or not np.all(np.isfinite(R)) or not np.all(np.isfinite(t)):
+            failed[m] = "no finite solution"
             continue
         X = _rigid(R, t)
         boards = [np.asarray(A, float) @ X @ np.asarray(B, float) for A, B in zip(T_base_flange, T_cam_board)]
@@ -202,14 +271,159 @@ def solve_hand_eye(T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray
             reproj = float(np.sqrt(np.mean(np.concatenate(errs))))
         sols.append(HandEyeSolution(m, X, spread_t, spread_r, reproj, T_board))
     if not sols:
-        raise CalibrationFailed(source, "calibrateHandEye", "every method failed (degenerate poses?)")
+        raise CalibrationFailed(source, "calibrateHandEye", "every method failed (degenerate or inconsistent "
+                                "poses?): " + "; ".join(f"{k}: {v}" for k, v in failed.items()))
     if opts.refine and board_points is not None and image_points is not None and K is not None:
         start = min(sols, key=lambda s: s.reprojection_rms_px)
         sols.append(_refine(start, T_base_flange, board_points, image_points, K, D if D is not None else np.zeros(5),
                             T_cam_board))
     best = min(sols, key=lambda s: (s.reprojection_rms_px if s.reprojection_rms_px is not None
                                     else s.spread_translation_mm))
-    return HandEyeResult(best, sols, list(names))
+    res = HandEyeResult(best, sols, list(names), failed_methods=failed)
+    res.quality = assess_hand_eye(res, T_base_flange, T_cam_board, opts, board_points=board_points,
+                                  image_points=image_points, K=K, D=D, order=order)
+    return res
+
+
+def _cv_reason(e: cv2.error) -> str:
+    """The one-line reason of an OpenCV error (its message without the source location)."""
+    text = str(e).strip().splitlines()
+    msg = next((ln for ln in reversed(text) if ln.strip()), "OpenCV error")
+    return re.sub(r"^.*?error: \([-\d]+:[^)]*\)\s*", "", msg).strip() or msg.strip()
+
+
+def view_residuals(X: np.ndarray, T_board: np.ndarray, T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray],
+                   names: list[str], board_points: list[np.ndarray] | None = None,
+                   image_points: list[np.ndarray] | None = None, K: np.ndarray | None = None,
+                   D: np.ndarray | None = None) -> list[ViewResidual]:
+    """Per-view residuals (ViewResidual) of the chain A_i X B_i against the board pose ``T_board`` (base
+    frame), and with image points the RMS (px) of the corners projected through (A_i X)^-1 T_board."""
+    out = []
+    for i, (A, B) in enumerate(zip(T_base_flange, T_cam_board)):
+        Tb = np.asarray(A, float) @ X @ np.asarray(B, float)
+        dt = float(np.linalg.norm(Tb[:3, 3] - T_board[:3, 3])) * 1e3
+        dr = rotation_angle_deg(T_board[:3, :3].T @ Tb[:3, :3])
+        rp = None
+        if board_points is not None and image_points is not None and K is not None:
+            T_cb = np.linalg.inv(np.asarray(A, float) @ X) @ T_board
+            proj, _ = cv2.projectPoints(np.asarray(board_points[i], np.float64).reshape(-1, 3),
+                                        cv2.Rodrigues(T_cb[:3, :3])[0], T_cb[:3, 3].reshape(3, 1), K,
+                                        D if D is not None else np.zeros(5))
+            d = proj.reshape(-1, 2) - np.asarray(image_points[i], np.float64).reshape(-1, 2)
+            rp = float(np.sqrt(np.mean(np.sum(d ** 2, axis=1))))
+        out.append(ViewResidual(names[i], rp, dt, dr))
+    return out
+
+
+def _consistency_fit(A: list[np.ndarray], B: list[np.ndarray], methods: tuple[str, ...]
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Closed-form X (the first of ``methods`` that solves) and the common board pose (translation mean,
+    chordal rotation mean) of A_i X B_i; None if every method fails."""
+    Rg = [a[:3, :3] for a in A]
+    tg = [a[:3, 3].reshape(3, 1) for a in A]
+    Rt = [b[:3, :3] for b in B]
+    tt = [b[:3, 3].reshape(3, 1) for b in B]
+    for m in methods:
+        try:
+            R, t = cv2.calibrateHandEye(Rg, tg, Rt, tt, method=HAND_EYE_METHODS[m])
+        except cv2.error:
+            continue
+        if R is None or not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+            continue
+        X = _rigid(R, t)
+        boards = [a @ X @ b for a, b in zip(A, B)]
+        return X, _rigid(_chordal_mean([b[:3, :3] for b in boards]), np.mean([b[:3, 3] for b in boards], axis=0))
+    return None
+
+
+def _score(A: np.ndarray, B: np.ndarray, X: np.ndarray, T_board: np.ndarray, opts: HandEyeOptions
+           ) -> tuple[float, float, float]:
+    """(score, mm, deg) of one view's board pose against T_board; score > 1 = beyond a per-view limit."""
+    Tb = A @ X @ B
+    mm = float(np.linalg.norm(Tb[:3, 3] - T_board[:3, 3])) * 1e3
+    deg = rotation_angle_deg(T_board[:3, :3].T @ Tb[:3, :3])
+    return max(mm / opts.max_view_translation_mm, deg / opts.max_view_rotation_deg), mm, deg
+
+
+def _consistent(A: list[np.ndarray], B: list[np.ndarray], opts: HandEyeOptions, methods: tuple[str, ...]) -> bool:
+    fit = _consistency_fit(A, B, methods)
+    return fit is not None and all(_score(a, b, *fit, opts)[0] <= 1.0 for a, b in zip(A, B))
+
+
+def assess_hand_eye(res: HandEyeResult, T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray],
+                    opts: HandEyeOptions, *, board_points: list[np.ndarray] | None = None,
+                    image_points: list[np.ndarray] | None = None, K: np.ndarray | None = None,
+                    D: np.ndarray | None = None, order: CaptureOrder | None = None) -> HandEyeQuality:
+    """The quality gate (module docstring) of ``res`` over its used views (``T_base_flange`` /
+    ``T_cam_board`` in ``res.used`` order); ``order`` enables the joint-state shift check."""
+    A = [np.asarray(a, float) for a in T_base_flange]
+    B = [np.asarray(b, float) for b in T_cam_board]
+    names = list(res.used)
+    b = res.best
+    q = HandEyeQuality(view_residuals(b.T_flange_camera, b.T_base_board, A, B, names, board_points, image_points,
+                                      K, D))
+    over = [v for v in q.views if v.translation_mm > opts.max_view_translation_mm
+            or v.rotation_deg > opts.max_view_rotation_deg
+            or (v.reprojection_px is not None and v.reprojection_px > opts.max_view_reprojection_px)]
+    if not over:
+        return q
+    methods = tuple(dict.fromkeys(("PARK", "TSAI", "HORAUD", "DANIILIDIS", "ANDREFF")))
+    limits = (f"limits {opts.max_view_translation_mm:g} mm / {opts.max_view_rotation_deg:g} deg / "
+              f"{opts.max_view_reprojection_px:g} px")
+    # greedy leave-one-out: drop the view whose held-out board pose is worst until the rest agree
+    active = list(range(len(A)))
+    suspects: dict[str, str] = {}
+    agreed = False
+    while len(active) > opts.min_poses:
+        if _consistent([A[i] for i in active], [B[i] for i in active], opts, methods):
+            agreed = True
+            break
+        worst = None
+        for i in active:
+            rest = [j for j in active if j != i]
+            fit = _consistency_fit([A[j] for j in rest], [B[j] for j in rest], methods)
+            if fit is None:
+                continue
+            s = _score(A[i], B[i], *fit, opts)
+            if worst is None or s[0] > worst[1][0]:
+                worst = (i, s)
+        if worst is None or worst[1][0] <= 1.0:
+            break
+        i, (_s, mm, deg) = worst
+        suspects[names[i]] = f"held-out board pose off by {mm:.1f} mm / {deg:.2f} deg"
+        active.remove(i)
+    else:
+        agreed = _consistent([A[i] for i in active], [B[i] for i in active], opts, methods)
+    worst_txt = ", ".join(f"{v.name} ({v.translation_mm:.1f} mm / {v.rotation_deg:.2f} deg"
+                          + (f" / {v.reprojection_px:.1f} px" if v.reprojection_px is not None else "") + ")"
+                          for v in sorted(over, key=lambda v: -v.translation_mm)[:4])
+    if agreed and suspects and len(suspects) <= len(A) // 3:
+        q.suspects = suspects
+        q.problems.append(f"the joint state of view(s) {', '.join(suspects)} does not belong to its image "
+                          f"(without them the other {len(active)} views agree within the per-view limits; "
+                          + "; ".join(f"{k}: {v}" for k, v in suspects.items())
+                          + "): swapped or mislabelled joint states? fix or remove those captures")
+        return q
+    # no small set of culprits: joint states shifted against the images?
+    if order is not None:
+        F = [np.asarray(f, float) for f in order.flanges]
+        for shift in (1, -1, 2, -2):
+            pairs = [(n, k + shift) for n, k in enumerate(order.view_index) if 0 <= k + shift < len(F)]
+            if len(pairs) >= opts.min_poses and _consistent([F[k] for _n, k in pairs], [B[n] for n, _k in pairs],
+                                                            opts, methods):
+                q.shift = shift
+                n0, k0 = pairs[0]
+                q.problems.append(f"the joint states are shifted against the images: each image fits the joint "
+                                  f"state listed {abs(shift)} capture(s) {'later' if shift > 0 else 'earlier'} "
+                                  f"(image {names[n0]} with the joint state of {order.names[k0]}; then all "
+                                  f"{len(pairs)} views agree); as paired, the views disagree (worst: {worst_txt}; "
+                                  f"{limits}): a joint state sampled at the wrong capture?")
+                return q
+    q.problems.append(f"{len(over)} of {len(A)} views exceed the per-view residual limits ({limits}; worst: "
+                      f"{worst_txt}) and no small set of views explains it: check that the joint states belong "
+                      f"to these images (order, units), that the board did not move and the camera mount is "
+                      f"rigid, and that --square-mm is the printed size")
+    return q
 
 
 def _refine(start: HandEyeSolution, T_base_flange: list[np.ndarray], board_points: list[np.ndarray],
@@ -258,8 +472,8 @@ def calibrate_hand_eye_from_views(T_base_flange: list[np.ndarray], views: list[C
     if len(T_base_flange) != len(views):
         raise CalibrationFailed(source, "input", f"{len(T_base_flange)} arm poses but {len(views)} images")
     dropped: dict[str, str] = {}
-    A, B, objs, imgs, used = [], [], [], [], []
-    for name, T, v in zip(names, T_base_flange, views):
+    A, B, objs, imgs, used, index = [], [], [], [], [], []
+    for k, (name, T, v) in enumerate(zip(names, T_base_flange, views)):
         if v is None:
             dropped.setdefault(name, "no board detected")
             continue
@@ -275,11 +489,13 @@ def calibrate_hand_eye_from_views(T_base_flange: list[np.ndarray], views: list[C
         objs.append(v.object_points)
         imgs.append(v.image_points)
         used.append(name)
+        index.append(k)
     if len(used) < opts.min_poses:
         raise CalibrationFailed(source, "poses", f"too few poses with a usable board view: {len(used)} "
                                 f"(need {opts.min_poses}); dropped: "
                                 + ("; ".join(f"{k}: {r}" for k, r in dropped.items()) or "none"))
-    res = solve_hand_eye(A, B, opts, board_points=objs, image_points=imgs, K=K, D=D, names=used, source=source)
+    res = solve_hand_eye(A, B, opts, board_points=objs, image_points=imgs, K=K, D=D, names=used, source=source,
+                         order=CaptureOrder(list(T_base_flange), list(names), index))
     res.dropped = dropped
     return res
 
@@ -298,17 +514,55 @@ def format_hand_eye_report(res: HandEyeResult, T_reference: np.ndarray | None = 
             d = np.linalg.inv(T_reference) @ s.T_flange_camera
             row += f"   {np.linalg.norm(d[:3, 3]) * 1e3:7.2f} / {rotation_angle_deg(d[:3, :3]):6.3f}"
         lines.append(row + ("   <- best" if s is res.best else ""))
+    for m, why in res.failed_methods.items():
+        lines.append(f"{m:11s} failed: {why}")
     dropped = "; ".join(f"{k}: {v}" for k, v in res.dropped.items())
     lines.append(f"{len(res.used)} poses used" + (f"; dropped: {dropped}" if dropped else ""))
+    q = res.quality
+    if q is not None:
+        lines.append(f"per-view residuals ({res.best.method}): board pose vs the common one, corner reprojection")
+        for v in q.views:
+            rp = "-" if v.reprojection_px is None else f"{v.reprojection_px:.3f}"
+            flag = f"   SUSPECT: {q.suspects[v.name]}" if v.name in q.suspects else ""
+            lines.append(f"  {v.name:20s} {v.translation_mm:8.3f} mm {v.rotation_deg:7.3f} deg {rp:>9s} px{flag}")
+        lines.append("quality gate: " + ("passed" if q.passed else "FAILED: " + " | ".join(q.problems)))
     return "\n".join(lines)
 
 
-def camera_mount_toml(res: HandEyeResult) -> str:
-    """The ``[robot]`` TOML snippet with the chosen solution (keys of RobotConfig)."""
+def hand_eye_report_dict(res: HandEyeResult, forced: bool = False, written: str | None = None) -> dict:
+    """The JSON report: every method's solution, the chosen one, per-view residuals, dropped views and
+    failed methods with reasons, and the quality gate's verdict (``forced``: written despite a failure)."""
+    f = lambda v: None if v is None else round(float(v), 6)  # noqa: E731
+
+    def sol(s: HandEyeSolution) -> dict:
+        xyz, rpy = matrix_to_xyz_rpy(s.T_flange_camera)
+        return {"method": s.method, "xyz_m": [f(v) for v in xyz], "rpy_rad": [f(v) for v in rpy],
+                "board_spread_mm": f(s.spread_translation_mm), "board_spread_deg": f(s.spread_rotation_deg),
+                "reprojection_rms_px": f(s.reprojection_rms_px)}
+
+    q = res.quality
+    return {
+        "best": sol(res.best), "solutions": [sol(s) for s in res.solutions], "failed_methods": res.failed_methods,
+        "used": res.used, "dropped": res.dropped,
+        "views": [] if q is None else [{"name": v.name, "translation_mm": f(v.translation_mm),
+                                        "rotation_deg": f(v.rotation_deg), "reprojection_px": f(v.reprojection_px),
+                                        "suspect": q.suspects.get(v.name)} for v in q.views],
+        "quality_gate": None if q is None else {"passed": q.passed, "problems": q.problems,
+                                                "suspects": q.suspects, "joint_state_shift": q.shift},
+        "forced": forced, "written": written,
+    }
+
+
+def camera_mount_toml(res: HandEyeResult, forced: bool = False) -> str:
+    """The ``[robot]`` TOML snippet with the chosen solution (keys of RobotConfig); ``forced`` marks a
+    result written despite a failed quality gate."""
     xyz, rpy = res.xyz_rpy
     b = res.best
     rp = "n/a" if b.reprojection_rms_px is None else f"{b.reprojection_rms_px:.3f} px"
-    return (f"# blightscout calib handeye: {b.method}, {len(res.used)} poses, board spread "
+    mark = ""
+    if forced and res.quality is not None and not res.quality.passed:
+        mark = "FORCED despite a failed quality gate: " + " | ".join(res.quality.problems) + "; "
+    return (f"# blightscout calib handeye: {mark}{b.method}, {len(res.used)} poses, board spread "
             f"{b.spread_translation_mm:.2f} mm / {b.spread_rotation_deg:.3f} deg, reprojection {rp}\n"
             f"# flange (link6) -> left camera optical frame, T = Trans(xyz) Rz(yaw) Ry(pitch) Rx(roll)\n"
             f"[robot]\n"
@@ -316,12 +570,16 @@ def camera_mount_toml(res: HandEyeResult) -> str:
             f"camera_mount_rpy_rad = [{rpy[0]:.6f}, {rpy[1]:.6f}, {rpy[2]:.6f}]\n")
 
 
-def write_camera_mount(res: HandEyeResult, path: str | Path) -> Path:
+def write_camera_mount(res: HandEyeResult, path: str | Path, force: bool = False) -> Path:
     """Write the camera mount into ``path``: a new file gets the ``[robot]`` snippet; an existing TOML file
     (a setup file) gets its ``[robot]`` camera_mount_xyz_m / camera_mount_rpy_rad lines replaced (or
-    added under ``[robot]``, or a ``[robot]`` table appended), everything else untouched."""
+    added under ``[robot]``, or a ``[robot]`` table appended), everything else untouched. A result that
+    failed the quality gate is refused (CalibrationFailed, nothing written) unless ``force``."""
     path = Path(path)
-    snippet = camera_mount_toml(res)
+    if res.quality is not None and not res.quality.passed and not force:
+        raise CalibrationFailed(path, "quality gate", "not written: " + " | ".join(res.quality.problems)
+                                + " (--force writes it anyway, marked as forced)")
+    snippet = camera_mount_toml(res, forced=force)
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(snippet)

@@ -55,8 +55,9 @@ class MarkerSurveyOptions:
     max_range_m: float = 1.5
     #: Sightings farther than this from a marker's median position are outliers (mm).
     outlier_mm: float = 20.0
-    #: Markers seen fewer times than this are left out of the GT (reported).
-    min_sightings: int = 1
+    #: Markers seen in fewer captures than this are listed as unconfirmed and left out of the GT: one
+    #: sighting has no spread to judge it by (a misdetection or a bad joint state goes unnoticed).
+    min_sightings: int = 2
     #: Frame of the written GT positions (the map frame = robot base footprint).
     frame_id: str = DEFAULT_FRAME_ID
 
@@ -229,8 +230,27 @@ def survey_markers(captures: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]
     fused = fuse_sightings(sightings, opts)
     kept = [f for f in fused if f.n_sightings >= opts.min_sightings]
     too_few = {f.marker_id: f.n_sightings for f in fused if f.n_sightings < opts.min_sightings}
+    if not kept:
+        raise CalibrationFailed(source, "markers", f"no marker seen in {opts.min_sightings} or more captures "
+                                f"(unconfirmed: {', '.join(f'{k} ({n}x)' for k, n in too_few.items())}): capture "
+                                f"each marker from several poses (min_sightings {opts.min_sightings})")
     gt = GroundTruth(opts.frame_id, tuple(GTMarker(f.marker_id, f.class_id, f.position) for f in kept))
     return MarkerSurveyResult(gt, kept, sightings, rejected, too_few)
+
+
+def class_map_text(opts: MarkerSurveyOptions, ids: list[int] | None = None) -> str:
+    """The marker id -> class map as applied: the rule, the overrides, and the class of each of ``ids``."""
+    rule = (f"class map: ids < {opts.crook_ids_below} -> {CLASS_NAMES[0]} (0), other ids -> {CLASS_NAMES[1]} (1)")
+    if opts.class_overrides:
+        rule += "; overrides: " + ", ".join(f"{k} -> {CLASS_NAMES[v]} ({v})"
+                                            for k, v in sorted(opts.class_overrides.items(), key=lambda kv: int(kv[0])))
+    if ids:
+        by_class: dict[int, list[int]] = {}
+        for i in sorted(ids):
+            by_class.setdefault(opts.class_of(i), []).append(i)
+        rule += "; applied: " + "; ".join(f"{CLASS_NAMES[c]}: {', '.join(map(str, v))}"
+                                          for c, v in sorted(by_class.items()))
+    return rule
 
 
 def format_marker_report(res: MarkerSurveyResult) -> str:
@@ -241,7 +261,8 @@ def format_marker_report(res: MarkerSurveyResult) -> str:
         lines.append(f"{f.marker_id:4d} {CLASS_NAMES[f.class_id]:16s} {x:9.4f} {y:9.4f} {z:9.4f}      "
                      f"{f.n_sightings:5d}  {f.n_outliers:8d}  {f.spread_mm:7.2f} / {f.max_deviation_mm:.2f}")
     for mid, n in res.too_few.items():
-        lines.append(f"marker {mid}: only {n} sightings, left out of the ground truth")
+        lines.append(f"marker {mid}: UNCONFIRMED: seen in {n} capture(s) only, left out of the ground truth "
+                     f"(capture it from more poses)")
     for r in res.rejected:
         lines.append(f"rejected: {r}")
     return "\n".join(lines)

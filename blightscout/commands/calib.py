@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.errors import CalibrationError
+from calib.errors import CalibrationError, CalibrationFailed
 
 STEREO_CAPTURE = "blightscout.StereoCapture"
 
@@ -126,16 +126,23 @@ def _stereo_model_for(cfg, size: tuple[int, int], simulated: bool):
     return StereoModel(left, right)
 
 
-def _board(args):
-    from calib.board import BoardSpec
+def _board(args, cfg):
+    """The board of the flags, each left out taken from ``[calib.board]``."""
+    return calib_config(cfg).board.spec(args.squares, args.square_mm, args.marker_mm, args.dictionary,
+                                        args.legacy_pattern)
 
-    return BoardSpec.from_cli(args.squares, args.square_mm, args.marker_mm)
+
+def _check_joints(caps: list, model, source: str) -> None:
+    """Joint states inside the arm model's position limits, and in radians (calib.captures.check_joint_states)."""
+    from calib.captures import check_joint_states
+
+    check_joint_states(caps, model.limits.lower, model.limits.upper, source)
 
 
-def _run_board(args) -> int:
+def _run_board(args, cfg) -> int:
     from calib.board import write_board_files, write_marker_sheet
 
-    spec = _board(args)
+    spec = _board(args, cfg)
     paths = write_board_files(spec, args.out, dpi=args.dpi)
     # 20 markers, as the paper's worlds provide (UPSTREAM.md §10); its trees carry up to 15
     paths.update(write_marker_sheet(args.out, ids=range(20), marker_mm=50.0, dpi=args.dpi))
@@ -150,7 +157,7 @@ def _run_stereo(args, cfg) -> int:
     from calib.camera_info import RIG_LEFT, RIG_RIGHT, load_camera_info
     from calib.stereo_calibration import calibrate_stereo, format_stereo_report, write_stereo_calibration
 
-    spec = _board(args)
+    spec = _board(args, cfg)
     if args.input == "live":
         from calib.captures import save_capture_folder
 
@@ -327,21 +334,25 @@ def _live_captures(cfg, spec, pose_options) -> list:
 
 
 def _run_handeye(args, cfg) -> int:
+    import json
+
     from calib.captures import save_capture_folder
     from calib.charuco import CharucoBoardDetector
-    from calib.handeye import calibrate_hand_eye_from_views, format_hand_eye_report, write_camera_mount
+    from calib.handeye import (calibrate_hand_eye_from_views, format_hand_eye_report, hand_eye_report_dict,
+                               write_camera_mount)
     from robot_model.kinematics import RobotModel
 
-    spec = _board(args)
+    spec = _board(args, cfg)
+    model = RobotModel(cfg.robot)
     if args.input == "live":
         caps = _live_captures(cfg, spec, calib_config(cfg).live.handeye_poses)
         folder = save_capture_folder(caps, Path(args.out).with_name(Path(args.out).stem + "_captures"))
         print(f"{len(caps)} captures saved to {folder} (rerun offline: blightscout calib handeye {folder} ...)")
     else:
         caps = load_captures(args.input, need_joints=True)
+    _check_joints(caps, model, args.input)
     stereo = _stereo_model_for(cfg, capture_size(caps, args.input), any(c.simulated for c in caps))
     det = CharucoBoardDetector(spec)
-    model = RobotModel(cfg.robot)
     views, flanges, names, dropped = [], [], [], {}
     for c in caps:
         v, why = det.try_detect(c.left, f"{args.input}:{c.name}:left")
@@ -352,31 +363,98 @@ def _run_handeye(args, cfg) -> int:
         names.append(c.name)
     res = calibrate_hand_eye_from_views(flanges, views, stereo.left.K, stereo.left.D, calib_config(cfg).handeye,
                                         names=names, source=args.input)
-    res.dropped.update(dropped)  # the detector's reason instead of 'no board detected'
-    path = write_camera_mount(res, args.out)
+    res.dropped.update({k: v for k, v in dropped.items() if k in res.dropped})  # the detector's reason
     print(format_hand_eye_report(res, model.T_flange_camera))
-    print(f"camera mount written to {path} ([robot] camera_mount_xyz_m / camera_mount_rpy_rad)")
+    out = Path(args.out)
+    report_path = out.with_name(out.stem + "_report.json")
+    passed = res.quality is None or res.quality.passed
+    written = None
+    if passed or args.force:
+        written = str(write_camera_mount(res, out, force=args.force))
+    report_path.parent.mkdir(parents=True, exist_ok=True)
+    report_path.write_text(json.dumps(hand_eye_report_dict(res, forced=args.force and not passed, written=written),
+                                      indent=2) + "\n")
+    print(f"report written to {report_path}")
+    if not passed and not args.force:
+        files = _capture_files(args.input, res.quality.suspects)
+        raise CalibrationFailed(args.input, "quality gate", "camera mount NOT written: "
+                                + " | ".join(res.quality.problems) + files + " (--force writes it anyway)")
+    if not passed:
+        print(f"WARNING: FORCED: the quality gate failed ({' | '.join(res.quality.problems)}); written anyway "
+              f"and marked FORCED", file=sys.stderr)
+    print(f"camera mount written to {written} ([robot] camera_mount_xyz_m / camera_mount_rpy_rad)"
+          + (" (FORCED)" if not passed else ""))
     return 0
+
+
+def _capture_files(source: str, names) -> str:
+    """'; files: DIR/left_K.png, ...' of captures ``names`` of a capture folder ('' for recordings)."""
+    p = Path(source)
+    if not names or not p.is_dir():
+        return ""
+    files = []
+    for n in names:
+        files += sorted(str(f) for f in p.glob(f"left_{n}.*")) + sorted(str(f) for f in p.glob(f"right_{n}.*"))
+    return f"; files: {', '.join(files)}" if files else ""
+
+
+def _marker_options(args, cfg):
+    """[calib.markers] with the flags applied (marker size, dictionary, class map, min sightings)."""
+    from calib.ground_truth import CLASS_NAMES
+
+    base = calib_config(cfg).markers
+    overrides = dict(base.class_overrides)
+    by_name = {v: k for k, v in CLASS_NAMES.items()}
+    for item in args.classes:
+        key, sep, value = item.partition("=")
+        value = value.strip()
+        cls = by_name.get(value, int(value) if value.isdigit() else None)
+        if not sep or not key.strip().isdigit() or cls is None:
+            raise ValueError(f"--class: expected ID=CLASS with CLASS 0/1 or {'/'.join(by_name)}, got {item!r}")
+        overrides[str(int(key))] = cls
+    kw = {"marker_m": args.marker_mm / 1000.0, "class_overrides": overrides}
+    if args.dictionary is not None:
+        kw["dictionary"] = args.dictionary
+    if args.crook_ids_below is not None:
+        kw["crook_ids_below"] = args.crook_ids_below
+    if args.min_sightings is not None:
+        kw["min_sightings"] = args.min_sightings
+    return dataclasses.replace(base, **kw)
 
 
 def _run_markers(args, cfg) -> int:
     from calib.ground_truth import save_ground_truth
-    from calib.markers import format_marker_report, survey_markers
+    from calib.markers import class_map_text, format_marker_report, survey_markers
+    from robot_model.config import RobotConfig
     from robot_model.kinematics import RobotModel
 
+    opts = _marker_options(args, cfg)
     caps = load_captures(args.input, need_joints=True)
+    model = RobotModel(cfg.robot)
+    _check_joints(caps, model, args.input)
     simulated = any(c.simulated for c in caps)
     stereo = _stereo_model_for(cfg, capture_size(caps, args.input), simulated)
-    model = RobotModel(cfg.robot)
-    opts = dataclasses.replace(calib_config(cfg).markers, marker_m=args.marker_mm / 1000.0)
+    default = RobotConfig()
+    mount_warning = None
+    if (np.allclose(cfg.robot.camera_mount_xyz_m, default.camera_mount_xyz_m)
+            and np.allclose(cfg.robot.camera_mount_rpy_rad, default.camera_mount_rpy_rad)):
+        mount_warning = ("the camera mount is the uncalibrated default (design values), not a `calib handeye` "
+                         "result: marker positions can be off by tens of mm; run `blightscout calib handeye` and use "
+                         "its [robot] camera_mount_xyz_m / camera_mount_rpy_rad")
+        print(f"WARNING: {mount_warning}", file=sys.stderr)
     res = survey_markers([(c.name, c.left, c.right, model.fk_camera(c.joints)) for c in caps], stereo, opts,
                          source=args.input)
+    classes = class_map_text(opts, [m.marker_id for m in res.markers])
     comment = (f"ArUco marker positions surveyed by `blightscout calib markers` from {len(caps)} captures of "
-               f"{args.input}{' (SIMULATED)' if simulated else ''}\nclass: ids < {opts.crook_ids_below} "
-               f"shepherd's crook (0), others canker (1)")
-    path = save_ground_truth(res.ground_truth, args.out, comment=comment)
+               f"{args.input}{' (SIMULATED)' if simulated else ''}\n{classes}"
+               + (f"\nWARNING: {mount_warning}" if mount_warning else "")
+               + (f"\nunconfirmed (seen in fewer than {opts.min_sightings} captures, not written): "
+                  + ", ".join(f"{k} ({n}x)" for k, n in res.too_few.items()) if res.too_few else ""))
     print(format_marker_report(res))
-    print(f"{len(res.ground_truth)} markers written to {path}")
+    print(classes)
+    path = save_ground_truth(res.ground_truth, args.out, comment=comment)
+    print(f"{len(res.ground_truth)} markers written to {path}"
+          + (" (WARNING: uncalibrated default camera mount)" if mount_warning else ""))
     return 0
 
 
@@ -385,16 +463,24 @@ def run(args: argparse.Namespace) -> int:
     if verb not in ("board", "stereo", "handeye", "markers"):
         print("usage: blightscout calib board|stereo|handeye|markers (see --help)", file=sys.stderr)
         return 2
+    import cv2
+
     try:
-        if verb == "board":
-            return _run_board(args)
         from blightscout.commands.common import config_from_args
 
         cfg = config_from_args(args)
-        return {"stereo": _run_stereo, "handeye": _run_handeye, "markers": _run_markers}[verb](args, cfg)
+        return {"board": _run_board, "stereo": _run_stereo, "handeye": _run_handeye,
+                "markers": _run_markers}[verb](args, cfg)
     except CalibrationError as e:
         print(f"calib {verb}: {e}", file=sys.stderr)
         return 1
     except ValueError as e:  # an option out of range (BoardSpec, --squares, ...)
         print(f"calib {verb}: {e}", file=sys.stderr)
         return 2
+    except cv2.error as e:  # an OpenCV call refused its input: one line, no traceback (-v logs it)
+        import logging
+
+        logging.getLogger(__name__).debug("OpenCV error", exc_info=True)
+        lines = [ln for ln in str(e).splitlines() if ln.strip()]
+        print(f"calib {verb}: OpenCV: {lines[-1].strip() if lines else e}", file=sys.stderr)
+        return 1
