@@ -46,6 +46,21 @@ def _no_leaked_zenoh_sessions(request):
         pytest.fail(f"{request.node.nodeid} leaked {len(leaked)} Zenoh session(s); close them (node.close())")
 
 
+def pytest_configure(config):
+    # Port 502 for the fake xArm controller without root: re-run inside a user + network namespace.
+    from tests import netns
+
+    netns.maybe_reexec(config)
+
+
+def pytest_terminal_summary(terminalreporter):
+    from tests import netns
+
+    line = netns.summary_line()
+    if line:
+        terminalreporter.write_line(line, yellow="SKIPPED" in line)
+
+
 def pytest_sessionfinish(session, exitstatus):
     try:
         from bus.session import close_all_sessions
