@@ -21,6 +21,7 @@ import socket
 import struct
 import subprocess
 import sys
+import tempfile
 
 #: Set in the re-run session (so it does not re-run again): "1" inside the namespace.
 ENV_INSIDE = "BLIGHTSCOUT_TEST_NETNS"
@@ -88,7 +89,11 @@ def maybe_reexec(config) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os.chdir(config.invocation_params.dir)
-    env = dict(os.environ, **{ENV_INSIDE: "1"})
+    # Inside, this user is uid 0 and pytest's /tmp/pytest-of-<user> (owned by the real uid, which the namespace
+    # shows as another) would be refused: give the inner session a temp root of its own.
+    temproot = os.path.join(tempfile.gettempdir(), f"blightscout-tests-netns-uid{os.getuid()}")
+    os.makedirs(temproot, mode=0o700, exist_ok=True)
+    env = dict(os.environ, **{ENV_INSIDE: "1", "PYTEST_DEBUG_TEMPROOT": temproot})
     argv = [*UNSHARE, "--", sys.executable, "-m", "pytest", *config.invocation_params.args]
     os.execvpe(argv[0], argv, env)
 
