@@ -9,6 +9,7 @@ from drivers.arm_checks import check_joint_target, prepare_stream, time_scaled
 from drivers.joint_motion import braking, point_to_point
 from robot_model.xarm6 import HOME_Q, XARM6_LIMITS
 from drivers.arm import TargetRejected
+from robot_model.trajectory import TimedTrajectory
 
 
 def test_controller_codes_map_to_named_faults():
@@ -68,3 +69,33 @@ def test_workspace_box_check_from_the_robot_model():
     traj = point_to_point(HOME_Q, HOME_Q + 0.1, XARM6_LIMITS, dt_s=0.01)
     with pytest.raises(TargetRejected, match="workspace"):
         prepare_stream(traj, XARM6_LIMITS, 0.01, 1.0, HOME_Q, 0.01, workspace_check=tight)
+
+
+def overshooting_trajectory(q0: np.ndarray, joint: int = 2, margin_rad: float = 0.05) -> TimedTrajectory:
+    """Two knots at q0 whose velocities point out and back (+v, -v): every stored sample is within the limits
+    (position, velocity, acceleration, jerk), but the cubic Hermite between them bulges h v / 4 past the upper
+    limit of ``joint`` (by ``margin_rad``). Only a check of the *streamed* (resampled) samples can refuse it."""
+    q0 = np.asarray(q0, dtype=float)
+    bulge = XARM6_LIMITS.upper[joint] - q0[joint] + margin_rad
+    h = 1.0
+    v = 4.0 * bulge / h
+    while v > 0.9 * XARM6_LIMITS.velocity[joint]:
+        h *= 1.25
+        v = 4.0 * bulge / h
+    qd = np.zeros((2, 6))
+    qd[:, joint] = (v, -v)
+    qdd = np.zeros((2, 6))
+    qdd[:, joint] = -2.0 * v / h  # the bulge's own (constant) acceleration: no jerk
+    return TimedTrajectory(np.array([0.0, h]), np.stack([q0, q0]), qd, qdd)
+
+
+def test_streamed_samples_are_checked_against_the_joint_limits_themselves():
+    """The resampled stream is checked on its own, not only the trajectory's stored samples: a bulge between
+    two in-limit knots is refused, naming the streamed sample, the joint and the limit."""
+    traj = overshooting_trajectory(HOME_Q)
+    traj.check_limits(XARM6_LIMITS)  # the earlier check passes it: the next refusal can only be the stream's own
+    assert traj.resampled(0.004).q[:, 2].max() > XARM6_LIMITS.upper[2]
+    with pytest.raises(TargetRejected, match=r"streamed sample \d+ .* joint3 = .* outside"):
+        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01)
+    below = overshooting_trajectory(HOME_Q, margin_rad=-0.05)  # the same kind of bulge, 0.05 rad short of it
+    assert prepare_stream(below, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01).q[:, 2].max() < XARM6_LIMITS.upper[2]

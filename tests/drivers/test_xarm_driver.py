@@ -15,6 +15,7 @@ from drivers.xarm_arm import XArmConfig, XArmDriver
 from mocks.fake_xarm_controller import FakeControllerBindError, FakeXArmController
 from robot_model.trajectory import TimedTrajectory
 from robot_model.xarm6 import XARM6_LIMITS
+from tests.drivers.test_arm_checks import overshooting_trajectory
 
 pytestmark = pytest.mark.root
 
@@ -129,6 +130,8 @@ def test_speed_scale_slows_the_stream_down(fake, driver):
     (lambda t: _lying_qd(point_to_point(t.q[0], t.q[0] + np.array([2.0, 0, 0, 0, 0, 0]), XARM6_LIMITS)),
      "step"),
     (lambda t: TimedTrajectory(t.t_s, t.q + 0.05, t.qd, t.qdd), "starts"),
+    # in limits at every stored sample, outside between them: only the streamed-sample check refuses it
+    (lambda t: overshooting_trajectory(t.q[0]), r"streamed sample \d+ .* outside"),
 ])
 def test_out_of_limit_targets_are_refused_before_sending(fake, driver, make_bad, match):
     bad = make_bad(_move(driver))
