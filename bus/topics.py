@@ -3,7 +3,8 @@
 Keys are `blightscout/<robot>/<node>/<name>`. A topic is either a stream (published messages) or a query
 (a Zenoh queryable: request -> reply). `newest_only` marks camera-sized streams: publishers drop instead of
 blocking under congestion and subscribers keep only the newest sample; everything else is reliable, blocking
-and FIFO (commands, goals, faults, map updates).
+and FIFO (commands, goals, faults, map updates). `latched` marks state (calibration, static transforms) that the
+recorder repeats at the start of every file and fetches from its publisher when it starts late (bus/latched.py).
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ class Topic:
     message_type: type[Message]        # payload of the stream, or the request of a query
     reply_type: type[Message] | None = None  # set for queries
     newest_only: bool = False
+    latched: bool = False              # state a late joiner needs: recorders write its latest message into every file
     doc: str = ""
 
     @property
@@ -47,15 +49,21 @@ ARM_RECOVER = Topic("drivers", "arm/recover", m.ArmGoal, reply_type=m.ArmGoalRes
 CAMERA_CAPTURE = Topic("drivers", "camera/capture", m.CaptureRequest, reply_type=m.CaptureReply,
                        doc="fire one flash trigger; replies with the capture id")
 CAMERA_STEREO = Topic("drivers", "camera/stereo", m.StereoCapture, newest_only=True,
-                      doc="a paired flash stereo capture with the joint state at its trigger")
+                      doc="the pairing of one flash trigger: capture id, trigger sequence and time, joint state at "
+                          "the trigger (pixels on camera/left|right/image_raw; bus/stereo.py assembles the three)")
 CAMERA_LEFT_IMAGE = Topic("drivers", "camera/left/image_raw", m.RawImage, newest_only=True,
-                          doc="left raw image (for viewers; same frame as in camera/stereo)")
+                          doc="left raw image of each capture, stamped at its trigger")
 CAMERA_RIGHT_IMAGE = Topic("drivers", "camera/right/image_raw", m.RawImage, newest_only=True,
-                           doc="right raw image (for viewers)")
-CAMERA_CALIBRATION = Topic("drivers", "camera/calibration", m.CameraCalibration,
-                           doc="left and right camera_info, published on start and every 5 s")
+                           doc="right raw image of each capture, stamped at its trigger")
+CAMERA_LEFT_INFO = Topic("drivers", "camera/left/camera_info", m.CameraCalibration, latched=True,
+                         doc="left camera calibration (same frame id as its images), on start and every 5 s")
+CAMERA_RIGHT_INFO = Topic("drivers", "camera/right/camera_info", m.CameraCalibration, latched=True,
+                          doc="right camera calibration (same frame id as its images), on start and every 5 s")
 DRIVERS_STATUS = Topic("drivers", "status", m.NodeStatus, doc="device frame rates, drop counters, state")
-TF = Topic("drivers", "tf", m.FrameTransforms, doc="footprint -> arm base -> flange -> camera transforms")
+TF = Topic("drivers", "tf", m.FrameTransforms, doc="the arm's joint transforms (URDF links) at the current joint state")
+TF_STATIC = Topic("drivers", "tf_static", m.FrameTransforms, latched=True,
+                  doc="fixed transforms: map -> footprint -> arm base, flange -> left camera (hand-eye), left -> "
+                      "right camera (stereo calibration)")
 
 PERCEPTION_DETECTIONS = Topic("pipeline", "perception/detections", m.Detections,
                               doc="symptom instances on the rectified left image")

@@ -4,11 +4,14 @@
 
 - serves ``camera/capture`` (CaptureRequest -> CaptureReply): fires one trigger, waits for its pair
   (re-triggering up to ``retries`` times when the pair is dropped) and replies with the capture id;
-- publishes ``camera/stereo`` (StereoCapture: both raw images, their exposure stamps, the trigger's sequence
-  number and time, exposure, gain, flash, the joint state sampled at the trigger, simulated ground truth
-  from the image source's extras) for every capture, and in continuous mode for every pair at the board's rate;
-- publishes ``camera/calibration`` (left and right CameraCalibration) at start and every
-  ``calibration_period_s``;
+- publishes every capture (and in continuous mode every pair at the board's rate) as three messages, the pixels
+  once: ``camera/left/image_raw`` and ``camera/right/image_raw`` (foxglove.RawImage, stamped at the trigger, so
+  Foxglove, Rerun and ROS tools show them natively), then ``camera/stereo`` (StereoCapture without pixels: the
+  pairing: capture id, the trigger's sequence number and time, both exposure stamps, exposure, gain, flash, the
+  joint state sampled at the trigger, simulated ground truth from the image source's extras); consumers join
+  them with ``bus.stereo``;
+- publishes ``camera/left/camera_info`` and ``camera/right/camera_info`` (CameraCalibration on the images' frame
+  ids) at start and every ``calibration_period_s``;
 - publishes ``status`` (NodeStatus "drivers/camera") with per-device frame rate and drop counters, trigger
   counts and trigger-to-publish latency.
 """
@@ -25,12 +28,14 @@ import numpy as np
 
 from bus import messages as m
 from bus import topics
+from bus.latched import latched_publisher
 from bus.convert import image_to_msg, joint_state_msg
 from bus.node import Node
 from calib.camera_info import CameraInfo
 from calib.stereo_model import StereoModel, load_rig_stereo_model
 from drivers.capture_encoding import (STEREO_CAPTURE_TYPE, encode_stereo_capture, raw_image_bytes,
                                       raw_image_parts, sim_truth_parts)
+from robot_model.urdf import CAMERA_LEFT_FRAME, CAMERA_RIGHT_FRAME
 from drivers.joint_sample import JointSample, JointStateHistory
 from drivers.stereo_camera import StereoCamera
 from drivers.stereo_pairing import StereoPair
@@ -52,8 +57,8 @@ class CameraServiceOptions:
     require_joint_state: refuse (and count) a capture without a joint state at its trigger.
     status_period_s: NodeStatus period.
     calibration_period_s: CameraCalibration period.
-    publish_raw_images: also publish camera/left|right/image_raw for viewers.
-    left_frame_id, right_frame_id: frame ids of the raw images (the camera_info camera names).
+    left_frame_id, right_frame_id: frame ids of the images and calibrations (the URDF's camera optical frames,
+        so the tf tree, the images and the pinholes agree in Foxglove and Rerun).
     """
 
     mode: str = "triggered"
@@ -62,9 +67,8 @@ class CameraServiceOptions:
     require_joint_state: bool = True
     status_period_s: float = 1.0
     calibration_period_s: float = 5.0
-    publish_raw_images: bool = False
-    left_frame_id: str = "firefly_left"
-    right_frame_id: str = "firefly_right"
+    left_frame_id: str = CAMERA_LEFT_FRAME
+    right_frame_id: str = CAMERA_RIGHT_FRAME
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -155,8 +159,8 @@ class CameraService:
                        "retriggers": 0, "late_pairs": 0, "no_joint_state": 0, "trigger_errors": 0}
         self._state = "starting"
         self._message = ""
-        self._pub_stereo = self._pub_cal = self._pub_status = None
-        self._pub_left = self._pub_right = None
+        self._pub_stereo = self._pub_status = None
+        self._pub_left = self._pub_right = self._pub_left_info = self._pub_right_info = None
 
     # ---------------------------------------------------------------- lifecycle
     def start(self) -> None:
@@ -171,11 +175,11 @@ class CameraService:
         n = self.node
         if self._pub_stereo is None:  # declared once: a stop() and start() again reuse them
             self._pub_stereo = n.publisher(topics.CAMERA_STEREO)
-            self._pub_cal = n.publisher(topics.CAMERA_CALIBRATION)
+            self._pub_left = n.publisher(topics.CAMERA_LEFT_IMAGE)
+            self._pub_right = n.publisher(topics.CAMERA_RIGHT_IMAGE)
+            self._pub_left_info = latched_publisher(n, topics.CAMERA_LEFT_INFO)
+            self._pub_right_info = latched_publisher(n, topics.CAMERA_RIGHT_INFO)
             self._pub_status = n.publisher(topics.DRIVERS_STATUS)
-            if self.options.publish_raw_images:
-                self._pub_left = n.publisher(topics.CAMERA_LEFT_IMAGE)
-                self._pub_right = n.publisher(topics.CAMERA_RIGHT_IMAGE)
             n.serve(topics.CAMERA_CAPTURE, self._on_capture_request)
         self._stop.clear()
         self._started = True
@@ -311,30 +315,32 @@ class CameraService:
             left_stamp_ns=pair.left.stamp_ns, right_stamp_ns=pair.right.stamp_ns,
             exposure_us=float(pair.left.exposure_us), gain_db=float(pair.left.gain_db),
             flash_ms=float(self.board.flash_duration_ms), simulated=bool(self.camera.simulated),
-            source=self.camera.source)
+            source=self.camera.source, left_frame_id=self.options.left_frame_id,
+            right_frame_id=self.options.right_frame_id, width=int(pair.left.image.shape[1]),
+            height=int(pair.left.image.shape[0]))
         msg.joint_state.CopyFrom(joint_state_msg(js.position, js.stamp_ns, js.velocity if js.velocity.size else None,
                                                  names=list(js.names) or None))
         return msg
 
-    def build_message(self, pair: StereoPair, js: JointSample) -> m.StereoCapture:
-        """The StereoCapture of ``pair`` with joint state ``js`` (the reference for :meth:`encode`)."""
+    def build_messages(self, pair: StereoPair, js: JointSample) -> tuple[m.StereoCapture, m.RawImage, m.RawImage]:
+        """(pairing StereoCapture without pixels, left RawImage, right RawImage) of ``pair`` with joint state
+        ``js``; both images are stamped at the trigger (the reference for :meth:`encode`)."""
         o = self.options
         msg = self._base_message(pair, js)
-        image_to_msg(pair.left.image, pair.left.stamp_ns, o.left_frame_id, out=msg.left)
-        image_to_msg(pair.right.image, pair.right.stamp_ns, o.right_frame_id, out=msg.right)
         truth = sim_truth_msg(pair.extras)
         if truth is not None:
             msg.sim_truth.CopyFrom(truth)
-        return msg
+        return (msg, image_to_msg(pair.left.image, pair.trigger_stamp_ns, o.left_frame_id),
+                image_to_msg(pair.right.image, pair.trigger_stamp_ns, o.right_frame_id))
 
-    def encode(self, pair: StereoPair, js: JointSample) -> tuple[str, bytes, list, list]:
-        """(capture_id, serialized StereoCapture, left parts, right parts): the bytes of
-        :meth:`build_message` with each image copied once (drivers/capture_encoding.py)."""
+    def encode(self, pair: StereoPair, js: JointSample) -> tuple[str, bytes, bytes, bytes]:
+        """(capture_id, serialized pairing StereoCapture, serialized left RawImage, serialized right RawImage):
+        the bytes of :meth:`build_messages` with each image copied once (drivers/capture_encoding.py)."""
         o = self.options
         base = self._base_message(pair, js)
-        left = raw_image_parts(pair.left.image, pair.left.stamp_ns, o.left_frame_id)
-        right = raw_image_parts(pair.right.image, pair.right.stamp_ns, o.right_frame_id)
-        return base.capture_id, encode_stereo_capture(base, left, right, sim_truth_parts(pair.extras)), left, right
+        left = raw_image_bytes(raw_image_parts(pair.left.image, pair.trigger_stamp_ns, o.left_frame_id))
+        right = raw_image_bytes(raw_image_parts(pair.right.image, pair.trigger_stamp_ns, o.right_frame_id))
+        return base.capture_id, encode_stereo_capture(base, truth=sim_truth_parts(pair.extras)), left, right
 
     def _publish_pair(self, pair: StereoPair) -> None:
         with self._lock:
@@ -355,10 +361,10 @@ class CameraService:
                 return
             js = JointSample(pair.trigger_stamp_ns, np.zeros(0))
         capture_id, payload, left, right = self.encode(pair, js)
+        # images first, the pairing last: a consumer that sees the pairing usually already has both images
+        self._pub_left.put_bytes(left, m.RawImage.DESCRIPTOR.full_name)
+        self._pub_right.put_bytes(right, m.RawImage.DESCRIPTOR.full_name)
         self._pub_stereo.put_bytes(payload, STEREO_CAPTURE_TYPE)
-        if self._pub_left is not None:
-            self._pub_left.put_bytes(raw_image_bytes(left), m.RawImage.DESCRIPTOR.full_name)
-            self._pub_right.put_bytes(raw_image_bytes(right), m.RawImage.DESCRIPTOR.full_name)
         now = self._clock_ns()
         self._latency_ns.append(now - pair.trigger_stamp_ns)
         self._published_ns.append(now)
@@ -370,8 +376,8 @@ class CameraService:
     def _publish_calibration(self) -> None:
         now = self._clock_ns()
         left, right = self.calibration
-        self._pub_cal.put(calibration_msg(left, now, self.options.left_frame_id))
-        self._pub_cal.put(calibration_msg(right, now, self.options.right_frame_id))
+        self._pub_left_info.put(calibration_msg(left, now, self.options.left_frame_id))
+        self._pub_right_info.put(calibration_msg(right, now, self.options.right_frame_id))
 
     def status_counters(self) -> dict[str, float]:
         """Per-device frame rates and drops, pairing, trigger and publishing counters (NodeStatus counters)."""

@@ -1,4 +1,4 @@
-"""Encode a StereoCapture with its two 4.7 MB images in one copy.
+"""Encode the camera messages (two 4.7 MB RawImages, a StereoCapture with simulated truth) in one copy.
 
 Building the protobuf message and serializing it copies every image three times (``tobytes``, the field
 assignment, ``SerializeToString``). A protobuf message's wire form is the concatenation of its fields in any
@@ -47,10 +47,11 @@ def _raw(a: np.ndarray) -> memoryview:
     return memoryview(np.ascontiguousarray(a)).cast("B")
 
 
-def raw_image_parts(img: np.ndarray, stamp_ns: int, frame_id: str, encoding: str = "rgb8") -> list:
+def raw_image_parts(img: np.ndarray, stamp_ns: int, frame_id: str, encoding: str | None = None) -> list:
     """Wire parts of a foxglove RawImage of an HxWx3 uint8 image (rgb8) or HxW uint8 (mono8)."""
     a = np.ascontiguousarray(img, dtype=np.uint8)
     ch = a.shape[2] if a.ndim == 3 else 1
+    encoding = encoding or ("mono8" if ch == 1 else "rgb8")
     hdr = m.RawImage(frame_id=frame_id, width=a.shape[1], height=a.shape[0], encoding=encoding,
                      step=a.shape[1] * ch)
     hdr.timestamp.FromNanoseconds(int(stamp_ns))
@@ -73,17 +74,23 @@ def sim_truth_parts(extras: dict) -> list | None:
     return parts
 
 
-def encode_stereo_capture(base: m.StereoCapture, left: list, right: list, truth: list | None = None) -> bytes:
-    """Serialized StereoCapture = ``base`` (no images, no sim_truth) + the left/right RawImage parts
-    (:func:`raw_image_parts`) + optional SimTruth parts."""
+def encode_stereo_capture(base: m.StereoCapture, left: list | None = None, right: list | None = None,
+                          truth: list | None = None) -> bytes:
+    """Serialized StereoCapture = ``base`` (no images, no sim_truth) + optional left/right RawImage parts
+    (:func:`raw_image_parts`; the drivers send none: the images travel on their own channels) + optional
+    SimTruth parts."""
     if base.HasField("left") or base.HasField("right") or base.HasField("sim_truth"):
         raise ValueError("base: must not carry left/right/sim_truth (they are appended)")
-    parts = [base.SerializeToString(), *_field(_F_LEFT, left), *_field(_F_RIGHT, right)]
+    parts = [base.SerializeToString()]
+    if left is not None:
+        parts += _field(_F_LEFT, left)
+    if right is not None:
+        parts += _field(_F_RIGHT, right)
     if truth is not None:
         parts += _field(_F_TRUTH, truth)
     return b"".join(parts)
 
 
 def raw_image_bytes(parts: list) -> bytes:
-    """A serialized RawImage from :func:`raw_image_parts` (for the camera/*/image_raw viewer topics)."""
+    """A serialized RawImage from :func:`raw_image_parts` (what camera/left|right/image_raw carry)."""
     return b"".join(parts)

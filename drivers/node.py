@@ -2,7 +2,8 @@
 
 It composes the two device services — `ArmService` (joint state at 100 Hz, status, faults; serves arm/goal,
 arm/stop, arm/recover) and `CameraService` (serves camera/capture; publishes camera/stereo with the joint
-state sampled at each trigger, calibration, device status) — over one node and one Zenoh session. The
+state sampled at each trigger, calibration, device status) — and the tf tree (`tf`: the arm's joints at 10 Hz;
+`tf_static`, latched: mount, hand-eye and the calibrated left-to-right camera transform) over one node and one Zenoh session. The
 devices may be real (xArm SDK, serial board, GenTL cameras) or fake at the protocol level; this node cannot
 tell, and neither can the pipeline on the other side of the bus.
 
@@ -21,11 +22,14 @@ import numpy as np
 from bus import messages as m
 from bus import topics
 from bus.convert import rotation_to_quaternion
+from bus.latched import latched_publisher
 from bus.node import Node
 from bus.session import BusConfig
 from drivers.arm_service import ArmService, ArmServiceConfig
 from drivers.camera_service import CameraService, CameraServiceOptions
 from drivers.joint_sample import JointStateHistory
+from robot_model import xarm6
+from robot_model.urdf import ARM_BASE_LINK, CAMERA_LEFT_FRAME, CAMERA_RIGHT_FRAME, ROOT_LINK
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +41,7 @@ class DriversNode(Node):
     def __init__(self, bus: BusConfig, arm: Any, board: Any, camera: Any, stereo_model: Any = None,
                  role: str = "hub", description: str = "", arm_service: ArmServiceConfig | None = None,
                  camera_service: CameraServiceOptions | None = None, name: str = "drivers", plan_fn: Any = None,
-                 robot_model: Any = None, tf_rate_hz: float = 10.0):
+                 robot_model: Any = None, tf_rate_hz: float = 10.0, tf_static_period_s: float = 5.0):
         super().__init__(name, bus, role)
         self.arm, self.board, self.camera = arm, board, camera
         self.stereo_model = stereo_model
@@ -47,6 +51,7 @@ class DriversNode(Node):
         self.plan_fn = plan_fn  # joint-target goals: (q0, q1) -> TimedTrajectory, collision-checked
         self.robot_model = robot_model  # for the tf topic (None: no transforms published)
         self.tf_rate_hz = tf_rate_hz
+        self.tf_static_period_s = tf_static_period_s
         self.arm_service: ArmService | None = None
         self.camera_service: CameraService | None = None
         self.ready = threading.Event()
@@ -71,6 +76,7 @@ class DriversNode(Node):
             log.info("drivers node up: %s", self.description)
             if self.robot_model is not None:
                 self._tf_pub = self.publisher(topics.TF)
+                self._tf_static_pub = latched_publisher(self, topics.TF_STATIC)
                 threading.Thread(target=self._tf_loop, name="drivers-tf", daemon=True).start()
         except Exception as e:
             self.error = f"{type(e).__name__}: {e}"
@@ -79,33 +85,46 @@ class DriversNode(Node):
             self.ready.set()
 
     def transforms(self, q: np.ndarray, stamp_ns: int) -> m.FrameTransforms:
-        """map -> arm_base -> flange -> firefly_left -> firefly_right at joint state q (rad), as Foxglove
-        FrameTransforms (so recordings show the arm and camera in Foxglove and in Rerun's MCAP loader)."""
+        """The arm's moving joints at joint state q (rad): link_base -> link1 -> ... -> link6, as Foxglove
+        FrameTransforms named after the URDF links (so the URDF on `robot_description` moves in Foxglove and in
+        Rerun's MCAP loader)."""
         rm = self.robot_model
-        T_map_flange = rm.fk_flange(q)
-        T_base_flange = rm.fk_flange(q, frame="arm_base")
-        T_map_left, T_map_right = rm.fk_camera(q), rm.fk_camera_right(q)
-        chain = (("map", "arm_base", T_map_flange @ np.linalg.inv(T_base_flange)),
-                 ("arm_base", "flange", T_base_flange),
-                 ("flange", "firefly_left", np.linalg.inv(T_map_flange) @ T_map_left),
-                 ("firefly_left", "firefly_right", np.linalg.inv(T_map_left) @ T_map_right))
-        msg = m.FrameTransforms()
-        for parent, child, T in chain:
-            tf = msg.transforms.add(parent_frame_id=parent, child_frame_id=child)
-            tf.timestamp.FromNanoseconds(int(stamp_ns))
-            tf.translation.x, tf.translation.y, tf.translation.z = (float(v) for v in T[:3, 3])
-            x, y, z, w = rotation_to_quaternion(T[:3, :3])
-            tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = x, y, z, w
-        return msg
+        links = xarm6.LINK_NAMES
+        poses = [rm.frame_pose(q, link) for link in links]
+        return _frame_transforms(((links[i], links[i + 1], np.linalg.inv(poses[i]) @ poses[i + 1])
+                                  for i in range(len(links) - 1)), stamp_ns)
+
+    def static_transforms(self, stamp_ns: int) -> m.FrameTransforms:
+        """The fixed part of the tree: map -> base_footprint (the same frame), base_footprint -> link_base (the
+        mount), link6 -> left optical frame (hand-eye) and left -> right optical frame: the stereo calibration's
+        extrinsics when the node has a calibrated stereo model, else the robot description's nominal baseline."""
+        rm = self.robot_model
+        q0 = np.zeros(len(xarm6.JOINT_NAMES))
+        T_flange = rm.frame_pose(q0, xarm6.FLANGE_LINK)
+        T_left = rm.fk_camera(q0)
+        T_left_right = getattr(self.stereo_model, "T_left_right", None)
+        if T_left_right is None:
+            T_left_right = np.linalg.inv(T_left) @ rm.fk_camera_right(q0)
+        chain = (("map", ROOT_LINK, np.eye(4)),
+                 (ROOT_LINK, ARM_BASE_LINK, rm.frame_pose(q0, ARM_BASE_LINK)),
+                 (xarm6.FLANGE_LINK, CAMERA_LEFT_FRAME, np.linalg.inv(T_flange) @ T_left),
+                 (CAMERA_LEFT_FRAME, CAMERA_RIGHT_FRAME, np.asarray(T_left_right, dtype=float)))
+        return _frame_transforms(chain, stamp_ns)
 
     def _tf_loop(self) -> None:
         period = 1.0 / self.tf_rate_hz
-        while not self.stop_event.wait(period):
+        next_static = 0.0
+        while not self.stop_event.is_set():
             try:
+                if time.monotonic() >= next_static:
+                    self._tf_static_pub.put(self.static_transforms(time.time_ns()))
+                    next_static = time.monotonic() + self.tf_static_period_s
                 st = self.arm.read_state()
                 self._tf_pub.put(self.transforms(np.asarray(st.q, dtype=float), st.stamp_ns or time.time_ns()))
             except Exception:  # noqa: BLE001 - a missed transform is not worth stopping the node for
                 log.debug("tf: no arm state", exc_info=True)
+            if self.stop_event.wait(period):
+                return
 
     def teardown(self) -> None:
         if self.camera_service is not None:
@@ -124,3 +143,15 @@ class DriversNode(Node):
                 dev.disconnect()
             except Exception:  # noqa: BLE001
                 log.exception("disconnecting %r", dev)
+
+
+def _frame_transforms(chain, stamp_ns: int) -> m.FrameTransforms:
+    """FrameTransforms of (parent, child, T_parent_child 4x4) triples, all stamped `stamp_ns`."""
+    msg = m.FrameTransforms()
+    for parent, child, T in chain:
+        tf = msg.transforms.add(parent_frame_id=parent, child_frame_id=child)
+        tf.timestamp.FromNanoseconds(int(stamp_ns))
+        tf.translation.x, tf.translation.y, tf.translation.z = (float(v) for v in T[:3, 3])
+        x, y, z, w = rotation_to_quaternion(T[:3, :3])
+        tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = x, y, z, w
+    return msg

@@ -1,7 +1,8 @@
 """REPLAYED camera images: an `ImageSource` for the fake cameras that serves a recording's stereo captures.
 
 `ReplayImageSource(path).render(trigger_seq, joint_state) -> SourceFrame(left, right, extras)` returns the
-recorded `blightscout.StereoCapture` pairs (raw RGB, as the cameras sent them) so that the fake trigger board
+recorded stereo pairs (raw RGB, as the cameras sent them: the `blightscout.StereoCapture` pairing joined with
+its `camera/left|right/image_raw` images, or an older recording's StereoCapture with the pixels inline) so that the fake trigger board
 and fake cameras drive the real capture path with real images:
 - mode "sequence" (default): the n-th render returns the n-th recorded capture (wrapping when `loop`);
 - mode "nearest_joint": the capture whose recorded joint state is closest (Euclidean, rad) to `joint_state`,
@@ -24,7 +25,8 @@ import cv2
 import numpy as np
 from mcap.reader import make_reader
 
-from bus.messages import StereoCapture
+from bus.messages import CompressedImage, RawImage, StereoCapture
+from bus.stereo import StereoAssembler
 
 try:
     from mocks.fake_cameras import SourceFrame
@@ -38,6 +40,7 @@ except ImportError:  # pragma: no cover - the capture engineer's module is optio
         extras: dict = field(default_factory=dict)
 
 STEREO_SCHEMA = "blightscout.StereoCapture"
+IMAGE_SCHEMAS = {"foxglove.RawImage": RawImage, "foxglove.CompressedImage": CompressedImage}
 
 
 class ReplaySourceError(ValueError):
@@ -148,13 +151,31 @@ class ReplayImageSource:
         return i
 
     def _load(self, e: _Entry) -> StereoCapture:
+        """The recorded capture with its images: inline (old recordings) or from the per-camera image
+        channels recorded around it (the images arrive just before their pairing message)."""
+        window_ns = 2_000_000_000
+        asm = StereoAssembler()
         with open(e.file, "rb") as fh:
-            for _, _, msg in make_reader(fh).iter_messages(topics=[e.topic], starting_at=e.log_time_ns,
-                                                           ending_before=e.log_time_ns + 1):
-                cap = StereoCapture.FromString(msg.data)
-                if cap.capture_id == e.capture_id:
-                    return cap
-        raise ReplaySourceError(f"{e.file}: capture {e.capture_id} vanished")
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            image_topics = [ch.topic for ch in summary.channels.values()
+                            if summary.schemas.get(ch.schema_id) is not None
+                            and summary.schemas[ch.schema_id].name in IMAGE_SCHEMAS]
+            for schema, ch, msg in reader.iter_messages(topics=[e.topic, *image_topics],
+                                                        starting_at=max(0, e.log_time_ns - window_ns),
+                                                        ending_before=e.log_time_ns + window_ns,
+                                                        log_time_order=True):
+                if schema.name == STEREO_SCHEMA:
+                    part = StereoCapture.FromString(msg.data)
+                    if part.capture_id != e.capture_id:
+                        continue
+                else:
+                    part = IMAGE_SCHEMAS[schema.name].FromString(msg.data)
+                full = asm.add(schema.name, part)
+                if full is not None and full.capture_id == e.capture_id:
+                    return full
+        raise ReplaySourceError(f"{e.file}: capture {e.capture_id} (log time {e.log_time_ns}) has no recorded "
+                                f"left and right image (record camera/left|right/image_raw with camera/stereo)")
 
     def render(self, trigger_seq: int, joint_state=None) -> SourceFrame:
         """The recorded pair for this trigger (REPLAYED, not rendered); see the module docstring."""

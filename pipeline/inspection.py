@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from bus import convert, topics
+from bus.stereo import subscribe_captures
 from bus import messages as m
 from bus.node import BusTimeout, Node, RemoteError
 from pipeline.evaluation.matching import EvaluationOptions, EvaluationResult, evaluate_grid
@@ -117,7 +118,7 @@ class LoopOutcome:
 
 
 class _CaptureWaiter:
-    """Captures arriving on camera/stereo, so a request can wait for the one it asked for."""
+    """Complete captures (pairing on camera/stereo + both images), so a request can wait for the one it asked for."""
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
@@ -225,7 +226,7 @@ class InspectionLoop:
         self._pub = {t: node.publisher(t) for t in (
             topics.PERCEPTION_DETECTIONS, topics.PERCEPTION_CLOUD, topics.MAP_SUMMARY, topics.MAP_VOXELS,
             topics.PLAN_VIEWPOINT, topics.EVAL_METRICS, topics.PIPELINE_STATUS, topics.LOG)}
-        node.subscribe(topics.CAMERA_STEREO, self._captures.on_capture)
+        subscribe_captures(node, self._captures.on_capture)   # pairing + both images (bus/stereo.py)
         node.subscribe(topics.ARM_JOINT_STATE, self._on_joints)
 
     # ---- inputs ------------------------------------------------------------------------------------

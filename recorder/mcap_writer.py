@@ -238,6 +238,7 @@ class McapRecordWriter:
         self._file_first_ns: int | None = None
         self._last_flush = time.monotonic()
         self._sequences: Counter = Counter()
+        self._latched: dict[str, tuple[str, str, bytes, bytes, str]] = {}   # topic -> latest latched message
         self._closed = False
         self._check_disk()
         self._open_next()
@@ -265,8 +266,12 @@ class McapRecordWriter:
             self._file.attachment(name, media_type, bytes(data), time.time_ns())
 
     def write(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes, payload: bytes,
-              log_time_ns: int, publish_time_ns: int | None = None, message_encoding: str | None = None) -> None:
-        """Append one message: `payload` exactly as it travelled (unless JPEG re-encoding is on)."""
+              log_time_ns: int, publish_time_ns: int | None = None, message_encoding: str | None = None,
+              latched: bool = False) -> None:
+        """Append one message: `payload` exactly as it travelled (unless JPEG re-encoding is on).
+
+        latched: the topic holds state (calibration, static transforms, the robot description): its latest
+        message is written again at the start of every later split file, so each file stands on its own."""
         if not isinstance(log_time_ns, int) or log_time_ns < 0:
             raise ValueError(f"log_time_ns: must be a non-negative int (ns), got {log_time_ns!r} on {topic}")
         if self._jpeg is not None:
@@ -282,18 +287,27 @@ class McapRecordWriter:
                 self._close_file()
                 self._check_disk()
                 self._open_next()
-            if self._file_first_ns is None:
-                self._file_first_ns = log_time_ns
-            ch = self._file.channel(topic, schema_name, schema_encoding, schema_data, menc)
-            seq = self._sequences[topic]
-            self._sequences[topic] = seq + 1
-            self._file.write(ch, payload, log_time_ns,
-                             log_time_ns if publish_time_ns is None else publish_time_ns, seq)
-            self._file_counts[topic] += 1
-            self._file_bytes += len(payload)
-            self.stats.written[topic] += 1
-            self.stats.bytes_written += len(payload)
+                for t, rec in list(self._latched.items()):   # the new file starts with the latest state
+                    if t != topic:
+                        self._write_locked(t, *rec[:4], log_time_ns, log_time_ns, rec[4])
+            if latched:
+                self._latched[topic] = (schema_name, schema_encoding, schema_data, payload, menc)
+            self._write_locked(topic, schema_name, schema_encoding, schema_data, payload, log_time_ns,
+                               log_time_ns if publish_time_ns is None else publish_time_ns, menc)
             self._maybe_flush_locked()
+
+    def _write_locked(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes,
+                      payload: bytes, log_time_ns: int, publish_time_ns: int, menc: str) -> None:
+        if self._file_first_ns is None:
+            self._file_first_ns = log_time_ns
+        ch = self._file.channel(topic, schema_name, schema_encoding, schema_data, menc)
+        seq = self._sequences[topic]
+        self._sequences[topic] = seq + 1
+        self._file.write(ch, payload, log_time_ns, publish_time_ns, seq)
+        self._file_counts[topic] += 1
+        self._file_bytes += len(payload)
+        self.stats.written[topic] += 1
+        self.stats.bytes_written += len(payload)
 
     def maybe_flush(self) -> None:
         """Flush if `flush_interval_s` has passed since the last flush (call on a timer when topics are quiet)."""

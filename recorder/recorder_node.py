@@ -9,6 +9,11 @@ through `bus.codec.schema_for`; a type the bus does not know is recorded schemal
 (arm/goal, camera/capture) are request/reply, not streams, and are not recorded; their effects (status,
 captures) are. The recorder does not record its own status topic.
 
+Latched topics (`bus.topics`: camera calibrations, static transforms) are fetched from their publishers when
+the recorder starts, and their latest message is repeated at the start of every split file, so a short or
+late-started recording, and each split file alone, has them. A `*.urdf` attachment is also written as a ROS
+`robot_description` channel (recorder/robot_description.py) so Foxglove and Rerun draw the arm from the file.
+
 SIGINT/SIGTERM (in `record_main`, or `spawn_process`) set the stop event: the queue is drained and the file
 finalized. A disk that gets nearly full stops the recording with a clear message (status state "fault").
 """
@@ -29,10 +34,12 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from bus import codec, topics
+from bus.latched import fetch_latched
 from bus.messages import Counter as CounterMsg
 from bus.messages import NodeStatus
 from bus.node import Node, now_ns
 from bus.session import BusConfig
+from recorder import robot_description as rd
 from recorder.config import RecorderConfig
 from recorder.mcap_writer import DiskNearlyFullError, McapRecordWriter, RecorderError
 
@@ -163,6 +170,7 @@ class RecorderNode(Node):
         self._writer_thread: threading.Thread | None = None
         self._writer_done = threading.Event()
         self._status_pub = None
+        self._latched_keys: dict[str, bool] = {}
         self._started = time.monotonic()
 
     # -- node lifecycle ------------------------------------------------------------------------------------------
@@ -173,6 +181,10 @@ class RecorderNode(Node):
         self._writer_thread = threading.Thread(target=self._write_loop, name=f"{self.name}:writer", daemon=True)
         self._writer_thread.start()
         self.subscribe_raw(topics.all_keys(self.bus.robot), self._on_sample, newest_only=False, capacity=8192)
+        self._write_robot_description()
+        # state published before we started (calibration, static transforms): ask its publishers for it
+        for key, payload, type_name in fetch_latched(self.session, self.bus.robot):
+            self._on_sample(key, payload, type_name, now_ns())
         self._started = time.monotonic()
         self.ready.set()
         log.info("recording %s to %s", topics.all_keys(self.bus.robot), self.output)
@@ -199,6 +211,22 @@ class RecorderNode(Node):
             except RecorderError as e:
                 self.error = self.error or str(e)
         self._publish_status("fault" if self.error else "stopped")
+
+    def _write_robot_description(self) -> None:
+        """The first `*.urdf` attachment as a latched ROS `robot_description` channel (recorder/robot_description.py)."""
+        urdf = next((data for name, (_, data) in sorted(self._attachments.items()) if name.endswith(".urdf")), None)
+        if urdf is None:
+            return
+        self.writer.write(rd.robot_description_key(self.bus.robot), rd.SCHEMA_NAME, rd.SCHEMA_ENCODING,
+                          rd.SCHEMA_DATA, rd.string_cdr(urdf.decode("utf-8", "replace")), now_ns(),
+                          message_encoding=rd.MESSAGE_ENCODING, latched=True)
+
+    def _is_latched(self, key: str) -> bool:
+        latched = self._latched_keys.get(key)
+        if latched is None:
+            t = topics.by_key(key)
+            latched = self._latched_keys[key] = bool(t is not None and t.latched)
+        return latched
 
     # -- data path -----------------------------------------------------------------------------------------------
     def _on_sample(self, key: str, payload: bytes, type_name: str, stamp_ns: int) -> None:
@@ -227,7 +255,7 @@ class RecorderNode(Node):
                 if not schema:
                     self.unknown_type[key] += 1
                 w.write(key, sname, senc, schema, payload, stamp_ns,
-                        message_encoding="protobuf" if type_name else "")
+                        message_encoding="protobuf" if type_name else "", latched=self._is_latched(key))
         except DiskNearlyFullError as e:
             self.error = str(e)
             log.error("%s", e)

@@ -25,6 +25,8 @@ from bus import topics
 from bus.messages import ArmGoalResult, CaptureReply, StereoCapture
 from bus.node import Node
 from bus.session import BusConfig
+from bus.stereo import has_pixels
+from recorder.captures import CAPTURE_SCHEMAS, capture_images
 from recorder.jpeg_reencode import restore_raw_images
 from recorder.mcap_reader import iter_recording, recording_files
 
@@ -46,7 +48,7 @@ class ReplayOptions:
     restore_raw_images: decode JPEG-re-encoded images back to rgb8 RawImage (see recorder.jpeg_reencode).
     wait_for_subscribers_s: before the first message, wait up to this long for a subscriber on each key.
     answer_queries: stand in for the drivers node's services too: `camera/capture` publishes the NEXT recorded
-        stereo capture (now, instead of at its recorded time) and replies with its capture id; `arm/goal` and
+        stereo capture (its left and right images, then its pairing; now, instead of at its recorded time) and replies with its capture id; `arm/goal` and
         `arm/stop` reply ok at once with the joint state of the next recorded capture as the final state. The
         replay then keeps serving after the timed stream ends, until stopped. This lets a recorded inspection
         be re-run through a different perception/mapping/planning configuration.
@@ -156,14 +158,21 @@ class ReplayNode(Node):
             return CaptureReply(request_id=req.request_id, ok=False,
                                 message=f"replay of {self.path.name}: all {len(self._captures)} recorded captures "
                                         f"were served")
-        name, data = m.schema_name, m.data
-        if self.options.restore_raw_images:
-            restored = restore_raw_images(m.schema_name, m.schema_data, m.data)
-            if restored is not None:
-                name, _, data = restored
-        self._publisher(remap_key(m.topic, self.options)).put(data, attachment=name.encode())
-        self.published[m.topic] += 1
-        cap = StereoCapture.FromString(data)
+        cap = StereoCapture.FromString(m.data)
+        # the capture's images first (recorded on their own channels), then its pairing, as the drivers publish
+        parts = [] if has_pixels(cap) else capture_images(self.files, m)
+        if not has_pixels(cap) and len(parts) < 2:
+            return CaptureReply(request_id=req.request_id, ok=False,
+                                message=f"replay of {self.path.name}: capture {cap.capture_id} has no recorded "
+                                        f"left and right image")
+        for part in [*parts, m]:
+            name, data = part.schema_name, part.data
+            if self.options.restore_raw_images:
+                restored = restore_raw_images(part.schema_name, part.schema_data, part.data)
+                if restored is not None:
+                    name, _, data = restored
+            self._publisher(remap_key(part.topic, self.options)).put(data, attachment=name.encode())
+            self.published[part.topic] += 1
         return CaptureReply(request_id=req.request_id, ok=True, capture_id=cap.capture_id,
                             trigger_seq=cap.trigger_seq, message="replayed")
 
@@ -225,8 +234,8 @@ class ReplayNode(Node):
             for m in iter_recording(self.files, start_ns=start_ns, end_ns=end_ns):
                 if self.stop_event.is_set():
                     return
-                if not _selected(m.topic, o) or (o.answer_queries and m.schema_name == STEREO):
-                    continue
+                if not _selected(m.topic, o) or (o.answer_queries and m.schema_name in CAPTURE_SCHEMAS):
+                    continue   # served captures are published on request (their images with them)
                 if t_log0 is None:
                     t_log0 = m.log_time_ns
                 if o.rate > 0:

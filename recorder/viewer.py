@@ -36,6 +36,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bus.stereo import StereoAssembler
 from recorder.mcap_reader import iter_recording, read_attachments, recording_files
 from recorder.pb_schema import decode
 from recorder.urdf_chain import UrdfChain, parse_urdf
@@ -151,14 +152,15 @@ class BlightscoutViewer:
         self._tf: dict[str, tuple[str, np.ndarray]] = {}   # child frame -> (parent frame, T_parent_child)
         self._calib: dict[str, object] = {}                 # "left"/"right" -> CameraCalibration
         self._raw_size: tuple[int, int] | None = None       # (w, h) of the last left image
+        self._captures = StereoAssembler()                  # pairing + per-camera images -> one capture
         self._log_static()
         self._handlers = {
-            "blightscout.StereoCapture": self.log_stereo, "blightscout.JointState": self.log_joint_state,
+            "blightscout.StereoCapture": self.log_capture_part, "blightscout.JointState": self.log_joint_state,
             "blightscout.Detections": self.log_detections, "blightscout.VoxelList": self.log_voxels,
             "blightscout.MapSummary": self.log_map_summary, "blightscout.ViewpointPlan": self.log_plan,
             "blightscout.Metrics": self.log_metrics, "foxglove.CameraCalibration": self.log_calibration,
             "foxglove.FrameTransforms": self.log_tf, "foxglove.PointCloud": self.log_cloud,
-            "foxglove.RawImage": self.log_image, "foxglove.CompressedImage": self.log_image,
+            "foxglove.RawImage": self.log_capture_part, "foxglove.CompressedImage": self.log_capture_part,
             "foxglove.Log": self.log_text, "blightscout.ArmFault": self.log_fault,
         }
 
@@ -171,10 +173,7 @@ class BlightscoutViewer:
         self.rec.set_time("time", timestamp=np.datetime64(int(stamp_ns), "ns"))
         if self.viewpoint is not None:
             self.rec.set_time("viewpoint", sequence=self.viewpoint)
-        if fn == self.log_image:   # the one handler that needs the topic (left or right)
-            fn(topic, msg)
-        else:
-            fn(msg)
+        fn(msg)
         self.logged[type_name] += 1
         return True
 
@@ -245,6 +244,8 @@ class BlightscoutViewer:
         if T is not None:
             rec.log(base, rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))
         cal = self._calib.get(side)
+        if not img.width and cal is not None:   # a JPEG image: its size is the calibration's
+            img.width, img.height = cal.width, cal.height
         if cal is not None and len(cal.K) == 9:
             K = np.asarray(cal.K, float).reshape(3, 3)
             sx, sy = img.width / max(cal.width, 1), img.height / max(cal.height, 1)
@@ -289,9 +290,11 @@ class BlightscoutViewer:
             depth = np.frombuffer(st.depth, "<f4")[: st.width * st.height].reshape(st.height, st.width)
             self.rec.log("world/robot/camera/left/depth", self.rr.DepthImage(depth, meter=1.0))
 
-    def log_image(self, topic: str, img) -> None:
-        side = "right" if "/right/" in topic else "left"
-        self._log_pixels(f"world/robot/camera/{side}/image", img)
+    def log_capture_part(self, msg) -> None:
+        """A pairing or a camera image: the capture is drawn once its pairing and both images are here."""
+        full = self._captures.add(type(msg).DESCRIPTOR.full_name, msg)
+        if full is not None:
+            self.log_stereo(full)
 
     def log_calibration(self, cal) -> None:
         side = "right" if "right" in (cal.frame_id or "") else "left"

@@ -33,24 +33,17 @@ STEREO_CAPTURE = "blightscout.StereoCapture"
 
 
 def load_recording_captures(path: str | Path) -> list:
-    """StereoCaptureData of every StereoCapture message in a recording (JPEG-re-encoded images restored)."""
-    from bus import messages as m
+    """StereoCaptureData of every stereo capture in a recording (pairing + per-camera images, or a legacy
+    StereoCapture with its pixels inline; JPEG-re-encoded images restored)."""
     from bus.convert import joint_positions, msg_to_image
     from calib.captures import StereoCaptureData
     from calib.errors import CalibrationFailed
-    from recorder.jpeg_reencode import restore_raw_images
+    from recorder.captures import recorded_captures
     from recorder.mcap_reader import RecordingReadError, iter_recording
 
     out = []
     try:
-        for rec in iter_recording(path):
-            if rec.schema_name != STEREO_CAPTURE:
-                continue
-            data = rec.data
-            restored = restore_raw_images(rec.schema_name, rec.schema_data, data)
-            if restored is not None:
-                data = restored[2]
-            msg = m.StereoCapture.FromString(data)
+        for msg in recorded_captures(iter_recording(path)):
             name = msg.capture_id or f"seq_{msg.trigger_seq:05d}"
             try:
                 left, right = msg_to_image(msg.left), msg_to_image(msg.right)
@@ -195,6 +188,7 @@ class LiveRig:
 
         from bus import topics
         from bus.node import Node
+        from bus.stereo import subscribe_captures
 
         self.timeout_s, self.settle_s, self.speed_scale = timeout_s, settle_s, speed_scale
         self.node = Node("calib", bus_cfg)
@@ -202,7 +196,7 @@ class LiveRig:
         self._q: np.ndarray | None = None
         self._captures: dict[str, object] = {}
         self.node.subscribe(topics.ARM_JOINT_STATE, self._on_joints)
-        self.node.subscribe(topics.CAMERA_STEREO, self._on_capture, newest_only=False)
+        subscribe_captures(self.node, self._on_capture)   # pairing + both images (bus/stereo.py)
 
     def _on_joints(self, msg) -> None:
         with self._lock:

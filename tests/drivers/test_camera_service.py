@@ -11,6 +11,7 @@ from bus import topics
 from bus.convert import msg_to_image
 from bus.messages import CaptureRequest
 from bus.node import BusTimeout, Node
+from bus.stereo import subscribe_captures
 from drivers.camera_service import CameraService, CameraServiceOptions
 from drivers.joint_sample import JointSample
 from drivers.stereo_pairing import PairingOptions
@@ -49,13 +50,16 @@ def service(bus_config):
         drivers = Node("drivers", bus_config, role="hub")
         client = Node("client", bus_config)
         svc = CameraService(board, cam, drivers, arm_joint_state,
-                            options=CameraServiceOptions(capture_timeout_s=1.0, status_period_s=0.2, publish_raw_images=True,
+                            options=CameraServiceOptions(capture_timeout_s=1.0, status_period_s=0.2,
                                                          calibration_period_s=0.5))
         try:
-            got = {"stereo": queue.Queue(), "cal": queue.Queue(), "status": queue.Queue(), "left": queue.Queue()}
+            got = {"stereo": queue.Queue(), "cal": queue.Queue(), "status": queue.Queue(), "left": queue.Queue(),
+                   "pairing": queue.Queue()}
             client.subscribe(topics.CAMERA_LEFT_IMAGE, got["left"].put, newest_only=False)
-            client.subscribe(topics.CAMERA_STEREO, got["stereo"].put, newest_only=False)
-            client.subscribe(topics.CAMERA_CALIBRATION, got["cal"].put)
+            client.subscribe(topics.CAMERA_STEREO, got["pairing"].put, newest_only=False)
+            subscribe_captures(client, got["stereo"].put)   # pairing + both images, assembled
+            client.subscribe(topics.CAMERA_LEFT_INFO, got["cal"].put)
+            client.subscribe(topics.CAMERA_RIGHT_INFO, got["cal"].put)
             client.subscribe(topics.DRIVERS_STATUS, got["status"].put)
             svc.start()
             deadline = time.monotonic() + 15
@@ -105,7 +109,13 @@ def test_capture_request_publishes_one_paired_capture(service):
     msg = _get(got["stereo"], lambda m: m.capture_id == reply.capture_id)
     assert msg.trigger_seq == reply.trigger_seq
     left, right = msg_to_image(msg.left), msg_to_image(msg.right)
-    assert left.shape == (H, W, 3) and msg.left.frame_id == "firefly_left" and msg.right.frame_id == "firefly_right"
+    assert left.shape == (H, W, 3) and msg.left.frame_id == "camera_left_optical_frame"
+    assert msg.right.frame_id == "camera_right_optical_frame"
+    # images are stamped at the trigger; the pairing on the bus carries no pixels
+    assert msg.left.timestamp.ToNanoseconds() == msg.right.timestamp.ToNanoseconds() == msg.trigger_stamp_ns
+    pairing = _get(got["pairing"], lambda m: m.capture_id == reply.capture_id)
+    assert not pairing.HasField("left") and not pairing.HasField("right") and (pairing.width, pairing.height) == (W, H)
+    assert pairing.ByteSize() < 10_000 + pairing.sim_truth.ByteSize()
     pulse = fake.pulses[-1]
     assert PatternImageSource.decode_seq(left) == PatternImageSource.decode_seq(right) == pulse.seq
     # The joint state is the arm's state at the trigger.
@@ -115,8 +125,8 @@ def test_capture_request_publishes_one_paired_capture(service):
     assert abs(msg.left_stamp_ns - pulse.stamp_ns) < MS and abs(msg.trigger_stamp_ns - pulse.stamp_ns) < 5 * MS
     assert msg.exposure_us == 100.0 and msg.flash_ms == 200.0
     assert msg.simulated and msg.source == "fake:synthetic-pattern+truth"
-    raw = _get(got["left"], lambda im: im.timestamp.ToNanoseconds() == msg.left_stamp_ns)
-    np.testing.assert_array_equal(msg_to_image(raw), left)  # the viewer topic carries the same frame
+    raw = _get(got["left"], lambda im: im.timestamp.ToNanoseconds() == msg.trigger_stamp_ns)
+    np.testing.assert_array_equal(msg_to_image(raw), left)  # the image topic carries the frame
     ids = np.frombuffer(msg.sim_truth.instance_ids, "<i4").reshape(msg.sim_truth.height, msg.sim_truth.width)
     assert ids[110, 60] == 5 and ids[0, 0] == -1 and dict(msg.sim_truth.instance_class) == {5: 1}
 
@@ -125,9 +135,10 @@ def test_calibration_and_status_are_published(service):
     fake, svc, client, got = service
     cals = [_get(got["cal"]), _get(got["cal"])]
     by_frame = {c.frame_id: c for c in cals}
-    assert set(by_frame) == {"firefly_left", "firefly_right"}
-    assert by_frame["firefly_right"].P[3] == pytest.approx(-104.72209)
-    assert by_frame["firefly_left"].K[0] == pytest.approx(1749.35962) and by_frame["firefly_left"].width == 1440
+    assert set(by_frame) == {"camera_left_optical_frame", "camera_right_optical_frame"}
+    assert by_frame["camera_right_optical_frame"].P[3] == pytest.approx(-104.72209)
+    left_cal = by_frame["camera_left_optical_frame"]
+    assert left_cal.K[0] == pytest.approx(1749.35962) and left_cal.width == 1440
     st = _get(got["status"], lambda m: m.node == "drivers/camera")
     counters = {c.name: c.value for c in st.counters}
     for k in ("camera.left.fps", "camera.left.dropped", "camera.right.dropped", "camera.pairs",

@@ -51,6 +51,14 @@ def test_raw_image_bytes_and_noncontiguous_input():
     np.testing.assert_array_equal(msg_to_image(msg), img)
 
 
+def test_pairing_without_images_is_the_base_plus_truth():
+    base = m.StereoCapture(capture_id="c-2", trigger_stamp_ns=7, left_frame_id="l", right_frame_id="r")
+    got = m.StereoCapture.FromString(encode_stereo_capture(base, truth=sim_truth_parts(
+        {"instance_ids": np.zeros((2, 3), np.int32)})))
+    assert not got.HasField("left") and not got.HasField("right") and got.sim_truth.width == 3
+    assert got.capture_id == "c-2" and got.left_frame_id == "l"
+
+
 def test_base_must_not_carry_images():
     base = m.StereoCapture()
     base.left.width = 1

@@ -1,10 +1,12 @@
-"""The drivers node's transforms agree with the robot model's forward kinematics."""
+"""The drivers node's transforms (tf + tf_static) agree with the robot model's forward kinematics, and the
+left-to-right camera transform comes from the stereo calibration."""
 from __future__ import annotations
 
 import numpy as np
 
 from bus.convert import quaternion_to_rotation
 from bus.session import BusConfig
+from calib.stereo_model import load_rig_stereo_model
 from drivers.node import DriversNode
 from robot_model.kinematics import RobotModel
 from robot_model.xarm6 import HOME_Q
@@ -17,15 +19,42 @@ def _T(tf):
     return T
 
 
-def test_tf_chain_composes_to_the_camera_pose():
+def _tree(*msgs):
+    return {t.child_frame_id: (t.parent_frame_id, _T(t)) for msg in msgs for t in msg.transforms}
+
+
+def _pose(tree, frame):
+    T = np.eye(4)
+    while frame in tree:
+        parent, Tpc = tree[frame]
+        T = Tpc @ T
+        frame = parent
+    assert frame == "map"
+    return T
+
+
+def test_tf_tree_composes_to_the_robot_model_poses():
     rm = RobotModel()
     node = DriversNode(BusConfig(), arm=None, board=None, camera=None, robot_model=rm)
     q = np.asarray(HOME_Q) + np.array([0.1, -0.2, 0.3, 0.1, -0.1, 0.2])
-    msg = node.transforms(q, 5)
-    names = [(t.parent_frame_id, t.child_frame_id) for t in msg.transforms]
-    assert names == [("map", "arm_base"), ("arm_base", "flange"), ("flange", "firefly_left"),
-                     ("firefly_left", "firefly_right")]
-    Ts = [_T(t) for t in msg.transforms]
-    np.testing.assert_allclose(Ts[0] @ Ts[1] @ Ts[2], rm.fk_camera(q), atol=1e-9)
-    np.testing.assert_allclose(Ts[0] @ Ts[1] @ Ts[2] @ Ts[3], rm.fk_camera_right(q), atol=1e-9)
-    np.testing.assert_allclose(Ts[0][:3, 3], [0, -0.095, 0.70628], atol=1e-6)
+    dynamic, static = node.transforms(q, 5), node.static_transforms(5)
+    assert [(t.parent_frame_id, t.child_frame_id) for t in dynamic.transforms] == [
+        ("link_base", "link1"), ("link1", "link2"), ("link2", "link3"), ("link3", "link4"), ("link4", "link5"),
+        ("link5", "link6")]
+    assert [(t.parent_frame_id, t.child_frame_id) for t in static.transforms] == [
+        ("map", "base_footprint"), ("base_footprint", "link_base"), ("link6", "camera_left_optical_frame"),
+        ("camera_left_optical_frame", "camera_right_optical_frame")]
+    tree = _tree(dynamic, static)
+    np.testing.assert_allclose(_pose(tree, "camera_left_optical_frame"), rm.fk_camera(q), atol=1e-9)
+    np.testing.assert_allclose(_pose(tree, "link6"), rm.fk_flange(q), atol=1e-9)
+    np.testing.assert_allclose(_pose(tree, "link_base")[:3, 3], [0, -0.095, 0.70628], atol=1e-6)
+    # no stereo calibration: the robot description's nominal right camera
+    np.testing.assert_allclose(_pose(tree, "camera_right_optical_frame"), rm.fk_camera_right(q), atol=1e-9)
+
+
+def test_left_to_right_transform_comes_from_the_stereo_calibration():
+    sm = load_rig_stereo_model()
+    node = DriversNode(BusConfig(), arm=None, board=None, camera=None, robot_model=RobotModel(), stereo_model=sm)
+    tf = [t for t in node.static_transforms(5).transforms if t.child_frame_id == "camera_right_optical_frame"][0]
+    np.testing.assert_allclose(_T(tf), sm.T_left_right, atol=1e-6)
+    assert abs(np.linalg.norm(_T(tf)[:3, 3]) - 0.06) > 1e-4        # the calibrated baseline, not the nominal 60 mm

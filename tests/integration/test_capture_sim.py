@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from bus import topics
+from bus.stereo import subscribe_captures
 from bus.convert import msg_to_image
 from bus.messages import CaptureRequest
 from bus.node import BusTimeout, Node
@@ -51,8 +52,8 @@ def test_simulated_capture_on_the_bus(bus_config):
                             options=CameraServiceOptions(capture_timeout_s=5.0, calibration_period_s=0.5))
         try:
             stereo, cals = queue.Queue(), queue.Queue()
-            client.subscribe(topics.CAMERA_STEREO, stereo.put, newest_only=False)
-            client.subscribe(topics.CAMERA_CALIBRATION, cals.put)
+            subscribe_captures(client, stereo.put)            # pairing + both images
+            client.subscribe(topics.CAMERA_LEFT_INFO, cals.put)
             svc.start()
             deadline = time.monotonic() + 20
             while True:

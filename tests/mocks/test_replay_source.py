@@ -6,6 +6,7 @@ import pytest
 
 from bus import codec, topics
 from bus.messages import JointState, RawImage, StereoCapture
+from bus.stereo import split_capture
 from mocks.replay_source import ReplayImageSource, ReplaySourceError
 from recorder.mcap_writer import McapRecordWriter, McapWriterOptions
 
@@ -23,18 +24,25 @@ def _capture(i: int) -> StereoCapture:
     return cap
 
 
-def _record(path, jpeg_quality=0, n=4):
-    name = "blightscout.StereoCapture"
+def _record(path, jpeg_quality=0, n=4, layout="split"):
+    """A recording of n captures: "split" as the drivers publish them (per-camera images + pairing), or
+    "legacy" (one StereoCapture with the pixels inline, as recordings before the per-camera channels)."""
     with McapRecordWriter(path, McapWriterOptions(min_free_disk_mb=1, jpeg_quality=jpeg_quality)) as w:
         for i in range(n):
-            w.write(topics.CAMERA_STEREO.key("sim"), name, "protobuf", codec.schema_for(name),
-                    _capture(i).SerializeToString(), 1_000 + i)
+            cap = _capture(i)
+            cap.trigger_stamp_ns = 5_000 + i
+            parts = [(topics.CAMERA_STEREO, cap)] if layout == "legacy" else list(zip(
+                (topics.CAMERA_STEREO, topics.CAMERA_LEFT_IMAGE, topics.CAMERA_RIGHT_IMAGE), split_capture(cap)))
+            for t, msg in reversed(parts):   # images first, as published
+                name = codec.type_name(msg)
+                w.write(t.key("sim"), name, "protobuf", codec.schema_for(name), msg.SerializeToString(), 1_000 + i)
             w.write(topics.ARM_JOINT_STATE.key("sim"), "blightscout.JointState", "protobuf",
                     codec.schema_for("blightscout.JointState"), JointState(seq=i).SerializeToString(), 1_000 + i)
 
 
-def test_sequence_mode_serves_recorded_pairs_in_order_and_loops(tmp_path):
-    _record(tmp_path / "r.mcap")
+@pytest.mark.parametrize("layout", ["split", "legacy"])
+def test_sequence_mode_serves_recorded_pairs_in_order_and_loops(tmp_path, layout):
+    _record(tmp_path / "r.mcap", layout=layout)
     src = ReplayImageSource(tmp_path / "r.mcap")
     assert len(src) == 4 and "replay" in src.name
     frames = [src.render(seq, None) for seq in range(5)]
@@ -48,8 +56,9 @@ def test_sequence_mode_serves_recorded_pairs_in_order_and_loops(tmp_path):
     assert f1.extras["instance_ids"].shape == (48, 64) and (f1.extras["instance_ids"] == 1).all()
 
 
-def test_nearest_joint_mode_and_jpeg_recordings(tmp_path):
-    _record(tmp_path / "j.mcap", jpeg_quality=95)
+@pytest.mark.parametrize("layout", ["split", "legacy"])
+def test_nearest_joint_mode_and_jpeg_recordings(tmp_path, layout):
+    _record(tmp_path / "j.mcap", jpeg_quality=95, layout=layout)
     src = ReplayImageSource(tmp_path / "j.mcap", mode="nearest_joint", loop=False)
     f = src.render(7, JointState(position=[0.21] * 6))
     assert f.extras["recorded_capture_id"] == "cap2" and f.left.shape == (48, 64, 3)

@@ -10,6 +10,7 @@ import pytest
 from bus import topics
 from bus.messages import JointState, NodeStatus, RawImage, StereoCapture
 from bus.node import Node
+from bus.stereo import split_capture, subscribe_captures
 from recorder.config import RecorderConfig
 from recorder.info import recording_info
 from recorder.mcap_reader import iter_recording, read_metadata
@@ -155,7 +156,8 @@ def test_selector_and_remap_rules():
         ReplayOptions(rate=-1)
 
 
-def test_replay_answers_capture_and_goal_queries_like_the_drivers_node(tmp_path, bus_config):
+@pytest.mark.parametrize("layout", ["split", "legacy"])
+def test_replay_answers_capture_and_goal_queries_like_the_drivers_node(tmp_path, bus_config, layout):
     from bus import codec
     from bus.messages import ArmGoal, CaptureRequest
     from bus.node import BusTimeout
@@ -163,10 +165,17 @@ def test_replay_answers_capture_and_goal_queries_like_the_drivers_node(tmp_path,
     path = tmp_path / "inspection.mcap"
     with McapRecordWriter(path, McapWriterOptions(min_free_disk_mb=1)) as w:
         for i in range(3):
-            st = StereoCapture(capture_id=f"c{i}", trigger_seq=10 + i, joint_state=JointState(position=[i] * 6))
+            st = StereoCapture(capture_id=f"c{i}", trigger_seq=10 + i, trigger_stamp_ns=500 + i,
+                               joint_state=JointState(position=[i] * 6))
             st.left.CopyFrom(_image(i))
-            w.write(topics.CAMERA_STEREO.key("rec"), "blightscout.StereoCapture", "protobuf",
-                    codec.schema_for("blightscout.StereoCapture"), st.SerializeToString(), 1000 + i)
+            st.right.CopyFrom(_image(i + 100))
+            st.right.frame_id = "right"
+            parts = [(topics.CAMERA_STEREO, st)] if layout == "legacy" else list(zip(
+                (topics.CAMERA_LEFT_IMAGE, topics.CAMERA_RIGHT_IMAGE, topics.CAMERA_STEREO), split_capture(st)[1:]
+                + split_capture(st)[:1]))
+            for t, msg in parts:
+                name = codec.type_name(msg)
+                w.write(t.key("rec"), name, "protobuf", codec.schema_for(name), msg.SerializeToString(), 1000 + i)
             w.write(topics.ARM_JOINT_STATE.key("rec"), "blightscout.JointState", "protobuf",
                     codec.schema_for("blightscout.JointState"), JointState(seq=i).SerializeToString(), 1000 + i)
     got = []
@@ -175,7 +184,7 @@ def test_replay_answers_capture_and_goal_queries_like_the_drivers_node(tmp_path,
     tp = player.run_in_thread()
     client = Node("pipeline", bus_config)
     try:
-        client.subscribe(topics.CAMERA_STEREO, got.append, newest_only=False)
+        subscribe_captures(client, got.append)
         deadline = time.time() + 15
         while True:
             try:
@@ -191,6 +200,7 @@ def test_replay_answers_capture_and_goal_queries_like_the_drivers_node(tmp_path,
         assert not replies[3].ok and "all 3 recorded captures" in replies[3].message
         _wait(lambda: len(got) == 3, what="the replayed captures")
         assert [c.capture_id for c in got] == ["c0", "c1", "c2"] and got[1].left.data == _image(1).data
+        assert got[2].right.data == _image(102).data
         assert player.done.is_set() and tp.is_alive()        # timed stream over, still serving
     finally:
         client.close()

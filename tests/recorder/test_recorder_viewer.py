@@ -8,6 +8,7 @@ from bus import codec, topics
 from bus.messages import (Candidate, CameraCalibration, ClassMetrics, Detection, Detections, FrameTransforms,
                           JointState, Log, MapSummary, Metrics, PackedElementField, PhaseTiming, PointCloud,
                           RawImage, StereoCapture, SymptomCluster, ViewpointPlan, VoxelList)
+from bus.stereo import split_capture
 from recorder.mcap_writer import McapRecordWriter, McapWriterOptions
 from recorder.urdf_chain import parse_urdf
 from recorder.viewer import (BlightscoutViewer, class_colors, mat_to_quat_xyzw, mcap_to_rrd, point_cloud_fields,
@@ -42,7 +43,8 @@ def _cloud() -> PointCloud:
 
 def _messages():
     """(topic, message) pairs covering every type the viewer draws."""
-    stereo = StereoCapture(capture_id="c0", trigger_seq=1, joint_state=JointState(names=NAMES, position=Q))
+    stereo = StereoCapture(capture_id="c0", trigger_seq=1, trigger_stamp_ns=999,
+                           joint_state=JointState(names=NAMES, position=Q))
     stereo.left.CopyFrom(_image())
     stereo.right.CopyFrom(_image(value=50))
     stereo.right.frame_id = "camera_right_optical_frame"
@@ -71,9 +73,10 @@ def _messages():
     t = tf.transforms.add()
     t.parent_frame_id, t.child_frame_id = "base_footprint", "link_base"
     t.rotation.w = 1.0
-    return [(topics.CAMERA_CALIBRATION, cal), (topics.TF, tf),
+    pairing, left, right = split_capture(stereo)      # as the drivers publish a capture
+    return [(topics.CAMERA_LEFT_INFO, cal), (topics.TF, tf),
             (topics.ARM_JOINT_STATE, JointState(names=NAMES, position=Q)),
-            (topics.CAMERA_STEREO, stereo), (topics.CAMERA_LEFT_IMAGE, _image()),
+            (topics.CAMERA_LEFT_IMAGE, left), (topics.CAMERA_RIGHT_IMAGE, right), (topics.CAMERA_STEREO, pairing),
             (topics.PERCEPTION_DETECTIONS, det), (topics.PERCEPTION_CLOUD, _cloud()),
             (topics.MAP_VOXELS, vox), (topics.MAP_SUMMARY, summary), (topics.PLAN_VIEWPOINT, plan),
             (topics.EVAL_METRICS, metrics), (topics.LOG, Log(level=2, message="viewpoint 1 done", name="pipeline"))]
@@ -123,7 +126,9 @@ def test_rerun_own_mcap_loader_reads_our_recording(recording, tmp_path):
 
     assert "'Image:buffer'" in cols(topics.CAMERA_LEFT_IMAGE), summary           # foxglove.RawImage -> Image
     assert "'Transform3D:child_frame'" in cols(topics.TF)                         # FrameTransforms -> Transform3D
-    assert "'Pinhole:image_from_camera'" in cols(topics.CAMERA_CALIBRATION)      # CameraCalibration -> Pinhole
+    assert "'Image:buffer'" in cols(topics.CAMERA_RIGHT_IMAGE)
+    assert "'CoordinateFrame:frame'" in cols(topics.CAMERA_LEFT_IMAGE)           # the image sits in its frame id
+    assert "'Pinhole:image_from_camera'" in cols(topics.CAMERA_LEFT_INFO)        # CameraCalibration -> Pinhole
     assert "'Points3D:positions'" in cols(topics.PERCEPTION_CLOUD)
     assert "'blightscout.StereoCapture:message'" in cols(topics.CAMERA_STEREO)  # our own schema, decoded
 

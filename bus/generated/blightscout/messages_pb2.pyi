@@ -164,7 +164,7 @@ class SimTruth(_message.Message):
     def __init__(self, width: _Optional[int] = ..., height: _Optional[int] = ..., instance_ids: _Optional[bytes] = ..., instance_class: _Optional[_Mapping[int, int]] = ..., depth: _Optional[bytes] = ...) -> None: ...
 
 class StereoCapture(_message.Message):
-    __slots__ = ("capture_id", "trigger_seq", "trigger_stamp_ns", "left_stamp_ns", "right_stamp_ns", "left", "right", "exposure_us", "gain_db", "flash_ms", "joint_state", "simulated", "sim_truth", "source")
+    __slots__ = ("capture_id", "trigger_seq", "trigger_stamp_ns", "left_stamp_ns", "right_stamp_ns", "left", "right", "exposure_us", "gain_db", "flash_ms", "joint_state", "simulated", "sim_truth", "source", "left_frame_id", "right_frame_id", "width", "height")
     CAPTURE_ID_FIELD_NUMBER: _ClassVar[int]
     TRIGGER_SEQ_FIELD_NUMBER: _ClassVar[int]
     TRIGGER_STAMP_NS_FIELD_NUMBER: _ClassVar[int]
@@ -179,6 +179,10 @@ class StereoCapture(_message.Message):
     SIMULATED_FIELD_NUMBER: _ClassVar[int]
     SIM_TRUTH_FIELD_NUMBER: _ClassVar[int]
     SOURCE_FIELD_NUMBER: _ClassVar[int]
+    LEFT_FRAME_ID_FIELD_NUMBER: _ClassVar[int]
+    RIGHT_FRAME_ID_FIELD_NUMBER: _ClassVar[int]
+    WIDTH_FIELD_NUMBER: _ClassVar[int]
+    HEIGHT_FIELD_NUMBER: _ClassVar[int]
     capture_id: str
     trigger_seq: int
     trigger_stamp_ns: int
@@ -193,7 +197,11 @@ class StereoCapture(_message.Message):
     simulated: bool
     sim_truth: SimTruth
     source: str
-    def __init__(self, capture_id: _Optional[str] = ..., trigger_seq: _Optional[int] = ..., trigger_stamp_ns: _Optional[int] = ..., left_stamp_ns: _Optional[int] = ..., right_stamp_ns: _Optional[int] = ..., left: _Optional[_Union[_RawImage_pb2.RawImage, _Mapping]] = ..., right: _Optional[_Union[_RawImage_pb2.RawImage, _Mapping]] = ..., exposure_us: _Optional[float] = ..., gain_db: _Optional[float] = ..., flash_ms: _Optional[float] = ..., joint_state: _Optional[_Union[JointState, _Mapping]] = ..., simulated: _Optional[bool] = ..., sim_truth: _Optional[_Union[SimTruth, _Mapping]] = ..., source: _Optional[str] = ...) -> None: ...
+    left_frame_id: str
+    right_frame_id: str
+    width: int
+    height: int
+    def __init__(self, capture_id: _Optional[str] = ..., trigger_seq: _Optional[int] = ..., trigger_stamp_ns: _Optional[int] = ..., left_stamp_ns: _Optional[int] = ..., right_stamp_ns: _Optional[int] = ..., left: _Optional[_Union[_RawImage_pb2.RawImage, _Mapping]] = ..., right: _Optional[_Union[_RawImage_pb2.RawImage, _Mapping]] = ..., exposure_us: _Optional[float] = ..., gain_db: _Optional[float] = ..., flash_ms: _Optional[float] = ..., joint_state: _Optional[_Union[JointState, _Mapping]] = ..., simulated: _Optional[bool] = ..., sim_truth: _Optional[_Union[SimTruth, _Mapping]] = ..., source: _Optional[str] = ..., left_frame_id: _Optional[str] = ..., right_frame_id: _Optional[str] = ..., width: _Optional[int] = ..., height: _Optional[int] = ...) -> None: ...
 
 class Detection(_message.Message):
     __slots__ = ("class_id", "class_name", "score", "x1", "y1", "x2", "y2", "mask_width", "mask_height", "mask")
