@@ -158,6 +158,8 @@ class ExecutionResult:
     driver's goal tolerance. fault/message/error_code say why not. send_jitter_s: per-cycle lateness of each
     send against its absolute deadline (s); call_latency_s: duration of each SDK call (s).
     max_tracking_error_rad: max over cycles of |measured - commanded| (includes the report latency).
+    stop_confirmed: after a fault or a stop request, whether the controller confirmed the stop (state 4);
+    None when no stop was needed (success, hold).
     """
 
     ok: bool
@@ -170,6 +172,7 @@ class ExecutionResult:
     max_tracking_error_rad: float = 0.0
     send_jitter_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     call_latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stop_confirmed: bool | None = None
 
     def raise_for_fault(self) -> None:
         """Raise ArmFaultError if the execution did not succeed."""

@@ -5,7 +5,8 @@
 - serves `arm/goal` (ArmGoal -> ArmGoalResult): a trajectory (already time-parameterized and limit-checked
   by the sender; checked again here) or a joint target (time law by `plan_fn`, default a Ruckig
   rest-to-rest straight joint move from the arm's commanded joints, no collision check); `dry_run` checks
-  only.
+  only. `speed_scale` must be in (0, 1]: 0 (unset), negative or NaN is refused, never taken as full speed. A
+  goal the planner cannot reach (in collision, no path) is refused with the planner's reason.
   It replies when the goal is reached, refused or failed;
 - serves `arm/stop` (stop now: controller state 4, motors hold) and `arm/recover` (clear faults,
   re-enable, hold);
@@ -27,6 +28,7 @@ from bus.node import Node
 from drivers.arm import Arm, ArmFault, ArmFaultError, ArmState, ExecutionResult, TargetRejected
 from drivers.arm_checks import check_joint_target, prepare_stream
 from drivers.joint_motion import point_to_point
+from robot_model.motion import PlanningError
 from robot_model.trajectory import TimedTrajectory
 from robot_model.xarm6 import JOINT_NAMES, XARM6_LIMITS
 
@@ -115,7 +117,6 @@ class ArmService:
         self.on_state = on_state  # every sampled state, before it is published (e.g. the trigger-time history)
         self.node = node
         self.cfg = config or ArmServiceConfig()
-        self.limits = getattr(arm, "limits", XARM6_LIMITS)
         self.plan_fn = plan_fn or (lambda q0, q1: point_to_point(q0, q1, self.limits, self.cfg.joint_target_dt_s))
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -123,6 +124,11 @@ class ArmService:
         self._seq = 0
         self._last_result: ExecutionResult | None = None
         self._pub_js = self._pub_status = self._pub_fault = None
+
+    @property
+    def limits(self):
+        """The arm's joint limits now (a real arm's table is known only once it is connected)."""
+        return getattr(self.arm, "limits", XARM6_LIMITS)
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "ArmService":
@@ -230,13 +236,19 @@ class ArmService:
 
     def _on_goal(self, goal: m.ArmGoal) -> m.ArmGoalResult:
         gid = goal.goal_id
-        scale = goal.speed_scale if goal.speed_scale > 0 else 1.0
+        scale = float(goal.speed_scale)
         try:
+            if not 0.0 < scale <= 1.0:  # also NaN; 0 is what an unset field reads as
+                raise TargetRejected(f"speed_scale: must be in (0, 1], got {scale:g}"
+                                     + (" (unset: give the goal a speed scale)" if scale == 0.0 else ""))
             if len(goal.trajectory.points):
                 traj = trajectory_from_msg(goal.trajectory)
             elif len(goal.joint_target):
                 target = check_joint_target(np.asarray(goal.joint_target), self.limits)
-                traj = self.plan_fn(self._start_q(), target)
+                try:
+                    traj = self.plan_fn(self._start_q(), target)
+                except (PlanningError, ValueError) as e:  # e.g. the goal is in collision: a refusal, not a failure
+                    raise TargetRejected(f"no motion planned: {e}") from None
             else:
                 raise TargetRejected("goal: has neither trajectory points nor a joint target")
             if goal.dry_run:

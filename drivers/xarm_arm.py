@@ -38,7 +38,8 @@ from drivers.arm import (ArmConnectionError, ArmFault, ArmFaultError, ArmState, 
 from drivers.arm_checks import WorkspaceCheck, prepare_stream
 from drivers.joint_motion import braking
 from robot_model.trajectory import TimedTrajectory
-from robot_model.xarm6 import XARM6_LIMITS, JointLimits
+from robot_model.xarm6 import (LIMIT_TABLES, XARM6_LIMITS, JointLimits, intersect_limits, limit_table_for_serial,
+                                limits_for_table)
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +63,9 @@ class XArmConfig:
 
     Fields:
       ip: controller address (the SDK's ports 502 and 30001-30003 are fixed).
+      connect_timeout_s: connect() gives up with one ArmConnectionError after this long. The SDK alone
+        retries GET_VERSION 100 times with its 2 s reply timeout: a box that accepts TCP but never answers
+        would block it for about 3.5 minutes.
       control_mode: "servo" (mode 1: stream every sample, the primary path) or "online" (mode 6: the
         controller re-plans to each sparse target with speed/acceleration limits; no jerk limit).
       stream_rate_hz: servo stream rate, 100-250 Hz (the control box takes at most 250 Hz).
@@ -69,6 +73,8 @@ class XArmConfig:
       velocity_scale: factor in (0, 1] applied to every trajectory on top of execute()'s speed_scale.
       report_type: SDK report stream, "real" (30003, 100 Hz) or "rich" (30002, 5 Hz on the real box).
       watchdog_cycles: the watchdog stops the arm after this many periods without stream progress (>= 2).
+        A real control box blocks single servo-j calls for about 190 ms now and then (DRIVERS.md §1.1, SDK
+        issue #154), so on the robot this must cover ~0.2 s (field default: 30 cycles at 100 Hz).
       call_timeout_s: SDK command reply timeout (the SDK's default is 2 s).
       stop_timeout_s: how long stop() retries set_state(4) until the controller reports state 4.
       start_tolerance_rad: max distance between a trajectory's first sample and the arm's joints.
@@ -86,6 +92,7 @@ class XArmConfig:
     """
 
     ip: str = "192.168.1.185"
+    connect_timeout_s: float = 10.0
     control_mode: str = "servo"
     stream_rate_hz: float = 100.0
     online_rate_hz: float = 25.0
@@ -117,7 +124,7 @@ class XArmConfig:
             raise ValueError(f"report_type: must be 'real' or 'rich', got {self.report_type!r}")
         if int(self.watchdog_cycles) < 2:
             raise ValueError(f"watchdog_cycles: must be >= 2, got {self.watchdog_cycles}")
-        for name in ("call_timeout_s", "stop_timeout_s", "start_tolerance_rad", "goal_tolerance_rad",
+        for name in ("connect_timeout_s", "call_timeout_s", "stop_timeout_s", "start_tolerance_rad", "goal_tolerance_rad",
                      "settle_timeout_s", "mode_switch_timeout_s", "error_poll_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
@@ -174,10 +181,16 @@ class XArmDriver:
 
     driver_name = "xarm"
 
-    def __init__(self, config: XArmConfig | None = None, limits: JointLimits = XARM6_LIMITS,
+    def __init__(self, config: XArmConfig | None = None, limits: JointLimits | None = None,
                  workspace_check: WorkspaceCheck | None = None) -> None:
+        """`limits`: an extra cap on the arm's own limits (None: the connected arm's table alone). Until
+        connect() has read the arm's serial number the narrowest known table is in force."""
         self.cfg = config or XArmConfig()
-        self.limits = limits
+        self._limits_cap = limits
+        self.limits = limits if limits is not None else XARM6_LIMITS
+        #: which joint-limit table is in force (see robot_model.xarm6.LIMIT_TABLES), and the arm's identity
+        self.limit_table = "xarm6-narrowest (no arm connected)"
+        self.identity: dict[str, str] = {}
         self.workspace_check = workspace_check
         self._api = None
         self._lock = threading.RLock()         # driver state (not the SDK's own lock)
@@ -231,6 +244,12 @@ class XArmDriver:
             return
         self._open_api()
         api = self._api
+        try:
+            self._adopt_limits(api)
+        except ArmConnectionError:
+            self._api = None
+            api.disconnect()
+            raise
         code, (err, warn) = api.get_err_warn_code()
         if code != 0:
             self._api = None
@@ -266,11 +285,7 @@ class XArmDriver:
             logging.getLogger("origin.print").setLevel(logging.WARNING)
         previous_default = socket.getdefaulttimeout()
         try:
-            with self._sdk_stdout():
-                api = XArmAPI(self.cfg.ip, is_radian=True, forbid_uds=True, report_type=self.cfg.report_type)
-        except Exception as e:  # the SDK raises bare Exception('connect socket failed')
-            raise ArmConnectionError(f"xArm at {self.cfg.ip}: cannot connect ({e}); is the controller on and "
-                                     f"reachable on port 502?") from e
+            api = self._connect_bounded(XArmAPI)
         finally:
             # The SDK's SocketPort set a process-wide 1 s default; every later socket of ours must not inherit it.
             socket.setdefaulttimeout(previous_default)
@@ -293,6 +308,85 @@ class XArmDriver:
             self._meas_stamp_ns = time.time_ns()
             self._meas_mono = 0.0  # no velocity from the first report (no previous sample)
             self._q_cmd = None
+
+    def _connect_bounded(self, api_class):
+        """The SDK's connect() on a helper thread, given up after connect_timeout_s.
+
+        The SDK connects in its constructor and retries GET_VERSION up to 100 times with a 2 s reply timeout
+        each; constructed with do_not_open, its connect() runs here while this thread waits at most
+        connect_timeout_s. On a timeout the half-open SDK object is disconnected (its retries then fail fast)
+        and one ArmConnectionError says so. Stdout is redirected around the wait only (never from the helper,
+        which may outlive it)."""
+        ip, limit = self.cfg.ip, self.cfg.connect_timeout_s
+        api = api_class(ip, is_radian=True, forbid_uds=True, report_type=self.cfg.report_type, do_not_open=True)
+        box: dict = {}
+
+        def connect() -> None:
+            try:
+                api.connect()
+            except Exception as e:  # noqa: BLE001 - the SDK raises bare Exception('connect socket failed')
+                box["error"] = e
+
+        worker = threading.Thread(target=connect, name=f"xarm-connect-{ip}", daemon=True)
+        with self._sdk_stdout():
+            worker.start()
+            worker.join(limit)
+        if worker.is_alive():
+            threading.Thread(target=api.disconnect, name=f"xarm-abandon-{ip}", daemon=True).start()
+            raise ArmConnectionError(f"xArm at {ip}: no answer within {limit:g} s (arm.connect_timeout_s); the "
+                                     f"controller accepts connections but does not reply: is it still booting, "
+                                     f"or is another program holding it?")
+        if "error" in box:
+            raise ArmConnectionError(f"xArm at {ip}: cannot connect ({box['error']}); is the controller on and "
+                                     f"reachable on port 502?") from box["error"]
+        return api
+
+    def _adopt_limits(self, api) -> None:
+        """Take the joint limits of the arm actually connected: its serial number picks the table the SDK
+        checks every target against (robot_model.xarm6.limit_table_for_serial), intersected with the SDK's own
+        table for it (should a newer SDK be narrower) and with the constructor's cap. Raises
+        ArmConnectionError for a controller that is not an xArm6 or whose serial number the SDK cannot read."""
+        ip = self.cfg.ip
+        axis, device_type, sn = int(api.axis or 0), int(api.device_type or 0), str(api.sn or "")
+        version = ".".join(str(v) for v in api.version_number) if api.version_number else "unknown"
+        self.identity = {"serial": sn or "unknown", "control_box_serial": str(api.control_box_sn or "unknown"),
+                         "firmware": version, "axis": str(axis), "type": str(device_type)}
+        if axis != 6 or device_type != 6:
+            raise ArmConnectionError(f"xArm at {ip}: the controller reports a {axis}-axis arm of type {device_type} "
+                                     f"(SN {sn or 'unknown'}); blightscout models the xArm6 (6 axes, type 6) only")
+        try:
+            table = limit_table_for_serial(sn)
+        except ValueError as e:
+            raise ArmConnectionError(f"xArm at {ip}: {e}") from None
+        limits = limits_for_table(table, self._limits_cap)
+        sdk = self._sdk_table(sn, axis, device_type)
+        if sdk is not None:
+            lower, upper = sdk
+            if np.any(lower > LIMIT_TABLES[table][0] + 1e-9) or np.any(upper < LIMIT_TABLES[table][1] - 1e-9):
+                log.warning("xArm %s: the SDK's joint-limit table for SN %s is narrower than ours (%s); using both",
+                            ip, sn, table)
+            limits = intersect_limits(limits, JointLimits(lower, upper, limits.velocity, limits.acceleration,
+                                                          limits.jerk))
+        if self._limits_cap is not None:
+            limits = intersect_limits(limits, self._limits_cap)
+        self.limits = limits
+        self.limit_table = table
+        log.info("xArm %s: SN %s, firmware %s, joint-limit table %s", ip, sn, version, table)
+
+    @staticmethod
+    def _sdk_table(sn: str, axis: int, device_type: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lower, upper) of the SDK's own XCONF.Robot.JOINT_LIMITS entry for this arm, chosen by the SDK's rule."""
+        try:
+            from xarm.core.config.x_config import XCONF
+        except ImportError:  # pragma: no cover
+            return None
+        key = device_type
+        if sn and sn[2:6].isdigit() and 1305 <= int(sn[2:6]) < 8500:
+            key = int(f"{axis}1305")
+        table = XCONF.Robot.JOINT_LIMITS.get(axis, {}).get(key)
+        if not table or len(table) < 6:
+            return None
+        return np.array([t[0] for t in table[:6]], dtype=float), np.array([t[1] for t in table[:6]], dtype=float)
 
     def _on_connect_changed(self, item: dict) -> None:
         socket.setdefaulttimeout(self._default_socket_timeout)
@@ -495,6 +589,7 @@ class XArmDriver:
                                     name=f"xarm-stream-{self.cfg.ip}", daemon=True)
         watchdog = threading.Thread(target=self._watchdog_thread, args=(period, done),
                                     name=f"xarm-watchdog-{self.cfg.ip}", daemon=True)
+        self._watchdog_stop: bool | None = None  # the watchdog's stop attempt: confirmed / not / none made
         t0 = time.monotonic()
         streamer.start()
         watchdog.start()
@@ -512,14 +607,19 @@ class XArmDriver:
                                  send_jitter_s=jitter, call_latency_s=latency)
         if err is None:
             err = self._settle(samples.q[-1])
-        elif err.fault in (ArmFault.STREAM_STALLED, ArmFault.CALL_TIMEOUT):
-            err = self._disconnect_cause(err)
         if err is not None:
-            if not err.fault.is_request or err.fault == ArmFault.STOP_REQUESTED:
-                self._stop_controller()
+            stop_confirmed = self._watchdog_stop
+            if stop_confirmed is None and (not err.fault.is_request or err.fault == ArmFault.STOP_REQUESTED):
+                stop_confirmed = self._stop_controller()
+            if err.fault in (ArmFault.STREAM_STALLED, ArmFault.CALL_TIMEOUT) and not stop_confirmed:
+                err = self._disconnect_cause(err)
+            if stop_confirmed is not None and err.fault != ArmFault.STOP_REQUESTED:
+                err = ArmFaultError(err.fault, f"{err.message}; {self._stop_outcome(stop_confirmed)}",
+                                    err.error_code, err.warn_code)
             if not err.fault.is_request:
                 self._latch(err)
             result.fault, result.message, result.error_code = err.fault, err.message, err.error_code
+            result.stop_confirmed = stop_confirmed
         else:
             result.ok = True
             result.message = f"reached the end of the trajectory ({samples.n_samples} samples)"
@@ -624,19 +724,27 @@ class XArmDriver:
             if stalled > limit and self._abort is None:
                 self._abort = ArmFaultError(ArmFault.STREAM_STALLED,
                                             f"no stream progress for {stalled * 1e3:.0f} ms (> {self.cfg.watchdog_cycles} "
-                                            f"cycles of {period * 1e3:.1f} ms); arm stopped")
-                self._stop_controller()
+                                            f"cycles of {period * 1e3:.1f} ms)")
+                self._watchdog_stop = self._stop_controller()
                 return
 
+    def _stop_outcome(self, confirmed: bool) -> str:
+        """What is known about the stop after a fault, in words (never claims more than the controller said)."""
+        if confirmed:
+            return "arm stopped (controller confirmed state 4)"
+        api = self._api
+        if api is None or not api.connected:
+            return "stop NOT confirmed: the connection is lost, the arm's state is unknown (check it)"
+        return (f"stop sent but NOT confirmed within {self.cfg.stop_timeout_s:g} s: the controller does not answer, "
+                f"the arm's state is unknown (check it)")
+
     def _disconnect_cause(self, err: ArmFaultError) -> ArmFaultError:
-        """A stall or timeout caused by a lost connection is named DISCONNECTED: the SDK notices a closed
-        socket about 0.6 s after the peer went away (6 empty reads 0.1 s apart)."""
-        deadline = time.monotonic() + 0.8
-        while time.monotonic() < deadline:
-            api = self._api
-            if api is None or not api.connected:
-                return ArmFaultError(ArmFault.DISCONNECTED, f"connection to {self.cfg.ip} lost ({err.message})")
-            time.sleep(0.02)
+        """A stall or timeout caused by a lost connection is named DISCONNECTED. Called after an unconfirmed
+        stop attempt, which itself ends as soon as the SDK notices a closed socket (about 0.6 s after the peer
+        went away: 6 empty reads 0.1 s apart), so no extra wait is needed here."""
+        api = self._api
+        if api is None or not api.connected:
+            return ArmFaultError(ArmFault.DISCONNECTED, f"connection to {self.cfg.ip} lost ({err.message})")
         return err
 
     def _settle(self, q_goal: np.ndarray) -> ArmFaultError | None:

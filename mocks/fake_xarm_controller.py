@@ -35,11 +35,11 @@ import socket
 import struct
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from robot_model.xarm6 import XARM6_LIMITS, JointLimits, mdh_fk
+from robot_model.xarm6 import JointLimits, limit_table_for_serial, limits_for_table, mdh_fk
 
 log = logging.getLogger(__name__)
 
@@ -129,10 +129,19 @@ class FakeXArmConfig:
         (the joint cannot follow: the commanded speed exceeds max_joint_speed_rad_s).
       report_real_hz / report_normal_hz / report_rich_hz: report rates of ports 30003 / 30001 / 30002
         (the real box: 100 / 5 / 5 Hz).
-      version: the GET_VERSION string: "<axis>,<type>,<SN>,<control box SN>,v<major.minor.rev>"; SN
-        characters [2:6] must be digits (the SDK parses them); SN < 1305 selects the type-6 limit table.
+      serial_number: the arm's SN as GET_VERSION/GET_ROBOT_SN report it. Characters [2:6] must be digits
+        (the SDK parses them): "XI1200..." is an older unit (type-6 joint limits), "XI1305..." and later a
+        1305-series unit with narrower J2/J3 limits (OLD_SERIES_SN / NEW_SERIES_SN below).
+      control_box_serial: the control box SN (second SN field of GET_VERSION).
+      firmware: the firmware version "major.minor.rev" (>= 1.8.6 switches the SDK to protocol id 3).
       initial_q_rad: joint positions at power-up.
       initial_enabled: motors enabled at power-up (state 4 "stopped" until set_state(0) either way).
+      limits: the controller's own joint limits (C23 outside them); None: the table of serial_number's series,
+        as the real box enforces its own.
+      stuck_stopped: set_state(0) is acknowledged but the box stays in state 4 (as with an engaged
+        emergency stop whose error was cleared, or a brake fault): the driver must not report it ready.
+      locked_mode: set_mode is acknowledged but the mode stays this one (another client holds the box); None
+        for normal behaviour.
     """
 
     plant_rate_hz: float = 250.0
@@ -142,11 +151,15 @@ class FakeXArmConfig:
     report_real_hz: float = 100.0
     report_normal_hz: float = 5.0
     report_rich_hz: float = 5.0
-    version: str = "6,6,XI1200FAKE01,AC1200FAKE01,v2.5.0"
+    serial_number: str = "XI1200FAKE01"
+    control_box_serial: str = "AC1200FAKE01"
+    firmware: str = "2.5.0"
     initial_q_rad: tuple[float, ...] = (0.0, -0.7853981633974483, -0.7853981633974483, 0.0, 0.0,
                                         1.5707963267948966)
     initial_enabled: bool = False
-    limits: JointLimits = field(default_factory=lambda: XARM6_LIMITS)
+    limits: JointLimits | None = None
+    stuck_stopped: bool = False
+    locked_mode: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("plant_rate_hz", "max_joint_speed_rad_s", "max_joint_acc_rad_s2", "servo_lag_limit_rad",
@@ -157,10 +170,23 @@ class FakeXArmConfig:
         if len(self.initial_q_rad) != 6:
             raise ValueError(f"initial_q_rad: must have 6 values, got {len(self.initial_q_rad)}")
         if len(self.version.encode()) > 39:
-            raise ValueError(f"version: must fit 39 bytes (the 40-byte reply needs a NUL), got {len(self.version)}")
-        sn = self.version.split(",")[2] if self.version.count(",") >= 4 else ""
-        if not sn[2:6].isdigit():
-            raise ValueError(f"version: SN characters [2:6] must be digits (the SDK parses them), got {sn!r}")
+            raise ValueError(f"serial_number/control_box_serial/firmware: the version string {self.version!r} "
+                             f"must fit 39 bytes (the 40-byte reply needs a NUL)")
+        if not self.serial_number[2:6].isdigit():
+            raise ValueError(f"serial_number: characters [2:6] must be digits (the SDK parses them), "
+                             f"got {self.serial_number!r}")
+        if self.limits is None:
+            self.limits = limits_for_table(limit_table_for_serial(self.serial_number))
+
+    @property
+    def version(self) -> str:
+        """The GET_VERSION string: "<axis>,<type>,<SN>,<control box SN>,v<major.minor.rev>"."""
+        return f"6,6,{self.serial_number},{self.control_box_serial},v{self.firmware}"
+
+
+#: A serial number of an older xArm6 (type-6 joint limits) and of a 1305-series unit (narrower J2/J3).
+OLD_SERIES_SN = "XI1200FAKE01"
+NEW_SERIES_SN = "XI1305FAKE01"
 
 
 @dataclass(frozen=True)
@@ -673,7 +699,7 @@ class FakeXArmController:
         if reg == REG_GET_VERSION:
             return self.cfg.version.encode()[:39].ljust(40, b"\0")
         if reg == REG_GET_ROBOT_SN:
-            sn, cb = self.cfg.version.split(",")[2:4]
+            sn, cb = self.cfg.serial_number, self.cfg.control_box_serial
             return (sn.encode() + b"\0" + cb.encode() + b"\0")[:40].ljust(40, b"\0")
         if reg == REG_MOTION_EN:
             if len(params) >= 2:
@@ -684,8 +710,8 @@ class FakeXArmController:
         if reg == REG_SET_STATE:
             s = params[0] if params else 0
             if s == 0:
-                if p.error_code == 0 and p.enabled:
-                    p.mode = p.pending_mode
+                if p.error_code == 0 and p.enabled and not self.cfg.stuck_stopped:
+                    p.mode = p.pending_mode if self.cfg.locked_mode is None else int(self.cfg.locked_mode)
                     p.state = STATE_STANDBY
                     p.servo_target = None
                     p.p2p_target = None

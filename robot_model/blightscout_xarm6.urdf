@@ -134,7 +134,7 @@
     <parent link="link1"/><child link="link2"/>
     <origin xyz="0 0 0" rpy="-1.57079633 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.059488" upper="2.094395" effort="50" velocity="3.14"/>
+    <limit lower="-2.042035" upper="2.024581" effort="50" velocity="3.14"/>
   </joint>
   <link name="link3">
     <visual>
@@ -190,7 +190,7 @@
     <parent link="link2"/><child link="link3"/>
     <origin xyz="0.0535 -0.2845 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-3.92699" upper="0.191986" effort="32" velocity="3.14"/>
+    <limit lower="-3.822271" upper="0.174532" effort="32" velocity="3.14"/>
   </joint>
   <link name="link4">
     <visual>

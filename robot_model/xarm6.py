@@ -5,7 +5,11 @@ Sources (see shared/reference/DRIVERS.md §3 and UPSTREAM.md §5.3):
   xarm6_default_kinematics.yaml` and `xarm6.urdf.xacro`, with pi/2 written exactly (the yaml's 1.5708
   makes FK differ from UFACTORY's modified-DH table by up to 1.4e-5 m);
 - the modified-DH table from UFACTORY's "Kinematic and Dynamic Parameters of xArm 6";
-- position limits: the SDK's `XCONF.Robot.JOINT_LIMITS` for type 6 (identical to the URDF xacro);
+- position limits: the SDK's `XCONF.Robot.JOINT_LIMITS` for xArm6 (axis 6): the type-6 table (identical to
+  the URDF xacro) and the narrower table of arms with serial numbers from the 1305 series on
+  (`XARM6_X4_1305`; the SDK picks it when 1305 <= int(SN[2:6]) < 8500). `limits_for_serial` picks the
+  table the way the SDK does; with no arm connected (planning, dry runs, reachability) the narrowest known
+  table (`XARM6_LIMITS`, the intersection of both) is used, so a plan is valid on either series;
 - velocity limit: the URDF (3.14 rad/s); acceleration and jerk: the SDK defaults
   (`_max_joint_acc` = 20 rad/s^2, `_joint_jerk` = 20 rad/s^3).
 
@@ -50,9 +54,15 @@ MDH_TABLE: tuple[tuple[float, float, float, float], ...] = (
     (-PI_2, 0.076, 0.097, 0.0),
 )
 
-#: Position limits (rad), SDK `XCONF.Robot.JOINT_LIMITS` type 6 = URDF xacro.
-JOINT_LOWER = np.array([-2 * math.pi, -2.059488, -3.92699, -2 * math.pi, -1.692969, -2 * math.pi])
-JOINT_UPPER = np.array([2 * math.pi, 2.094395, 0.191986, 2 * math.pi, math.pi, 2 * math.pi])
+#: Position limits (rad) of the type-6 xArm6 (SDK `XCONF.Robot.JOINT_LIMITS[6][6]`, XARM6_X4 = URDF xacro).
+XARM6_TYPE6_LOWER = np.array([-2 * math.pi, -2.059488, -3.92699, -2 * math.pi, -1.692969, -2 * math.pi])
+XARM6_TYPE6_UPPER = np.array([2 * math.pi, 2.094395, 0.191986, 2 * math.pi, math.pi, 2 * math.pi])
+#: Position limits (rad) of xArm6 units with serial numbers from the 1305 series on (SDK XARM6_X4_1305).
+XARM6_1305_LOWER = np.array([-2 * math.pi, -2.042035, -3.822271, -2 * math.pi, -1.692969, -2 * math.pi])
+XARM6_1305_UPPER = np.array([2 * math.pi, 2.024581, 0.174532, 2 * math.pi, math.pi, 2 * math.pi])
+#: The narrowest known xArm6 position limits: the intersection of every table above (used with no arm connected).
+JOINT_LOWER = np.maximum(XARM6_TYPE6_LOWER, XARM6_1305_LOWER)
+JOINT_UPPER = np.minimum(XARM6_TYPE6_UPPER, XARM6_1305_UPPER)
 #: Velocity limit (rad/s), URDF.
 JOINT_VELOCITY_LIMIT = np.full(6, 3.14)
 #: Acceleration limit (rad/s^2), SDK default `_max_joint_acc`.
@@ -141,8 +151,46 @@ class JointLimits:
         return np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
 
 
-#: The default xArm6 limits.
+#: The narrowest known xArm6 limits (every series accepts them): planning, dry runs, reachability, and the
+#: driver before it knows which arm it talks to.
 XARM6_LIMITS = JointLimits()
+
+#: Limit table names -> position limits (lower, upper), rad. The names say where each table comes from.
+LIMIT_TABLES: dict[str, tuple[np.ndarray, np.ndarray]] = {
+    "xarm6-type6": (XARM6_TYPE6_LOWER, XARM6_TYPE6_UPPER),
+    "xarm6-sn1305": (XARM6_1305_LOWER, XARM6_1305_UPPER),
+    "xarm6-narrowest": (JOINT_LOWER, JOINT_UPPER),
+}
+
+
+def limit_table_for_serial(serial: str | None) -> str:
+    """The name of the limit table the xArm SDK applies to an xArm6 with serial number `serial`.
+
+    Same rule as the SDK 1.18.4 (`x3/xarm.py: _is_out_of_joint_range`): serial characters [2:6] read as a
+    number n; 1305 <= n < 8500 selects the 1305-series table, anything else the type-6 table. An empty serial
+    (unknown) gives the narrowest known table. Raises ValueError for a serial whose characters [2:6] are not
+    digits (the SDK itself would crash on it with ValueError mid-stream)."""
+    if not serial:
+        return "xarm6-narrowest"
+    digits = serial[2:6]
+    if not digits.isdigit():
+        raise ValueError(f"serial number {serial!r}: characters 3-6 must be digits (the xArm SDK reads the "
+                         f"arm series from them)")
+    return "xarm6-sn1305" if 1305 <= int(digits) < 8500 else "xarm6-type6"
+
+
+def limits_for_table(name: str, base: JointLimits | None = None) -> JointLimits:
+    """`base` (default XARM6_LIMITS: velocity/acceleration/jerk) with the position limits of table `name`."""
+    base = base or XARM6_LIMITS
+    lower, upper = LIMIT_TABLES[name]
+    return JointLimits(lower, upper, base.velocity, base.acceleration, base.jerk)
+
+
+def intersect_limits(a: JointLimits, b: JointLimits) -> JointLimits:
+    """Per joint the narrower of two limit sets (position range intersected, rates the smaller)."""
+    return JointLimits(np.maximum(a.lower, b.lower), np.minimum(a.upper, b.upper),
+                       np.minimum(a.velocity, b.velocity), np.minimum(a.acceleration, b.acceleration),
+                       np.minimum(a.jerk, b.jerk))
 
 
 def mdh_fk(q: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ def _wait_served(client: Node, timeout_s: float = 20.0) -> None:
     deadline = time.time() + timeout_s
     while True:
         try:
-            client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="ping", dry_run=True,
+            client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="ping", speed_scale=1.0, dry_run=True,
                                                        joint_target=HOME_Q.tolist()), timeout_s=1.0)
             return
         except Exception:  # noqa: BLE001 - not connected yet
@@ -58,21 +58,21 @@ def test_simulated_arm_on_the_bus(nodes):
         assert list(first.names) == list(JOINT_NAMES) and np.allclose(first.position, HOME_Q)
         # a joint target: the service plans the time law
         target = HOME_Q + np.array([0.2, 0.1, -0.1, 0.0, 0.1, 0.0])
-        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g1", joint_target=target.tolist()), timeout_s=10)
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g1", speed_scale=1.0, joint_target=target.tolist()), timeout_s=10)
         assert r.ok and r.goal_id == "g1" and np.allclose(r.final_state.position, target)
         # a trajectory, refused before sending (joint3 over its limit)
         bad = point_to_point(target, target + np.array([0, 0, 1.5, 0, 0, 0]), XARM6_LIMITS)
-        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g2", trajectory=trajectory_to_msg(bad)), timeout_s=10)
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g2", speed_scale=1.0, trajectory=trajectory_to_msg(bad)), timeout_s=10)
         assert not r.ok and "refused" in r.message and "joint3" in r.message
         # an injected fault is replied and published, and recovered through arm/recover
         arm.inject_fault(ArmFault.COLLISION, 3)
-        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g3", joint_target=HOME_Q.tolist()), timeout_s=10)
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g3", speed_scale=1.0, joint_target=HOME_Q.tolist()), timeout_s=10)
         assert not r.ok and r.fault.name == "COLLISION" and r.fault.code == 31
         f = faults.get(timeout=5)
         assert f.name == "COLLISION" and f.goal_id == "g3" and f.recoverable
         r = client.request(topics.ARM_RECOVER, m.ArmGoal(goal_id="r"), timeout_s=10)
         assert r.ok
-        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g4", joint_target=HOME_Q.tolist()), timeout_s=10)
+        r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="g4", speed_scale=1.0, joint_target=HOME_Q.tolist()), timeout_s=10)
         assert r.ok
         # the stream goes on, in order (its rate is measured in benchmarks, not asserted here)
         got = [js.get(timeout=5) for _ in range(5)]
@@ -102,7 +102,7 @@ def test_xarm_driver_on_the_bus_with_stop(nodes):
             long_move = point_to_point(q0, q0 + np.array([1.5, 0, 0, 0, 0, 0]), XARM6_LIMITS, dt_s=0.01)
             box = {}
             t = threading.Thread(target=lambda: box.update(r=client.request(
-                topics.ARM_GOAL, m.ArmGoal(goal_id="long", trajectory=trajectory_to_msg(long_move)), timeout_s=20)))
+                topics.ARM_GOAL, m.ArmGoal(goal_id="long", speed_scale=1.0, trajectory=trajectory_to_msg(long_move)), timeout_s=20)))
             t.start()
             time.sleep(0.4)
             r = client.request(topics.ARM_STOP, m.ArmGoal(goal_id="stop"), timeout_s=10)
@@ -117,16 +117,59 @@ def test_xarm_driver_on_the_bus_with_stop(nodes):
             time.sleep(0.3)  # let the subscription propagate
             fake.inject_error(31, after_servo_commands=10)
             target = drv.read_state().q + np.array([0.3, 0, 0, 0, 0, 0])
-            r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="hit", joint_target=target.tolist()), timeout_s=20)
+            r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="hit", speed_scale=1.0, joint_target=target.tolist()), timeout_s=20)
             assert not r.ok and r.fault.name == "COLLISION" and r.fault.code == 31
             f = faults.get(timeout=5)
             assert f.name == "COLLISION" and f.code == 31 and f.goal_id == "hit"
             assert fake.state == 4 and fake.is_holding()
             r = client.request(topics.ARM_RECOVER, m.ArmGoal(goal_id="rec"), timeout_s=20)
             assert r.ok, r.message
-            r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="again", joint_target=target.tolist()), timeout_s=20)
+            r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="again", speed_scale=1.0, joint_target=target.tolist()), timeout_s=20)
             assert r.ok, r.message
             assert np.allclose(fake.q, target, atol=drv.cfg.goal_tolerance_rad)
     finally:
         drv.disconnect()
         fake.stop()
+
+
+@pytest.mark.parametrize("scale", [0.0, -0.5, float("nan"), 1.5])
+def test_bad_speed_scale_is_refused_never_full_speed(nodes, scale):
+    server, client = nodes
+    arm = SimulatedArm(SimArmConfig(time_scale=0.2))
+    arm.connect()
+    try:
+        with ArmService(arm, server):
+            _wait_served(client)
+            target = HOME_Q + np.array([0.2, 0, 0, 0, 0, 0])
+            for goal in (m.ArmGoal(goal_id="s", speed_scale=scale, joint_target=target.tolist()),
+                         m.ArmGoal(goal_id="s", speed_scale=scale, dry_run=True, joint_target=target.tolist())):
+                r = client.request(topics.ARM_GOAL, goal, timeout_s=10)
+                assert not r.ok and "refused" in r.message and "speed_scale" in r.message
+            assert np.allclose(arm.read_state().q, HOME_Q)  # nothing moved
+    finally:
+        arm.disconnect()
+
+
+def test_goal_in_collision_is_a_refusal_with_the_reason(nodes):
+    from robot_model.collision import CollisionModel
+    from robot_model.kinematics import RobotModel
+    from robot_model.motion import MotionOptions, MotionPlanner
+
+    server, client = nodes
+    model = RobotModel()
+    planner = MotionPlanner(model, CollisionModel(model), MotionOptions())
+    arm = SimulatedArm(SimArmConfig(time_scale=0.2))
+    arm.connect()
+    faults = queue.Queue()
+    client.subscribe(topics.ARM_FAULT, faults.put)
+    try:
+        with ArmService(arm, server, plan_fn=planner.plan):
+            _wait_served(client)
+            folded = [0.0, 2.0, 0.0, 0.0, 0.0, 0.0]  # the arm folded into itself
+            r = client.request(topics.ARM_GOAL, m.ArmGoal(goal_id="c", speed_scale=1.0, joint_target=folded),
+                               timeout_s=20)
+            assert not r.ok and r.message.startswith("refused") and "collision" in r.message
+            assert not r.HasField("fault") and faults.empty()  # a refusal, not a fault
+            assert np.allclose(arm.read_state().q, HOME_Q)
+    finally:
+        arm.disconnect()

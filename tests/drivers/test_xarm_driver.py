@@ -1,4 +1,7 @@
-"""XArmDriver + the real, unmodified xarm-python-sdk against the fake controller on 127.0.0.N (real ports)."""
+"""XArmDriver + the real, unmodified xarm-python-sdk against the fake controller on 127.0.0.N (real ports).
+
+Every test against the `fake` fixture runs twice: with an older xArm6 (SN XI1200..., type-6 joint limits) and
+with a 1305-series unit (narrower J2/J3 limits), as the SDK distinguishes them by serial number."""
 from __future__ import annotations
 
 import socket
@@ -12,9 +15,10 @@ from drivers.arm import Arm, ArmFault, ArmFaultError, TargetRejected
 from drivers.arm_checks import time_scaled
 from drivers.joint_motion import point_to_point
 from drivers.xarm_arm import XArmConfig, XArmDriver
-from mocks.fake_xarm_controller import FakeControllerBindError, FakeXArmController
+from mocks.fake_xarm_controller import (NEW_SERIES_SN, OLD_SERIES_SN, FakeControllerBindError, FakeXArmConfig,
+                                        FakeXArmController)
 from robot_model.trajectory import TimedTrajectory
-from robot_model.xarm6 import XARM6_LIMITS
+from robot_model.xarm6 import XARM6_LIMITS, limits_for_table
 from tests.drivers.test_arm_checks import overshooting_trajectory
 
 pytestmark = pytest.mark.root
@@ -22,12 +26,19 @@ pytestmark = pytest.mark.root
 DELTA = np.array([0.25, 0.15, -0.15, 0.1, 0.1, -0.2])
 
 
-@pytest.fixture
-def fake():
+SERIES = pytest.mark.parametrize("serial", [OLD_SERIES_SN, NEW_SERIES_SN], ids=["sn1200", "sn1305"])
+
+
+def _start_fake(**cfg) -> FakeXArmController:
     try:
-        f = FakeXArmController.on_free_loopback()
+        return FakeXArmController.on_free_loopback(config=FakeXArmConfig(**cfg))
     except FakeControllerBindError as e:
         pytest.skip(f"fake xArm controller needs ports 502/30001-30003 on 127.0.0.N: {e}")
+
+
+@pytest.fixture(params=[OLD_SERIES_SN, NEW_SERIES_SN], ids=["sn1200", "sn1305"])
+def fake(request):
+    f = _start_fake(serial_number=request.param)
     yield f
     f.stop()
 
@@ -186,6 +197,7 @@ def test_hung_reply_trips_the_watchdog_and_stops_the_arm(fake, driver):
     fake.hang(0.6, after_commands=30)
     res = driver.execute(_move(driver))
     assert not res.ok and res.fault == ArmFault.STREAM_STALLED
+    assert res.stop_confirmed is True and "confirmed state 4" in res.message
     assert fake.state == 4
     assert any(not c.answered for c in fake.command_log())
     assert any(c.name == "SET_STATE" and c.params == (4,) and c.answered for c in fake.command_log())
@@ -293,3 +305,69 @@ def test_unreachable_controller_raises_a_connection_error():
     drv = XArmDriver(XArmConfig(ip="127.0.0.1"))  # nothing listens on 127.0.0.1:502 here (fakes use .20+)
     with pytest.raises(ArmConnectionError, match="127.0.0.1"):
         drv.connect()
+
+
+def test_limit_table_follows_the_connected_arm(fake):
+    drv = XArmDriver(XArmConfig(ip=fake.host))
+    assert drv.limits.upper[1] == pytest.approx(XARM6_LIMITS.upper[1])  # not connected: the narrowest table
+    drv.connect()
+    try:
+        expected = "xarm6-sn1305" if fake.cfg.serial_number == NEW_SERIES_SN else "xarm6-type6"
+        assert drv.limit_table == expected
+        assert drv.identity["serial"] == fake.cfg.serial_number and drv.identity["firmware"] == "2.5.0"
+        assert np.allclose(drv.limits.upper, limits_for_table(expected).upper)
+    finally:
+        drv.disconnect()
+
+
+@SERIES
+def test_target_outside_the_connected_arms_table_is_refused_before_sending(serial):
+    """J2 = 2.06 rad is inside the type-6 table but outside the 1305 series' (2.0246): the new arm must refuse it
+    before sending anything, never let the SDK refuse a sample mid-stream; the old arm moves there."""
+    fake = _start_fake(serial_number=serial, initial_q_rad=(0.0, 1.9, -1.0, 0.0, 0.0, 0.0))
+    drv = _driver(fake, stream_rate_hz=250.0)
+    try:
+        q0 = drv.read_state().q
+        traj = point_to_point(q0, q0 + np.array([0, 0.16, 0, 0, 0, 0]), limits_for_table("xarm6-type6"), dt_s=0.004)
+        fake.clear_logs()
+        if serial == NEW_SERIES_SN:
+            with pytest.raises(TargetRejected, match="joint2"):
+                drv.execute(traj)
+            assert fake.servo_log() == [] and drv.fault is None
+        else:
+            res = drv.execute(traj)
+            assert res.ok, res.message
+            assert fake.q[1] == pytest.approx(2.06, abs=drv.cfg.goal_tolerance_rad)
+    finally:
+        drv.disconnect()
+        fake.stop()
+
+
+def test_connect_to_a_silent_controller_gives_up_at_the_deadline(fake):
+    from drivers.arm import ArmConnectionError
+
+    fake.hang(None)  # accepts TCP, answers nothing (the SDK alone would retry for ~3.5 minutes)
+    drv = XArmDriver(XArmConfig(ip=fake.host, connect_timeout_s=1.0))
+    t0 = time.monotonic()
+    with pytest.raises(ArmConnectionError, match=r"no answer within 1 s"):
+        drv.connect()
+    assert time.monotonic() - t0 < 4.0
+    assert not drv.connected
+
+
+def test_controller_that_stops_answering_mid_stream_is_reported_honestly(fake, driver):
+    """A controller that never answers again: execute returns within watchdog + stop timeout (+ one call
+    timeout) and says the stop could not be confirmed, never "arm stopped"."""
+    fake.hang(None, after_commands=30)
+    t0 = time.monotonic()
+    res = driver.execute(_move(driver))
+    elapsed = time.monotonic() - t0
+    assert not res.ok and res.fault in (ArmFault.STREAM_STALLED, ArmFault.CALL_TIMEOUT)
+    assert res.stop_confirmed is False
+    assert "NOT confirmed" in res.message and "arm stopped" not in res.message
+    cfg = driver.cfg
+    assert elapsed < cfg.watchdog_cycles * cfg.period_s + cfg.stop_timeout_s + cfg.call_timeout_s + 1.5
+    assert driver.fault is not None
+    fake.unhang()
+    driver.clear_faults()
+    assert driver.execute(_move(driver, -DELTA * 0.2)).ok

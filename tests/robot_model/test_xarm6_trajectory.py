@@ -37,10 +37,10 @@ def test_joint_limits_validation_and_errors():
     with pytest.raises(ValueError, match="velocity_scale"):
         XARM6_LIMITS.scaled(velocity_scale=1.5)
     q = xarm6.HOME_Q.copy()
-    q[2] = 0.5  # joint3 upper limit is 0.191986
+    q[2] = 0.5  # joint3 upper limit is 0.174532 (the narrowest known table)
     with pytest.raises(JointLimitError, match="joint3"):
         XARM6_LIMITS.check_position(q)
-    assert XARM6_LIMITS.clip(q)[2] == pytest.approx(0.191986)
+    assert XARM6_LIMITS.clip(q)[2] == pytest.approx(0.174532)
     s = XARM6_LIMITS.scaled(0.5, 0.25, 1.0)
     np.testing.assert_allclose(s.velocity, XARM6_LIMITS.velocity * 0.5)
     np.testing.assert_allclose(s.acceleration, XARM6_LIMITS.acceleration * 0.25)
