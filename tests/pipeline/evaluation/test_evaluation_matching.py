@@ -87,6 +87,38 @@ def test_radius_is_inclusive_and_configurable():
     assert match_clusters([cl(0, 0.09)], gt, radius_m=0.10).paper[0].tp_clusters == 1
 
 
+@pytest.mark.parametrize("radius", [0.05, 0.08, 0.10])
+@pytest.mark.parametrize("direction", [(1.0, 0.0, 0.0), (0.0, -0.6, 0.8)])
+def test_radius_is_probed_on_both_sides_of_its_boundary(radius, direction):
+    """A cluster 1 % inside the radius matches, 1 % outside does not, for both countings and through the
+    grid evaluation's options: a radius a few per cent too large or too small fails here."""
+    u = np.asarray(direction)
+    gt = gt_of((0, (0.1, -1.0, 0.8)))
+    for factor, inside in ((0.99, True), (1.01, False)):
+        c = PredictedSymptom(0, gt.markers[0].position + factor * radius * u)
+        r = match_clusters([c], gt, radius_m=radius)
+        assert (r.paper[0].tp_points, r.paper[0].fn_points) == ((1, 0) if inside else (0, 1)), (factor, radius)
+        assert (r.paper[0].tp_clusters, r.paper[0].fp_clusters) == ((1, 0) if inside else (0, 1))
+        assert r.strict_pairs == (((0, 0),) if inside else ())
+        assert r.unmatched_clusters == (() if inside else (0,))
+
+
+@pytest.mark.parametrize("factor, inside", [(0.97, True), (1.03, False)])
+def test_evaluate_grid_uses_the_configured_radius(factor, inside):
+    """evaluate_grid passes EvaluationOptions.radius_m on unchanged: one voxel cluster, the marker placed 3 %
+    inside or outside the configured radius from the cluster's centroid."""
+    grid_mod = pytest.importorskip("pipeline.mapping.grid")
+    grid = grid_mod.SemanticOccupancyGrid(np.array([-0.5, -1.5, 0.1]), np.array([0.5, -0.5, 1.7]))
+    p = np.array([[0.1, -1.0, 1.1]])
+    for _ in range(2):
+        grid.integrate(p, np.array([0]), np.array([0.8], np.float32), np.zeros(1, bool), np.array([0.0, -0.5, 1.0]))
+    centroid = grid.clusters()[0].centroid
+    radius = 0.08
+    gt = gt_of((0, tuple(np.asarray(centroid) + np.array([0.0, 0.0, factor * radius]))))
+    r = evaluate_grid(grid, gt, EvaluationOptions(radius_m=radius))
+    assert r.paper[0].tp_points == (1 if inside else 0)
+
+
 def test_greedy_would_fail_where_the_assignment_succeeds():
     # cluster A is near both GT points, B only near the first: one-to-one must pair A-g1, B-g0
     gt = gt_of((0, (0.0, 0, 0)), (0, (0.12, 0, 0)))
