@@ -9,9 +9,10 @@ import argparse
 import importlib
 import logging
 import sys
+import traceback
 from typing import Any
 
-from blightscout.config_loader import ConfigError
+from blightscout.errors import EXIT_INTERRUPTED, context_of, error_line
 
 EPILOG = """\
 examples:
@@ -371,13 +372,17 @@ def main(argv: list[str] | None = None) -> int:
         raise
     try:
         return int(module.run(args) or 0)
-    except ConfigError as e:
-        print(f"config error: {e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-
+        print(f"blightscout {args.verb}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except SystemExit:
+        raise
+    except Exception as e:  # noqa: BLE001 - the CLI boundary: one line for every error (blightscout/errors.py)
+        line, status = error_line(e, context_of(args))
+        if args.verbose:
+            traceback.print_exc()
+        print(f"blightscout {args.verb}: {line}", file=sys.stderr)
+        return status
 
 if __name__ == "__main__":
     sys.exit(main())

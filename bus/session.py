@@ -74,6 +74,9 @@ class BusConfig:
         for ep in [self.hub, *self.listen, *self.connect]:
             if "/" not in ep:
                 raise ValueError(f"endpoint {ep!r}: must look like tcp/127.0.0.1:7447")
+            port = ep.partition("/")[2].rpartition(":")[2]
+            if port.isdigit() and not 0 <= int(port) <= 65535:
+                raise ValueError(f"endpoint {ep!r}: port {port} is out of range 0-65535")
         lo, hi = self.connect_retry_ms
         if not 0 < lo <= hi:
             raise ValueError(f"connect_retry_ms: must be 0 < initial <= max, got {self.connect_retry_ms}")

@@ -132,10 +132,11 @@ class DriversNode(Node):
                 self.camera_service.stop()
             except Exception:  # noqa: BLE001 - shutting down: keep going
                 log.exception("stopping the camera service")
-        try:
-            self.arm.stop()
-        except Exception:  # noqa: BLE001
-            log.exception("stopping the arm")
+        if self.arm in self._connected:   # an arm that never connected has nothing to stop
+            try:
+                self.arm.stop()
+            except Exception:  # noqa: BLE001
+                log.exception("stopping the arm")
         if self.arm_service is not None:
             self.arm_service.close()
         for dev in reversed(self._connected):

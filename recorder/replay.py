@@ -28,7 +28,7 @@ from bus.session import BusConfig
 from bus.stereo import has_pixels
 from recorder.captures import CAPTURE_SCHEMAS, capture_images
 from recorder.jpeg_reencode import restore_raw_images
-from recorder.mcap_reader import iter_recording, recording_files
+from recorder.mcap_reader import RecordingReadError, iter_recording, recording_files
 
 log = logging.getLogger(__name__)
 STEREO = "blightscout.StereoCapture"
@@ -200,8 +200,13 @@ class ReplayNode(Node):
         keys = set()
         for f in self.files:
             from mcap.reader import make_reader
-            with open(f, "rb") as fh:
-                summary = make_reader(fh).get_summary()
+            try:
+                with open(f, "rb") as fh:
+                    summary = make_reader(fh).get_summary()
+            except Exception as e:  # noqa: BLE001 - the mcap reader raises many types for a damaged file
+                raise RecordingReadError(
+                    f"{f}: not a readable, finalized MCAP file ({type(e).__name__}: {e}); if the recorder was "
+                    f"killed, salvage it with `blightscout recover {f} OUT.mcap`") from e
             if summary is not None:
                 keys.update(ch.topic for ch in summary.channels.values())
         for k in sorted(k for k in keys if _selected(k, self.options)):

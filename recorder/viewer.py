@@ -483,15 +483,34 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, urdf_
 
     The URDF defaults to the recording's `*.urdf` attachment (if any)."""
     rec = new_recording()                  # a fresh random recording id; the name says where it came from
-    rec.save(str(rrd_path), default_blueprint=default_blueprint())
+    partial = partial_path(rrd_path)
+    rec.save(str(partial), default_blueprint=default_blueprint())
     rec.send_recording_name(Path(mcap_path).stem)
+    done = False
     try:
         viewer = BlightscoutViewer(rec, urdf_text if urdf_text is not None else urdf_from_recording(mcap_path),
                                    options)
-        return log_recording(viewer, mcap_path)
+        counts = log_recording(viewer, mcap_path)
+        done = True
+        return counts
     finally:
         rec.flush()
         rec.disconnect()
+        _finish_partial(partial, rrd_path, done)
+
+
+def partial_path(path: str | os.PathLike) -> Path:
+    """Where an output file is written until it is complete (then renamed to `path`): a failed or killed
+    conversion never leaves a file under the final name that looks complete."""
+    p = Path(path)
+    return p.with_name(f".{p.stem}.partial{p.suffix}")
+
+
+def _finish_partial(partial: Path, path: str | os.PathLike, ok: bool) -> None:
+    if ok:
+        partial.replace(path)
+    else:
+        partial.unlink(missing_ok=True)
 
 
 def rerun_mcap_convert(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, timeout_s: float = 120) -> None:
@@ -589,8 +608,9 @@ def view_main(args: argparse.Namespace, bus=None, urdf_text: str | None = None) 
     rec = new_recording()
     server = None
     sinks = []
-    if args.save:
-        sinks.append(rr.FileSink(str(args.save)))
+    partial = partial_path(args.save) if args.save else None
+    if partial is not None:
+        sinks.append(rr.FileSink(str(partial)))
     if args.web:
         server = WebViewerServer()
         sinks.append(rr.GrpcSink(server.grpc_url))
@@ -603,6 +623,7 @@ def view_main(args: argparse.Namespace, bus=None, urdf_text: str | None = None) 
     rec.send_recording_name(Path(args.input).stem if args.input else "live")
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    done = False
     try:
         viewer = BlightscoutViewer(rec, urdf_text)
         if args.input:
@@ -611,6 +632,7 @@ def view_main(args: argparse.Namespace, bus=None, urdf_text: str | None = None) 
             from bus.session import BusConfig
             counts = view_live(viewer, bus or BusConfig(), getattr(args, "duration", None), stop)
         rec.flush()
+        done = True
         print("logged " + ", ".join(f"{n} {t}" for t, n in sorted(counts.items())) if counts else "logged nothing")
         if server is not None and args.input:
             print("serving; Ctrl-C to stop")
@@ -623,6 +645,8 @@ def view_main(args: argparse.Namespace, bus=None, urdf_text: str | None = None) 
         rec.disconnect()
         if server is not None:
             server.close()
+        if partial is not None:
+            _finish_partial(partial, args.save, done)
     if args.save:
         print(f"wrote {args.save}")
     return 0

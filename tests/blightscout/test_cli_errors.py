@@ -1,0 +1,149 @@
+"""Every bad input and failure the CLI meets is one line on stderr, with the documented exit status, and no
+traceback (without -v). Each case runs the real `blightscout` command in its own process."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from blightscout.errors import EXIT_FAILED, EXIT_USAGE, error_line
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = ["--set", "workspace.n_samples=20000", "--set", "sim.width=160", "--set", "sim.height=120", "--views", "2"]
+
+
+def _free_hub() -> list[str]:
+    from tests.conftest import free_port
+
+    return ["--set", f"bus.hub='tcp/127.0.0.1:{free_port()}'"]
+
+
+def _cli(tmp_path: Path, *argv: str, timeout: float = 180) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(ROOT), BLIGHTSCOUT_CACHE_DIR=str(tmp_path / "cache"))
+    return subprocess.run([sys.executable, "-m", "blightscout.cli", *argv], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _one_error_line(r: subprocess.CompletedProcess, status: int, *needles: str) -> str:
+    err = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == status, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    assert len(err) == 1, r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
+    for n in needles:
+        assert n in err[0], (n, err[0])
+    return err[0]
+
+
+@pytest.fixture
+def files(tmp_path):
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    (tmp_path / "corrupt.mcap").write_bytes(bytes(range(256)) * 8)
+    (tmp_path / "text.mcap").write_text("hello\n")
+    (tmp_path / "bad.yaml").write_text("markers: [oops\n")
+    (tmp_path / "bad.toml").write_text("[run\nviews=")
+    (tmp_path / "cfgdir").mkdir()
+    return tmp_path
+
+
+def test_config_given_a_directory(files):
+    _one_error_line(_cli(files, "inspect", "--config", "cfgdir"), EXIT_USAGE, "cfgdir", "is a directory", ".toml")
+
+
+def test_config_not_valid_toml(files):
+    _one_error_line(_cli(files, "inspect", "--config", "bad.toml"), EXIT_USAGE, "bad.toml", "not valid TOML")
+
+
+def test_hub_port_out_of_range(files):
+    r = _cli(files, "inspect", "--set", "bus.hub='tcp/127.0.0.1:99999'")
+    _one_error_line(r, EXIT_USAGE, "[bus]", "99999", "out of range")
+
+
+def test_bad_ground_truth_yaml_leaves_a_run_directory_that_says_why(files):
+    r = _cli(files, "inspect", *SMALL, "--out", "runs", "--set", "scene.ground_truth='bad.yaml'")
+    _one_error_line(r, EXIT_USAGE, "[scene] ground_truth", "bad.yaml", "not valid YAML")
+    (run_dir,) = (files / "runs").iterdir()
+    st = json.loads((run_dir / "run.json").read_text())
+    assert st["state"] == "failed" and "bad.yaml" in st["reason"] and st["segments"][0]["how"] == "failed"
+
+
+@pytest.mark.parametrize("name", ["empty.mcap", "corrupt.mcap", "text.mcap"])
+def test_replay_of_a_file_that_is_not_a_recording(files, name):
+    r = _cli(files, "replay", name, *_free_hub())
+    _one_error_line(r, EXIT_USAGE, name, "not a readable", "blightscout recover")
+
+
+@pytest.mark.parametrize("name", ["empty.mcap", "corrupt.mcap", "text.mcap"])
+def test_view_save_of_a_file_that_is_not_a_recording_writes_no_rrd(files, name):
+    r = _cli(files, "view", name, "--save", "out.rrd")
+    _one_error_line(r, EXIT_USAGE, name, "not a readable")
+    assert not list(files.glob("*.rrd")) and not list(files.glob(".*.rrd")), "no partial .rrd left behind"
+
+
+@pytest.mark.parametrize("name", ["empty.mcap", "corrupt.mcap"])
+def test_info_of_a_file_that_is_not_a_recording(files, name):
+    r = _cli(files, "info", name)
+    assert r.returncode == EXIT_USAGE and len(r.stdout.strip().splitlines() + r.stderr.strip().splitlines()) == 1
+    assert name in r.stdout + r.stderr and "Traceback" not in r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("target, needle", [("nope", "no such run directory"),
+                                            ("cfgdir", "not a blightscout run directory")])
+def test_resume_of_a_directory_that_is_not_a_run(files, target, needle):
+    _one_error_line(_cli(files, "inspect", "--resume", target), EXIT_USAGE, target, needle)
+
+
+@pytest.mark.slow
+def test_nonexistent_serial_port_names_the_port(files):
+    r = _cli(files, "drivers", *_free_hub(), "--set", "drivers.arm='simulated'", "--set", "drivers.trigger='serial'",
+             "--set", "drivers.cameras='harvesters'", "--set", "trigger.port='/dev/ttyNOPE'",
+             "--set", "scene.roi_min_m=[0,0,0]", "--set", "scene.roi_max_m=[1,1,1]")
+    _one_error_line(r, EXIT_FAILED, "/dev/ttyNOPE", "trigger board")
+
+
+@pytest.mark.slow
+def test_unreachable_arm_is_one_line_without_a_spurious_stop_error(files):
+    r = _cli(files, "inspect", *SMALL, *_free_hub(), "--out", "runs", "--set", "drivers.arm='xarm'",
+             "--set", "arm.ip='127.0.3.251'")
+    line = _one_error_line(r, EXIT_FAILED, "127.0.3.251", "cannot connect")
+    assert "stopping the arm" not in r.stdout + r.stderr, line
+    (run_dir,) = (files / "runs").iterdir()
+    st = json.loads((run_dir / "run.json").read_text())
+    assert st["state"] == "failed" and "127.0.3.251" in st["reason"]
+
+
+@pytest.mark.slow
+def test_verbose_shows_the_traceback(files):
+    r = _cli(files, "-v", "replay", "corrupt.mcap", *_free_hub())
+    assert r.returncode == EXIT_USAGE and "Traceback" in r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith("blightscout replay: ")
+
+
+# ---- the classification itself (no subprocess) -------------------------------------------------------------
+def test_error_line_classifies_by_type_without_importing_libraries():
+    from blightscout.config_loader import ConfigError
+
+    assert error_line(ConfigError("f.toml: [run] views: unknown key")) == \
+        ("config error: f.toml: [run] views: unknown key", EXIT_USAGE)
+    assert error_line(IsADirectoryError(21, "Is a directory", "/tmp/x")) == \
+        ("/tmp/x: Is a directory (a file is expected here, not a directory)", EXIT_USAGE)
+    assert error_line(PermissionError(13, "Permission denied", "/dev/ttyUSB0"))[1] == EXIT_FAILED
+    assert error_line(KeyboardInterrupt()) == ("interrupted", 130)
+    line, status = error_line(ValueError("multi\n  line"))
+    assert status == EXIT_FAILED and line.startswith("internal error: ValueError: multi line") and "-v" in line
+
+
+def test_decoding_errors_of_libraries_name_the_input_file():
+    import yaml
+    from mcap.exceptions import InvalidMagic
+
+    line, status = error_line(InvalidMagic(b"12345678"), context="x.mcap")
+    assert status == EXIT_USAGE and line.startswith("not a readable MCAP file: x.mcap: ")
+    try:
+        yaml.safe_load("a: [b")
+    except yaml.YAMLError as e:
+        line, status = error_line(e, context="gt.yaml")
+    assert status == EXIT_USAGE and "gt.yaml" in line and "\n" not in line
