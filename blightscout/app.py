@@ -20,7 +20,6 @@ import numpy as np
 
 from blightscout.config import AppConfig
 from blightscout.config_loader import ConfigError
-from blightscout.rundir import write_status
 from bus import topics
 from bus import messages as m
 from bus.node import Node
@@ -62,7 +61,12 @@ def build_scene(cfg: AppConfig) -> Scene:
                           "base-footprint frame, metres)")
     gt = None
     if sc.ground_truth:
-        gt = load_ground_truth(sc.ground_truth)
+        from calib.ground_truth import GroundTruthFormatError
+
+        try:
+            gt = load_ground_truth(sc.ground_truth)
+        except GroundTruthFormatError as e:
+            raise ConfigError(f"[scene] ground_truth: {e}") from e
     elif tree is not None:
         gt = tree.ground_truth
     return Scene(roi_min, roi_max, gt, tree, desc)
@@ -327,61 +331,99 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
                    on_fault: Any = ask_operator_to_resume, on_drivers: Any = None) -> RunResult:
     """Run the whole inspection described by `cfg` into `run_dir` and write every output.
 
+    resume_from: the same directory as run_dir, to continue a stopped run from its last complete viewpoint
+    (blightscout/run_journal.py); None starts a new run in run_dir.
     Ctrl-C (KeyboardInterrupt in this thread) or `stop_event` stops the arm first (arm/stop), then ends the
     loop; the recording, map and reports are still written and the run can be resumed. `on_fault(result)`
     decides whether to clear an arm fault and go on (default: ask on a terminal, else stop resumably);
-    `on_drivers(drivers_node)` is called once the devices are up (tests inject faults through it)."""
+    `on_drivers(drivers_node)` is called once the devices are up (tests inject faults through it).
+    Whatever happens, run.json says how this segment ended (blightscout/rundir.py)."""
+    from blightscout.run_journal import Restored, RunJournal
+    from blightscout.rundir import RunOwner, read_status
+
+    run_dir = Path(run_dir)
+    resuming = resume_from is not None
+    if resuming:
+        if Path(resume_from).resolve() != run_dir.resolve():
+            raise ValueError(f"resume_from {resume_from} must be run_dir {run_dir}: a run resumes in its directory")
+        read_status(run_dir)                   # RunDirError when it is not a run directory
+    owner = RunOwner(run_dir).lock()           # before anything touches files another process may be writing
+    try:
+        journal = RunJournal(run_dir)
+        if resuming:
+            restored = journal.restore()
+            earlier_faults = list(read_status(run_dir).get("faults") or [])
+        else:
+            journal.reset()
+            restored, earlier_faults = Restored(-1, None, [], [], 0.0), []
+        rec_name = "recording.mcap" if not resuming else _free_name(run_dir, "recording-resume-{}.mcap")
+        owner.begin(fresh=not resuming, first_viewpoint=restored.viewpoint + 1, planner=cfg.run.planner,
+                    viewpoints=cfg.run.viewpoints, recording=rec_name if cfg.run.record else None,
+                    resumed_from=str(run_dir) if resuming else None)
+        (run_dir / "config.toml").write_text(cfg.to_toml())
+        result = _run_segment(cfg, run_dir, owner, journal, restored, earlier_faults, rec_name, progress,
+                              stop_event, on_fault, on_drivers)
+    except BaseException as e:
+        owner.release(e)
+        raise
+    owner.release()
+    return result
+
+
+def _free_name(run_dir: Path, pattern: str) -> str:
+    n = 1
+    while (run_dir / pattern.format(n)).exists():
+        n += 1
+    return pattern.format(n)
+
+
+def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restored: Any, earlier_faults: list[str],
+                 rec_name: str, progress: bool, stop_event: threading.Event | None, on_fault: Any,
+                 on_drivers: Any) -> RunResult:
+    """One process's part of a run: from the journal's last committed viewpoint to the end of the budget or a
+    stop; then every output of the whole run (see run_inspection)."""
     from pipeline.evaluation.matching import EvaluationOptions
     from pipeline.evaluation.metrics_csv import MetricsCsvWriter
-    from pipeline.inspection import InspectionLoop, LoopParts, MotionFeasibility, options_from_run
+    from pipeline.inspection import InspectionError, InspectionLoop, LoopOutcome, LoopParts, MotionFeasibility, \
+        options_from_run
     from pipeline.mapping.grid import SemanticOccupancyGrid
     from pipeline.perception.perception import Perception
     from pipeline.planning.feasibility import RobotFeasibility
     from pipeline.planning.planner import make_planner
 
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.toml").write_text(cfg.to_toml())
     scene = build_scene(cfg)
+    owner.update(scene=scene.description)
     bus = one_process_bus(cfg.bus)
     robot = build_robot(cfg, cfg.run.speed_scale)
     eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
     stereo_model = stereo_model_for(cfg)
     perc_cfg, plan_cfg = seeded(cfg)
     perception = Perception(perc_cfg, stereo_model)
-    start_k = 0
-    if resume_from is not None:
-        grid = SemanticOccupancyGrid.load_npz(Path(resume_from) / "map.npz")
-        from blightscout.rundir import read_status
-
-        start_k = int(read_status(Path(resume_from)).get("next_viewpoint", 0))
-    else:
-        grid = SemanticOccupancyGrid(scene.roi_min, scene.roi_max, cfg.mapping)
+    start_k = restored.viewpoint + 1
+    grid = restored.grid if restored.grid is not None else SemanticOccupancyGrid(scene.roi_min, scene.roi_max,
+                                                                                 cfg.mapping)
     feas = MotionFeasibility(RobotFeasibility(robot.robot_model, robot.collision, robot.reachability), robot.motion)
     planner = make_planner(cfg.run.planner, plan_cfg, feas)
     parts = LoopParts(perception=perception, grid=grid, planner=planner, robot_model=robot.robot_model,
                       collision=robot.collision, motion=robot.motion, ground_truth=scene.ground_truth,
                       evaluation=eval_opts)
-    write_status(run_dir, state="running", started=time.strftime("%Y-%m-%dT%H:%M:%S"), scene=scene.description,
-                 planner=cfg.run.planner, viewpoints=cfg.run.viewpoints, next_viewpoint=start_k,
-                 resumed_from=str(resume_from) if resume_from else None)
     bar = _Progress(cfg.run.viewpoints, progress, f"{cfg.run.planner} on {scene.description}")
     stack = contextlib.ExitStack()
     nodes: list[tuple[Any, threading.Thread]] = []
     outcome = None
     loop = None
     pipeline_node = None
+    error: BaseException | None = None
     try:
         drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="hub")
-        nodes.append((drivers, drivers.run_in_thread()))
+        nodes.append((drivers, _run_reporting_error(drivers)))
         if not drivers.ready.wait(60) or drivers.error:
-            raise RuntimeError(f"the drivers node did not start: {drivers.error or 'timeout'}")
+            raise StartupError(f"the drivers node did not start: {drivers.error or 'no answer within 60 s'}")
         if on_drivers is not None:
             on_drivers(drivers)
         if cfg.run.record:
             from recorder.recorder_node import RecorderNode
 
-            rec_name = "recording.mcap" if resume_from is None else f"recording-resume-{start_k}.mcap"
             from blightscout.commands.recording import recording_attachments
 
             att = recording_attachments(cfg)
@@ -390,19 +432,19 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
             nodes.append((recorder, recorder.run_in_thread()))
             recorder.ready.wait(10)
         pipeline_node = Node("pipeline", bus).open()
-        metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=resume_from is not None) \
-            if resume_from is not None else MetricsCsvWriter(run_dir / "metrics.csv")
+        metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=start_k > 0)
 
         def on_view(rec, lp) -> None:
+            journal.commit(rec, lp.symptom_views.observations, grid, lp.elapsed_s())
+            owner.update(next_viewpoint=rec.viewpoint + 1)
             f1 = "" if rec.mean_f1 is None else f"  F1 {rec.mean_f1:.3f}"
             bar.update(rec.viewpoint + 1, f"coverage {rec.coverage * 100:5.1f}%{f1}  detections {rec.n_detections}")
-            grid.save_npz(run_dir / "map.npz")
-            write_status(run_dir, next_viewpoint=rec.viewpoint + 1)
             if stop_event is not None and stop_event.is_set():
                 lp.request_stop()
 
         loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home()), run_dir,
                               feasibility=feas, on_view=on_view, start_viewpoint=start_k, on_fault=on_fault)
+        loop.restore(restored.views, restored.observations, restored.elapsed_s)
         box: dict[str, Any] = {}
 
         def work() -> None:
@@ -424,14 +466,16 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
             worker.join(60)
             box.setdefault("interrupted", True)
         metrics.close()
-        if "error" in box:
-            raise box["error"]
         outcome = box.get("outcome")
         if box.get("interrupted") and (outcome is None or outcome.state != "fault"):
-            from pipeline.inspection import LoopOutcome
-
+            # a stop request aborts a capture in progress (InspectionError): that is the interruption too
+            if isinstance(box.get("error"), InspectionError):
+                box.pop("error")
             outcome = LoopOutcome("interrupted", "stopped by the operator (Ctrl-C)", loop.views,
                                   outcome.last_evaluation if outcome else None)
+        error = box.get("error")
+    except Exception as e:  # noqa: BLE001 - recorded in run.json below, then raised to the caller
+        error = e
     finally:
         bar.close()
         if pipeline_node is not None:
@@ -440,7 +484,34 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
             node.stop()
             thread.join(30)
         stack.close()
-    return _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts)
+    if error is not None and loop is None:
+        raise error                  # nothing ran: run.json records the failure (run_inspection)
+    if error is not None:
+        from blightscout.errors import error_line
+
+        outcome = LoopOutcome("failed", error_line(error)[0], loop.views, None)
+    result = _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults)
+    if error is not None:
+        raise error
+    return result
+
+
+class StartupError(RuntimeError):
+    """A part of the run (the drivers node) did not come up; the message says which and why."""
+
+
+def _run_reporting_error(node: Any) -> threading.Thread:
+    """Run a node on a daemon thread whose failure is reported by the caller from `node.error` (one line at
+    the CLI), not as a second traceback from the thread."""
+    def target() -> None:
+        try:
+            node.run()
+        except Exception:  # noqa: BLE001 - node.error holds it; the traceback goes to the debug log
+            log.debug("node %s failed", node.name, exc_info=True)
+
+    t = threading.Thread(target=target, name=f"node:{node.name}", daemon=True)
+    t.start()
+    return t
 
 
 def _stop_arm(node: Node) -> None:
@@ -450,16 +521,26 @@ def _stop_arm(node: Node) -> None:
         log.warning("arm/stop got no answer: %s", e)
 
 
-def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, outcome: Any,
-            eval_opts: Any) -> RunResult:
-    """Write the map, symptoms, plots, report and run.json."""
+def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, outcome: Any, eval_opts: Any,
+            journal: Any, owner: Any, earlier_faults: list[str]) -> RunResult:
+    """Cut the run back to its last committed viewpoint (a view cut short by a stop is not half kept), then
+    write the map, symptoms, plots and report of the whole run, and how this segment ended into run.json."""
     from pipeline import report
+    from pipeline.mapping.grid import SemanticOccupancyGrid
 
-    grid.save_npz(run_dir / "map.npz")
+    committed = journal.rollback()
+    if grid.frames_integrated != journal.committed_frames:
+        grid = journal.committed_grid() or SemanticOccupancyGrid(scene.roi_min, scene.roi_max, cfg.mapping)
+    views = [v for v in (loop.views if loop is not None else []) if v.viewpoint <= committed]
+    observations = None
+    if loop is not None:
+        loop.symptom_views.observations = [o for o in loop.symptom_views.observations if o.viewpoint <= committed]
+        observations = loop.symptom_views
+    grid.save_npz(run_dir / ".map.npz.tmp")
+    (run_dir / ".map.npz.tmp").replace(run_dir / "map.npz")
     grid.write_bt(run_dir / "map.bt")
     grid.write_ot(run_dir / "map.ot")
-    views = loop.views if loop is not None else []
-    symptoms = report.collect_symptoms(grid, loop.symptom_views if loop else None, eval_opts, scene.ground_truth)
+    symptoms = report.collect_symptoms(grid, observations, eval_opts, scene.ground_truth)
     report.write_symptoms(symptoms, run_dir)
     plots = [run_dir / "plots" / "map_projections.png", run_dir / "plots" / "metrics.png",
              run_dir / "plots" / "timing.png"]
@@ -484,9 +565,9 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
         from robot_model.urdf import build_urdf
 
         mcap_to_rrd(run_dir / "recording.mcap", run_dir / "viewer.rrd", urdf_text=build_urdf(cfg.robot))
-    next_k = (views[-1].viewpoint + 1) if views else 0
-    faults = [r.fault.name if r.HasField("fault") else r.message for r in (loop.faults if loop else [])]
-    write_status(run_dir, state=state, reason=reason, next_viewpoint=next_k, coverage=grid.coverage(),
-                 mean_f1=f1, symptoms=len(symptoms), finished=time.strftime("%Y-%m-%dT%H:%M:%S"),
-                 fault=None if outcome is None or outcome.fault is None else outcome.fault.name, faults=faults)
+    next_k = committed + 1
+    faults = earlier_faults + [r.fault.name if r.HasField("fault") else r.message
+                               for r in (loop.faults if loop else [])]
+    owner.end(state, reason, next_viewpoint=next_k, coverage=grid.coverage(), mean_f1=f1, symptoms=len(symptoms),
+              fault=None if outcome is None or outcome.fault is None else outcome.fault.name, faults=faults)
     return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms), faults)

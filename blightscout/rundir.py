@@ -1,15 +1,35 @@
 """Run directories: `runs/<timestamp>-<name>/`, one per run, holding everything the run produced.
 
-Layout (DESIGN.md): config.toml (the resolved config), recording.mcap, map.npz + map.bt/map.ot,
-symptoms.csv + symptoms.json, metrics.csv, timing.csv, plots/*.png, report.html, run.json (status: what ran,
-how it ended, so that `--resume` knows where to continue).
+Layout (DESIGN.md): config.toml (the resolved config), recording.mcap (+ recording-resume-N.mcap, one per
+resumed segment), map.npz + map.bt/map.ot, symptoms.csv + symptoms.json, metrics.csv, timing.csv, plots/*.png,
+report.html, run.json; and the journal that makes a run resumable after any stop (blightscout/run_journal.py):
+views.jsonl, view_crops/, checkpoint/.
+
+run.json tells how the run stands. Its "state" is "running" only while a process owns the run: the owner holds
+an exclusive lock on `run.lock` (flock; the kernel drops it when the process dies, even by kill -9), so
+`read_status` reports a "running" run whose lock nobody holds as "interrupted" (the process ended without
+finishing). Otherwise the state is "completed", "stopped" (the planner's stop rule), "interrupted" (Ctrl-C or
+killed), "fault" (an arm fault the operator did not clear) or "failed", with a one-line "reason".
+"segments" lists each process that worked on the run: started, ended, how, reason, the viewpoints it began
+at and reached, its pid and recording file.
 """
 from __future__ import annotations
 
 import datetime as dt
+import fcntl
 import json
+import os
 import pathlib
+import time
 from typing import Any
+
+RUNNING = "running"
+KILLED_REASON = ("the process (pid {pid}) ended without finishing (killed or crashed); "
+                 "resume with: blightscout inspect --resume {run_dir}")
+
+
+class RunDirError(ValueError):
+    """A directory is not a run, is owned by another process, or its run.json cannot be read."""
 
 
 def create_run_dir(output_dir: str | pathlib.Path, name: str, now: dt.datetime | None = None) -> pathlib.Path:
@@ -18,26 +38,181 @@ def create_run_dir(output_dir: str | pathlib.Path, name: str, now: dt.datetime |
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in name) or "run"
     base = pathlib.Path(output_dir) / f"{stamp}-{safe}"
     path, n = base, 1
-    while path.exists():
-        n += 1
-        path = base.with_name(f"{base.name}-{n}")
-    path.mkdir(parents=True)
+    while True:
+        try:
+            path.mkdir(parents=True)       # atomic: two runs started in the same second never share one
+            break
+        except FileExistsError:
+            n += 1
+            path = base.with_name(f"{base.name}-{n}")
     (path / "plots").mkdir()
     return path
 
 
+def now_iso() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%S")
+
+
 def write_status(run_dir: pathlib.Path, **status: Any) -> None:
     """Merge `status` into run.json (atomically: a crash never leaves half a file)."""
-    f = run_dir / "run.json"
-    data = json.loads(f.read_text()) if f.exists() else {}
+    f = pathlib.Path(run_dir) / "run.json"
+    data = _read_json(f) if f.exists() else {}
     data.update(status)
-    tmp = f.with_suffix(".json.tmp")
+    _write_json(f, data)
+
+
+def _write_json(f: pathlib.Path, data: dict) -> None:
+    tmp = f.with_name(f".{f.name}.tmp")
     tmp.write_text(json.dumps(data, indent=2, default=str))
     tmp.replace(f)
 
 
-def read_status(run_dir: pathlib.Path) -> dict:
-    f = pathlib.Path(run_dir) / "run.json"
+def _read_json(f: pathlib.Path) -> dict:
+    try:
+        data = json.loads(f.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise RunDirError(f"{f}: cannot read the run's status ({e})") from None
+    if not isinstance(data, dict):
+        raise RunDirError(f"{f}: not a run status (expected a JSON object)")
+    return data
+
+
+def read_status(run_dir: str | pathlib.Path) -> dict:
+    """run.json as the truth: a "running" run that no process owns any more reads as "interrupted".
+
+    Raises RunDirError when `run_dir` is not a run directory."""
+    run_dir = pathlib.Path(run_dir)
+    f = run_dir / "run.json"
+    if not run_dir.is_dir():
+        raise RunDirError(f"{run_dir}: no such run directory")
     if not f.exists():
-        raise FileNotFoundError(f"{run_dir}: not a blightscout run directory (no run.json)")
-    return json.loads(f.read_text())
+        raise RunDirError(f"{run_dir}: not a blightscout run directory (no run.json); "
+                          "give the directory `blightscout inspect` printed, e.g. runs/20260101-120000-inspect")
+    data = _read_json(f)
+    if data.get("state") == RUNNING and not lock_is_held(run_dir):
+        data = _as_killed(run_dir, data)
+    return data
+
+
+def _as_killed(run_dir: pathlib.Path, data: dict) -> dict:
+    """`data` of a run whose owner died: state interrupted, its last segment ended "killed" at the last time
+    the run directory's journal was written."""
+    data = dict(data)
+    reason = KILLED_REASON.format(pid=data.get("pid", "?"), run_dir=run_dir)
+    data.update(state="interrupted", reason=reason, pid=None)
+    segments = [dict(s) for s in data.get("segments", [])]
+    if segments and segments[-1].get("how") == RUNNING:
+        last = max((p.stat().st_mtime for p in run_dir.iterdir() if p.is_file()), default=time.time())
+        segments[-1].update(how="killed", reason=reason.split(";")[0],
+                            ended=time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(last)))
+    data["segments"] = segments
+    return data
+
+
+# ---------------------------------------------------------------------------------------------- ownership
+def lock_is_held(run_dir: pathlib.Path) -> bool:
+    """True while a process owns the run (holds run.lock)."""
+    f = pathlib.Path(run_dir) / "run.lock"
+    try:
+        fd = os.open(f, os.O_RDONLY)
+    except FileNotFoundError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
+class RunOwner:
+    """This process's ownership of a run directory, and its segment in run.json.
+
+    `lock()` takes run.lock (RunDirError if another process holds it); `begin()` closes the segment of a
+    previous owner that died ("killed") and appends this process's segment as "running"; `end(how, reason)`
+    records how it ended; `release(error)` drops the lock, first recording "failed" (or "interrupted" for
+    Ctrl-C) with the error's line if `end` was never called.
+    """
+
+    def __init__(self, run_dir: str | pathlib.Path):
+        self.run_dir = pathlib.Path(run_dir)
+        self._fd: int | None = None
+        self.segment: dict | None = None
+        self.ended = False
+
+    def lock(self, wait_s: float = 1.0) -> "RunOwner":
+        """Take run.lock; RunDirError if another process holds it (a reader's brief shared lock, see
+        lock_is_held, is waited out for up to wait_s)."""
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.run_dir / "run.lock", os.O_RDWR | os.O_CREAT, 0o644)
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    os.close(fd)
+                    f = self.run_dir / "run.json"
+                    pid = _read_json(f).get("pid", "?") if f.exists() else "?"
+                    raise RunDirError(f"{self.run_dir}: in use by another blightscout process (pid {pid}); wait "
+                                      "for it to end or stop it first") from None
+                time.sleep(0.05)
+        self._fd = fd
+        return self
+
+    def begin(self, fresh: bool, first_viewpoint: int, **status: Any) -> None:
+        """Record this process's segment as "running" (call with the lock held). fresh: start a new
+        run.json (a new run); else continue the existing one (a resume). `status` is merged into run.json."""
+        if fresh:
+            data: dict = {"state": RUNNING}
+        else:
+            data = _read_json(self.run_dir / "run.json")
+            if data.get("state") == RUNNING:          # its owner died: the lock is ours now
+                data = _as_killed(self.run_dir, data)
+        segments = list(data.get("segments", []))
+        self.segment = {"started": now_iso(), "ended": None, "how": RUNNING, "reason": "",
+                        "first_viewpoint": first_viewpoint, "next_viewpoint": first_viewpoint, "pid": os.getpid()}
+        segments.append(self.segment)
+        self.segment.update({k: status[k] for k in ("recording",) if k in status})
+        data.update(status)
+        data.update(state=RUNNING, reason="", pid=os.getpid(), next_viewpoint=first_viewpoint,
+                    segments=segments)
+        data.setdefault("started", self.segment["started"])
+        _write_json(self.run_dir / "run.json", data)
+
+    def update(self, **status: Any) -> None:
+        """Merge `status` into run.json and into this segment's fields of the same name (next_viewpoint)."""
+        data = _read_json(self.run_dir / "run.json")
+        data.update(status)
+        for k in ("next_viewpoint", "recording"):
+            if k in status:
+                self.segment[k] = status[k]
+        data["segments"] = [*data.get("segments", [])[:-1], self.segment]
+        _write_json(self.run_dir / "run.json", data)
+
+    def end(self, how: str, reason: str, **status: Any) -> None:
+        """This segment (and the run, for now) ended `how` ("completed", "stopped", "interrupted", "fault",
+        "failed") for `reason` (one line)."""
+        self.segment.update(how=how, reason=reason, ended=now_iso())
+        self.update(state=how, reason=reason, pid=None, finished=self.segment["ended"], **status)
+        self.ended = True
+
+    def release(self, error: BaseException | None = None) -> None:
+        if self._fd is None:
+            return
+        try:
+            if not self.ended and self.segment is not None:
+                from blightscout.errors import error_line
+
+                if isinstance(error, KeyboardInterrupt):
+                    self.end("interrupted", "stopped by the operator (Ctrl-C)")
+                else:
+                    self.end("failed", error_line(error)[0] if error is not None else "ended without a result")
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None

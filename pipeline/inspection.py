@@ -105,6 +105,7 @@ class ViewRecord:
     mean_f1_strict: float | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     planner_reason: str = ""
+    detections: list[dict] = field(default_factory=list)   # class_id, class_name, score, box_xyxy (rectified px)
 
 
 @dataclass
@@ -258,6 +259,18 @@ class InspectionLoop:
                                       f"{timeout_s:.0f} s: is the drivers node running?")
             time.sleep(0.02)
 
+    def restore(self, views: list[ViewRecord], observations: list[Any], elapsed_s: float) -> None:
+        """Take over the committed viewpoints of earlier segments of this run (a resume): their records,
+        camera poses (the planner's history), symptom observations, and the clock of metrics.csv's Time."""
+        self.views = list(views)
+        self.history = [v.T_map_cam for v in views]
+        self.symptom_views.observations = list(observations)
+        self.t0 = time.monotonic() - float(elapsed_s)
+
+    def elapsed_s(self) -> float:
+        """Seconds on the run's clock (metrics.csv Time), across resumed segments."""
+        return time.monotonic() - self.t0
+
     def request_stop(self) -> None:
         self._stop.set()
 
@@ -363,7 +376,7 @@ class InspectionLoop:
 
     def evaluate(self, viewpoint: int) -> tuple[ViewpointMetrics, EvaluationResult | None]:
         g = self.parts.grid
-        vm = viewpoint_metrics(viewpoint, time.monotonic() - self.t0, g)
+        vm = viewpoint_metrics(viewpoint, self.elapsed_s(), g)
         result = None
         if self.parts.ground_truth is not None:
             result = evaluate_grid(g, self.parts.ground_truth, self.parts.evaluation)
@@ -441,6 +454,9 @@ class InspectionLoop:
                     rec.T_map_cam = frame.T_map_cam
                     rec.q = convert.joint_positions(cap.joint_state)
                     rec.n_detections = len(res.detections)
+                    rec.detections = [{"class_id": int(d.class_id), "class_name": d.class_name,
+                                       "score": float(d.score), "box_xyxy": [float(v) for v in d.box_xyxy]}
+                                      for d in res.detections]
                     self.symptom_views.add(k, res, frame.T_map_cam @ self.parts.perception.T_left_leftrect)
                 else:
                     rec.T_map_cam, rec.q = T_planned, q_planned

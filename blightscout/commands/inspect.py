@@ -5,7 +5,7 @@ import argparse
 from pathlib import Path
 
 from blightscout.commands.common import config_from_args
-from blightscout.rundir import create_run_dir, read_status
+from blightscout.rundir import RunDirError, create_run_dir, read_status
 
 
 def flag_overrides(args: argparse.Namespace) -> dict:
@@ -36,10 +36,9 @@ def run(args: argparse.Namespace) -> int:
     resume = None
     if args.resume:
         resume = Path(args.resume)
-        status = read_status(resume)
+        status = read_status(resume)         # RunDirError (one line, exit 2) when it is not a run directory
         if status.get("state") == "completed":
-            print(f"{resume}: this run already completed ({status.get('reason')}); nothing to resume")
-            return 1
+            raise RunDirError(f"{resume}: this run already completed ({status.get('reason')}); nothing to resume")
         if args.config is None and (resume / "config.toml").exists():
             args.config = str(resume / "config.toml")
     cfg = config_from_args(args, flag_overrides(args))

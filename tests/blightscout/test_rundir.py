@@ -1,0 +1,89 @@
+"""run.json tells the truth: "running" only while a process holds the run's lock; segments; RunDirError."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from blightscout.rundir import RunDirError, RunOwner, create_run_dir, lock_is_held, read_status
+
+ROOT = Path(__file__).resolve().parents[2]
+
+HOLDER = """
+import sys, time
+from blightscout.rundir import RunOwner
+o = RunOwner(sys.argv[1]).lock()
+o.begin(fresh=True, first_viewpoint=0, planner="semantic")
+print("owned", flush=True)
+time.sleep(60)
+"""
+
+
+def _hold(run_dir: Path) -> subprocess.Popen:
+    p = subprocess.Popen([sys.executable, "-c", HOLDER, str(run_dir)], stdout=subprocess.PIPE, text=True,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert p.stdout.readline().strip() == "owned"
+    return p
+
+
+def test_a_run_whose_owner_was_killed_reads_interrupted_and_can_be_taken_over(tmp_path):
+    run_dir = create_run_dir(tmp_path, "x")
+    p = _hold(run_dir)
+    try:
+        assert lock_is_held(run_dir)
+        assert read_status(run_dir)["state"] == "running"
+        with pytest.raises(RunDirError, match=f"in use by another blightscout process \\(pid {p.pid}\\)"):
+            RunOwner(run_dir).lock(wait_s=0.2)
+    finally:
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+    assert not lock_is_held(run_dir)
+    st = read_status(run_dir)
+    assert st["state"] == "interrupted" and f"pid {p.pid}" in st["reason"] and "--resume" in st["reason"]
+    assert st["segments"][-1]["how"] == "killed" and st["segments"][-1]["ended"]
+    assert json.loads((run_dir / "run.json").read_text())["state"] == "running", "reading never writes"
+    owner = RunOwner(run_dir).lock()
+    owner.begin(fresh=False, first_viewpoint=0)
+    owner.end("completed", "view budget reached", next_viewpoint=3)
+    owner.release()
+    st = read_status(run_dir)
+    assert st["state"] == "completed" and st["pid"] is None
+    assert [s["how"] for s in st["segments"]] == ["killed", "completed"]
+    assert st["segments"][1]["first_viewpoint"] == 0 and st["segments"][1]["next_viewpoint"] == 3
+
+
+def test_release_after_an_error_records_failed_with_its_line_or_interrupted(tmp_path):
+    owner = RunOwner(tmp_path).lock()
+    owner.begin(fresh=True, first_viewpoint=0)
+    owner.release(FileNotFoundError(2, "No such file or directory", "/dev/ttyNOPE"))
+    st = read_status(tmp_path)
+    assert st["state"] == "failed" and st["reason"] == "/dev/ttyNOPE: No such file or directory (check the path)"
+    owner = RunOwner(tmp_path).lock()
+    owner.begin(fresh=False, first_viewpoint=0)
+    owner.release(KeyboardInterrupt())
+    assert read_status(tmp_path)["state"] == "interrupted"
+    assert [s["how"] for s in read_status(tmp_path)["segments"]] == ["failed", "interrupted"]
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda d: d / "nope", "no such run directory"),
+    (lambda d: d, "not a blightscout run directory"),
+    (lambda d: (d / "run.json").write_text("{not json") and d, "cannot read the run's status"),
+])
+def test_what_is_not_a_run_directory_is_one_named_error(tmp_path, make, message):
+    d = make(tmp_path)
+    with pytest.raises(RunDirError, match=message):
+        read_status(d)
+
+
+def test_create_run_dir_never_shares_a_directory(tmp_path):
+    import datetime as dt
+
+    now = dt.datetime(2026, 1, 1, 12, 0, 0)
+    a, b = create_run_dir(tmp_path, "r", now), create_run_dir(tmp_path, "r", now)
+    assert a != b and b.name.endswith("-2") and (b / "plots").is_dir()
