@@ -386,6 +386,11 @@ class CameraService:
         out["trigger.rate_hz"] = self.board.rate_hz
         out["trigger.flash_ms"] = self.board.flash_duration_ms
         out["trigger.continuous"] = float(self.board.continuous)
+        out["trigger.connected"] = float(getattr(self.board, "connected", True))
+        confirmed = getattr(self.board, "settings_confirmed", None)
+        if confirmed is not None:  # 0: the board's reply did not confirm the value the host assumes
+            out["trigger.rate_confirmed"] = float(confirmed.get("rate_hz", False))
+            out["trigger.flash_confirmed"] = float(confirmed.get("flash_duration_ms", False))
         for k, v in self.counts.items():
             out[f"service.{k}"] = v
         p = self._published_ns

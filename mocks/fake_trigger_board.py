@@ -7,7 +7,14 @@ master side (see ``drivers/trigger_board.py`` for the table) and publishes the s
 (sequence number and host timestamp): that is the "wire" to the fake cameras' trigger inputs.
 
 Fault injection (:meth:`set_fault`): no reply, garbage bytes, slow replies, a wrong device, and
-:meth:`unplug` (the pty master closes: the driver sees the device vanish).
+:meth:`unplug` (the pty master closes: the driver sees the device vanish). Firmware variants: every reply
+after ``reply_delay_s`` (as a 9600-baud board behind a busy USB adapter answers ~20 ms late), unrelated
+``chatter`` lines sent on every command before its reply, confirmations of ``f``/``c`` worded otherwise
+(``reword``), and a board that clamps the rate to ``max_rate_hz`` (its confirmation says so).
+
+Every line the fake sends is logged with its send time in :attr:`sent` (``(stamp_ns, line)``, host clock):
+tests compare the driver's acknowledgement times with what the board really sent, and its pulse stamps with
+:attr:`pulses`.
 """
 from __future__ import annotations
 
@@ -52,7 +59,19 @@ class FakeTriggerBoard:
     """Microcontroller emulator (simulated hardware) serving the trigger box protocol on a pty."""
 
     def __init__(self, rate_hz: int = 1, flash_duration_ms: int = 200,
-                 clock_ns: Callable[[], int] = time.time_ns):
+                 clock_ns: Callable[[], int] = time.time_ns, reply_delay_s: float = 0.0,
+                 chatter: tuple[str, ...] = (), reword: dict[str, str] | None = None,
+                 max_rate_hz: int = 20):
+        """reply_delay_s: every reply is sent this long after its command (a pulse still fires on receipt).
+        chatter: unrelated lines (debug output of some firmware) sent right away on every command.
+        reword: per command letter 'f'/'c', the whole confirmation as a template with ``{v}`` for the value
+            set, e.g. ``{"c": "rate ok: {v}"}`` or ``{"f": "done"}``, instead of the paper firmware's lines.
+        max_rate_hz: rates above it are clamped (and the confirmation names the clamped rate)."""
+        self.reply_delay_s = reply_delay_s
+        self.chatter = tuple(chatter)
+        self.reword = dict(reword or {})
+        self.max_rate_hz = max_rate_hz
+        self.sent: list[tuple[int, str]] = []
         self.rate_hz = rate_hz
         self.flash_duration_ms = flash_duration_ms
         self._clock_ns = clock_ns
@@ -162,10 +181,14 @@ class FakeTriggerBoard:
                 fd = self._master
                 if fd is None:
                     return
+                stamp = self._clock_ns()
                 try:
                     os.write(fd, data)
                 except OSError:
-                    pass
+                    return
+                for line in data.split(b"\n"):
+                    if line.strip():
+                        self.sent.append((stamp, line.rstrip(b"\r").decode("ascii", errors="replace")))
 
         if delay_s:
             threading.Thread(target=write, daemon=True).start()
@@ -239,18 +262,24 @@ class FakeTriggerBoard:
                 if line:
                     self._handle(line)
 
+    def acks_sent(self) -> list[int]:
+        """Send times (host ns) of every "Single trigger" line the board sent, in order."""
+        return [t for t, line in self.sent if line == "Single trigger"]
+
     def _handle(self, line: str) -> None:
         self.commands.append(line)
         fault = self._take_fault()
         if fault is BoardFault.NO_REPLY:
             return
+        for text in self.chatter:
+            self._send(text + "\r\n")
         if fault is BoardFault.GARBAGE:
             self._send(GARBAGE_BYTES)
             return
         if fault is BoardFault.WRONG_DEVICE:
             self._send("Grbl 1.1h ['$' for help]\r\n" if line == "i" else "ok\r\n")
             return
-        delay = self.slow_reply_s if fault is BoardFault.SLOW_REPLY else 0.0
+        delay = self.slow_reply_s if fault is BoardFault.SLOW_REPLY else self.reply_delay_s
         self._variant = fault if fault in (BoardFault.BANNER, BoardFault.TERSE) else BoardFault.NONE
 
         if self._awaiting_value is not None:
@@ -287,12 +316,19 @@ class FakeTriggerBoard:
                 self._send("ERROR: flash duration must be 0-300 ms\r\n", delay)
                 return
             self.flash_duration_ms = v
+            if "f" in self.reword:
+                self._send(self.reword["f"].format(v=v) + "\r\n", delay)
+                return
             self._send(f"I got...\r\n{v}\r\nFlash duration set to {v} milliseconds\r\n", delay)
         else:
             if not 1 <= v <= 20:
                 self._send("ERROR: frequency must be 1-20 Hz\r\n", delay)
                 return
+            got, v = v, min(v, self.max_rate_hz)
             self.rate_hz = v
+            if "c" in self.reword:
+                self._send(self.reword["c"].format(v=v) + "\r\n", delay)
+                return
             tail = ("" if self._variant is BoardFault.TERSE
                     else f"Camera trigger delay set to {1000.0 / v:.2f} milliseconds\r\n")
-            self._send(f"I got...\r\n{v}\r\nFlash frequency set to {v}Hz\r\n" + tail, delay)
+            self._send(f"I got...\r\n{got}\r\nFlash frequency set to {v}Hz\r\n" + tail, delay)

@@ -144,6 +144,8 @@ def test_calibration_and_status_are_published(service):
     for k in ("camera.left.fps", "camera.left.dropped", "camera.right.dropped", "camera.pairs",
               "trigger.count", "service.published"):
         assert k in counters
+    assert counters["trigger.connected"] == 1.0
+    assert counters["trigger.rate_confirmed"] == 1.0 and counters["trigger.flash_confirmed"] == 1.0
     assert st.state == "running"
 
 
@@ -205,6 +207,26 @@ def test_unplugged_board_is_a_reported_fault(service):
     st = _get(got["status"], lambda m: m.node == "drivers/camera" and m.state == "fault")
     assert "reconnect failed" in st.message
     assert svc.counts["trigger_errors"] == 2
+
+
+def test_board_vanishing_while_a_write_drains_is_a_reported_fault(service):
+    """tcdrain fails with termios.error when the device goes away mid-write: the capture fails with one clear
+    message, the board is marked gone, the service reports the fault; nothing escapes to the bus."""
+    fake, svc, client, got = service
+    real_write = svc.board._ser.write
+
+    def write_then_vanish(data):
+        n = real_write(data)
+        fake.unplug()
+        return n
+
+    svc.board._ser.write = write_then_vanish
+    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="v1"), timeout_s=5.0)
+    assert not reply.ok and "device gone" in reply.message and "trigger failed" in reply.message
+    assert not svc.board.connected
+    st = _get(got["status"], lambda m: m.node == "drivers/camera" and m.state == "fault")
+    assert "device gone" in st.message
+    assert svc.counts["trigger_errors"] == 1
 
 
 def test_stop_and_start_again(service):

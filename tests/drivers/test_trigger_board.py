@@ -225,3 +225,103 @@ def test_rate_reply_without_delay_line_is_accepted(fake):
         fake.set_fault(BoardFault.TERSE)
         board.set_rate_hz(7)  # waits for the (missing) last line until the timeout, then accepts
         assert board.rate_hz == 7 and fake.rate_hz == 7
+
+
+# ---------------------------------------------------------------- slow boards, chatter, acks matched to requests
+def test_unrelated_lines_are_not_acks_and_the_pulse_is_stamped_at_the_write():
+    """A board that answers 250 ms late and prints other lines at once: only its own "Single trigger"
+    acknowledges, and the pulse stamp is the write (when the board fired), not the ack."""
+    with FakeTriggerBoard(reply_delay_s=0.25, chatter=("dbg: vbat 11.9V", "Single trigger armed")) as fake:
+        with SerialTriggerBoard(_cfg(fake, timeout_s=1.0)) as board:
+            for k in range(3):
+                ev = board.trigger()
+                pulse = fake.pulses[-1]
+                ack_sent = fake.acks_sent()[-1]
+                assert ev.seq == k + 1 and len(fake.pulses) == k + 1
+                assert ev.acked_ns >= ack_sent  # the real ack, not the chatter sent 250 ms earlier
+                assert ev.stamp_ns <= pulse.stamp_ns + 3_000_000  # stamped at the write (+2 bytes at 9600 baud)
+                assert pulse.stamp_ns - ev.stamp_ns < 200_000_000  # ... and not long before the board fired
+                assert ev.acked_ns - ev.stamp_ns >= 200_000_000  # while the ack came a whole delay later
+
+
+def test_a_late_ack_is_never_taken_as_the_next_triggers_ack():
+    """The first trigger's reply comes after the timeout; the second trigger must not take it as its own."""
+    with FakeTriggerBoard(reply_delay_s=0.15) as fake:
+        with SerialTriggerBoard(_cfg(fake, timeout_s=0.3)) as board:
+            fake.set_fault(BoardFault.SLOW_REPLY, count=1, slow_reply_s=0.5)
+            with pytest.raises(TriggerBoardNoReply, match="Single trigger"):
+                board.trigger()
+            ev = board.trigger()  # sent at ~0.3 s: the first reply (0.5 s) would land inside its window
+            assert len(fake.pulses) == 2 and fake.commands.count("t") == 2  # one pulse per request
+            acks = fake.acks_sent()
+            assert len(acks) == 2 and ev.acked_ns >= acks[1]  # its own ack, not the late first one
+            assert abs(ev.stamp_ns - fake.pulses[1].stamp_ns) < 100_000_000
+            assert board.trigger().seq == 2 and len(fake.pulses) == 3  # and the board goes on normally
+
+
+def test_error_words_inside_other_lines_are_not_refusals():
+    with FakeTriggerBoard(chatter=("status: no error",)) as fake:
+        with SerialTriggerBoard(_cfg(fake)) as board:
+            assert board.trigger().seq == 1
+
+
+# ---------------------------------------------------------------- confirmations after identification
+def test_reworded_confirmations_do_not_fail_connect_and_say_unconfirmed():
+    with FakeTriggerBoard(reword={"f": "done", "c": "OK"}) as fake:
+        with SerialTriggerBoard(_cfg(fake, flash_duration_ms=120, rate_hz=4)) as board:
+            assert board.identity == "ih"
+            assert (board.flash_duration_ms, board.rate_hz) == (120, 4) == (fake.flash_duration_ms, fake.rate_hz)
+            assert board.settings_confirmed == {"rate_hz": False, "flash_duration_ms": False}
+            text = board.describe_settings()
+            assert "UNCONFIRMED" in text and "'done'" in text and "'OK'" in text
+            assert board.trigger().seq == 1
+
+
+def test_the_host_keeps_the_value_the_board_reports():
+    # a board that clamps the rate to 10 Hz and says so: the host's rate is the device's
+    with FakeTriggerBoard(max_rate_hz=10, reword={"f": "{v}"}) as fake:
+        with SerialTriggerBoard(_cfg(fake, rate_hz=15, flash_duration_ms=80)) as board:
+            assert board.rate_hz == 10 == fake.rate_hz and board.settings_confirmed["rate_hz"]
+            assert board.flash_duration_ms == 80 and board.settings_confirmed["flash_duration_ms"]  # echoed
+            assert "rate 10 Hz (confirmed" in board.describe_settings()
+
+
+def test_no_confirmation_at_all_after_ih_is_not_fatal(fake):
+    with SerialTriggerBoard(_cfg(fake)) as board:
+        fake.set_fault(BoardFault.NO_REPLY, count=6)  # f and its value line, retried: never answered
+        board.set_flash_duration_ms(90)
+        assert board.flash_duration_ms == 90 and not board.settings_confirmed["flash_duration_ms"]
+        assert "no reply" in board.describe_settings()
+
+
+# ---------------------------------------------------------------- every OS-level error is a disconnect
+@pytest.mark.parametrize("action", ["trigger", "set_rate_hz", "start_continuous"])
+def test_device_vanishing_while_a_write_drains_is_a_disconnect(fake, action):
+    """The device goes away between write() and tcdrain(): termios.error from the real tcdrain must come out
+    as TriggerBoardDisconnected, with the board marked gone."""
+    board = SerialTriggerBoard(_cfg(fake))
+    board.connect()
+    real_write = board._ser.write
+
+    def write_then_vanish(data):
+        n = real_write(data)
+        fake.unplug()
+        return n
+
+    board._ser.write = write_then_vanish
+    call = {"trigger": board.trigger, "set_rate_hz": lambda: board.set_rate_hz(3),
+            "start_continuous": board.start_continuous}[action]
+    with pytest.raises(TriggerBoardDisconnected, match="device gone"):
+        call()
+    assert not board.connected and not board.continuous
+    board.disconnect()
+
+
+def test_a_descriptor_closed_under_the_driver_is_a_disconnect(fake):
+    board = SerialTriggerBoard(_cfg(fake))
+    board.connect()
+    os.close(board._ser.fd)
+    with pytest.raises(TriggerBoardDisconnected):
+        board.trigger()
+    assert not board.connected
+    board.disconnect()
