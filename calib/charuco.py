@@ -2,7 +2,10 @@
 ``detectMarkers`` / ``interpolateCornersCharuco`` are gone, PERCEPTION.md §3.2).
 
 A detection that finds markers of the board's dictionary but no consistent chessboard corners, or marker
-ids the board does not have, is reported as "a board of other dimensions" instead of a silent empty view.
+ids the board does not have, is reported as "a board of other dimensions" instead of a silent empty view;
+when the other chessboard pattern (legacy, OpenCV <= 4.5, vs current) fits, the error says so. When no
+marker of the board's dictionary is seen, the other predefined dictionaries are tried and the error names
+the one whose markers are in view.
 """
 from __future__ import annotations
 
@@ -11,7 +14,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from calib.board import BoardSpec, make_charuco_board
+import dataclasses
+
+from calib.board import DICTIONARIES, BoardSpec, make_charuco_board
 from calib.errors import CalibrationFailed
 
 
@@ -55,6 +60,7 @@ class CharucoBoardDetector:
         dp.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         self._detector = cv2.aruco.CharucoDetector(self.board, cp, dp, cv2.aruco.RefineParameters())
         self._board_marker_ids = set(int(i) for i in np.asarray(self.board.getIds()).ravel())
+        self._seen_dictionary: str | None = None  # the other dictionary found in an earlier image, tried first
 
     def detect(self, image: np.ndarray, source: str = "<image>", min_corners: int = 1) -> CharucoView:
         """The board in ``image``; raises CalibrationFailed (naming ``source``) when no board is found, when
@@ -66,6 +72,15 @@ class CharucoBoardDetector:
         n = 0 if ch_ids is None else len(ch_ids)
         size = (gray.shape[1], gray.shape[0])
         if len(marker_ids) == 0:
+            other = visible_dictionary(gray, exclude=self.spec.dictionary, first=self._seen_dictionary)
+            if other is not None:
+                self._seen_dictionary = other[0]
+                family = other[0].rpartition("_")[0] if other[0][-1].isdigit() else other[0]
+                larger = f" (or a larger {family} one)" if family != other[0] else ""
+                raise CalibrationFailed(source, "board detection",
+                                        f"no ArUco marker of {self.spec.dictionary} found, but {other[1]} markers of "
+                                        f"{other[0]}{larger} are in view: pass --dictionary {other[0]} (or set "
+                                        f"[calib.board] dictionary)")
             raise CalibrationFailed(source, "board detection",
                                     f"no ArUco marker of {self.spec.dictionary} found: no board in view "
                                     f"(expected {self.spec.describe()})")
@@ -78,8 +93,7 @@ class CharucoBoardDetector:
         if n == 0 and len(marker_ids) >= 4:
             raise CalibrationFailed(source, "board detection",
                                     f"{len(marker_ids)} markers found but no chessboard corner fits a "
-                                    f"{self.spec.describe()}: a board of other dimensions or marker size? "
-                                    f"check --squares / --square-mm / --marker-mm")
+                                    f"{self.spec.describe()}: " + self._other_pattern_hint(gray))
         if n < max(1, min_corners):
             raise CalibrationFailed(source, "board detection",
                                     f"only {n} board corners found (need {max(1, min_corners)}); "
@@ -90,6 +104,18 @@ class CharucoBoardDetector:
         obj = np.asarray(obj, np.float64).reshape(-1, 3)
         self._check_geometry(ids, pts, obj, source)
         return CharucoView(ids, pts, obj, marker_ids, size)
+
+    def _other_pattern_hint(self, gray: np.ndarray) -> str:
+        """What to check when markers are seen but no corner fits: the other chessboard pattern (legacy or
+        not) if a board with it finds corners, else the board's dimensions."""
+        other = dataclasses.replace(self.spec, legacy_pattern=not self.spec.legacy_pattern)
+        det = cv2.aruco.CharucoDetector(make_charuco_board(other))
+        ch_corners, ch_ids, _mc, _mi = det.detectBoard(gray)
+        if ch_ids is not None and len(ch_ids) >= 4:
+            return ("the board is drawn in the legacy (OpenCV <= 4.5) pattern: pass --legacy-pattern"
+                    if other.legacy_pattern else "the board is drawn in the current (OpenCV >= 4.6) pattern, not "
+                    "the legacy one: leave out --legacy-pattern")
+        return "a board of other dimensions or marker size? check --squares / --square-mm / --marker-mm"
 
     def _check_geometry(self, ids: np.ndarray, pts: np.ndarray, obj: np.ndarray, source: str) -> None:
         """A board with other square/marker proportions can still yield interpolated corners; a homography
@@ -114,3 +140,45 @@ class CharucoBoardDetector:
             return self.detect(image, source, min_corners), None
         except CalibrationFailed as e:
             return None, e.problem
+
+
+def _family(name: str) -> str:
+    """DICT_5X5_100 -> DICT_5X5; a dictionary without sizes (DICT_APRILTAG_36h11) is its own family."""
+    head, _, size = name.rpartition("_")
+    return head if size.isdigit() else name
+
+
+def visible_dictionary(gray: np.ndarray, exclude: str = "", min_markers: int = 3, first: str | None = None
+                       ) -> tuple[str, int] | None:
+    """(name, count) of the predefined ArUco dictionary with the most markers (at least ``min_markers``) in
+    ``gray`` that ``exclude`` does not hold (its family's larger dictionaries count): each family (4X4, 5X5,
+    ..., APRILTAG_36h11, ARUCO_ORIGINAL) is searched with its largest dictionary, and the smallest one holding every id seen is named (OpenCV's
+    smaller predefined dictionaries are the first ids of the larger). ``first``'s family is tried first
+    and, if it has enough markers, alone. None if no family has enough."""
+    families: dict[str, list[tuple[int, str]]] = {}
+    for name in DICTIONARIES:
+        if name[-3:] != name[-3:].lower() and name[:-3] + name[-3:].lower() in DICTIONARIES:
+            continue  # OpenCV's upper-case AprilTag aliases (DICT_APRILTAG_36H11 = DICT_APRILTAG_36h11)
+        size = name.rpartition("_")[2]
+        families.setdefault(_family(name), []).append((int(size) if size.isdigit() else 0, name))
+    order = sorted(families, key=lambda f: f != (_family(first) if first else None))
+    best = None
+    params = cv2.aruco.DetectorParameters()
+    for family in order:
+        members = families[family]
+        if best is not None and first and _family(best[0]) == _family(first):
+            break  # the dictionary of an earlier image is in view again
+        largest = max(members)[1]
+        _c, ids, _r = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(DICTIONARIES[largest]),
+                                              params).detectMarkers(gray)
+        if ids is None or len(ids) < min_markers:
+            continue
+        top = int(np.max(ids))
+        ex_size = exclude.rpartition("_")[2]
+        if family == _family(exclude) and (not ex_size.isdigit() or top < int(ex_size)):
+            continue  # ids ``exclude`` holds: not another dictionary
+        fits = [(size, n) for size, n in sorted(members) if size == 0 or top < size]
+        name = fits[0][1] if fits else largest
+        if best is None or len(ids) > best[1]:
+            best = (name, int(len(ids)))
+    return best

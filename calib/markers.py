@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from calib.board import aruco_dictionary
-from calib.charuco import to_gray
+from calib.charuco import to_gray, visible_dictionary
 from calib.errors import CalibrationFailed
 from calib.ground_truth import CLASS_NAMES, DEFAULT_FRAME_ID, GroundTruth, GTMarker
 from calib.stereo_model import StereoModel
@@ -224,9 +224,12 @@ def survey_markers(captures: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]
         sightings += s
         rejected += rej
     if not sightings:
+        other = None if rejected else visible_dictionary(to_gray(captures[0][1]), exclude=opts.dictionary)
         raise CalibrationFailed(source, "markers", f"no {opts.dictionary} marker triangulated in {len(captures)} "
                                 f"captures" + (f"; rejected: {'; '.join(rejected[:5])}" if rejected else
-                                               ": no marker seen by both cameras"))
+                                               ": no marker seen by both cameras")
+                                + (f"; {other[1]} markers of {other[0]} are in view: pass --dictionary {other[0]}"
+                                   if other else ""))
     fused = fuse_sightings(sightings, opts)
     kept = [f for f in fused if f.n_sightings >= opts.min_sightings]
     too_few = {f.marker_id: f.n_sightings for f in fused if f.n_sightings < opts.min_sightings}

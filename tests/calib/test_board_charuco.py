@@ -85,3 +85,25 @@ def test_board_of_other_dimensions_is_named(cam, other):
     img = render_targets(cam, [(charuco_target(other), T)])
     with pytest.raises(CalibrationFailed, match="board of other dimensions"):
         CharucoBoardDetector(BoardSpec(8, 11, 0.025, 0.018)).detect(img)
+
+
+def test_legacy_pattern_board_is_named_and_detected_with_the_option(cam):
+    legacy = BoardSpec(8, 10, 0.025, 0.018, legacy_pattern=True)  # an even row count: the patterns differ
+    T = random_board_poses(legacy, [cam], 1, rng=3)[0]
+    img = render_targets(cam, [(charuco_target(legacy), T)], rng=1)
+    with pytest.raises(CalibrationFailed, match="legacy.*pass --legacy-pattern"):
+        CharucoBoardDetector(BoardSpec(8, 10, 0.025, 0.018)).detect(img)
+    view = CharucoBoardDetector(legacy).detect(img)
+    uv, _ = project_points(cam, T, view.object_points)
+    assert len(view) >= 30 and np.sqrt(np.mean(np.sum((uv - view.image_points) ** 2, axis=1))) < 0.1
+
+
+@pytest.mark.parametrize("dictionary", ["DICT_6X6_250", "DICT_APRILTAG_36h11", "DICT_ARUCO_ORIGINAL"])
+def test_markers_of_another_dictionary_are_named(cam, dictionary):
+    other = BoardSpec(dictionary=dictionary)
+    T = random_board_poses(other, [cam], 1, rng=3)[0]
+    img = render_targets(cam, [(charuco_target(other), T)], rng=1)
+    family = dictionary.rpartition("_")[0] if dictionary[-1].isdigit() else dictionary
+    with pytest.raises(CalibrationFailed, match=f"no ArUco marker of DICT_4X4_50 found, but .* of {family}"):
+        CharucoBoardDetector(BoardSpec()).detect(img)
+    assert len(CharucoBoardDetector(other).detect(img)) >= 30

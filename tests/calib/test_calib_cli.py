@@ -157,3 +157,25 @@ def test_markers_from_a_folder_with_a_configured_calibration(tmp_path, rig720, c
     mixed = save_capture_folder(caps, tmp_path / "mixed")
     assert main(argv[:2] + [str(mixed)] + argv[3:]) == 1
     assert "001: image size: right image is 360x270" in capsys.readouterr().err
+
+
+def test_stereo_with_a_5x5_board_by_flag_and_by_config(tmp_path, rig720, capsys):
+    left, right = rig720
+    sm = StereoModel(left, right)
+    spec = BoardSpec(dictionary="DICT_5X5_100")
+    pairs, _ = synthetic_stereo_views(left, right, sm.T_left_right, spec, 8, rng=21)
+    folder = save_capture_folder([StereoCaptureData(n, a, b) for n, a, b in pairs], tmp_path / "pairs")
+    # the default dictionary: refused, naming the dictionary whose markers are in view
+    assert main(["calib", "stereo", str(folder), "--out", str(tmp_path / "x")]) == 1
+    err = capsys.readouterr().err
+    assert "no ArUco marker of DICT_4X4_50 found" in err and "markers of DICT_5X5_50 (or a larger DICT_5X5 one)" in err
+    for extra in (["--dictionary", "DICT_5X5_100"], ["--set", 'calib.board.dictionary="DICT_5X5_100"']):
+        out = tmp_path / "calib"
+        assert main(["calib", "stereo", str(folder), "--out", str(out)] + extra) == 0, capsys.readouterr().err
+        est_l = load_camera_info(out / "firefly_left.yaml")
+        assert est_l.K[0, 0] == pytest.approx(left.K[0, 0], abs=2.0)
+        assert est_l.K[0, 2] == pytest.approx(left.K[0, 2], abs=2.0)
+        est = StereoModel(est_l, load_camera_info(out / "firefly_right.yaml"))
+        assert est.baseline_m == pytest.approx(sm.baseline_m, abs=1e-3)
+    assert main(["calib", "stereo", str(folder), "--out", str(out), "--dictionary", "DICT_9X9_1"]) == 2
+    assert "DICT_9X9_1" in capsys.readouterr().err

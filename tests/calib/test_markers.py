@@ -101,3 +101,16 @@ def test_no_markers_and_wrong_image_size(survey):
         survey_markers([(name, l_img[::2, ::2], r_img, T)], stereo)
     with pytest.raises(CalibrationFailed, match="no stereo captures"):
         survey_markers([], stereo)
+
+
+def test_markers_of_another_dictionary_are_named(survey):
+    from calib.synthetic import marker_scene_targets, render_stereo_scene
+
+    stereo, markers, captures = survey
+    name, _l, _r, T = captures[0]
+    scene = marker_scene_targets(markers, 0.05, dictionary="DICT_5X5_50")
+    l_img, r_img = render_stereo_scene(stereo.left, stereo.right, stereo.T_left_right, T, scene)
+    with pytest.raises(CalibrationFailed, match="no DICT_4X4_50 marker.*markers of DICT_5X5_50 are in view"):
+        survey_markers([(name, l_img, r_img, T)], stereo)
+    res = survey_markers([(name, l_img, r_img, T)] * 2, stereo, MarkerSurveyOptions(dictionary="DICT_5X5_50"))
+    assert sorted(m.marker_id for m in res.markers) == IDS
