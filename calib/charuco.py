@@ -152,9 +152,10 @@ def visible_dictionary(gray: np.ndarray, exclude: str = "", min_markers: int = 3
                        ) -> tuple[str, int] | None:
     """(name, count) of the predefined ArUco dictionary with the most markers (at least ``min_markers``) in
     ``gray`` that ``exclude`` does not hold (its family's larger dictionaries count): each family (4X4, 5X5,
-    ..., APRILTAG_36h11, ARUCO_ORIGINAL) is searched with its largest dictionary, and the smallest one holding every id seen is named (OpenCV's
-    smaller predefined dictionaries are the first ids of the larger). ``first``'s family is tried first
-    and, if it has enough markers, alone. None if no family has enough."""
+    ..., APRILTAG_36h11, ARUCO_ORIGINAL) is searched with its largest dictionary, and the smallest one
+    holding every id seen is named (OpenCV's smaller predefined dictionaries are the first ids of the
+    larger). ``first``'s family is tried first and, if it has enough markers, alone. None if no family has
+    enough."""
     families: dict[str, list[tuple[int, str]]] = {}
     for name in DICTIONARIES:
         if name[-3:] != name[-3:].lower() and name[:-3] + name[-3:].lower() in DICTIONARIES:

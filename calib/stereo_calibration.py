@@ -4,8 +4,10 @@ Steps (OpenCV, plumb-bob model):
 
 1. detect the board in every left and right image (:class:`calib.charuco.CharucoBoardDetector`); a view
    with fewer than ``min_corners`` corners is rejected with the reason;
-2. ``cv2.calibrateCameraExtended`` per camera; views whose RMS reprojection error exceeds
-   ``max_view_error_px`` or ``outlier_factor`` x the median are rejected and the camera is re-calibrated;
+2. ``cv2.calibrateCameraExtended`` per camera; the worst view is rejected and the camera re-calibrated
+   while it is an outlier of the set's own spread -- above median + ``outlier_sigmas`` x the robust sigma
+   (1.4826 x the median absolute deviation) of the per-view errors -- or above ``max_view_error_px``; a
+   view under ``min_reject_error_px`` is never rejected (corner detection noise alone gives that much);
 3. ``cv2.stereoCalibrateExtended`` on the corners seen by both cameras (intrinsics fixed at step 2's,
    ``CALIB_FIX_INTRINSIC``) gives ``x_right = R x_left + T``;
 4. ``cv2.stereoRectify`` (``CALIB_ZERO_DISPARITY``, ``alpha``) gives R1, R2, P1, P2 -> the two camera_info;
@@ -36,10 +38,15 @@ class StereoCalibrationOptions:
     min_corners: int = 12
     #: Fewer accepted views than this is an error (intrinsics + distortion need varied views).
     min_views: int = 6
-    #: Views whose RMS reprojection error is above this are rejected (px).
+    #: Views whose RMS reprojection error is above this are rejected whatever the set (px).
     max_view_error_px: float = 1.0
-    #: ... as are views whose error exceeds this multiple of the median view error.
-    outlier_factor: float = 3.0
+    #: ... as are views whose error is above median + this many robust sigmas (1.4826 x MAD) of the set's
+    #: per-view errors: a limit relative to the set's own spread (a fixed multiple of the median rejected
+    #: good 0.10-0.17 px views of a set whose median was 0.03 px).
+    outlier_sigmas: float = 4.0
+    #: Views below this RMS error are never rejected (px): sub-pixel corner noise alone reaches 0.1-0.3 px
+    #: on real images, so rejecting them only removes constraints.
+    min_reject_error_px: float = 0.3
     #: Fix the radial k3 term at 0 (plumb_bob with 5 coefficients, as the rig's files); free k3 overfits
     #: with few views.
     fix_k3: bool = True
@@ -60,8 +67,10 @@ class StereoCalibrationOptions:
             raise ValueError(f"min_views: must be >= 3, got {self.min_views}")
         if not self.max_view_error_px > 0:
             raise ValueError(f"max_view_error_px: must be > 0, got {self.max_view_error_px}")
-        if not self.outlier_factor > 1:
-            raise ValueError(f"outlier_factor: must be > 1, got {self.outlier_factor}")
+        if not self.outlier_sigmas > 0:
+            raise ValueError(f"outlier_sigmas: must be > 0, got {self.outlier_sigmas}")
+        if not 0 <= self.min_reject_error_px <= self.max_view_error_px:
+            raise ValueError(f"min_reject_error_px: must be in [0, max_view_error_px], got {self.min_reject_error_px}")
         if not (self.rectify_alpha == -1 or 0 <= self.rectify_alpha <= 1):
             raise ValueError(f"rectify_alpha: must be -1 or in [0, 1], got {self.rectify_alpha}")
         self.coverage_grid = tuple(int(v) for v in self.coverage_grid)  # type: ignore[assignment]
@@ -157,6 +166,21 @@ def corner_coverage(points: list[np.ndarray], size: tuple[int, int], grid: tuple
     return float(hit.mean()), empty
 
 
+def view_error_limit(per_view_px: np.ndarray, opts: StereoCalibrationOptions) -> tuple[float, str]:
+    """The rejection limit (px) for per-view RMS errors and how it was set: median + ``outlier_sigmas`` x
+    1.4826 x MAD of the set, at least ``min_reject_error_px``, at most ``max_view_error_px``."""
+    e = np.asarray(per_view_px, np.float64)
+    med = float(np.median(e))
+    sigma = 1.4826 * float(np.median(np.abs(e - med)))
+    rel = med + opts.outlier_sigmas * sigma
+    if rel >= opts.max_view_error_px:
+        return opts.max_view_error_px, f"max_view_error_px; the set's median {med:.3f} px, robust sigma {sigma:.3f} px"
+    if rel <= opts.min_reject_error_px:
+        return opts.min_reject_error_px, (f"min_reject_error_px floor; the set's median {med:.3f} px + "
+                                          f"{opts.outlier_sigmas:g} x robust sigma {sigma:.3f} px is below it")
+    return rel, f"the set's median {med:.3f} px + {opts.outlier_sigmas:g} x robust sigma {sigma:.3f} px"
+
+
 def _calibrate_mono(names: list[str], views: list[CharucoView], size: tuple[int, int],
                     opts: StereoCalibrationOptions, which: str) -> tuple[MonoCalibration, dict[str, str]]:
     """calibrateCamera with outlier-view rejection; returns the calibration and {name: rejection reason}."""
@@ -176,13 +200,11 @@ def _calibrate_mono(names: list[str], views: list[CharucoView], size: tuple[int,
         rms, K, D, rvecs, tvecs, _si, _se, per_view = cv2.calibrateCameraExtended(
             obj, img, size, None, None, flags=flags, criteria=crit)
         per_view = np.asarray(per_view).reshape(-1)
-        med = float(np.median(per_view))
-        limit = min(opts.max_view_error_px, max(opts.outlier_factor * med, 0.05))
+        limit, why = view_error_limit(per_view, opts)
         worst = int(np.argmax(per_view))
         if per_view[worst] <= limit:
             break
-        rejected[names[use[worst]]] = (f"{which} reprojection error {per_view[worst]:.2f} px > {limit:.2f} px "
-                                       f"(limit: min(max_view_error_px, {opts.outlier_factor:g} x median))")
+        rejected[names[use[worst]]] = f"{which} reprojection error {per_view[worst]:.3f} px > {limit:.3f} px ({why})"
         use.pop(worst)
     mono = MonoCalibration(K, np.asarray(D, np.float64).reshape(-1)[:5], float(rms),
                            {names[i]: float(e) for i, e in zip(use, per_view)}, list(rvecs), list(tvecs))

@@ -136,11 +136,12 @@ def _run_board(args, cfg) -> int:
     from calib.board import write_board_files, write_marker_sheet
 
     spec = _board(args, cfg)
-    paths = write_board_files(spec, args.out, dpi=args.dpi)
+    paths = write_board_files(spec, args.out, dpi=args.dpi, page=args.page)
     # 20 markers, as the paper's worlds provide (UPSTREAM.md §10); its trees carry up to 15
-    paths.update(write_marker_sheet(args.out, ids=range(20), marker_mm=50.0, dpi=args.dpi))
-    print(f"{spec.describe()}: {spec.size_m[0] * 1e3:.0f} x {spec.size_m[1] * 1e3:.0f} mm at {args.dpi} dpi; "
-          f"ArUco sheet: DICT_4X4_50 ids 0-19, 50 mm codes")
+    sheet_page = args.page if args.page.lower() != "fit" else "A4"
+    paths.update(write_marker_sheet(args.out, ids=range(20), marker_mm=50.0, dpi=args.dpi, page=sheet_page))
+    print(f"{spec.describe()}: {spec.size_m[0] * 1e3:g} x {spec.size_m[1] * 1e3:g} mm on {args.page} (vector PDF; "
+          f"PNG at {args.dpi} dpi); ArUco sheets ({sheet_page}): DICT_4X4_50 ids 0-19, 50 mm codes")
     for k, p in paths.items():
         print(f"  {k:12s} {p}")
     return 0

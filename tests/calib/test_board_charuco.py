@@ -20,18 +20,86 @@ def cam():
 
 
 def test_board_files_have_physical_size_and_are_detectable(tmp_path):
+    from PIL import Image
+
     spec = BoardSpec(8, 11, 0.025, 0.018)
-    paths = write_board_files(spec, tmp_path, dpi=150, margin_mm=10)
+    paths = write_board_files(spec, tmp_path, dpi=150, margin_mm=10, page="fit")
     img = cv2.imread(str(paths["board_png"]), cv2.IMREAD_GRAYSCALE)
     px_per_mm = 150 / 25.4
-    assert img.shape[1] == pytest.approx((200 + 20) * px_per_mm, abs=2)
-    assert img.shape[0] == pytest.approx((275 + 20) * px_per_mm, abs=2)
-    assert paths["board_pdf"].read_bytes()[:4] == b"%PDF"
     params = json.loads(paths["board_json"].read_text())
+    assert params["page_mm"] == pytest.approx([200 + 20, 275 + 20 + 12])  # + the scale bar strip
+    assert img.shape[1] == pytest.approx(220 * px_per_mm, abs=1)
+    assert img.shape[0] == pytest.approx(307 * px_per_mm, abs=1)
+    # the PNG says its DPI (pHYs stores whole pixels per metre: 5906 for 150 dpi)
+    assert Image.open(paths["board_png"]).info["dpi"] == pytest.approx((150, 150), abs=0.05)
+    assert paths["board_pdf"].read_bytes()[:5] == b"%PDF-"
     assert (params["squares_x"], params["squares_y"], params["square_mm"], params["marker_mm"]) == (8, 11, 25.0, 18.0)
-    assert params["dictionary"] == "DICT_4X4_50"
+    assert params["dictionary"] == "DICT_4X4_50" and params["board_origin_mm"] == [10, 10]
     view = CharucoBoardDetector(spec).detect(img)
     assert len(view) == spec.n_corners
+
+
+@pytest.mark.parametrize("spec", [BoardSpec(), BoardSpec(8, 10, 0.025, 0.018, legacy_pattern=True),
+                                  BoardSpec(5, 7, 0.03, 0.024, dictionary="DICT_APRILTAG_36h11")],
+                         ids=["4x4", "legacy", "apriltag"])
+def test_drawn_board_is_opencvs_own_layout(spec):
+    """The vector geometry rasterised at 100 px per square equals OpenCV's CharucoBoard.generateImage."""
+    from calib.board import board_page_geometry, make_charuco_board
+    from calib.printable import Page, rasterize
+
+    page = Page(spec.size_m[0] * 1e3, spec.size_m[1] * 1e3)
+    board_page_geometry(spec, page, 0.0, 0.0)
+    mine = rasterize(page, dpi=100 / (spec.square_m * 1e3) * 25.4)
+    ref = make_charuco_board(spec).generateImage((mine.shape[1], mine.shape[0]), marginSize=0, borderBits=1)
+    assert mine.shape == ref.shape and np.array_equal(mine, ref)
+
+
+def test_pdf_is_vector_and_its_corners_are_within_0p05_mm_at_600_dpi(tmp_path):
+    """Rasterised by PDFium (an independent renderer) at 600 dpi, every detected corner lies within 0.05 mm of
+    where the board geometry puts it on the page; the scale bar is 100 mm long; the PNG agrees too."""
+    import pypdfium2 as pdfium
+    from PIL import Image
+
+    spec = BoardSpec()
+    paths = write_board_files(spec, tmp_path, dpi=600, page="A4")
+    meta = json.loads(paths["board_json"].read_text())
+    assert meta["page_mm"] == [210, 297]
+    pdf_bytes = paths["board_pdf"].read_bytes()
+    assert b"/Image" not in pdf_bytes  # no embedded raster: vector paths only
+    doc = pdfium.PdfDocument(str(paths["board_pdf"]))
+    try:
+        assert len(doc) == 1
+        w_pt, h_pt = doc[0].get_size()
+        assert (w_pt, h_pt) == pytest.approx((210 / 25.4 * 72, 297 / 25.4 * 72), abs=0.01)
+        pdf_img = doc[0].render(scale=600 / 72, grayscale=True).to_numpy()
+    finally:
+        doc.close()
+    pdf_img = pdf_img[..., 0] if pdf_img.ndim == 3 else pdf_img
+    png_img = np.asarray(Image.open(paths["board_png"]))
+    px_per_mm = 600 / 25.4
+    for img in (pdf_img, png_img):
+        view = CharucoBoardDetector(spec).detect(img)
+        assert len(view) == spec.n_corners
+        # pixel centres at integer coordinates (OpenCV): device coordinate X is pixel X - 0.5
+        expected = (np.array(meta["board_origin_mm"]) + view.object_points[:, :2] * 1e3) * px_per_mm - 0.5
+        err_mm = np.linalg.norm(view.image_points - expected, axis=1) / px_per_mm
+        assert err_mm.max() < 0.05, err_mm.max()
+        # the scale bar: the row 1 mm below its top edge, black from end to end
+        y_bar = (meta["board_origin_mm"][1] + 275 + 4 + 1) * px_per_mm
+        row = img[int(round(y_bar))] < 128
+        cols = np.nonzero(row)[0]
+        assert (cols[-1] + 1 - cols[0]) / px_per_mm == pytest.approx(100.0, abs=0.1)
+
+
+def test_board_must_fit_the_page(tmp_path):
+    with pytest.raises(ValueError, match=r"does not fit Letter.*--page A4"):
+        write_board_files(BoardSpec(), tmp_path, page="Letter")
+    with pytest.raises(ValueError, match=r"does not fit A4.*--page A3"):
+        write_board_files(BoardSpec(8, 11, 0.03, 0.022), tmp_path, page="A4")
+    with pytest.raises(ValueError, match="page: must be one of A4, Letter, A3"):
+        write_board_files(BoardSpec(), tmp_path, page="B5")
+    paths = write_board_files(BoardSpec(8, 11, 0.03, 0.022), tmp_path, dpi=72, page="a3", pdf=False)
+    assert json.loads(paths["board_json"].read_text())["page_mm"] == [297, 420]
 
 
 def test_marker_sheet_holds_the_requested_ids(tmp_path):

@@ -37,6 +37,19 @@ def test_board(tmp_path, capsys):
         assert (tmp_path / name).is_file(), name
     assert "8x11 ChArUco" in capsys.readouterr().out
     assert main(["calib", "board", "--out", str(tmp_path), "--squares", "8by11"]) == 2
+    assert main(["calib", "board", "--out", str(tmp_path), "--page", "Letter"]) == 2
+    assert "does not fit Letter" in capsys.readouterr().err
+    out = tmp_path / "b5"
+    assert main(["calib", "board", "--out", str(out), "--dpi", "100", "--dictionary", "DICT_5X5_100",
+                 "--squares", "5x7", "--square-mm", "30", "--marker-mm", "22"]) == 0
+    img = cv2.imread(str(out / "charuco_board.png"), cv2.IMREAD_GRAYSCALE)
+    assert len(_detect_5x7(img)) == 24
+
+
+def _detect_5x7(img):
+    from calib.charuco import CharucoBoardDetector
+
+    return CharucoBoardDetector(BoardSpec(5, 7, 0.03, 0.022, dictionary="DICT_5X5_100")).detect(img)
 
 
 def test_stereo_from_folder(tmp_path, rig720, capsys):

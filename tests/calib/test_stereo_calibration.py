@@ -81,7 +81,7 @@ def test_other_camera_and_a_bad_view_is_rejected():
     pairs.append(("view_bad", bad_left, pairs[0][2]))
     res = calibrate_stereo(pairs, SPEC, camera_names=("cam_a", "cam_b"))
     bad = next(v for v in res.views if v.name == "view_bad")
-    assert bad.rejected is not None and "reprojection error" in bad.rejected
+    assert bad.rejected is not None and "reprojection error" in bad.rejected and "median" in bad.rejected
     assert sum(v.rejected is not None for v in res.views) == 1
     assert res.left.K[0, 0] == pytest.approx(600.0, abs=1.5) and res.left.K[0, 2] == pytest.approx(322.0, abs=1.5)
     assert res.right.K[1, 1] == pytest.approx(604.0, abs=1.5) and res.right.K[1, 2] == pytest.approx(243.0, abs=1.5)
@@ -120,3 +120,22 @@ def test_coverage_and_advice():
     assert "bottom-right" in empty and "top-left" in empty  # top-left has empty cells too
     with pytest.raises(ValueError, match="min_corners"):
         StereoCalibrationOptions(min_corners=2)
+
+
+def test_view_rejection_is_relative_to_the_sets_spread():
+    from calib.stereo_calibration import view_error_limit
+
+    opts = StereoCalibrationOptions()
+    gen = np.random.default_rng(0)
+    # 20 good views: 13 at 0.02-0.04 px and 7 at 0.10-0.17 px (a fixed 3 x median limit rejected the 7)
+    good = np.concatenate([gen.uniform(0.02, 0.04, 13), gen.uniform(0.10, 0.17, 7)])
+    limit, why = view_error_limit(good, opts)
+    assert good.max() < limit and "min_reject_error_px" in why
+    # a set with a wide spread of its own: the limit follows it, below the absolute cap
+    wide = np.concatenate([gen.uniform(0.2, 0.5, 19), [0.95]])
+    limit, why = view_error_limit(wide, opts)
+    assert 0.5 < limit < 0.95 and "robust sigma" in why
+    tight = np.concatenate([gen.uniform(0.28, 0.32, 19), [0.6]])
+    limit, _ = view_error_limit(tight, opts)
+    assert limit < 0.6
+    assert view_error_limit(np.array([0.5, 0.6, 3.0, 4.0]), opts)[0] == opts.max_view_error_px
