@@ -125,11 +125,16 @@ def _board(args, cfg):
                                         args.legacy_pattern)
 
 
-def _check_joints(caps: list, model, source: str) -> None:
-    """Joint states inside the arm model's position limits, and in radians (calib.captures.check_joint_states)."""
+def _check_joints(caps: list, source: str) -> None:
+    """Joint states in radians and inside the widest known xArm6 limit table (calib.captures.check_joint_states):
+    the captures were recorded on an arm whose series (and so its table) is not known here, and a joint state
+    a type-6 arm reported may lie outside the narrowest table that planning uses."""
     from calib.captures import check_joint_states
+    from robot_model.xarm6 import LIMIT_TABLES
 
-    check_joint_states(caps, model.limits.lower, model.limits.upper, source)
+    lower = np.min([lo for lo, _hi in LIMIT_TABLES.values()], axis=0)
+    upper = np.max([hi for _lo, hi in LIMIT_TABLES.values()], axis=0)
+    check_joint_states(caps, lower, upper, source)
 
 
 def _run_board(args, cfg) -> int:
@@ -345,7 +350,7 @@ def _run_handeye(args, cfg) -> int:
         print(f"{len(caps)} captures saved to {folder} (rerun offline: blightscout calib handeye {folder} ...)")
     else:
         caps = load_captures(args.input, need_joints=True)
-    _check_joints(caps, model, args.input)
+    _check_joints(caps, args.input)
     stereo = _stereo_model_for(cfg, capture_size(caps, args.input), any(c.simulated for c in caps))
     det = CharucoBoardDetector(spec)
     views, flanges, names, dropped = [], [], [], {}
@@ -426,7 +431,7 @@ def _run_markers(args, cfg) -> int:
     opts = _marker_options(args, cfg)
     caps = load_captures(args.input, need_joints=True)
     model = RobotModel(cfg.robot)
-    _check_joints(caps, model, args.input)
+    _check_joints(caps, args.input)
     simulated = any(c.simulated for c in caps)
     stereo = _stereo_model_for(cfg, capture_size(caps, args.input), simulated)
     default = RobotConfig()
