@@ -1,19 +1,28 @@
 """Semantic occupancy map: integration and ray casting against OctoMap (octomap-python) in the same run.
 
-`python -m benchmarks map [--repeat N] [--skip-full]`
+`python -m benchmarks map [--repeat N] [--skip-full] [--threshold]`
 
-Clouds are SIMULATED depth images (a wavy surface 0.4-0.8 m in front of a camera that sits outside the
-tree-1 ROI box, 30 % background pixels at 5 m flagged free-only, as the paper's cloud node places them) at
-448x224 (the paper's processing resolution) and 1440x1080 (full sensor). Both maps get the same float64
+Clouds are SIMULATED depth images seen from a camera outside the tree-1 ROI box, looking into it:
+- inspection: a wavy surface 0.4-0.8 m away with ~18 % background pixels at 5 m (the paper's cloud node
+  puts background there; flagged free-only);
+- background 30 %: the same surface with 30 % of the pixels (random) at 5 m behind the tree;
+- random ranges: every pixel at a uniform random range in [0.05, 5] m (hits inside and outside the box,
+  far points cut at max range), no free-only flags;
+at 448x224 (the paper's processing resolution) and 1440x1080 (full sensor). Both maps get the same float64
 points and origin; OctoMap runs `insertPointCloud(points, origin, 0.9, lazy_eval=True, discretize=True)`
-plus `updateInnerOccupancy()` (the paper's call, the same semantics as the grid) and, for reference, with
-per-point rays (discretize=False). "default" runs one thread below MapConfig.parallel_min_items points
-(robust on a busy machine), "all threads" forces the chunked parallel kernels. Agreement = share of grid
-voxels whose unknown/free/occupied state is identical after one frame, and the largest log-odds difference.
+plus `updateInnerOccupancy()` (the paper's call, the same semantics as the grid). "default" is the grid as
+configured (MapConfig.parallel_min_items decides serial or parallel), "1 thread" never goes parallel,
+"all threads" always does. Times are the min and median over --repeat runs (the machine may be shared:
+the min is the least disturbed run). Agreement = share of grid voxels whose unknown/free/occupied state
+equals OctoMap's, and the largest log-odds difference.
 
-Ray casting: the planner's batch (990 candidate poses x 32 rays, 0.9 m) through the mapped grid, in the
-exact DDA mode and the paper's sampled mode, beside OctoMap `castRay(ignoreUnknownCells=True)` called in
-a Python loop on a tree holding the grid's voxels, with the hit agreement.
+Ray casting: the planner's batch (990 candidate poses x 32 rays) through a mapped grid, in the exact DDA
+mode (OctoMap castRay's semantics) and the paper's sampled mode (22 samples, 0.04 m). The fair baselines
+are OctoMap's own traversals in C++ loops (benchmarks/octomap_native.py: castRay, and the paper's marching
+with search() per sample), timed inside C++; castRay from a Python loop is shown for reference.
+
+--threshold: serial vs parallel times of the kernels over job sizes (the data behind
+MapConfig.parallel_min_items).
 """
 from __future__ import annotations
 
@@ -27,10 +36,15 @@ from benchmarks.common import print_table
 ROI_MIN = np.array([-0.55, -1.55, 0.1])
 ROI_MAX = np.array([0.55, -0.45, 2.0])
 ORIGIN = np.array([0.03, -0.25, 1.2])
+CLOUDS = ("inspection", "background 30%", "random ranges")
+N_POSES, RAYS_PER_POSE = 990, 32
 
 
-def simulated_cloud(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def simulated_cloud(width: int, height: int, seed: int = 0, kind: str = "inspection"
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(points (N,3) map frame, class_ids, free_only) of a SIMULATED depth image seen from ORIGIN along -y."""
+    if kind not in CLOUDS:
+        raise ValueError(f"kind: must be one of {CLOUDS}, got {kind!r}")
     rng = np.random.default_rng(seed)
     hf, vf = np.tan(np.radians(30.0)), np.tan(np.radians(23.5))
     u, v = np.meshgrid(np.linspace(-hf, hf, width), np.linspace(-vf, vf, height))
@@ -39,7 +53,13 @@ def simulated_cloud(width: int, height: int, seed: int = 0) -> tuple[np.ndarray,
     ray /= np.linalg.norm(ray, axis=1)[:, None]
     depth = 0.6 + 0.15 * np.sin(9 * u) * np.cos(7 * v) + 0.05 * np.sin(31 * u + 17 * v)
     depth += rng.normal(0, 0.005, depth.shape)
-    background = (np.sin(13 * u) * np.sin(11 * v) + 0.3 * rng.standard_normal(u.size)) > 0.55
+    if kind == "inspection":
+        background = (np.sin(13 * u) * np.sin(11 * v) + 0.3 * rng.standard_normal(u.size)) > 0.55
+    elif kind == "background 30%":
+        background = rng.random(u.size) < 0.3
+    else:
+        background = np.zeros(u.size, dtype=bool)
+        depth = rng.uniform(0.05, 5.0, u.size)
     depth[background] = 5.0
     pts = ORIGIN + ray * depth[:, None]
     cls = np.where(~background & (rng.random(u.size) < 0.05), rng.integers(0, 2, u.size), -1)
@@ -70,18 +90,29 @@ def _octomap_states(t, grid) -> tuple[np.ndarray, np.ndarray]:
     return observed, lo
 
 
-def bench_integration(width: int, height: int, repeat: int) -> list[list[object]]:
-    from pipeline.mapping import MapConfig, SemanticOccupancyGrid
+def _configs():
+    from pipeline.mapping import MapConfig
+    return {"default": MapConfig(), "1 thread": MapConfig(parallel_min_items=2**62),
+            "all threads": MapConfig(parallel_min_items=0)}
 
-    cfg = MapConfig()
-    pts, cls, bg = simulated_cloud(width, height)
+
+def _ms(times) -> tuple[str, str]:
+    return f"{min(times) * 1e3:.2f}", f"{np.median(times) * 1e3:.2f}"
+
+
+def bench_integration(width: int, height: int, kind: str, repeat: int) -> list[list[object]]:
+    from pipeline.mapping import SemanticOccupancyGrid
+
+    pts, cls, bg = simulated_cloud(width, height, kind=kind)
     n = len(pts)
     conf = np.where(bg, 0.5, 0.6)
     origin = ORIGIN.copy()
+    configs = _configs()
+    cfg = configs["default"]
     grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
     grid.integrate(pts, cls, conf, bg, origin)  # JIT warm-up (cache) and the agreement frame
     timings = {}
-    for name, c in (("grid (numba, default)", cfg), ("grid (numba, all threads)", MapConfig(parallel_min_items=0))):
+    for name, c in configs.items():
         SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c).integrate(pts, cls, conf, bg, origin)
         times = []
         for _ in range(repeat):
@@ -89,102 +120,176 @@ def bench_integration(width: int, height: int, repeat: int) -> list[list[object]
             t0 = time.perf_counter()
             g.integrate(pts, cls, conf, bg, origin)
             times.append(time.perf_counter() - t0)
+            np.testing.assert_array_equal(g.log_odds, grid.log_odds)  # same map whatever the threads
         timings[name] = times
-    ours = timings["grid (numba, default)"]
-    octo = {}
-    for disc in (True, False):
-        times = []
-        for _ in range(repeat if disc else max(1, repeat // 2)):
-            t = _octree(cfg)
-            t0 = time.perf_counter()
-            t.insertPointCloud(pts, origin, cfg.max_range_m, True, disc)
-            t.updateInnerOccupancy()
-            times.append(time.perf_counter() - t0)
-            if disc:
-                tree = t
-        octo[disc] = times
-    obs, lo = _octomap_states(tree, grid)
-    agree_state = np.mean((obs == grid.observed) & ((obs & (lo >= 0)) == grid.occupied_mask()))
+    octo = []
+    for _ in range(repeat):
+        t = _octree(cfg)
+        t0 = time.perf_counter()
+        t.insertPointCloud(pts, origin, cfg.max_range_m, True, True)
+        t.updateInnerOccupancy()
+        octo.append(time.perf_counter() - t0)
+    obs, lo = _octomap_states(t, grid)
+    agree = np.mean((obs == grid.observed) & ((obs & (lo >= 0)) == grid.occupied_mask()))
     both = obs & grid.observed
     dl = float(np.abs(lo[both] - grid.log_odds[both]).max()) if both.any() else 0.0
-    best_ours, best_disc, best_rays = min(ours), min(octo[True]), min(octo[False])
-    label = f"{width}x{height}"
-    par = timings["grid (numba, all threads)"]
-    return [
-        [label, "grid (numba, default)", n, f"{best_ours * 1e3:.2f}", f"{np.median(ours) * 1e3:.2f}",
-         f"{n / best_ours / 1e6:.2f}", "1.0x", f"{100 * agree_state:.4f}%", f"{dl:.1e}"],
-        [label, "grid (numba, all threads)", n, f"{min(par) * 1e3:.2f}", f"{np.median(par) * 1e3:.2f}",
-         f"{n / min(par) / 1e6:.2f}", f"{min(par) / best_ours:.2f}x", "identical", ""],
-        [label, "octomap discretize", n, f"{best_disc * 1e3:.1f}", f"{np.median(octo[True]) * 1e3:.1f}",
-         f"{n / best_disc / 1e6:.2f}", f"{best_disc / best_ours:.1f}x slower", "reference", ""],
-        [label, "octomap per-point rays", n, f"{best_rays * 1e3:.1f}", f"{np.median(octo[False]) * 1e3:.1f}",
-         f"{n / best_rays / 1e6:.2f}", f"{best_rays / best_ours:.1f}x slower", "(other semantics)", ""],
-    ]
+    label = f"{kind} {width}x{height}"
+    rows = []
+    for name, times in timings.items():
+        rows.append([label, f"grid ({name})", n, *_ms(times), f"{min(octo) / min(times):.1f}x",
+                     f"{np.median(octo) / np.median(times):.1f}x",
+                     f"{100 * agree:.4f}% (max |dL| {dl:.0e})" if name == "default" else "same map"])
+    rows.append([label, "octomap insertPointCloud", n, *_ms(octo), "1.0x", "1.0x", "reference"])
+    return rows
 
 
-def bench_rays(repeat: int) -> list[list[object]]:
+def planner_batch(seed: int = 1):
+    """(grid mapped from three simulated clouds, origins (R,3), directions (R,3)) of the planner's batch."""
     from pipeline.mapping import MapConfig, SemanticOccupancyGrid
 
-    cfg = MapConfig()
-    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
-    rng = np.random.default_rng(1)
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig())
     for k in range(3):
         pts, cls, bg = simulated_cloud(448, 224, seed=k)
         shift = np.array([0.1 * (k - 1), 0, 0.1 * (k - 1)])
         grid.integrate(pts + shift, cls, np.full(len(pts), 0.6), bg, ORIGIN + shift)
-    n_rays = 990 * 32
-    origins = ORIGIN + rng.normal(0, 0.1, (n_rays, 3))
+    rng = np.random.default_rng(seed)
+    n_rays = N_POSES * RAYS_PER_POSE
+    origins = np.repeat(ORIGIN + rng.normal(0, 0.1, (N_POSES, 3)), RAYS_PER_POSE, axis=0)
     dirs = np.array([0, -1.0, 0]) + rng.normal(0, 0.35, (n_rays, 3))
-    origins = origins.astype(np.float32).astype(np.float64)
-    dirs = dirs.astype(np.float32).astype(np.float64)
-    grid.cast_rays(origins[:10], dirs[:10], 0.9)
-    grid.cast_rays(origins[:10], dirs[:10], 0.84 + 1e-9, 0.04)
-    t_dda, t_smp = [], []
+    return grid, origins.astype(np.float32).astype(np.float64), dirs.astype(np.float32).astype(np.float64)
+
+
+def _time(fn, repeat: int) -> list[float]:
+    fn()
+    out = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        res = grid.cast_rays(origins, dirs, 0.9)
-        t_dda.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        grid.cast_rays(origins, dirs, 0.84 + 1e-9, 0.04)
-        t_smp.append(time.perf_counter() - t0)
-    tree = _octree(cfg)
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def bench_rays(repeat: int) -> list[list[object]]:
+    from pipeline.mapping import SemanticOccupancyGrid
+
+    from benchmarks import octomap_native
+
+    grid, origins, dirs = planner_batch()
+    n_rays = len(origins)
+    step, mr_dda = 0.04, 0.9
+    mr_smp = 0.84 + 1e-9  # the planner's call: 22 samples at t = 0, 0.04, ..., 0.84
+    grids = {}
+    for name, c in _configs().items():
+        g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c)
+        g._log_odds[:], g._observed[:] = grid._log_odds, grid._observed
+        grids[name] = g
+    t_dda = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_dda), repeat) for k, g in grids.items()}
+    t_smp = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_smp, step), repeat) for k, g in grids.items()}
+    dda = grid.cast_rays(origins, dirs, mr_dda)
+    smp = grid.cast_rays(origins, dirs, mr_smp, step)
     idx = np.argwhere(grid.observed)
-    for c, v in zip(grid.index_to_center(idx), grid.log_odds[tuple(idx.T)]):
-        tree.updateNode(c, float(v), True)
-    tree.updateInnerOccupancy()
+    centers, values = grid.index_to_center(idx), grid.log_odds[tuple(idx.T)]
+    rows = []
+    native_cast = native_march = None
+    try:
+        lib = octomap_native.load()
+        tree = octomap_native.NativeOcTree(lib, grid.cfg, centers, values)
+        kmax = grid.key_min + np.array(grid.shape) - 1
+        runs = [tree.cast_rays(origins, dirs, mr_dda) for _ in range(repeat)]
+        native_cast = [r[0] for r in runs]
+        hit_c = runs[0][1]
+        runs = [tree.march_rays(origins, dirs, step, 22, grid.key_min, kmax) for _ in range(repeat)]
+        native_march = [r[0] for r in runs]
+        unk_m, hit_m = runs[0][1], runs[0][2]
+        tree.close()
+    except octomap_native.NativeUnavailable as e:
+        print(f"(C++ baseline skipped: {e})")
+    for name, times in t_dda.items():
+        ratio = f"{min(native_cast) / min(times):.1f}x" if native_cast else "-"
+        ratio_med = f"{np.median(native_cast) / np.median(times):.1f}x" if native_cast else "-"
+        agree = (f"hits {100 * np.mean(hit_c == dda.hit):.3f}% = castRay ({int(dda.hit.sum())})"
+                 if native_cast and name == "default" else "")
+        rows.append([f"grid DDA exact ({name})", n_rays, *_ms(times), ratio, ratio_med, agree])
+    if native_cast:
+        rows.append(["octomap castRay, C++ loop", n_rays, *_ms(native_cast), "1.0x", "1.0x", "fair baseline (DDA)"])
+    tree_py = _octree(grid.cfg)
+    for c, v in zip(centers, values):
+        tree_py.updateNode(c, float(v), True)
+    tree_py.updateInnerOccupancy()
     end = np.zeros(3)
-    t_octo = np.inf
-    for _ in range(2):
-        t0 = time.perf_counter()
-        hits = np.array([tree.castRay(origins[i], dirs[i], end, True, 0.9) for i in range(n_rays)], dtype=bool)
-        t_octo = min(t_octo, time.perf_counter() - t0)
-    agree = float(np.mean(hits == res.hit))
-    bd, bs = min(t_dda), min(t_smp)
-    return [
-        ["grid cast_rays DDA (exact)", n_rays, f"{bd * 1e3:.2f}", f"{n_rays / bd / 1e6:.2f}", "1.0x",
-         f"{100 * agree:.3f}% hits agree ({int(hits.sum())} hits)"],
-        ["grid cast_rays sampled (paper)", n_rays, f"{bs * 1e3:.2f}", f"{n_rays / bs / 1e6:.2f}",
-         f"(castRay {t_octo / bs:.1f}x slower)", "planner semantics (22 samples)"],
-        ["octomap castRay (Python loop)", n_rays, f"{t_octo * 1e3:.1f}", f"{n_rays / t_octo / 1e6:.3f}",
-         f"{t_octo / bd:.1f}x slower", "reference"],
-    ]
+    t0 = time.perf_counter()
+    hits_py = np.array([tree_py.castRay(origins[i], dirs[i], end, True, mr_dda) for i in range(n_rays)], dtype=bool)
+    t_py = time.perf_counter() - t0
+    rows.append(["octomap castRay, Python loop", n_rays, f"{t_py * 1e3:.1f}", "", "", "",
+                 f"hits {100 * np.mean(hits_py == dda.hit):.3f}% = grid (~2 us/call of Python)"])
+    for name, times in t_smp.items():
+        ratio = f"{min(native_march) / min(times):.1f}x" if native_march else "-"
+        ratio_med = f"{np.median(native_march) / np.median(times):.1f}x" if native_march else "-"
+        agree = (f"unknown {100 * np.mean(unk_m == smp.unknown_count):.3f}%, hits "
+                 f"{100 * np.mean(hit_m == smp.hit):.3f}% = paper marching" if native_march and name == "default"
+                 else "")
+        rows.append([f"grid sampled, paper ({name})", n_rays, *_ms(times), ratio, ratio_med, agree])
+    if native_march:
+        rows.append(["paper marching (search/sample), C++", n_rays, *_ms(native_march), "1.0x", "1.0x",
+                     "fair baseline (sampled)"])
+    return rows
+
+
+def bench_threshold(repeat: int) -> list[list[object]]:
+    """Serial vs parallel kernel times over job sizes: rays (both modes) and integrated points."""
+    from pipeline.mapping import SemanticOccupancyGrid
+
+    grid, origins, dirs = planner_batch()
+    cfgs = _configs()
+    rows = []
+    for n in (250, 500, 1000, 2000, 4000, 8000, 16000, 31680):
+        for mode, args in (("DDA", (0.9,)), ("sampled", (0.84 + 1e-9, 0.04))):
+            t = {}
+            for name in ("1 thread", "all threads"):
+                g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfgs[name])
+                g._log_odds[:], g._observed[:] = grid._log_odds, grid._observed
+                t[name] = _time(lambda g=g: g.cast_rays(origins[:n], dirs[:n], *args), repeat)
+            rows.append([f"rays {mode}", n, f"{min(t['1 thread']) * 1e3:.3f}", f"{min(t['all threads']) * 1e3:.3f}",
+                         f"{min(t['1 thread']) / min(t['all threads']):.2f}x"])
+    for w, h in ((112, 56), (224, 112), (448, 224), (640, 480), (1440, 1080)):
+        pts, cls, bg = simulated_cloud(w, h, kind="background 30%")
+        conf = np.where(bg, 0.5, 0.6)
+        t = {}
+        for name in ("1 thread", "all threads"):
+            def run(c=cfgs[name]):
+                SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c).integrate(pts, cls, conf, bg, ORIGIN)
+            t[name] = _time(run, repeat)
+        rows.append(["points (background 30%)", len(pts), f"{min(t['1 thread']) * 1e3:.3f}",
+                     f"{min(t['all threads']) * 1e3:.3f}", f"{min(t['1 thread']) / min(t['all threads']):.2f}x"])
+    return rows
 
 
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m benchmarks map", description=__doc__.split("\n")[0])
-    ap.add_argument("--repeat", type=int, default=3, help="timed repetitions per method (best is reported)")
-    ap.add_argument("--skip-full", action="store_true", help="skip the 1440x1080 cloud")
+    ap.add_argument("--repeat", type=int, default=7, help="timed repetitions per method (min and median)")
+    ap.add_argument("--skip-full", action="store_true", help="skip the 1440x1080 clouds")
+    ap.add_argument("--threshold", action="store_true", help="only the serial/parallel sweep over job sizes")
     args = ap.parse_args(argv)
     import numba
 
-    rows = bench_integration(448, 224, args.repeat)
-    if not args.skip_full:
-        rows += bench_integration(1440, 1080, args.repeat)
-    print_table(f"map integration, SIMULATED clouds, ROI tree 1 at 0.04 m, max range 0.9 m "
-                f"(numba threads {numba.get_num_threads()})",
-                ["cloud", "method", "points", "best ms", "median ms", "Mpts/s", "vs grid", "state agreement",
-                 "max |dL|"], rows, packages=["numba", "octomap-python"])
+    from pipeline.mapping import MapConfig
+
+    threads = f"numba threads {numba.get_num_threads()}, parallel_min_items {MapConfig().parallel_min_items}"
+    if args.threshold:
+        print_table(f"serial vs parallel kernels ({threads}; min of {args.repeat})",
+                    ["job", "items", "1 thread ms", "all threads ms", "speed-up"], bench_threshold(args.repeat),
+                    packages=["numba"])
+        return
+    rows = []
+    sizes = [(448, 224)] if args.skip_full else [(448, 224), (1440, 1080)]
+    for w, h in sizes:
+        for kind in CLOUDS:
+            rows += bench_integration(w, h, kind, args.repeat)
+    print_table(f"map integration, SIMULATED clouds, ROI tree 1 at 0.04 m, max range 0.9 m ({threads}; "
+                f"{args.repeat} runs)",
+                ["cloud", "method", "points", "min ms", "median ms", "octomap/grid (min)", "(median)",
+                 "state agreement"], rows, packages=["numba", "octomap-python"])
     print()
-    print_table("planner ray casting, 990 poses x 32 rays, 0.9 m",
-                ["method", "rays", "best ms", "Mrays/s", "vs grid", "agreement"], bench_rays(args.repeat),
-                packages=["numba", "octomap-python"])
+    print_table(f"planner ray casting, {N_POSES} poses x {RAYS_PER_POSE} rays ({threads}; {args.repeat} runs)",
+                ["method", "rays", "min ms", "median ms", "baseline/grid (min)", "(median)", "agreement"],
+                bench_rays(args.repeat), packages=["numba", "octomap-python"])

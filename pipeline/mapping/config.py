@@ -57,9 +57,11 @@ class MapConfig:
         cluster_min_voxels: symptom clusters smaller than this many voxels are dropped (paper 0: none).
         cluster_min_confidence: symptom clusters whose mean voxel confidence is below this are dropped
             (paper 0.0: none).
-        parallel_min_items: kernels run on all numba threads only for at least this many points (integrate)
-            or rays (cast_rays), else on one thread; thread start-up and a busy CPU make small jobs slower in
-            parallel. 0 = always parallel. Results are identical either way.
+        parallel_min_items: kernels run on all numba threads only for at least this many points (keying in
+            integrate) or rays (ray walks in integrate, cast_rays), else on one thread; thread start-up and a
+            busy CPU make small jobs slower in parallel (`python -m benchmarks map --threshold`: on 2 shared
+            cores parallel wins from about 8,000 rays). 0 = always parallel. Work is split into chunks of a
+            fixed size, so results are identical either way and on any thread count.
     """
 
     resolution_m: float = 0.04
@@ -77,7 +79,7 @@ class MapConfig:
     frontier_include_occupied: bool = True
     cluster_min_voxels: int = 0
     cluster_min_confidence: float = 0.0
-    parallel_min_items: int = 200_000
+    parallel_min_items: int = 8192
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, what: str) -> None:

@@ -53,10 +53,11 @@ class IntegrationStats:
     """What one `integrate` call did.
 
     points_in: points passed; points_dropped: non-finite, out of key range, or (not free-only) confidence
-    <= 0; endpoint_voxels: unique endpoint voxels after per-frame de-duplication (one ray each); rays: rays
+    <= 0; endpoint_voxels: endpoint voxels after per-frame de-duplication (one ray each; exact inside the
+    grid, per chunk of points outside it, where a repeated key only repeats an identical ray); rays: rays
     walked; rays_skipped: rays of endpoints outside the grid that cannot reach it; hits: occupied endpoint
     updates; free_updates: free updates; semantic_updates: voxels whose semantics were fused; elapsed_s:
-    wall time.
+    wall time. All but elapsed_s are the same on any machine and thread count.
     """
 
     points_in: int
@@ -187,7 +188,8 @@ class SemanticOccupancyGrid:
         self._class_id = np.full(n, CLASS_UNSET, dtype=np.int32)
         self._confidence = np.zeros(n, dtype=np.float32)
         # Per-frame scratch (always all-clear between calls).
-        self._flag = np.zeros(n, dtype=np.uint8)
+        self._flag = np.zeros(n, dtype=np.uint8)  # 2: an occupied endpoint this frame
+        self._free = np.zeros(n, dtype=np.uint8)  # 1: crossed by a ray this frame
         self._gmark = np.zeros(n, dtype=np.uint8)
         self._rep = np.full(n, -1, dtype=np.int32)
         self._shape_arr = np.array(self.shape, dtype=np.int64)
@@ -295,14 +297,14 @@ class SemanticOccupancyGrid:
         cfg = self.cfg
         grid_list, out_keys, dropped = kernels.keys_aggregate(pts, conf, fo, cls, self._res_factor, self.key_min,
                                                               self._shape_arr, self._rep, self._gmark,
-                                                              cfg.detection_priority)
+                                                              cfg.detection_priority, self._parallel(n))
         n_rays, n_hits = kernels.mark_frame(o, grid_list, out_keys, self._gmark, self.resolution_m,
                                             self._res_factor, cfg.max_range_m, self.key_min,
-                                            self._shape_arr, self._flag, self._box_lo, self._box_hi,
-                                            self._chunks(len(grid_list) + len(out_keys)))
+                                            self._shape_arr, self._flag, self._free, self._box_lo, self._box_hi,
+                                            self._parallel(len(grid_list) + len(out_keys)))
         f = self._f32
-        n_free, _ = kernels.apply_frame(self._flag, self._log_odds, self._observed, f["hit"], f["miss"],
-                                        f["cmin"], f["cmax"])
+        n_free, _ = kernels.apply_frame(self._flag, self._free, self._log_odds, self._observed, f["hit"],
+                                        f["miss"], f["cmin"], f["cmax"])
         n_sem = kernels.fuse_frame(grid_list, self._gmark, self._rep, self._flag, self._log_odds, f["sem"],
                                    cls, conf, self._class_id, self._confidence, float(cfg.semantic_gamma),
                                    float(cfg.semantic_lambda), CLASS_UNSET)
@@ -315,12 +317,9 @@ class SemanticOccupancyGrid:
                                 rays_skipped=skipped, hits=int(n_hits), free_updates=int(n_free),
                                 semantic_updates=int(n_sem), elapsed_s=time.perf_counter() - t0)
 
-    def _chunks(self, n_items: int) -> int:
-        """Parallel chunk count for a job of n_items (1 = run on the calling thread)."""
-        threads = numba.get_num_threads()
-        if threads <= 1 or n_items < max(self.cfg.parallel_min_items, 1):
-            return 1
-        return threads * 4
+    def _parallel(self, n_items: int) -> bool:
+        """Whether a job of n_items points or rays runs on all numba threads (else on the calling thread)."""
+        return numba.get_num_threads() > 1 and n_items >= self.cfg.parallel_min_items
 
     def clear(self) -> None:
         """Forget everything (all voxels unknown, semantics unset)."""
@@ -353,15 +352,15 @@ class SemanticOccupancyGrid:
         state = kernels.voxel_state(self._observed, self._log_odds, self._f32["occ"])
         args = (self._res_factor, self.key_min, self._shape_arr, state, self._class_id, self._confidence,
                 CLASS_UNSET)
-        chunks = self._chunks(len(o))
+        parallel = self._parallel(len(o))
         if step_m is None or step_m == 0:
-            out = kernels.cast_rays(True, chunks, np.ascontiguousarray(o, dtype=np.float32),
+            out = kernels.cast_rays(True, parallel, np.ascontiguousarray(o, dtype=np.float32),
                                     np.ascontiguousarray(d, dtype=np.float32), float(max_range_m),
                                     self.resolution_m, *args)
         else:
             if not step_m > 0:
                 raise ValueError(f"step_m: must be > 0 or None, got {step_m}")
-            out = kernels.cast_rays(False, chunks, np.ascontiguousarray(o), np.ascontiguousarray(d),
+            out = kernels.cast_rays(False, parallel, np.ascontiguousarray(o), np.ascontiguousarray(d),
                                     float(max_range_m), float(step_m), *args)
         return RayCastResult(*out)
 

@@ -9,16 +9,37 @@ endpoint voxel excluded; the same float/double mix, hence the same tie-breaking 
 voxel gets at most one update per frame and occupied wins over free. Log-odds are float32 with OctoMap's
 clamping. Grid arrays are flat C-order (ix, iy, iz) with flat index (ix * ny + iy) * nz + iz and
 ix = key_x - key_min_x.
+
+Speed without changing a bit: a ray from outside the grid jumps straight to its first voxel inside
+(`_enter_box`: the DDA's steps are the time-ordered merge of the three axes' crossings, so the entry voxel
+and the tMax values there follow from per-axis repeated additions alone), then walks with one bounds test
+per step; the step-by-step walks stay as the reference (and the fallback where a skipped voxel could end
+the ray). Points, rays and endpoint walks run in chunks of a fixed size, serially or on all numba threads:
+every chunk's result is independent of the others (free marks are idempotent stores), so maps, ray results
+and statistics are identical whatever the thread count or CPU.
 """
 from __future__ import annotations
 
 import math
+import os
 
-import numpy as np
-from numba import njit, prange
+# Parallel kernels are short bursts between serial work on a machine shared with the rest of the pipeline:
+# OpenMP workers that spin after a region (GNU's default) steal the cores from the serial kernels and the
+# other threads (measured: serial aggregation 5.6 -> 12.6 ms right after a parallel region on 2 cores).
+# Read when numba first loads the OpenMP runtime; a value set by the user wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+from numba import njit, prange  # noqa: E402
 
 _BIG = 1.7976931348623157e308  # std::numeric_limits<double>::max()
 _KEY_LIMIT = 32768  # OctoMap's tree_max_val: keys are in [-32768, 32767] after removing the offset
+_NO_LIMIT = 1 << 40  # "never leaves the grid" along an axis the ray does not step
+POINT_CHUNK = 16384  # points keyed per chunk (fixed: the output never depends on the thread count)
+RAY_CHUNK = 512  # rays per parallel chunk
+_DEDUP_SLOTS = 4096  # direct-mapped cache of recent out-of-grid endpoint keys, per chunk
+
+
 
 
 @njit(cache=True)
@@ -86,51 +107,24 @@ def _pack(kx, ky, kz):
 
 
 @njit(cache=True)
-def _hash_insert(table, packed):
-    """Insert into an open-addressing set (size a power of two, -1 = empty); True if it was new."""
-    mask = table.shape[0] - 1
-    slot = np.int64((np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(24)) & mask
-    while True:
-        t = table[slot]
-        if t == -1:
-            table[slot] = packed
-            return True
-        if t == packed:
-            return False
-        slot = (slot + 1) & mask
-
-
-@njit(cache=True)
-def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmark, detection_priority):
-    """Key every point, de-duplicate endpoints per voxel and aggregate semantics per voxel (one frame).
-
-    Points are rounded to float32 (OctoMap's point3d) and keyed floor(res_factor * x). Dropped: non-finite,
-    key outside OctoMap's range, or (not free-only and) confidence <= 0. In-grid voxels are marked in
-    `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get a representative point index in
-    `rep`: the highest-confidence detection (class >= 0) over any background point when detection_priority,
-    else the highest confidence regardless of class (the paper). Out-of-grid endpoints are de-duplicated in
-    a growing hash set.
-
-    Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 unique
-    out-of-grid endpoint keys, n_dropped).
-    """
-    n = pts.shape[0]
+def _key_chunk(i0, i1, pts, conf, free_only, res_factor, kmin, shape, code, out, table):
+    """Key points [i0, i1): code[i] = flat grid index of an in-grid endpoint, -1 dropped (non-finite, key
+    outside OctoMap's range, or not free-only with confidence <= 0), -2 out of the grid. Out-of-grid keys
+    are packed into out[i0:i0 + m], de-duplicated through `table` (a direct-mapped cache, -1 = empty):
+    duplicates it misses only repeat an identical ray. Returns (m, n_dropped)."""
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]
-    grid_list = np.empty(min(n, nx * ny * nz), dtype=np.int64)
-    g = 0
-    table = np.full(1024, -1, dtype=np.int64)
-    out = np.empty(512, dtype=np.int64)
+    mask = table.shape[0] - 1
     m = 0
-    last = np.int64(-1)
     dropped = 0
-    for i in range(n):
+    last = np.int64(-1)
+    for i in range(i0, i1):
         x = np.float32(pts[i, 0])  # OctoMap's point3d is float
         y = np.float32(pts[i, 1])
         z = np.float32(pts[i, 2])
-        fo = free_only[i]
-        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (not fo and not conf[i] > 0):
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (not free_only[i] and not conf[i] > 0):
+            code[i] = -1
             dropped += 1
             continue
         kx = _key(x, res_factor)
@@ -138,47 +132,116 @@ def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmar
         kz = _key(z, res_factor)
         if (kx < -_KEY_LIMIT or ky < -_KEY_LIMIT or kz < -_KEY_LIMIT
                 or kx >= _KEY_LIMIT or ky >= _KEY_LIMIT or kz >= _KEY_LIMIT):
+            code[i] = -1
             dropped += 1
             continue
         ix = kx - kmin[0]
         iy = ky - kmin[1]
         iz = kz - kmin[2]
         if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-            v = (ix * ny + iy) * nz + iz
-            mk = gmark[v]
-            if mk == 0:
-                grid_list[g] = v
-                g += 1
-            if fo:
-                gmark[v] = mk | 1
-            else:
-                gmark[v] = mk | 2
-                r = rep[v]
-                if r < 0 or _better(cls[i], conf[i], cls[r], conf[r], detection_priority):
-                    rep[v] = i
+            code[i] = (ix * ny + iy) * nz + iz
             continue
+        code[i] = -2
         packed = _pack(kx, ky, kz)
-        if packed == last:  # neighbouring pixels often share a voxel: skip the hash probe
+        if packed == last:  # neighbouring pixels often share a voxel
             continue
         last = packed
-        if _hash_insert(table, packed):
-            if m == out.shape[0]:
-                bigger = np.empty(2 * m, dtype=np.int64)
-                bigger[:m] = out
-                out = bigger
-            out[m] = packed
-            m += 1
-            if 2 * m > table.shape[0]:  # keep the load factor <= 1/2
-                table = np.full(2 * table.shape[0], -1, dtype=np.int64)
-                for j in range(m):
-                    _hash_insert(table, out[j])
+        slot = np.int64((np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(40)) & mask
+        if table[slot] == packed:
+            continue
+        table[slot] = packed
+        out[i0 + m] = packed
+        m += 1
+    return m, dropped
+
+
+@njit(cache=True)
+def _key_chunks_serial(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts):
+    n = pts.shape[0]
+    table = np.empty(_DEDUP_SLOTS, dtype=np.int64)
+    for c in range(nchunks):
+        table[:] = -1
+        counts[c, 0], counts[c, 1] = _key_chunk(c * n // nchunks, (c + 1) * n // nchunks, pts, conf, free_only,
+                                                res_factor, kmin, shape, code, out, table)
+
+
+@njit(cache=True, parallel=True)
+def _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts):
+    n = pts.shape[0]
+    for c in prange(nchunks):
+        table = np.full(_DEDUP_SLOTS, -1, dtype=np.int64)
+        m, d = _key_chunk(c * n // nchunks, (c + 1) * n // nchunks, pts, conf, free_only, res_factor, kmin,
+                          shape, code, out, table)
+        counts[c, 0] = m
+        counts[c, 1] = d
+
+
+@njit(cache=True)
+def _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority):
+    """Per-voxel aggregation of the keyed points, in point order (the first point wins ties): in-grid
+    voxels are marked in `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get the index of
+    their representative point in `rep`; the chunks' out-of-grid keys are gathered.
+    Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32, n_dropped)."""
+    n = code.shape[0]
+    nchunks = counts.shape[0]
+    grid_list = np.empty(min(n, gmark.shape[0]), dtype=np.int64)
+    g = 0
+    for i in range(n):
+        v = code[i]
+        if v < 0:
+            continue
+        mk = gmark[v]
+        if mk == 0:
+            grid_list[g] = v
+            g += 1
+        if free_only[i]:
+            gmark[v] = mk | 1
+        else:
+            gmark[v] = mk | 2
+            r = rep[v]
+            if r < 0 or _better(cls[i], conf[i], cls[r], conf[r], detection_priority):
+                rep[v] = i
+    m = 0
+    dropped = 0
+    for c in range(nchunks):
+        m += counts[c, 0]
+        dropped += counts[c, 1]
     out_keys = np.empty((m, 3), dtype=np.int32)
-    for j in range(m):
-        p = out[j]
-        out_keys[j, 0] = ((p >> 32) & 0xFFFF) - _KEY_LIMIT
-        out_keys[j, 1] = ((p >> 16) & 0xFFFF) - _KEY_LIMIT
-        out_keys[j, 2] = (p & 0xFFFF) - _KEY_LIMIT
+    j = 0
+    for c in range(nchunks):
+        base = c * n // nchunks
+        for k in range(counts[c, 0]):
+            p = out[base + k]
+            out_keys[j, 0] = ((p >> 32) & 0xFFFF) - _KEY_LIMIT
+            out_keys[j, 1] = ((p >> 16) & 0xFFFF) - _KEY_LIMIT
+            out_keys[j, 2] = (p & 0xFFFF) - _KEY_LIMIT
+            j += 1
     return grid_list[:g], out_keys, dropped
+
+
+def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmark, detection_priority, parallel):
+    """Key every point, de-duplicate endpoints per voxel and aggregate semantics per voxel (one frame).
+
+    Points are rounded to float32 (OctoMap's point3d) and keyed floor(res_factor * x). Dropped: non-finite,
+    key outside OctoMap's range, or (not free-only and) confidence <= 0. In-grid voxels are marked in
+    `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get a representative point index in
+    `rep`: the highest-confidence detection (class >= 0) over any background point when detection_priority,
+    else the highest confidence regardless of class (the paper). Keying runs in fixed chunks of points
+    (POINT_CHUNK, on all threads if `parallel`), so the result never depends on the thread count.
+
+    Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 out-of-grid
+    endpoint keys (unique within a chunk; a repeat only repeats an identical ray), n_dropped).
+    """
+    n = pts.shape[0]
+    nchunks = max(1, -(-n // POINT_CHUNK))
+    code = np.empty(n, dtype=np.int64)
+    out = np.empty(n, dtype=np.int64)
+    counts = np.zeros((nchunks, 2), dtype=np.int64)
+    if parallel and nchunks > 1:
+        _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
+    else:
+        _key_chunks_serial(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
+    return _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority)
 
 
 @njit(cache=True)
@@ -199,12 +262,178 @@ def _axis_init(k, o, d, res, float_border):
 
 
 @njit(cache=True)
-def walk_free(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, flag):
-    """OctoMap computeRayKeys(origin, end) restricted to the grid: mark traversed voxels free (flag 1).
+def _steps_allowed(i0, s, n):
+    """Along one axis, from grid index i0 stepping by s: (lo, hi) = the step counts k for which
+    i0 + s k lies in [0, n), as the interval [lo, hi] (hi < lo: never)."""
+    if s == 0:
+        if 0 <= i0 < n:
+            return 0, _NO_LIMIT
+        return 1, 0
+    if s > 0:
+        return max(0, -i0), n - 1 - i0
+    return max(0, i0 - (n - 1)), i0
+
+
+@njit(cache=True)
+def _nth_crossing(t, dt, k):
+    """The DDA's tMax after k steps along one axis: t + dt added k times, in order (the same rounding)."""
+    for _ in range(k):
+        t += dt
+    return t
+
+
+@njit(cache=True)
+def _count_before(t, dt, t_star, later_on_tie):
+    """Steps one axis takes strictly before an event at t_star; `later_on_tie`: this axis loses ties
+    against that event (lower priority). Returns (steps, tMax after them)."""
+    n = 0
+    if later_on_tie:
+        while t < t_star:
+            t += dt
+            n += 1
+    else:
+        while t <= t_star:
+            t += dt
+            n += 1
+    return n, t
+
+
+@njit(cache=True)
+def _enter_box(ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, nx, ny, nz):
+    """Jump a 3D DDA, whose start voxel (ix, iy, iz) (grid indices) lies outside the grid, to the first voxel
+    it visits inside the grid, exactly: the walk's steps are the merge of the three axes' crossing sequences
+    t_a + k dt_a (each accumulated by repeated addition, as the walk does) ordered by time, ties going to
+    z, then y, then x (the walk's comparisons). Nothing of the walk is evaluated in between, so callers must
+    check that no termination rule of theirs could fire on a skipped voxel (their event times are <= t_star).
+
+    Returns (entered, ix, iy, iz, tx, ty, tz, t_star): the entry voxel, the tMax values after the step into
+    it, and that step's event time t_star; entered False when the ray never visits the grid.
+    """
+    lox, hix = _steps_allowed(ix, sx, nx)
+    loy, hiy = _steps_allowed(iy, sy, ny)
+    loz, hiz = _steps_allowed(iz, sz, nz)
+    if hix < lox or hiy < loy or hiz < loz:
+        return False, ix, iy, iz, tx, ty, tz, 0.0
+    # The entry event: the last of the three axes' "reach the range" events (lo-th crossing, at index lo-1).
+    axis = -1
+    t_star = -_BIG
+    if lox > 0:
+        tl = _nth_crossing(tx, ddx, lox - 1)
+        axis = 0
+        t_star = tl
+    if loy > 0:
+        tl = _nth_crossing(ty, ddy, loy - 1)
+        if tl > t_star or axis < 0:  # equal time: y steps before x, so x's event stays the later one
+            axis = 1
+            t_star = tl
+    if loz > 0:
+        tl = _nth_crossing(tz, ddz, loz - 1)
+        if tl > t_star or axis < 0:
+            axis = 2
+            t_star = tl
+    if axis < 0:  # start voxel inside: not for this function
+        return True, ix, iy, iz, tx, ty, tz, 0.0
+    # Steps of every axis before (and including, for the entering axis) the entry event.
+    if axis == 0:
+        kx, tx2 = lox, _nth_crossing(tx, ddx, lox)
+    else:
+        kx, tx2 = _count_before(tx, ddx, t_star, True)  # x loses every tie
+    if axis == 1:
+        ky, ty2 = loy, _nth_crossing(ty, ddy, loy)
+    else:
+        ky, ty2 = _count_before(ty, ddy, t_star, axis == 2)  # y wins ties against x, loses against z
+    if axis == 2:
+        kz, tz2 = loz, _nth_crossing(tz, ddz, loz)
+    else:
+        kz, tz2 = _count_before(tz, ddz, t_star, False)  # z wins every tie
+    if kx > hix or ky > hiy or kz > hiz:
+        return False, ix, iy, iz, tx, ty, tz, 0.0
+    return True, ix + sx * kx, iy + sy * ky, iz + sz * kz, tx2, ty2, tz2, t_star
+
+
+@njit(cache=True)
+def _ray_setup(ox, oy, oz, dx, dy, dz, res, res_factor, kmin, float_border):
+    """Start voxel (grid indices), steps, tMax and tDelta of a DDA from float32 origin o along float32
+    direction d (normalised as point3d::normalized, in float). Returns a tuple; ok False for a zero d."""
+    ln = math.sqrt(np.float64(_f32(_f32(_f32(dx * dx) + _f32(dy * dy)) + _f32(dz * dz))))
+    kx = _key(ox, res_factor)
+    ky = _key(oy, res_factor)
+    kz = _key(oz, res_factor)
+    if not ln > 0.0:
+        return (False, 0, 0, 0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, _f32(0.0))
+    fl = _f32(ln)
+    sx, tx, ddx = _axis_init(kx, np.float64(ox), np.float64(_f32(dx / fl)), res, float_border)
+    sy, ty, ddy = _axis_init(ky, np.float64(oy), np.float64(_f32(dy / fl)), res, float_border)
+    sz, tz, ddz = _axis_init(kz, np.float64(oz), np.float64(_f32(dz / fl)), res, float_border)
+    return (True, kx - kmin[0], ky - kmin[1], kz - kmin[2], sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, fl)
+
+
+@njit(cache=True)
+def _remaining(i, s, n):
+    """Steps along one axis from in-grid index i before leaving [0, n) (a huge number for s == 0)."""
+    if s > 0:
+        return n - 1 - i
+    if s < 0:
+        return i
+    return _NO_LIMIT
+
+
+@njit(cache=True)
+def _walk_free_stepwise(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, free):
+    """computeRayKeys(origin, end) restricted to the grid, one DDA step at a time from the origin (the
+    reference that `walk_free` reproduces; used where its box-entry jump would not be exact)."""
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    ix = _key(ox, res_factor) - kmin[0]
+    iy = _key(oy, res_factor) - kmin[1]
+    iz = _key(oz, res_factor) - kmin[2]
+    iex = _key(ex, res_factor) - kmin[0]
+    iey = _key(ey, res_factor) - kmin[1]
+    iez = _key(ez, res_factor) - kmin[2]
+    if ix == iex and iy == iey and iz == iez:
+        return
+    inside = False
+    if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+        inside = True
+        free[(ix * ny + iy) * nz + iz] = 1
+    ok, _, _, _, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, length = _ray_setup(
+        ox, oy, oz, _f32(ex - ox), _f32(ey - oy), _f32(ez - oz), res, res_factor, kmin, True)
+    flen = np.float64(length)
+    while True:
+        if tx < ty:
+            if tx < tz:
+                ix += sx
+                tx += ddx
+            else:
+                iz += sz
+                tz += ddz
+        else:
+            if ty < tz:
+                iy += sy
+                ty += ddy
+            else:
+                iz += sz
+                tz += ddz
+        if ix == iex and iy == iey and iz == iez:
+            return
+        if min(tx, min(ty, tz)) > flen:
+            return
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+            inside = True
+            free[(ix * ny + iy) * nz + iz] = 1
+        elif inside:
+            return
+
+
+@njit(cache=True)
+def walk_free(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, free):
+    """OctoMap computeRayKeys(origin, end) restricted to the grid: mark traversed voxels free (free[v] = 1).
 
     The origin voxel is included and the end voxel excluded; voxels before the ray enters the grid are
-    skipped and the walk stops when it leaves the grid after having been inside. o and e are float32.
-    Keys are tracked relative to the grid (i = key - key_min) with the flat index updated incrementally.
+    skipped and the walk stops when it leaves the grid after having been inside; o and e are float32.
+    A ray from outside jumps straight to its first voxel in the grid (`_enter_box`, the same voxel and
+    tMax values the step-by-step walk reaches), then walks with one bounds test per step.
     """
     nx = shape[0]
     ny = shape[1]
@@ -217,55 +446,66 @@ def walk_free(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, flag):
     iez = _key(ez, res_factor) - kmin[2]
     if ix == iex and iy == iey and iz == iez:
         return
-    v = (ix * ny + iy) * nz + iz
-    inside = False
-    if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-        inside = True
-        if flag[v] == 0:
-            flag[v] = 1
-    dx = _f32(ex - ox)
-    dy = _f32(ey - oy)
-    dz = _f32(ez - oz)
-    length = _f32(math.sqrt(np.float64(_f32(_f32(_f32(dx * dx) + _f32(dy * dy)) + _f32(dz * dz)))))
-    dx = _f32(dx / length)
-    dy = _f32(dy / length)
-    dz = _f32(dz / length)
-    sx, tx, ddx = _axis_init(ix + kmin[0], np.float64(ox), np.float64(dx), res, True)
-    sy, ty, ddy = _axis_init(iy + kmin[1], np.float64(oy), np.float64(dy), res, True)
-    sz, tz, ddz = _axis_init(iz + kmin[2], np.float64(oz), np.float64(dz), res, True)
-    vx = sx * ny * nz
-    vy = sy * nz
-    vz = sz
+    ok, _, _, _, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, length = _ray_setup(
+        ox, oy, oz, _f32(ex - ox), _f32(ey - oy), _f32(ez - oz), res, res_factor, kmin, True)
     flen = np.float64(length)
-    while True:
-        if tx < ty:
-            if tx < tz:
-                ix += sx
-                v += vx
-                tx += ddx
-            else:
-                iz += sz
-                v += vz
-                tz += ddz
-        else:
-            if ty < tz:
-                iy += sy
-                v += vy
-                ty += ddy
-            else:
-                iz += sz
-                v += vz
-                tz += ddz
+    end_inside = 0 <= iex < nx and 0 <= iey < ny and 0 <= iez < nz
+    if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+        free[(ix * ny + iy) * nz + iz] = 1
+    else:
+        entered, jx, jy, jz, tx, ty, tz, t_star = _enter_box(ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz,
+                                                             nx, ny, nz)
+        if not entered:
+            return
+        # Skipped steps end the walk iff one reaches the end voxel or has a later event beyond the length:
+        # all skipped events come at <= t_star, so t_star > length means the walk ended before the grid.
+        if t_star > flen:
+            return
+        if not end_inside and (iex - ix) * sx >= 0 and (iey - iy) * sy >= 0 and (iez - iz) * sz >= 0 \
+                and (iex - ix) * sx <= (jx - ix) * sx and (iey - iy) * sy <= (jy - iy) * sy \
+                and (iez - iz) * sz <= (jz - iz) * sz:
+            # the end voxel may lie on the skipped path (a ray ending just before the grid): walk it out
+            _walk_free_stepwise(ox, oy, oz, ex, ey, ez, res, res_factor, kmin, shape, free)
+            return
+        ix = jx
+        iy = jy
+        iz = jz
         if ix == iex and iy == iey and iz == iez:
             return
         if min(tx, min(ty, tz)) > flen:
             return
-        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-            inside = True
-            if flag[v] == 0:
-                flag[v] = 1
-        elif inside:
-            return  # left the grid box: nothing further along can be inside (the box is convex)
+        free[(ix * ny + iy) * nz + iz] = 1
+    # Inside the grid: leaving it along the stepped axis ends the walk (the box is convex).
+    v = (ix * ny + iy) * nz + iz
+    ve = (iex * ny + iey) * nz + iez if end_inside else -1
+    rx = _remaining(ix, sx, nx)
+    ry = _remaining(iy, sy, ny)
+    rz = _remaining(iz, sz, nz)
+    vx = sx * ny * nz
+    vy = sy * nz
+    vz = sz
+    while True:
+        if tx < ty:
+            if tx < tz:
+                rx -= 1
+                v += vx
+                tx += ddx
+            else:
+                rz -= 1
+                v += vz
+                tz += ddz
+        else:
+            if ty < tz:
+                ry -= 1
+                v += vy
+                ty += ddy
+            else:
+                rz -= 1
+                v += vz
+                tz += ddz
+        if (rx | ry | rz) < 0 or v == ve or min(tx, min(ty, tz)) > flen:
+            return
+        free[v] = 1
 
 
 @njit(cache=True)
@@ -306,7 +546,6 @@ def _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape,
     ny = shape[1]
     nz = shape[2]
     n_hits = 0
-    # Occupied endpoints first (sequential), so the parallel free marking below never overwrites them.
     for j in range(g):
         v = grid_list[j]
         iz = v % nz
@@ -334,48 +573,55 @@ def _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape,
 
 
 @njit(cache=True)
-def _walk_range(j0, j1, origin, ends, res, res_factor, kmin, shape, flag):
+def _walk_range(j0, j1, origin, ends, res, res_factor, kmin, shape, free):
     for j in range(j0, j1):
         walk_free(origin[0], origin[1], origin[2], ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin,
-                  shape, flag)
+                  shape, free)
 
 
 @njit(cache=True, parallel=True)
-def _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, flag):
-    # Benign race: concurrent writers only ever store flag 1 over flag 0.
+def _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, free):
+    # Concurrent writers only ever store 1 into `free`: the result is the same in any order.
     n = ends.shape[0]
     for c in prange(nchunks):
-        _walk_range(c * n // nchunks, (c + 1) * n // nchunks, origin, ends, res, res_factor, kmin, shape, flag)
+        _walk_range(c * n // nchunks, (c + 1) * n // nchunks, origin, ends, res, res_factor, kmin, shape, free)
 
 
-def mark_frame(origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag, lo, hi,
-               nchunks):
-    """Mark this frame's occupied endpoints (flag 2), then the free voxels of every ray (flag 1).
+def mark_frame(origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag, free, lo, hi,
+               parallel):
+    """Mark this frame's in-range occupied endpoints (flag 2) and the free voxels of every ray (free 1).
 
     Returns (n_rays walked, n_hits).
     """
     ends, n_hits = _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape, flag, lo, hi)
-    if nchunks > 1:
-        _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, flag)
+    n = len(ends)
+    nchunks = -(-n // RAY_CHUNK)
+    if parallel and nchunks > 1:
+        _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, free)
     else:
-        _walk_range(0, len(ends), origin, ends, res, res_factor, kmin, shape, flag)
-    return len(ends), n_hits
+        _walk_range(0, n, origin, ends, res, res_factor, kmin, shape, free)
+    return n, n_hits
 
 
 @njit(cache=True)
-def apply_frame(flag, log_odds, observed, hit, miss, cmin, cmax):
-    """Apply one log-odds update per marked voxel (float32, OctoMap clamping).
-
-    Free marks (1) are cleared; occupied marks (2) are kept for the semantic step (`fuse_frame` clears them).
-    Returns (n_free_updates, n_occupied_updates).
+def apply_frame(flag, free, log_odds, observed, hit, miss, cmin, cmax):
+    """Apply one log-odds update per marked voxel (float32, OctoMap clamping); occupied (flag 2) wins over
+    free (free 1) within the frame. Free marks are cleared; occupied marks are kept for the semantic step
+    (`fuse_frame` clears them). Returns (n_free_updates, n_occupied_updates).
     """
     n_free = 0
     n_occ = 0
     for v in range(flag.shape[0]):
         f = flag[v]
-        if f == 0:
+        fr = free[v]
+        if f == 0 and fr == 0:
             continue
-        upd = hit if f == 2 else miss
+        if f == 2:
+            upd = hit
+            n_occ += 1
+        else:
+            upd = miss
+            n_free += 1
         val = np.float32(log_odds[v] + upd)
         if val < cmin:
             val = cmin
@@ -383,11 +629,7 @@ def apply_frame(flag, log_odds, observed, hit, miss, cmin, cmax):
             val = cmax
         log_odds[v] = val
         observed[v] = True
-        if f == 2:
-            n_occ += 1
-        else:
-            flag[v] = 0
-            n_free += 1
+        free[v] = 0
     return n_free, n_occ
 
 
@@ -441,6 +683,131 @@ def _center_dist_sq(kx, ky, kz, ox, oy, oz, res):
 
 
 @njit(cache=True)
+def _cast_one_stepwise(ox, oy, oz, dx, dy, dz, mr_sq, safe_t, res, res_factor, kmin, shape, state):
+    """castRay (ignoreUnknownCells) through the grid one step at a time from the origin: the reference that
+    `_cast_rays_dda_range` reproduces. Returns (hit, ix, iy, iz, unknown_count)."""
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    ok, ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, _ = _ray_setup(ox, oy, oz, dx, dy, dz, res,
+                                                                          res_factor, kmin, False)
+    if not ok:
+        return False, ix, iy, iz, 0
+    inside = False
+    cnt = 0
+    if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+        inside = True
+        st = state[(ix * ny + iy) * nz + iz]
+        if st == 2:
+            return True, ix, iy, iz, cnt
+        if st == 0:
+            cnt += 1
+    while True:
+        if tx < ty:
+            if tx < tz:
+                t_entry = tx
+                ix += sx
+                tx += ddx
+            else:
+                t_entry = tz
+                iz += sz
+                tz += ddz
+        else:
+            if ty < tz:
+                t_entry = ty
+                iy += sy
+                ty += ddy
+            else:
+                t_entry = tz
+                iz += sz
+                tz += ddz
+        if t_entry > safe_t and _center_dist_sq(ix + kmin[0], iy + kmin[1], iz + kmin[2], ox, oy, oz,
+                                                res) > mr_sq:
+            return False, ix, iy, iz, cnt
+        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+            inside = True
+            st = state[(ix * ny + iy) * nz + iz]
+            if st == 2:
+                return True, ix, iy, iz, cnt
+            if st == 0:
+                cnt += 1
+        elif inside:
+            return False, ix, iy, iz, cnt
+
+
+@njit(cache=True)
+def _cast_one(ox, oy, oz, dx, dy, dz, mr_sq, safe_t, res, res_factor, kmin, shape, state):
+    """One castRay as `_cast_one_stepwise` computes it, with a ray from outside jumping straight to its first
+    voxel in the grid (exact while no skipped voxel can be out of range: t_star <= safe_t) and one bounds
+    test per step inside. Returns (hit, ix, iy, iz, unknown_count)."""
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    ok, ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, _ = _ray_setup(ox, oy, oz, dx, dy, dz, res,
+                                                                          res_factor, kmin, False)
+    if not ok:
+        return False, ix, iy, iz, 0
+    cnt = 0
+    if not (0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz):
+        entered, ix, iy, iz, tx, ty, tz, t_star = _enter_box(ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz,
+                                                             nx, ny, nz)
+        if not entered:
+            return False, ix, iy, iz, 0
+        if t_star > safe_t:  # the range test could end the ray on a skipped voxel: go step by step
+            return _cast_one_stepwise(ox, oy, oz, dx, dy, dz, mr_sq, safe_t, res, res_factor, kmin, shape,
+                                      state)
+    v = (ix * ny + iy) * nz + iz
+    st = state[v]
+    if st == 2:
+        return True, ix, iy, iz, cnt
+    if st == 0:
+        cnt += 1
+    rx = _remaining(ix, sx, nx)
+    ry = _remaining(iy, sy, ny)
+    rz = _remaining(iz, sz, nz)
+    vx = sx * ny * nz
+    vy = sy * nz
+    vz = sz
+    while True:
+        if tx < ty:
+            if tx < tz:
+                t_entry = tx
+                rx -= 1
+                ix += sx
+                v += vx
+                tx += ddx
+            else:
+                t_entry = tz
+                rz -= 1
+                iz += sz
+                v += vz
+                tz += ddz
+        else:
+            if ty < tz:
+                t_entry = ty
+                ry -= 1
+                iy += sy
+                v += vy
+                ty += ddy
+            else:
+                t_entry = tz
+                rz -= 1
+                iz += sz
+                v += vz
+                tz += ddz
+        if t_entry > safe_t and _center_dist_sq(ix + kmin[0], iy + kmin[1], iz + kmin[2], ox, oy, oz,
+                                                res) > mr_sq:
+            return False, ix, iy, iz, cnt
+        if (rx | ry | rz) < 0:
+            return False, ix, iy, iz, cnt
+        st = state[v]
+        if st == 2:
+            return True, ix, iy, iz, cnt
+        if st == 0:
+            cnt += 1
+
+
+@njit(cache=True)
 def _cast_rays_dda_range(r0, r1, origins, dirs, max_range, res, res_factor, kmin, shape, state, class_id,
                          confidence, unknown, hit, hit_index, hit_class, hit_conf, hit_dist):
     """OctoMap castRay (ignoreUnknownCells=true) through the grid, plus unknown counting, rays [r0, r1).
@@ -455,81 +822,17 @@ def _cast_rays_dda_range(r0, r1, origins, dirs, max_range, res, res_factor, kmin
     # A voxel entered at ray length t has its centre within t + res * sqrt(3) of the origin: while that is
     # clearly inside max range the exact (float) centre test cannot fail and is skipped.
     safe_t = max_range - res * 1.7320508075688772 - 1e-6
-    nx = shape[0]
     ny = shape[1]
     nz = shape[2]
     for r in range(r0, r1):
         ox = origins[r, 0]
         oy = origins[r, 1]
         oz = origins[r, 2]
-        kx = _key(ox, res_factor)
-        ky = _key(oy, res_factor)
-        kz = _key(oz, res_factor)
-        dx = dirs[r, 0]
-        dy = dirs[r, 1]
-        dz = dirs[r, 2]
-        ln = math.sqrt(np.float64(_f32(_f32(_f32(dx * dx) + _f32(dy * dy)) + _f32(dz * dz))))
-        if not ln > 0.0:
-            continue
-        fl = _f32(ln)
-        sx, tx, ddx = _axis_init(kx, np.float64(ox), np.float64(_f32(dx / fl)), res, False)
-        sy, ty, ddy = _axis_init(ky, np.float64(oy), np.float64(_f32(dy / fl)), res, False)
-        sz, tz, ddz = _axis_init(kz, np.float64(oz), np.float64(_f32(dz / fl)), res, False)
-        ix = kx - kmin[0]
-        iy = ky - kmin[1]
-        iz = kz - kmin[2]
-        v = (ix * ny + iy) * nz + iz
-        vx = sx * ny * nz
-        vy = sy * nz
-        vz = sz
-        inside = False
-        cnt = 0
-        done = False
-        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-            inside = True
-            st = state[v]
-            if st == 2:
-                done = True
-            elif st == 0:
-                cnt += 1
-        t_entry = 0.0
-        while not done:
-            if tx < ty:
-                if tx < tz:
-                    t_entry = tx
-                    ix += sx
-                    v += vx
-                    tx += ddx
-                else:
-                    t_entry = tz
-                    iz += sz
-                    v += vz
-                    tz += ddz
-            else:
-                if ty < tz:
-                    t_entry = ty
-                    iy += sy
-                    v += vy
-                    ty += ddy
-                else:
-                    t_entry = tz
-                    iz += sz
-                    v += vz
-                    tz += ddz
-            if t_entry > safe_t and _center_dist_sq(ix + kmin[0], iy + kmin[1], iz + kmin[2], ox, oy, oz,
-                                                    res) > mr_sq:
-                break
-            if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
-                inside = True
-                st = state[v]
-                if st == 2:
-                    done = True
-                elif st == 0:
-                    cnt += 1
-            elif inside:
-                break
+        h, ix, iy, iz, cnt = _cast_one(ox, oy, oz, dirs[r, 0], dirs[r, 1], dirs[r, 2], mr_sq, safe_t, res,
+                                       res_factor, kmin, shape, state)
         unknown[r] = cnt
-        if done:
+        if h:
+            v = (ix * ny + iy) * nz + iz
             hit[r] = True
             hit_index[r, 0] = ix
             hit_index[r, 1] = iy
@@ -660,20 +963,22 @@ def voxel_state(observed, log_odds, occ_thr):
     return out
 
 
-def cast_rays(mode_dda, nchunks, origins, dirs, max_range, res_or_step, res_factor, kmin, shape, state,
+def cast_rays(mode_dda, parallel, origins, dirs, max_range, res_or_step, res_factor, kmin, shape, state,
               class_id, confidence, unset):
-    """Cast rays with the DDA (mode_dda, origins/dirs float32) or sampled (float64) kernel; nchunks > 1 runs
-    chunks of rays in parallel. Returns (unknown, hit, hit_index, hit_class, hit_conf, hit_dist)."""
+    """Cast rays with the DDA (mode_dda, origins/dirs float32) or sampled (float64) kernel; `parallel` runs
+    fixed chunks of RAY_CHUNK rays on all threads (every ray is independent: the same results either way).
+    Returns (unknown, hit, hit_index, hit_class, hit_conf, hit_dist)."""
     nr = origins.shape[0]
     out = (np.zeros(nr, dtype=np.int32), np.zeros(nr, dtype=np.bool_), np.full((nr, 3), -1, dtype=np.int32),
            np.full(nr, unset, dtype=np.int32), np.zeros(nr, dtype=np.float32), np.full(nr, np.inf))
     args = (origins, dirs, max_range, res_or_step, res_factor, kmin, shape, state, class_id, confidence)
+    nchunks = -(-nr // RAY_CHUNK)
     if mode_dda:
-        if nchunks > 1:
+        if parallel and nchunks > 1:
             _cast_rays_dda_parallel(nchunks, *args, *out)
         else:
             _cast_rays_dda_range(0, nr, *args, *out)
-    elif nchunks > 1:
+    elif parallel and nchunks > 1:
         _cast_rays_sampled_parallel(nchunks, *args, *out)
     else:
         _cast_rays_sampled_range(0, nr, *args, *out)

@@ -154,7 +154,8 @@ def test_parallel_kernels_give_identical_maps_and_rays():
         fo = rng.random(len(pts)) < 0.2
         a = serial.integrate(pts, cls, conf, fo, origin)
         b = parallel.integrate(pts, cls, conf, fo, origin)
-        assert (a.hits, a.free_updates, a.semantic_updates) == (b.hits, b.free_updates, b.semantic_updates)
+        assert (a.hits, a.free_updates, a.semantic_updates, a.rays, a.endpoint_voxels) == \
+            (b.hits, b.free_updates, b.semantic_updates, b.rays, b.endpoint_voxels)
     for name in ("log_odds", "observed", "class_ids", "confidences"):
         np.testing.assert_array_equal(getattr(serial, name), getattr(parallel, name))
     o = rng.uniform(ROI_MIN, ROI_MAX, (2000, 3))
@@ -196,3 +197,84 @@ def test_lattice_aligned_rays_tie_break_like_octomap():
         if h:
             np.testing.assert_array_equal(grid.world_to_index(end[None])[0][0], res_.hit_index[i])
     assert res_.hit.sum() > 20
+
+
+def _benchmark_cloud(kind, w=112, h=56, seed=0):
+    from benchmarks.map import ORIGIN, simulated_cloud
+    pts, cls, bg = simulated_cloud(w, h, seed=seed, kind=kind)
+    return pts, cls, bg, ORIGIN.copy()
+
+
+@pytest.mark.parametrize("kind", ["background 30%", "random ranges"])
+def test_worst_case_clouds_of_the_benchmark_match_octomap(kind):
+    """The benchmark's worst cases (30 % background at 5 m; random ranges 0.05-5 m, inside and far outside the
+    box and beyond max range) from a camera outside the box, two frames: voxel-exact."""
+    from benchmarks.map import ROI_MAX as BMAX
+    from benchmarks.map import ROI_MIN as BMIN
+    cfg = MapConfig()
+    grid = SemanticOccupancyGrid(BMIN, BMAX, cfg)
+    tree = octree_for(cfg)
+    for seed, shift in ((0, 0.0), (1, 0.07)):
+        pts, cls, bg, origin = _benchmark_cloud(kind, seed=seed)
+        origin = origin + shift
+        pts = pts + shift
+        grid.integrate(pts, cls, np.where(bg, 0.5, 0.6), bg, origin)
+        insert(tree, pts, origin, cfg.max_range_m)
+    _assert_same(grid, tree)
+
+
+def test_box_entry_jump_equals_the_step_by_step_walk_and_cast():
+    """walk_free / castRay jump a ray from outside straight to its first voxel in the grid; the result must
+    equal the plain DDA walked step by step from the origin, also for rays along grid lines, through voxel
+    corners (exact DDA ties) and ending just before, at or just inside the box."""
+    from pipeline.mapping import kernels as k
+    rng = np.random.default_rng(5)
+    cfg = MapConfig()
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
+    res, rf, kmin, shape = grid.resolution_m, grid._res_factor, grid.key_min, grid._shape_arr
+    lat = np.array([[a, b, c] for a in (-2, -1, 0, 1, 2) for b in (-2, -1, 0, 1, 2) for c in (-2, -1, 0, 1, 2)
+                    if (a, b, c) != (0, 0, 0)], dtype=np.float64)
+    n_jumped = 0
+    for trial in range(3000):
+        if trial % 3 == 0:  # a lattice origin and a lattice direction: DDA ties everywhere
+            o = np.round(rng.uniform(ROI_MIN - 0.4, ROI_MAX + 0.4) / res) * res
+            d = lat[rng.integers(len(lat))]
+        else:  # aimed at a point of the box
+            o = rng.uniform(ROI_MIN - 0.6, ROI_MAX + 0.6)
+            d = rng.uniform(ROI_MIN, ROI_MAX) - o
+        d = d / np.linalg.norm(d)
+        r = rng.choice([rng.uniform(0.01, 1.6), rng.uniform(0.1, 0.7)])
+        o32 = o.astype(np.float32)
+        e32 = (o + d * r).astype(np.float32)
+        a = np.zeros(grid._n, np.uint8)
+        b = np.zeros(grid._n, np.uint8)
+        k.walk_free(*o32, *e32, res, rf, kmin, shape, a)
+        k._walk_free_stepwise(*o32, *e32, res, rf, kmin, shape, b)
+        np.testing.assert_array_equal(a, b, err_msg=f"walk {o32} -> {e32}")
+        inside = np.all((o32 >= ROI_MIN) & (o32 <= ROI_MAX))
+        n_jumped += int(a.any() and not inside)
+    assert n_jumped > 1000, "too few rays from outside reached the grid to mean anything"
+    # castRay: a random map, rays from outside (and inside) the box
+    for _ in range(3):
+        origin = rng.uniform(ROI_MIN, ROI_MAX)
+        pts = _random_cloud(rng, origin, 3000, r_max=0.6)
+        grid.integrate(pts, np.zeros(len(pts), int), np.full(len(pts), 0.6), np.zeros(len(pts), bool), origin)
+    state = k.voxel_state(grid._observed, grid._log_odds, grid._f32["occ"])
+    mr = 0.9
+    safe_t = mr - res * 1.7320508075688772 - 1e-6
+    n_hits = 0
+    for trial in range(3000):
+        if trial % 3 == 0:
+            o = np.round(rng.uniform(ROI_MIN - 0.5, ROI_MAX + 0.5) / res) * res
+            d = lat[rng.integers(len(lat))]
+        else:
+            o = rng.uniform(ROI_MIN - 0.8, ROI_MAX + 0.8)
+            d = rng.uniform(ROI_MIN, ROI_MAX) - o
+        o32, d32 = o.astype(np.float32), d.astype(np.float32)
+        got = k._cast_one(*o32, *d32, mr * mr, safe_t, res, rf, kmin, shape, state)
+        ref = k._cast_one_stepwise(*o32, *d32, mr * mr, safe_t, res, rf, kmin, shape, state)
+        assert got[0] == ref[0] and got[4] == ref[4], (o32, d32, got, ref)
+        if got[0]:
+            assert got[1:4] == ref[1:4]
+            n_hits += 1
+    assert n_hits > 500
