@@ -256,6 +256,24 @@ def class_map_text(opts: MarkerSurveyOptions, ids: list[int] | None = None) -> s
     return rule
 
 
+def marker_report_dict(res: MarkerSurveyResult, opts: MarkerSurveyOptions, warnings: list[str] | None = None
+                       ) -> dict:
+    """The JSON report: fused markers (map frame, m; spread mm), unconfirmed markers, every sighting per
+    capture, every rejected sighting with its reason, the class map as applied, and warnings."""
+    f = lambda v: round(float(v), 6)  # noqa: E731
+    return {
+        "frame_id": opts.frame_id, "dictionary": opts.dictionary, "marker_mm": f(opts.marker_m * 1e3),
+        "min_sightings": opts.min_sightings, "class_map": class_map_text(opts, [m.marker_id for m in res.markers]),
+        "markers": [{"id": m.marker_id, "class_id": m.class_id, "class": CLASS_NAMES[m.class_id],
+                     "position_m": [f(v) for v in m.position], "sightings": m.n_sightings, "outliers": m.n_outliers,
+                     "spread_mm": f(m.spread_mm), "max_deviation_mm": f(m.max_deviation_mm)} for m in res.markers],
+        "unconfirmed": {str(k): n for k, n in res.too_few.items()},
+        "sightings": [{"id": s.marker_id, "capture": s.capture, "position_m": [f(v) for v in s.position_map],
+                       "edge_mm": f(s.edge_m * 1e3), "range_m": f(s.range_m)} for s in res.sightings],
+        "rejected": list(res.rejected), "warnings": list(warnings or []),
+    }
+
+
 def format_marker_report(res: MarkerSurveyResult) -> str:
     """Per-marker table: id, class, fused position, sightings, outliers, spread."""
     lines = [f"{'id':>4s} {'class':16s} {'x':>9s} {'y':>9s} {'z':>9s} (m)  sightings  outliers  spread mm (RMS / max)"]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -334,8 +335,6 @@ def _live_captures(cfg, spec, pose_options) -> list:
 
 
 def _run_handeye(args, cfg) -> int:
-    import json
-
     from calib.captures import save_capture_folder
     from calib.charuco import CharucoBoardDetector
     from calib.handeye import (calibrate_hand_eye_from_views, format_hand_eye_report, hand_eye_report_dict,
@@ -424,7 +423,7 @@ def _marker_options(args, cfg):
 
 def _run_markers(args, cfg) -> int:
     from calib.ground_truth import save_ground_truth
-    from calib.markers import class_map_text, format_marker_report, survey_markers
+    from calib.markers import class_map_text, format_marker_report, marker_report_dict, survey_markers
     from robot_model.config import RobotConfig
     from robot_model.kinematics import RobotModel
 
@@ -453,6 +452,10 @@ def _run_markers(args, cfg) -> int:
     print(format_marker_report(res))
     print(classes)
     path = save_ground_truth(res.ground_truth, args.out, comment=comment)
+    report = Path(path).with_name(Path(path).stem + "_report.json")
+    report.write_text(json.dumps(marker_report_dict(res, opts, [mount_warning] if mount_warning else []),
+                                 indent=2) + "\n")
+    print(f"report written to {report}")
     print(f"{len(res.ground_truth)} markers written to {path}"
           + (" (WARNING: uncalibrated default camera mount)" if mount_warning else ""))
     return 0

@@ -3,6 +3,8 @@ unconfirmed and not written, the uncalibrated default camera mount is warned abo
 map is stated in --help, printed, and written in the GT header exactly as applied."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -64,6 +66,10 @@ def test_single_sighting_is_unconfirmed_and_the_default_mount_is_warned(survey, 
     expected = "class map: ids < 6 -> shepherds_crook (0), other ids -> canker (1); applied: " \
                "shepherds_crook: 1; canker: 7"
     assert expected in cap.out and expected in header
+    report = json.loads((tmp_path / "gt_report.json").read_text())
+    assert report["unconfirmed"] == {"8": 1} and [m["id"] for m in report["markers"]] == [1, 7]
+    assert report["markers"][0]["sightings"] >= 2 and report["warnings"][0].startswith("the camera mount")
+    assert {s["capture"] for s in report["sightings"] if s["id"] == 8} == {"000"}
     # --min-sightings 1 keeps it
     assert main(["calib", "markers", str(folder), "--out", str(out), "--min-sightings", "1"] + sets) == 0
     assert sorted(load_ground_truth(out).ids.tolist()) == [1, 7, 8]
