@@ -83,19 +83,6 @@ def _port_free(host: str, port: int) -> bool:
             return False
 
 
-def one_process_bus(cfg: BusConfig) -> BusConfig:
-    """The bus config for all nodes in one process: the configured hub, or a free loopback port if taken."""
-    proto, _, addr = cfg.hub.partition("/")
-    host, _, port = addr.rpartition(":")
-    if proto == "tcp" and host in ("127.0.0.1", "localhost") and port.isdigit() and not _port_free(host, int(port)):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            new = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-        log.warning("bus hub %s is in use; this run uses %s", cfg.hub, new)
-        return replace(cfg, hub=new)
-    return cfg
-
-
 # ---------------------------------------------------------------------------------------------- robot side
 @dataclass
 class RobotParts:
@@ -393,7 +380,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
 
     scene = build_scene(cfg)
     owner.update(scene=scene.description)
-    bus = one_process_bus(cfg.bus)
+    bus = cfg.bus
     robot = build_robot(cfg, cfg.run.speed_scale)
     eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
     stereo_model = stereo_model_for(cfg)
@@ -415,10 +402,16 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     pipeline_node = None
     error: BaseException | None = None
     try:
-        drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="hub")
+        # the run's own hub: the configured one when free (viewers find it), else a private port; never
+        # another run's bus (bus.rendezvous)
+        drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="run")
         nodes.append((drivers, _run_reporting_error(drivers)))
         if not drivers.ready.wait(60) or drivers.error:
             raise StartupError(f"the drivers node did not start: {drivers.error or 'no answer within 60 s'}")
+        bus = drivers.bus
+        if progress:
+            print(f"bus: {bus.hub} (robot {bus.robot!r}); watch live with: blightscout view "
+                  f"--set bus.hub={bus.hub}", flush=True)
         if on_drivers is not None:
             on_drivers(drivers)
         if cfg.run.record:

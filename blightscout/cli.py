@@ -118,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
 """)
     _config_args(p)
     p.add_argument("--hub", action="store_true",
-                   help="listen on the bus hub endpoint, as the first process to start (default: connect to it)")
+                   help="must be the bus hub (fail if [bus] hub is taken); default: hub if free, else join it")
 
     p = _verb(sub, "record", "record bus topics to MCAP",
               "Record every bus topic (or the ones matching --include and not --exclude) with its schema until "

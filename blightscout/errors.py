@@ -46,6 +46,7 @@ _RUN_TYPES: tuple[tuple[str, str, str], ...] = (
     ("drivers.arm", "ArmError", "arm"),
     ("drivers.trigger_board", "TriggerBoardError", "trigger board"),
     ("drivers.stereo_camera", "StereoCameraError", "cameras"),
+    ("bus.errors", "BusStartError", ""),                 # its message starts with "bus:" and names the endpoint
     ("bus.node", "BusTimeout", "bus"),
     ("bus.node", "RemoteError", "bus"),
     ("bus.codec", "CodecError", "bus"),

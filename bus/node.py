@@ -8,6 +8,10 @@ so a handler may block (an arm goal replies only when the motion ends) without s
 The same node runs as a thread of one process (`run_in_thread`) or as its own process (`spawn_process`,
 always the "spawn" start method: forking after a Zenoh session exists hangs the child). SIGINT/SIGTERM in
 a node process set its stop event; `close()` undeclares everything and closes the session.
+
+Joining the bus (`role`: hub, member, auto or private; see `bus.rendezvous`) is part of starting: a node
+that cannot open its session sets `error` to one line naming the endpoint and the cause and sets `ready`,
+so whoever waits for it learns why at once instead of after a timeout.
 """
 from __future__ import annotations
 
@@ -16,16 +20,19 @@ import logging
 import multiprocessing
 import signal
 import threading
+import sys
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import zenoh
 from google.protobuf.message import Message
 
 from bus import codec
-from bus.session import BusConfig, open_session
-from bus.topics import Topic
+from bus.rendezvous import BusStartError, join
+from bus.session import BusConfig
+from bus.topics import PREFIX, Topic
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +47,20 @@ class RemoteError(RuntimeError):
 
 def now_ns() -> int:
     return time.time_ns()
+
+
+def alive_key(robot: str, node: str = "*") -> str:
+    """The liveliness token key of node `node` of `robot` (`*`: any node)."""
+    return f"{PREFIX}/{robot}/{node}/alive"
+
+
+def alive_nodes(session: zenoh.Session, robot: str, node: str = "*", timeout_s: float = 1.0) -> list[str]:
+    """Names of the nodes of `robot` alive on the bus now (liveliness tokens)."""
+    out = []
+    for r in session.liveliness().get(alive_key(robot, node), timeout=timeout_s):
+        if r.ok is not None:
+            out.append(str(r.ok.key_expr).split("/")[2])
+    return sorted(set(out))
 
 
 class Publisher:
@@ -82,8 +103,11 @@ class Node:
     def __init__(self, name: str, bus: BusConfig | None = None, role: str = "member"):
         self.name = name
         self.bus = bus or BusConfig()
-        self.role = role
+        self.role = role                      # how to join: hub, member, auto, private (bus.rendezvous)
+        self.joined_as = ""                   # what it became: "hub" or "member"
         self.stop_event = threading.Event()
+        self.ready = threading.Event()        # set when started, or when starting failed (then `error` says why)
+        self.error = ""
         self.session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self._threads: list[threading.Thread] = []
@@ -91,8 +115,20 @@ class Node:
 
     # ---- lifecycle ---------------------------------------------------------------------------------
     def open(self) -> "Node":
+        """Join the bus. A private or port-0 hub updates `bus.hub` to the endpoint actually bound, so other
+        nodes of the run can be pointed at it. Raises BusStartError (one line, also in `error`)."""
         if self.session is None:
-            self.session = open_session(self.bus, role=self.role)  # type: ignore[arg-type]
+            try:
+                joined = join(self.bus, self.role)  # type: ignore[arg-type]
+            except BusStartError as e:
+                self.error = self.error or str(e)
+                self.ready.set()
+                raise
+            self.session, self.joined_as = joined.session, joined.role
+            if joined.hub != self.bus.hub:
+                self.bus = replace(self.bus, hub=joined.hub)
+            # who is up, for others to ask (`blightscout/<robot>/<node>/alive`, a Zenoh liveliness token)
+            self._entities.append(self.session.liveliness().declare_token(alive_key(self.bus.robot, self.name)))
         return self
 
     def __enter__(self) -> "Node":
@@ -147,8 +183,19 @@ class Node:
                 t.join(timeout=2.0)
 
     def run_in_thread(self) -> threading.Thread:
-        """Start `run()` on a daemon thread (one-process mode). Stop with `stop()`; join the thread."""
-        t = threading.Thread(target=self.run, name=f"node:{self.name}", daemon=True)
+        """Start `run()` on a daemon thread (one-process mode). Stop with `stop()`; join the thread. A failure
+        to start or run ends up in `error` (one line; the traceback only in the debug log) and sets `ready`."""
+        def target() -> None:
+            try:
+                self.run()
+            except Exception as e:  # noqa: BLE001 - reported through `error` to whoever waits on `ready`
+                if not self.error:
+                    self.error = f"{type(e).__name__}: {e}"
+                log.debug("%s failed", self.name, exc_info=True)
+            finally:
+                self.ready.set()
+
+        t = threading.Thread(target=target, name=f"node:{self.name}", daemon=True)
         t.start()
         return t
 
@@ -268,7 +315,11 @@ def _process_main(factory: str, args: tuple, kwargs: dict) -> None:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node.run()
+    try:
+        node.run()
+    except BusStartError as e:
+        print(str(e), file=sys.stderr, flush=True)
+        sys.exit(1)
 
 
 def spawn_process(factory: str, *args: Any, **kwargs: Any) -> multiprocessing.Process:

@@ -14,6 +14,7 @@ exit), and a CPython pre-shutdown hook closes them before non-daemon threads are
 from __future__ import annotations
 
 import json
+import os
 import threading
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -34,13 +35,43 @@ class TlsConfig:
     enable_mtls: bool = False
 
 
+ENV_USER = "BLIGHTSCOUT_BUS_USER"
+ENV_PASSWORD = "BLIGHTSCOUT_BUS_PASSWORD"
+
+
 @dataclass
 class AuthConfig:
-    """User/password authentication (`transport/auth/usrpwd`). `dictionary_file` (user:password lines) on the
-    listening side."""
+    """User/password authentication (`transport/auth/usrpwd`).
+
+    Fields:
+        user: the user name; empty: $BLIGHTSCOUT_BUS_USER.
+        password: a secret: prefer $BLIGHTSCOUT_BUS_PASSWORD or `password_file`. Given here (or with
+            --set bus.auth.password=...) it still works, but it is never written back: the resolved config
+            (config.toml, recordings) leaves it out, and it never appears in a repr or a log line.
+        password_file: a file holding the password (first line; the usual way to hand secrets to a service).
+        dictionary_file: `user:password` lines, on the listening side (the hub checks joiners against it).
+    Precedence: `password`, then $BLIGHTSCOUT_BUS_PASSWORD, then `password_file`.
+    """
     user: str = ""
-    password: str = ""
+    password: str = field(default="", repr=False, metadata={"secret": True})
+    password_file: str = ""
     dictionary_file: str = ""
+
+    def credentials(self) -> tuple[str, str]:
+        """(user, password) after the environment and the password file."""
+        user = self.user or os.environ.get(ENV_USER, "")
+        password = self.password or os.environ.get(ENV_PASSWORD, "")
+        if not password and self.password_file:
+            try:
+                with open(self.password_file, encoding="utf-8") as f:
+                    password = f.readline().strip()
+            except OSError as e:
+                raise ValueError(f"password_file: cannot read {self.password_file}: {e.strerror}") from None
+        return user, password
+
+    @property
+    def configured(self) -> bool:
+        return bool(self.credentials()[0] or self.dictionary_file)
 
 
 @dataclass
@@ -55,6 +86,7 @@ class BusConfig:
         connect: extra endpoints to connect to.
         shared_memory: Zenoh's same-host shared-memory transport (3x faster for 4.7 MB frames).
         connect_retry_ms: (initial, max) reconnect period, so that start order does not matter.
+        connect_timeout_s: a member that cannot join the hub within this fails with one line.
         tls, auth: see their classes. access_control: Zenoh `access_control` JSON (dict), or empty.
     """
     robot: str = "sim"
@@ -64,6 +96,7 @@ class BusConfig:
     connect: list[str] = field(default_factory=list)
     shared_memory: bool = True
     connect_retry_ms: tuple[int, int] = (100, 500)
+    connect_timeout_s: float = 2.0
     tls: TlsConfig = field(default_factory=TlsConfig)
     auth: AuthConfig = field(default_factory=AuthConfig)
     access_control: dict = field(default_factory=dict)
@@ -74,12 +107,14 @@ class BusConfig:
         for ep in [self.hub, *self.listen, *self.connect]:
             if "/" not in ep:
                 raise ValueError(f"endpoint {ep!r}: must look like tcp/127.0.0.1:7447")
-            port = ep.partition("/")[2].rpartition(":")[2]
+            port = ep.split("/", 1)[1].split("#")[0].split("?")[0].rpartition(":")[2]
             if port.isdigit() and not 0 <= int(port) <= 65535:
                 raise ValueError(f"endpoint {ep!r}: port {port} is out of range 0-65535")
         lo, hi = self.connect_retry_ms
         if not 0 < lo <= hi:
             raise ValueError(f"connect_retry_ms: must be 0 < initial <= max, got {self.connect_retry_ms}")
+        if self.connect_timeout_s <= 0:
+            raise ValueError(f"connect_timeout_s: must be > 0, got {self.connect_timeout_s}")
 
 
 def zenoh_config(cfg: BusConfig, role: Literal["hub", "member"] = "member") -> zenoh.Config:
@@ -90,6 +125,7 @@ def zenoh_config(cfg: BusConfig, role: Literal["hub", "member"] = "member") -> z
         listen = [cfg.hub, *[e for e in listen if e != cfg.hub]]
     elif cfg.hub and cfg.hub not in connect:
         connect.append(cfg.hub)
+        listen = [e for e in listen if e != cfg.hub]
     c = zenoh.Config()
 
     def put(key: str, value: Any) -> None:
@@ -102,6 +138,10 @@ def zenoh_config(cfg: BusConfig, role: Literal["hub", "member"] = "member") -> z
     put("connect/endpoints", connect)
     lo, hi = cfg.connect_retry_ms
     put("connect/retry", {"period_init_ms": lo, "period_max_ms": hi, "period_increase_factor": 1.5})
+    if role == "member" and connect:
+        # a member without its hub fails at start-up within the timeout, instead of waiting in the background
+        put("connect/timeout_ms", int(cfg.connect_timeout_s * 1000))
+        put("connect/exit_on_failure", True)
     put("transport/shared_memory/enabled", bool(cfg.shared_memory))
     t = cfg.tls
     if t.root_ca_certificate:
@@ -110,10 +150,10 @@ def zenoh_config(cfg: BusConfig, role: Literal["hub", "member"] = "member") -> z
             if getattr(t, k):
                 tls[k] = getattr(t, k)
         put("transport/link/tls", tls)
-    a = cfg.auth
-    if a.user or a.dictionary_file:
-        usrpwd = {k: getattr(a, k) for k in ("user", "password", "dictionary_file") if getattr(a, k)}
-        put("transport/auth/usrpwd", usrpwd)
+    user, password = cfg.auth.credentials()
+    if user or cfg.auth.dictionary_file:
+        usrpwd = {"user": user, "password": password, "dictionary_file": cfg.auth.dictionary_file}
+        put("transport/auth/usrpwd", {k: v for k, v in usrpwd.items() if v})
     if cfg.access_control:
         put("access_control", cfg.access_control)
     return c

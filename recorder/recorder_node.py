@@ -340,7 +340,8 @@ def record_main(args: argparse.Namespace, bus: BusConfig, config: RecorderConfig
     att = dict(attachments or {})
     if config_text:
         att["config.toml"] = ("application/toml", config_text.encode())
-    node = RecorderNode(args.output, bus, cfg, attachments=att, duration_s=getattr(args, "duration", None))
+    node = RecorderNode(args.output, bus, cfg, attachments=att, duration_s=getattr(args, "duration", None),
+                        role="auto")   # first on the host: it is the hub the others find
 
     def on_signal(signum, frame) -> None:  # noqa: ARG001
         node.stop()

@@ -279,7 +279,7 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
 
 def replay_main(args: argparse.Namespace, bus: BusConfig) -> int:
     """`blightscout replay FILE.mcap [--rate R] [--start S] [--end S] [--loop] [--topics P] [--remap FROM=TO]`."""
-    node = ReplayNode(args.input, bus, options_from_args(args))
+    node = ReplayNode(args.input, bus, options_from_args(args), role="auto")
 
     def on_signal(signum, frame) -> None:  # noqa: ARG001
         node.stop()

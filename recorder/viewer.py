@@ -570,7 +570,7 @@ def view_live(viewer: BlightscoutViewer, bus, duration_s: float | None = None,
         if not q.put((key, payload, type_name, stamp_ns)):
             dropped[key] += 1
 
-    node = Node("viewer", bus)
+    node = Node("viewer", bus, role="auto")   # first on the host: it is the hub the others find
     try:
         for t in topics.ALL:
             if not t.is_query:

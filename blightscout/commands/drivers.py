@@ -1,7 +1,8 @@
 """`blightscout drivers`: the drivers node alone, for a multi-process or multi-host setup.
 
-Start it first (with --hub, it listens on [bus] hub); then the pipeline side (another `blightscout` process or
-host) connects to the same hub. Ctrl-C / SIGTERM stop the arm, then disconnect every device."""
+It listens on [bus] hub when that is free (with --hub it must), else joins the hub already there; the
+pipeline side (`blightscout inspect --drivers attach`, on this host or another) connects to the same hub.
+Ctrl-C / SIGTERM stop the arm, then disconnect every device."""
 from __future__ import annotations
 
 import argparse
@@ -19,13 +20,11 @@ def run(args: argparse.Namespace) -> int:
     scene = build_scene(cfg)
     with contextlib.ExitStack() as stack:
         node = build_drivers_node(cfg, cfg.bus, scene, RobotModel(cfg.robot), stack,
-                                  role="hub" if args.hub else "member")
+                                  role="hub" if args.hub else "auto")
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda *_: node.stop())
-        print(f"drivers node ({node.description}) on {cfg.bus.hub} as robot {cfg.bus.robot!r}; Ctrl-C stops",
-              flush=True)
-        node.run()
-        if node.error:
-            print(f"drivers node failed: {node.error}")
-            return 1
+        node.open()                      # BusStartError: one line from the CLI
+        print(f"drivers node ({node.description}) on {node.bus.hub} ({node.joined_as}) as robot "
+              f"{cfg.bus.robot!r}; Ctrl-C stops", flush=True)
+        node.run()                       # a device that does not start: one line from the CLI
     return 0

@@ -14,11 +14,11 @@ def test_a_leaked_session_fails_the_test_that_leaked_it(pytester, monkeypatch):
         from bus.session import BusConfig, open_session
 
         def test_leaks():
-            s = open_session(BusConfig(hub="tcp/127.0.0.1:1", listen=[]))
+            s = open_session(BusConfig(hub="tcp/127.0.0.1:0", listen=[]), role="hub")
             s.declare_subscriber("x/**", lambda sample: None)
 
         def test_clean():
-            open_session(BusConfig(hub="tcp/127.0.0.1:1", listen=[])).close()
+            open_session(BusConfig(hub="tcp/127.0.0.1:0", listen=[]), role="hub").close()
     """)
     result = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider", timeout=60)
     result.assert_outcomes(passed=2, errors=1)

@@ -34,11 +34,19 @@ def test_two_processes_exchange_a_full_image_and_a_joint_state(bus_config):
             except BusTimeout:
                 assert time.time() < deadline, "echo process never answered"
         assert reply.ok and reply.goal_id == "g1" and reply.message == "echo"
-        time.sleep(0.3)  # let the echo's subscriptions propagate
         frame = np.random.default_rng(0).integers(0, 255, (1080, 1440, 3), dtype=np.uint8)
-        img_pub.put(RawImage(width=1440, height=1080, encoding="rgb8", step=1440 * 3, data=frame.tobytes()))
-        js_pub.put(JointState(stamp_ns=123, position=[0.1, -0.2, 0.3, 0.0, 0.5, 1.5], seq=41))
-        back = _wait(images)
+        img = RawImage(width=1440, height=1080, encoding="rgb8", step=1440 * 3, data=frame.tobytes())
+        # camera topics are newest-wins (dropped under congestion, by design), and the echo's subscriptions
+        # take a moment to reach this process: send until one frame has made the round trip
+        deadline = time.time() + 20
+        while True:
+            img_pub.put(img)
+            js_pub.put(JointState(stamp_ns=123, position=[0.1, -0.2, 0.3, 0.0, 0.5, 1.5], seq=41))
+            try:
+                back = images.get(timeout=1.0)
+                break
+            except queue.Empty:
+                assert time.time() < deadline, "no image came back from the echo process"
         got = np.frombuffer(back.data, np.uint8).reshape(back.height, back.width, 3)
         np.testing.assert_array_equal(got, frame)
         js = _wait(joints)

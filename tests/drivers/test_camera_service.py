@@ -47,7 +47,7 @@ def service(bus_config):
                                                       value_delay_s=0.01))
         cam = FakeStereoCamera(fake, TruthSource(W, H),  # the service hands it the joint state function
                                pairing=PairingOptions(trigger_late_ns=250 * MS, max_wait_ns=300 * MS))
-        drivers = Node("drivers", bus_config, role="hub")
+        drivers = Node("drivers", bus_config, role="hub").open()   # the hub first: members fail fast without it
         client = Node("client", bus_config)
         svc = CameraService(board, cam, drivers, arm_joint_state,
                             options=CameraServiceOptions(capture_timeout_s=1.0, status_period_s=0.2,

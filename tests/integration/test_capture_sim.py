@@ -46,7 +46,7 @@ def test_simulated_capture_on_the_bus(bus_config):
             FakeTriggerBoard() as fake:
         board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, open_settle_s=0.0, value_delay_s=0.01))
         cam = FakeStereoCamera(fake, SimCameraSource(renderer, robot))
-        drivers = Node("drivers", bus_config, role="hub")
+        drivers = Node("drivers", bus_config, role="hub").open()   # the hub first: members fail fast without it
         client = Node("client", bus_config)
         svc = CameraService(board, cam, drivers, joint_state, calibration=model,
                             options=CameraServiceOptions(capture_timeout_s=5.0, calibration_period_s=0.5))
