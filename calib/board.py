@@ -29,6 +29,25 @@ DICTIONARIES = {name: getattr(cv2.aruco, name) for name in sorted(
 
 
 
+def dictionary_name(text: str) -> str:
+    """The OpenCV name of a predefined dictionary given in any case, with or without ``DICT_``
+    (``5x5_100`` -> ``DICT_5X5_100``, ``dict_apriltag_36h11`` -> ``DICT_APRILTAG_36h11``); ValueError listing
+    the names otherwise."""
+    key = str(text).strip().upper()
+    key = key if key.startswith("DICT_") else "DICT_" + key
+    matches = [n for n in DICTIONARIES if n.upper() == key]
+    if not matches:
+        names = dict.fromkeys(_canonical(n) for n in DICTIONARIES)
+        raise ValueError(f"dictionary: must be an OpenCV predefined dictionary ({', '.join(names)}), got {text!r}")
+    return _canonical(matches[0])
+
+
+def _canonical(name: str) -> str:
+    """OpenCV's documented spelling of a dictionary with aliases (DICT_APRILTAG_36H11 -> DICT_APRILTAG_36h11)."""
+    same = [n for n in DICTIONARIES if n.upper() == name.upper()]
+    return next((n for n in same if n != n.upper()), same[0])
+
+
 def parse_squares(text: str) -> tuple[int, int]:
     """``"8x11"`` -> (8, 11) = (columns, rows); ValueError naming the flag otherwise."""
     try:
@@ -58,8 +77,7 @@ class BoardSpec:
             raise ValueError(f"square_m: must be > 0, got {self.square_m}")
         if not 0 < self.marker_m < self.square_m:
             raise ValueError(f"marker_m: must be in (0, square_m={self.square_m}), got {self.marker_m}")
-        if self.dictionary not in DICTIONARIES:
-            raise ValueError(f"dictionary: must be one of {sorted(DICTIONARIES)}, got {self.dictionary!r}")
+        object.__setattr__(self, "dictionary", dictionary_name(self.dictionary))
         n_markers = self.squares_x * self.squares_y // 2
         cap = cv2.aruco.getPredefinedDictionary(DICTIONARIES[self.dictionary]).bytesList.shape[0]
         if n_markers > cap:
@@ -91,9 +109,8 @@ class BoardSpec:
 
 
 def aruco_dictionary(name: str = "DICT_4X4_50") -> cv2.aruco.Dictionary:
-    if name not in DICTIONARIES:
-        raise ValueError(f"dictionary: must be one of {sorted(DICTIONARIES)}, got {name!r}")
-    return cv2.aruco.getPredefinedDictionary(DICTIONARIES[name])
+    """OpenCV's predefined dictionary ``name`` (any spelling :func:`dictionary_name` accepts)."""
+    return cv2.aruco.getPredefinedDictionary(DICTIONARIES[dictionary_name(name)])
 
 
 def make_charuco_board(spec: BoardSpec) -> cv2.aruco.CharucoBoard:

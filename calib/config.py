@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from calib.board import DICTIONARIES, BoardSpec, parse_squares
+from calib.board import BoardSpec, dictionary_name, parse_squares
 from calib.handeye import HandEyeOptions
 from calib.handeye_poses import HandEyePoseOptions
 from calib.markers import MarkerSurveyOptions
@@ -37,16 +37,14 @@ class BoardOptions:
     square_mm: float = 25.0
     #: Printed ArUco marker side inside a white square (mm).
     marker_mm: float = 18.0
-    #: ArUco dictionary of the board: any OpenCV predefined dictionary (calib.board.DICTIONARIES).
+    #: ArUco dictionary of the board: any OpenCV predefined dictionary (calib.board.DICTIONARIES; any case).
     dictionary: str = "DICT_4X4_50"
     #: A board made by OpenCV <= 4.5: the chessboard pattern of boards with an even row count differs.
     legacy_pattern: bool = False
 
     def __post_init__(self) -> None:
         parse_squares(self.squares)
-        if self.dictionary not in DICTIONARIES:
-            raise ValueError(f"dictionary: must be an OpenCV predefined dictionary ({', '.join(DICTIONARIES)}), "
-                             f"got {self.dictionary!r}")
+        self.dictionary = dictionary_name(self.dictionary)
 
     def spec(self, squares: str | None = None, square_mm: float | None = None, marker_mm: float | None = None,
              dictionary: str | None = None, legacy_pattern: bool | None = None) -> BoardSpec:

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from calib.board import aruco_dictionary
+from calib.board import aruco_dictionary, dictionary_name
 from calib.charuco import to_gray, visible_dictionary
 from calib.errors import CalibrationFailed
 from calib.ground_truth import CLASS_NAMES, DEFAULT_FRAME_ID, GroundTruth, GTMarker
@@ -64,7 +64,7 @@ class MarkerSurveyOptions:
     def __post_init__(self) -> None:
         if not self.marker_m > 0:
             raise ValueError(f"marker_m: must be > 0, got {self.marker_m}")
-        aruco_dictionary(self.dictionary)
+        self.dictionary = dictionary_name(self.dictionary)
         if self.crook_ids_below < 0:
             raise ValueError(f"crook_ids_below: must be >= 0, got {self.crook_ids_below}")
         clean = {}

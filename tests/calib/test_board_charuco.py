@@ -175,3 +175,13 @@ def test_markers_of_another_dictionary_are_named(cam, dictionary):
     with pytest.raises(CalibrationFailed, match=f"no ArUco marker of DICT_4X4_50 found, but .* of {family}"):
         CharucoBoardDetector(BoardSpec()).detect(img)
     assert len(CharucoBoardDetector(other).detect(img)) >= 30
+
+
+def test_dictionary_names_in_any_spelling():
+    from calib.board import dictionary_name
+
+    assert dictionary_name("5x5_100") == "DICT_5X5_100"
+    assert dictionary_name("dict_apriltag_36h11") == dictionary_name("DICT_APRILTAG_36H11") == "DICT_APRILTAG_36h11"
+    assert BoardSpec(dictionary="aruco_original").dictionary == "DICT_ARUCO_ORIGINAL"
+    with pytest.raises(ValueError, match="DICT_7X7_1000.*got 'DICT_9X9_1'"):
+        BoardSpec(dictionary="DICT_9X9_1")
