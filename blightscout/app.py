@@ -267,30 +267,6 @@ class RunResult:
     faults: list[str]
 
 
-class _Progress:
-    """A rich progress bar: viewpoint k/N, coverage, current F1 (or plain lines when not a terminal)."""
-
-    def __init__(self, total: int, enabled: bool, title: str):
-        self.enabled = enabled
-        self.total = total
-        self._bar = None
-        if enabled:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-            self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                 TextColumn("{task.fields[info]}"), TimeElapsedColumn())
-            self._task = self._bar.add_task(title, total=total, info="starting drivers")
-            self._bar.start()
-
-    def update(self, done: int, info: str) -> None:
-        if self._bar is not None:
-            self._bar.update(self._task, completed=done, info=info)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-
 def seeded(cfg: AppConfig) -> tuple[Any, Any]:
     """The perception and planning configs with [run] seed added to their own seeds (oracle noise, k-means),
     so runs of an experiment differ by their run seed alone (seed 0 leaves the sections' seeds unchanged)."""
@@ -394,7 +370,9 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     parts = LoopParts(perception=perception, grid=grid, planner=planner, robot_model=robot.robot_model,
                       collision=robot.collision, motion=robot.motion, ground_truth=scene.ground_truth,
                       evaluation=eval_opts)
-    bar = _Progress(cfg.run.viewpoints, progress, f"{cfg.run.planner} on {scene.description}")
+    from blightscout.terminal import OperatorTerminal
+
+    term = OperatorTerminal(cfg.run.viewpoints, quiet=not progress).__enter__()
     stack = contextlib.ExitStack()
     nodes: list[tuple[Any, threading.Thread]] = []
     outcome = None
@@ -406,6 +384,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
         # another run's bus (bus.rendezvous)
         drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="run")
         nodes.append((drivers, _run_reporting_error(drivers)))
+        _warm_kernels(cfg, term)             # while the drivers start
         if not drivers.ready.wait(60) or drivers.error:
             raise StartupError(f"the drivers node did not start: {drivers.error or 'no answer within 60 s'}")
         bus = drivers.bus
@@ -425,13 +404,12 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
             nodes.append((recorder, recorder.run_in_thread()))
             recorder.ready.wait(10)
         pipeline_node = Node("pipeline", bus).open()
-        metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=start_k > 0)
+        metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=start_k > 0, simulated=cfg.drivers.simulated)
 
         def on_view(rec, lp) -> None:
             journal.commit(rec, lp.symptom_views.observations, grid, lp.elapsed_s())
             owner.update(next_viewpoint=rec.viewpoint + 1)
-            f1 = "" if rec.mean_f1 is None else f"  F1 {rec.mean_f1:.3f}"
-            bar.update(rec.viewpoint + 1, f"coverage {rec.coverage * 100:5.1f}%{f1}  detections {rec.n_detections}")
+            term.view_done(rec)
             if stop_event is not None and stop_event.is_set():
                 lp.request_stop()
 
@@ -470,7 +448,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     except Exception as e:  # noqa: BLE001 - recorded in run.json below, then raised to the caller
         error = e
     finally:
-        bar.close()
+        term.__exit__(None, None, None)
         if pipeline_node is not None:
             pipeline_node.close()
         for node, thread in reversed(nodes):
@@ -483,10 +461,33 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
         from blightscout.errors import error_line
 
         outcome = LoopOutcome("failed", error_line(error)[0], loop.views, None)
-    result = _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults)
+    planned = []
+    if cfg.run.dry_run and loop is not None:
+        from blightscout.terminal import planned_views, planned_views_table, write_planned_views
+
+        planned = planned_views(loop.views)
+        write_planned_views(planned, run_dir / "planned_views.csv")
+        if progress:
+            print("planned views (dry run, nothing moved; also in planned_views.csv):")
+            print(planned_views_table(planned))
+    result = _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults, planned,
+                     term.events)
     if error is not None:
         raise error
     return result
+
+
+def _warm_kernels(cfg: AppConfig, term: Any) -> None:
+    """Compile (or load from numba's disk cache) the map kernels before the first viewpoint, announced when
+    they really compile, so their one-time cost is not in the first view's timings."""
+    from pipeline.warmup import CompileWatch, warm_map_kernels
+
+    t0 = time.perf_counter()
+    with CompileWatch(lambda: term.note("compiling map kernels, once: up to about 30 s (cached for later runs)")) \
+            as w:
+        warm_map_kernels(cfg.mapping, cfg.planning.gain, cfg.perception.cloud)
+    if w.count:
+        term.note(f"map kernels compiled in {time.perf_counter() - t0:.0f} s")
 
 
 class StartupError(RuntimeError):
@@ -515,11 +516,13 @@ def _stop_arm(node: Node) -> None:
 
 
 def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, outcome: Any, eval_opts: Any,
-            journal: Any, owner: Any, earlier_faults: list[str]) -> RunResult:
+            journal: Any, owner: Any, earlier_faults: list[str], planned_views: list | None = None,
+            events: list[str] | None = None) -> RunResult:
     """Cut the run back to its last committed viewpoint (a view cut short by a stop is not half kept), then
     write the map, symptoms, plots and report of the whole run, and how this segment ended into run.json."""
-    from pipeline import report
+    from blightscout.rundir import read_status
     from pipeline.mapping.grid import SemanticOccupancyGrid
+    from pipeline.report_outputs import RunInfo, write_run_outputs
 
     committed = journal.rollback()
     if grid.frames_integrated != journal.committed_frames:
@@ -528,31 +531,28 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     observations = None
     if loop is not None:
         loop.symptom_views.observations = [o for o in loop.symptom_views.observations if o.viewpoint <= committed]
+        loop.symptom_views.views = [v for v in loop.symptom_views.views if v.viewpoint <= committed]
         observations = loop.symptom_views
     grid.save_npz(run_dir / ".map.npz.tmp")
     (run_dir / ".map.npz.tmp").replace(run_dir / "map.npz")
     grid.write_bt(run_dir / "map.bt")
     grid.write_ot(run_dir / "map.ot")
-    symptoms = report.collect_symptoms(grid, observations, eval_opts, scene.ground_truth)
-    report.write_symptoms(symptoms, run_dir)
-    plots = [run_dir / "plots" / "map_projections.png", run_dir / "plots" / "metrics.png",
-             run_dir / "plots" / "timing.png"]
-    (run_dir / "plots").mkdir(exist_ok=True)
-    report.plot_map_projections(grid, symptoms, scene.ground_truth, plots[0])
-    report.plot_metrics(views, plots[1])
-    report.plot_timing(views, plots[2])
     state = outcome.state if outcome is not None else "failed"
     reason = outcome.reason if outcome is not None else "the run failed before the loop ended"
     last = views[-1] if views else None
     f1 = last.mean_f1 if last else None
-    summary = {"state": state, "reason": reason, "scene": scene.description, "planner": cfg.run.planner,
-               "viewpoints observed": len(views), "coverage": f"{grid.coverage() * 100:.1f} %",
-               "symptoms found": len(symptoms)}
-    if f1 is not None:
-        summary["mean F1 (paper counting)"] = f"{f1:.3f}"
-        summary["mean F1 (one-to-one)"] = f"{last.mean_f1_strict:.3f}"
-    report.write_report(run_dir, f"blightscout inspection: {run_dir.name}", summary, symptoms, plots,
-                        simulated=cfg.drivers.simulated)
+    segments = read_status(run_dir).get("segments") or []
+    resumed = None
+    if len(segments) > 1:
+        prev = segments[-2]
+        resumed = f"{prev.get('how', 'stopped')}: {prev.get('reason', '')}".rstrip(": ")
+    info = RunInfo(title=f"blightscout inspection: {run_dir.name}", simulated=cfg.drivers.simulated, state=state,
+                   reason=reason, scene=scene.description, planner=cfg.run.planner,
+                   viewpoint_budget=cfg.run.viewpoints, dry_run=cfg.run.dry_run, resumed_from=resumed,
+                   first_viewpoint=int(segments[-1].get("first_viewpoint", 0)) if segments else 0,
+                   known_trunk_xy=None if scene.sim_tree is None else scene.sim_tree.trunk_xy,
+                   planned_views=planned_views or [], events=events or [], recorded=cfg.run.record)
+    symptoms, _ = write_run_outputs(run_dir, grid, observations, views, scene.ground_truth, eval_opts, info)
     if cfg.run.rerun and (run_dir / "recording.mcap").exists():
         from recorder.viewer import mcap_to_rrd
         from robot_model.urdf import build_urdf

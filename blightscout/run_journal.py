@@ -82,7 +82,9 @@ class RunJournal:
                 (self.run_dir / crop).write_bytes(o.crop_png)
             obs_rows.append({"viewpoint": int(o.viewpoint), "class_id": int(o.class_id), "class_name": o.class_name,
                              "score": float(o.score), "position_map_m": [float(v) for v in o.position_map],
-                             "crop": crop, "simulated": bool(o.simulated)})
+                             "crop": crop, "simulated": bool(o.simulated),
+                             "box_xyxy": _list(getattr(o, "box_xyxy", None)), "K": _list(getattr(o, "K", None)),
+                             "T_map_rect": _list(getattr(o, "T_map_rect", None))})
         line = {"viewpoint": k, "capture_id": rec.capture_id, "elapsed_s": float(elapsed_s),
                 "q_rad": _list(rec.q), "T_map_cam": _list(rec.T_map_cam),
                 "n_detections": int(rec.n_detections), "detections": list(getattr(rec, "detections", [])),
@@ -167,9 +169,11 @@ class RunJournal:
                 planner_reason=d["planner_reason"], detections=list(d.get("detections", []))))
             for o in d["observations"]:
                 crop = (self.run_dir / o["crop"]).read_bytes() if o["crop"] else b""
+                box = o.get("box_xyxy")
                 obs.append(SymptomObservation(int(o["viewpoint"]), int(o["class_id"]), o["class_name"],
                                               float(o["score"]), np.asarray(o["position_map_m"], dtype=float),
-                                              crop, bool(o["simulated"])))
+                                              crop, bool(o["simulated"]), None if box is None else tuple(box),
+                                              _array(o.get("K")), _array(o.get("T_map_rect"))))
         if [v.viewpoint for v in views] != list(range(k + 1)):
             raise RunDirError(f"{self.run_dir / 'views.jsonl'}: viewpoints {[v.viewpoint for v in views]} are not "
                               f"contiguous up to the checkpoint's {k}")

@@ -106,6 +106,13 @@ class ViewRecord:
     timings_s: dict[str, float] = field(default_factory=dict)
     planner_reason: str = ""
     detections: list[dict] = field(default_factory=list)   # class_id, class_name, score, box_xyxy (rectified px)
+    # the view planned from here (a dry run's table): camera pose, joints, gain, motion and its check
+    next_T_map_cam: np.ndarray | None = None
+    next_q: np.ndarray | None = None
+    next_gain: float | None = None
+    next_motion_s: float | None = None
+    next_feasible: bool = False
+    next_check: str = ""
 
 
 @dataclass
@@ -279,7 +286,7 @@ class InspectionLoop:
         msg = m.Log(level=level, message=text, name="inspection")
         msg.timestamp.FromNanoseconds(time.time_ns())
         self._pub[topics.LOG].put(msg)
-        log.info(text)
+        log.log({3: logging.WARNING, 4: logging.ERROR}.get(level, logging.INFO), text)  # the operator sees >= 3
 
     # ---- phases ------------------------------------------------------------------------------------
     def capture(self) -> m.StereoCapture:
@@ -486,11 +493,14 @@ class InspectionLoop:
                                               self.views, last_eval)
                     else:
                         rec.planner_reason = decision.reason
+                        rec.next_T_map_cam, rec.next_q = decision.T_map_cam, np.asarray(decision.q_goal)
+                        rec.next_gain = float(decision.gain)
                         t0 = time.perf_counter()
                         traj = self.feasibility.take_trajectory(decision.q_goal) if self.feasibility else None
                         if traj is None:
                             traj = self._plan_or_none(q_now, decision.q_goal)
                         if traj is None:
+                            rec.next_check = "no collision-free motion"
                             outcome = LoopOutcome("stopped", "no collision-free motion to the chosen view",
                                                   self.views, last_eval)
                         else:
@@ -504,6 +514,7 @@ class InspectionLoop:
                                         np.asarray(traj.q[-1]), time.time_ns()):
                                     self.say(f"the arm did not settle at viewpoint {k + 1} within 5 s", 3)
                             t["motion"] = time.perf_counter() - t0
+                            rec.next_motion_s, rec.next_feasible, rec.next_check = float(traj.duration_s), bool(r.ok), r.message
                             if opts.dry_run:
                                 self.say(f"dry run: viewpoint {k + 1} planned ({decision.reason}); "
                                          f"{traj.duration_s:.1f} s motion, not executed")

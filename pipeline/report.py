@@ -1,15 +1,17 @@
-"""The grower's outputs of a run: detected symptoms (CSV, JSON), map plots, metric plots, report.html.
+"""The grower's outputs of a run: detected symptoms (CSV, JSON), the overview pictures, plots, report.html.
 
-Symptoms are the map's clusters (6-connected voxels of one symptom class) after the evaluation filters, each
-with its 3D position (map frame = the robot's base footprint, metres), class, confidence, the number of
-views that detected it and the best image crop of it. When ground truth is known each symptom also names the
-marker it matched, and the plots show F1 and coverage over viewpoints.
+Symptoms are the map's clusters (6-connected voxels of one symptom class) after the evaluation filters. Each
+is numbered from the ground up (the number on the overview pictures and in the table) and located the way a
+person walking up to the tree looks for it (pipeline/tree_location.py: height above the ground, side and
+clock-face bearing around the trunk as seen from the row, distance from the trunk, which branch), as well as
+in the robot's base-footprint frame (metres). When ground truth is known each symptom names the marker the
+strict one-to-one matching paired it with. Every file says whether the run was simulated.
+
+The page itself is in pipeline/report_html.py.
 """
 from __future__ import annotations
 
-import base64
 import csv
-import html
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.mapping.config import CLASS_BACKGROUND, CLASS_CANKER, CLASS_SHEPHERDS_CROOK
+from pipeline.tree_location import BranchTracer, TreeFrame, TreeLocation, locate
 
 CLASS_NAMES = {CLASS_SHEPHERDS_CROOK: "shepherd's crook", CLASS_CANKER: "canker", CLASS_BACKGROUND: "background"}
 CLASS_COLORS = {CLASS_SHEPHERDS_CROOK: "#d62728", CLASS_CANKER: "#ff7f0e", CLASS_BACKGROUND: "#8c8c8c"}
@@ -25,7 +28,9 @@ CLASS_COLORS = {CLASS_SHEPHERDS_CROOK: "#d62728", CLASS_CANKER: "#ff7f0e", CLASS
 
 @dataclass
 class Symptom:
-    symptom_id: int
+    """One detected symptom. `number` (1, 2, ... from the ground up) labels it on every picture and table;
+    `cluster_index` is its index among the evaluation's predictions."""
+    number: int
     class_id: int
     position_m: np.ndarray
     voxel_count: int
@@ -36,16 +41,30 @@ class Symptom:
     crop_png: bytes
     matched_marker: int | None = None
     simulated: bool = False
+    location: TreeLocation | None = None
+    best_viewpoint: int | None = None
+    cluster_index: int = 0
 
     @property
     def class_name(self) -> str:
         return CLASS_NAMES.get(self.class_id, f"class {self.class_id}")
 
 
-def collect_symptoms(grid: Any, symptom_views: Any, evaluation_options: Any, ground_truth: Any | None) -> list[Symptom]:
-    """Symptoms = the evaluation's predicted symptoms (the map's clusters after its filters), each with the
-    views that detected it and the best crop; with ground truth, the marker the strict one-to-one matching
-    paired it with."""
+@dataclass
+class SymptomTally:
+    """The plain-language counts: how many markers were found, detections without a marker, coverage."""
+    markers: int | None           # ground-truth markers (None: no ground truth)
+    markers_found: int            # markers paired one-to-one with a detection
+    unmatched_detections: int     # detections paired with no marker
+    detections: int
+    coverage: float               # fraction of the inspection box's voxels observed
+
+
+def collect_symptoms(grid: Any, symptom_views: Any, evaluation_options: Any, ground_truth: Any | None,
+                     frame: TreeFrame | None = None) -> list[Symptom]:
+    """Symptoms = the evaluation's predicted symptoms, each with the views that detected it, the best crop,
+    its place on the tree (when `frame` is given) and, with ground truth, the marker the strict one-to-one
+    matching paired it with. Numbered from the lowest up."""
     from pipeline.evaluation.matching import EvaluationOptions, evaluate_grid, predicted_symptoms
 
     opts = evaluation_options or EvaluationOptions()
@@ -54,40 +73,100 @@ def collect_symptoms(grid: Any, symptom_views: Any, evaluation_options: Any, gro
         preds, marker_of = list(result.predictions), dict(result.strict_pairs)
     else:
         preds, marker_of = predicted_symptoms(grid, opts), {}
+    tracer = BranchTracer(grid, frame) if frame is not None and preds else None
     out = []
     for i, p in enumerate(preds):
         obs = symptom_views.for_cluster(p.class_id, p.centroid, opts.radius_m) if symptom_views else []
-        out.append(Symptom(i, int(p.class_id), np.asarray(p.centroid, dtype=float), int(p.voxel_count),
-                           float(p.mean_confidence), float(p.max_confidence), len({o.viewpoint for o in obs}),
+        pos = np.asarray(p.centroid, dtype=float)
+        out.append(Symptom(0, int(p.class_id), pos, int(p.voxel_count), float(p.mean_confidence),
+                           float(p.max_confidence), len({o.viewpoint for o in obs}),
                            obs[0].score if obs else 0.0, obs[0].crop_png if obs else b"",
-                           marker_of.get(i), any(o.simulated for o in obs)))
+                           marker_of.get(i), any(o.simulated for o in obs),
+                           locate(pos, frame, tracer)[0] if frame is not None else None,
+                           obs[0].viewpoint if obs else None, i))
+    out.sort(key=lambda s: (round(float(s.position_m[2]), 4), s.cluster_index))
+    for n, s in enumerate(out, start=1):
+        s.number = n
     return out
 
 
-def write_symptoms(symptoms: list[Symptom], run_dir: Path, frame_id: str = "map") -> None:
-    """symptoms.csv and symptoms.json (GeoJSON-like FeatureCollection with 3D points), crops/*.png."""
+def tally(symptoms: list[Symptom], ground_truth: Any | None, coverage: float) -> SymptomTally:
+    markers = len(ground_truth.markers) if ground_truth is not None else None
+    found = sum(s.matched_marker is not None for s in symptoms)
+    unmatched = len(symptoms) - found if ground_truth is not None else 0
+    return SymptomTally(markers, found, unmatched, len(symptoms), float(coverage))
+
+
+def summary_lines(t: SymptomTally, simulated: bool = False) -> list[str]:
+    """The report's first lines, in words: "found 7 of the 11 marked symptoms", "2 detections match no
+    marker", "74 % of the space around the tree was seen"."""
+    lines = []
+    if t.markers is not None:
+        lines.append(f"found {t.markers_found} of the {t.markers} marked symptoms"
+                     + (" (markers of the simulated tree)" if simulated else ""))
+        lines.append("every detection matches a marker" if t.unmatched_detections == 0 else
+                     f"{t.unmatched_detections} detection{'s' if t.unmatched_detections != 1 else ''} "
+                     f"match{'es' if t.unmatched_detections == 1 else ''} no marker (a false alarm, or a symptom "
+                     "nobody marked)")
+    else:
+        lines.append(f"{t.detections} symptom{'s' if t.detections != 1 else ''} detected (no marked symptoms "
+                     "to compare with)")
+    lines.append(f"{t.coverage * 100:.0f} % of the space around the tree (its inspection box) was seen; the rest "
+                 "was hidden behind wood or out of the camera's reach")
+    return lines
+
+
+CSV_COLUMNS = ["number", "class_name", "height_m", "side", "clock", "distance_from_trunk_m", "branch",
+               "x_m", "y_m", "z_m", "mean_confidence", "max_confidence", "voxels", "views", "best_viewpoint",
+               "best_detection_score", "matched_marker", "crop", "class_id", "simulated"]
+"""symptoms.csv columns: the grower's location first, then the robot frame (base footprint, metres), then
+detection detail (best_viewpoint: the view index of timing.csv, 0 = the start pose); `simulated` is "true"
+on every row of a simulated run."""
+
+
+def write_symptoms(symptoms: list[Symptom], run_dir: Path, frame_id: str = "map", simulated: bool = False,
+                   frame: TreeFrame | None = None) -> None:
+    """symptoms.csv, symptoms.json (GeoJSON-like FeatureCollection with 3D points) and crops/*.png."""
     crops = run_dir / "crops"
     crops.mkdir(exist_ok=True)
+    sim = "true" if simulated else "false"
     with open(run_dir / "symptoms.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["id", "class_id", "class_name", "x_m", "y_m", "z_m", "mean_confidence", "max_confidence",
-                    "voxels", "views", "best_detection_score", "matched_marker", "crop"])
+        w.writerow(CSV_COLUMNS)
         for s in symptoms:
             crop = ""
             if s.crop_png:
-                crop = f"crops/symptom_{s.symptom_id:03d}.png"
+                crop = f"crops/symptom_{s.number:03d}.png"
                 (run_dir / crop).write_bytes(s.crop_png)
-            w.writerow([s.symptom_id, s.class_id, s.class_name, *(f"{v:.4f}" for v in s.position_m),
-                        f"{s.mean_confidence:.3f}", f"{s.max_confidence:.3f}", s.voxel_count, s.views,
-                        f"{s.best_score:.3f}", "" if s.matched_marker is None else s.matched_marker, crop])
-    doc = {"type": "FeatureCollection", "frame_id": frame_id, "units": "m",
-           "features": [{"type": "Feature", "id": s.symptom_id,
+            loc = s.location
+            w.writerow([s.number, s.class_name,
+                        "" if loc is None else f"{loc.height_m:.2f}", "" if loc is None else loc.side,
+                        "" if loc is None else loc.clock,
+                        "" if loc is None else f"{loc.distance_from_trunk_m:.2f}", "" if loc is None else loc.branch,
+                        *(f"{v:.4f}" for v in s.position_m), f"{s.mean_confidence:.3f}", f"{s.max_confidence:.3f}",
+                        s.voxel_count, s.views, "" if s.best_viewpoint is None else s.best_viewpoint,
+                        f"{s.best_score:.3f}", "" if s.matched_marker is None else s.matched_marker, crop,
+                        s.class_id, sim])
+    doc = {"type": "FeatureCollection", "simulated": simulated, "frame_id": frame_id, "units": "m",
+           "tree": None if frame is None else {
+               "trunk_xy_m": [round(v, 4) for v in frame.trunk_xy], "trunk_source": frame.trunk_source,
+               "ground_z_m": frame.ground_z, "viewer_xy_m": list(frame.viewer_xy),
+               "clock": "seen from above facing the trunk from the row: 12 = far side, 3 = right, 6 = row side"},
+           "features": [{"type": "Feature", "id": s.number,
                          "geometry": {"type": "Point", "coordinates": [round(float(v), 4) for v in s.position_m]},
-                         "properties": {"class_id": s.class_id, "class_name": s.class_name,
+                         "properties": {"number": s.number, "class_id": s.class_id, "class_name": s.class_name,
+                                        **({} if s.location is None else {
+                                            "height_m": round(s.location.height_m, 3), "side": s.location.side,
+                                            "clock": s.location.clock,
+                                            "distance_from_trunk_m": round(s.location.distance_from_trunk_m, 3),
+                                            "branch": s.location.branch,
+                                            "where": s.location.describe()}),
                                         "mean_confidence": round(s.mean_confidence, 4),
                                         "max_confidence": round(s.max_confidence, 4), "voxels": s.voxel_count,
-                                        "views": s.views, "matched_marker": s.matched_marker,
-                                        "simulated_detections": s.simulated}} for s in symptoms]}
+                                        "views": s.views, "best_viewpoint": s.best_viewpoint,
+                                        "matched_marker": s.matched_marker,
+                                        "simulated": simulated, "simulated_detections": s.simulated}}
+                        for s in symptoms]}
     (run_dir / "symptoms.json").write_text(json.dumps(doc, indent=1))
 
 
@@ -101,7 +180,8 @@ def _mpl():
 
 
 def plot_map_projections(grid: Any, symptoms: list[Symptom], ground_truth: Any | None, path: Path) -> None:
-    """Top (x-y) and front (x-z) projections of the occupied voxels, colored by class, symptoms marked."""
+    """Top (x-y) and front (x-z) projections of the occupied voxels in the robot frame, colored by class,
+    symptoms marked with their numbers, ground-truth markers as dashed rings."""
     plt = _mpl()
     centers = grid.occupied_voxel_centers()
     idx = np.argwhere(grid.occupied_mask())
@@ -123,7 +203,7 @@ def plot_map_projections(grid: Any, symptoms: list[Symptom], ground_truth: Any |
         for s in symptoms:
             ax.scatter(s.position_m[a], s.position_m[b], s=90, marker="X", c=CLASS_COLORS.get(s.class_id, "k"),
                        edgecolors="k", linewidths=0.6)
-            ax.annotate(str(s.symptom_id), (s.position_m[a], s.position_m[b]), fontsize=7, xytext=(4, 4),
+            ax.annotate(str(s.number), (s.position_m[a], s.position_m[b]), fontsize=7, xytext=(4, 4),
                         textcoords="offset points")
         lo, hi = grid.roi_min, grid.roi_max
         ax.add_patch(plt.Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b], fill=False, ec="k", lw=0.8, ls=":"))
@@ -136,9 +216,9 @@ def plot_map_projections(grid: Any, symptoms: list[Symptom], ground_truth: Any |
     if ground_truth is not None:
         handles.append(plt.Line2D([], [], marker="o", ls="", mfc="none", color="k", label="ground truth"))
     fig.legend(handles=handles, loc="lower center", ncol=3)
-    fig.suptitle("semantic map (map frame = robot base footprint)")
+    fig.suptitle("semantic map (robot frame = base footprint)")
     fig.tight_layout(rect=(0, 0.06, 1, 0.97))
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -150,7 +230,7 @@ def plot_metrics(views: list[Any], path: Path) -> bool:
     k = [v.viewpoint for v in views]
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(k, [100 * v.coverage for v in views], "b-o", ms=3, label="coverage [%]")
-    ax.set_xlabel("viewpoint")
+    ax.set_xlabel("viewpoint (0 = the start pose, as in timing.csv)")
     ax.set_ylabel("coverage [%]", color="b")
     ax.set_ylim(0, 100)
     if any(v.mean_f1 is not None for v in views):
@@ -162,12 +242,13 @@ def plot_metrics(views: list[Any], path: Path) -> bool:
         ax2.legend(loc="lower right")
     ax.set_title("coverage and F1 over viewpoints")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return True
 
 
 def plot_timing(views: list[Any], path: Path) -> bool:
+    """Seconds per phase per viewpoint, stacked; False when there is nothing to plot."""
     if not views:
         return False
     plt = _mpl()
@@ -179,48 +260,11 @@ def plot_timing(views: list[Any], path: Path) -> bool:
         vals = np.array([v.timings_s.get(p, 0.0) for v in views])
         ax.bar(k, vals, bottom=bottom, label=p)
         bottom += vals
-    ax.set_xlabel("viewpoint")
+    ax.set_xlabel("viewpoint (0 = the start pose, as in timing.csv)")
     ax.set_ylabel("seconds")
     ax.set_title("time per phase")
     ax.legend(ncol=3, fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return True
-
-
-def _img(path: Path) -> str:
-    return f'<img src="data:image/png;base64,{base64.b64encode(path.read_bytes()).decode()}" style="max-width:100%">'
-
-
-def write_report(run_dir: Path, title: str, summary: dict[str, Any], symptoms: list[Symptom],
-                 plots: list[Path], simulated: bool) -> Path:
-    """report.html: the summary, the plots, and a table of symptoms with their best crops (self-contained)."""
-    rows = []
-    for s in symptoms:
-        crop = (f'<img src="data:image/png;base64,{base64.b64encode(s.crop_png).decode()}" height="96">'
-                if s.crop_png else "")
-        rows.append(
-            f"<tr><td>{s.symptom_id}</td><td style='color:{CLASS_COLORS.get(s.class_id, '#000')}'>"
-            f"{html.escape(s.class_name)}</td><td>{s.position_m[0]:.3f}</td><td>{s.position_m[1]:.3f}</td>"
-            f"<td>{s.position_m[2]:.3f}</td><td>{s.mean_confidence:.2f}</td><td>{s.views}</td>"
-            f"<td>{'' if s.matched_marker is None else s.matched_marker}</td><td>{crop}</td></tr>")
-    summary_rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>"
-                           for k, v in summary.items())
-    banner = ("<p style='background:#fff3cd;padding:8px'>SIMULATED run: fake hardware, a simulated tree and a "
-              "simulated (oracle) detector. Numbers describe the simulation, not an orchard.</p>" if simulated else "")
-    doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
-<style>body{{font-family:sans-serif;max-width:1200px;margin:auto}} table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:4px 8px;text-align:left}}</style></head><body>
-<h1>{html.escape(title)}</h1>{banner}
-<h2>Summary</h2><table>{summary_rows}</table>
-<h2>Where the symptoms are</h2>
-<p>Positions in metres in the robot's base-footprint frame (x forward, y left, z up).</p>
-<table><tr><th>id</th><th>class</th><th>x</th><th>y</th><th>z</th><th>confidence</th><th>views</th>
-<th>GT marker</th><th>best view</th></tr>{''.join(rows) or '<tr><td colspan=9>no symptoms detected</td></tr>'}</table>
-<h2>Plots</h2>{''.join(_img(p) for p in plots if p.exists())}
-<p>Files: symptoms.csv, symptoms.json, metrics.csv, timing.csv, map.npz, map.bt, map.ot, recording.mcap.</p>
-</body></html>"""
-    out = run_dir / "report.html"
-    out.write_text(doc)
-    return out

@@ -8,7 +8,9 @@ Header::
 One row per (viewpoint, evaluated class); viewpoint 0 is the first observation (from the home pose); Time
 is seconds since the first evaluation (3 decimals); Total_Voxels = occupied + free; Coverage_Percent has
 2 decimals; Precision, Recall and F1_Score 4 decimals. A viewpoint without class metrics gets one row with
-the class columns empty. Rows are appended and flushed as each viewpoint is evaluated, so a killed run
+the class columns empty. A writer given `simulated` adds a last column `Simulated` (1 = simulated run, 0 =
+real), so the file itself says what it measured; the paper's columns keep their order. Rows are appended
+and flushed as each viewpoint is evaluated, so a killed run
 keeps every finished viewpoint (the paper rewrote the whole file after each view; the content is the same).
 """
 from __future__ import annotations
@@ -58,21 +60,27 @@ class MetricsCsvWriter:
     """Appends one viewpoint's rows at a time to a metrics CSV with the paper's header.
 
     counting: "paper" (the paper's asymmetric counts) or "strict" (one-to-one); write two files for both.
-    append: continue an existing file (a resumed run): its header must be the paper's, and new viewpoints
-    must come after its last one; a missing or empty file is started fresh.
+    append: continue an existing file (a resumed run): its header must be the one this writer writes, and new
+    viewpoints must come after its last one; a missing or empty file is started fresh.
+    simulated: None writes the paper's columns only; True/False adds the `Simulated` column (1/0).
     Use as a context manager or call close().
     """
 
-    def __init__(self, path: str | os.PathLike, counting: str = "paper", append: bool = False) -> None:
+    def __init__(self, path: str | os.PathLike, counting: str = "paper", append: bool = False,
+                 simulated: bool | None = None) -> None:
         if counting not in ("paper", "strict"):
             raise ValueError(f"counting: must be 'paper' or 'strict', got {counting!r}")
         self.path = Path(path)
         self.counting = counting
+        self.header = METRICS_CSV_HEADER + ("" if simulated is None else ",Simulated")
+        self._suffix = "" if simulated is None else (",1" if simulated else ",0")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._last_viewpoint = -1
         existing = self.path.read_text(encoding="utf-8").splitlines() if append and self.path.exists() else []
         if existing:
-            if existing[0].strip() != METRICS_CSV_HEADER:
+            if existing[0].strip() == METRICS_CSV_HEADER:  # a file written without the column: keep its format
+                self.header, self._suffix = METRICS_CSV_HEADER, ""
+            if existing[0].strip() != self.header:
                 raise ValueError(f"{self.path}: cannot append, its header is not the metrics header "
                                  f"(got {existing[0][:80]!r})")
             for line in existing[1:]:
@@ -83,7 +91,7 @@ class MetricsCsvWriter:
             self._f = open(self.path, "a", encoding="utf-8", newline="")
         else:
             self._f = open(self.path, "w", encoding="utf-8", newline="")
-            self._f.write(METRICS_CSV_HEADER + "\n")
+            self._f.write(self.header + "\n")
             self._f.flush()
 
     def write(self, vm: ViewpointMetrics, result: EvaluationResult | None) -> None:
@@ -95,7 +103,7 @@ class MetricsCsvWriter:
         if not math.isfinite(vm.time_s) or not math.isfinite(vm.coverage_percent):
             raise ValueError(f"{self.path}: time_s and coverage_percent must be finite, got {vm}")
         for line in format_rows(vm, result, self.counting):
-            self._f.write(line + "\n")
+            self._f.write(line + self._suffix + "\n")
         self._f.flush()
         self._last_viewpoint = vm.viewpoint
 

@@ -1,0 +1,156 @@
+"""The grower's overview pictures: the tree as seen from the row, and the best wide photo, both with the
+symptoms' numbers on them (the same numbers as the report's table).
+
+`plot_tree_from_row`: the map's occupied voxels projected onto the plane the person faces (across the row:
+their left to right; up: height above the ground), the trunk's axis and each symptom's number;
+`plot_tree_from_above`: the view from above with the clock face around the trunk (12 o'clock straight ahead,
+6 o'clock facing the row) and distance rings. `photo_overview`: the kept camera view showing the most symptoms, exposure
+normalised, with a numbered ring where each symptom projects (drawn even where a branch hides it).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from pipeline.mapping.config import CLASS_CANKER, CLASS_SHEPHERDS_CROOK
+from pipeline.symptom_views import ViewImage, normalise_exposure
+from pipeline.tree_location import TreeFrame
+
+CLASS_COLORS = {CLASS_SHEPHERDS_CROOK: "#d62728", CLASS_CANKER: "#ff7f0e"}
+CLASS_NAMES = {CLASS_SHEPHERDS_CROOK: "shepherd's crook", CLASS_CANKER: "canker"}
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _hex_to_bgr(h: str) -> tuple[int, int, int]:
+    return int(h[5:7], 16), int(h[3:5], 16), int(h[1:3], 16)
+
+
+def _projected(grid: Any, frame: TreeFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Occupied voxels as (across, ahead, height, class id): metres to the person's right of the trunk, metres
+    beyond it (away from the row), metres above the ground."""
+    centers = grid.occupied_voxel_centers()
+    idx = np.argwhere(grid.occupied_mask())
+    classes = grid.class_ids[tuple(idx.T)] if len(idx) else np.zeros(0, int)
+    if len(centers) == 0:
+        z = np.zeros(0)
+        return z, z, z, classes
+    rel = centers[:, :2] - np.asarray(frame.trunk_xy, float)
+    return rel @ frame.right, rel @ frame.forward, centers[:, 2] - frame.ground_z, classes
+
+
+def _symptom_xy(s: Any, frame: TreeFrame) -> tuple[float, float, float]:
+    r = np.asarray(s.position_m[:2], float) - np.asarray(frame.trunk_xy, float)
+    return float(r @ frame.right), float(r @ frame.forward), float(s.position_m[2] - frame.ground_z)
+
+
+def _scatter_map(ax: Any, u: np.ndarray, v: np.ndarray, classes: np.ndarray) -> None:
+    wood = ~np.isin(classes, list(CLASS_COLORS))
+    ax.scatter(u[wood], v[wood], s=6, c="#9a8f80", alpha=0.45, linewidths=0)
+    for cid, col in CLASS_COLORS.items():
+        sel = classes == cid
+        if sel.any():
+            ax.scatter(u[sel], v[sel], s=10, c=col, alpha=0.7, linewidths=0)
+
+
+def _numbers(ax: Any, points: list[tuple[float, float, Any]]) -> None:
+    for u, v, s in points:
+        ax.scatter([u], [v], s=300, facecolors="white", edgecolors=CLASS_COLORS.get(s.class_id, "k"), linewidths=2,
+                   zorder=5)
+        ax.annotate(str(s.number), (u, v), ha="center", va="center", fontsize=9, fontweight="bold", zorder=6)
+
+
+def _legend(fig: Any, plt: Any, simulated: bool) -> None:
+    handles = [plt.Line2D([], [], marker="o", ls="", mfc="white", mec=c, mew=2, label=CLASS_NAMES[k])
+               for k, c in CLASS_COLORS.items()]
+    fig.legend(handles=handles, loc="lower center", ncol=2)
+    if simulated:
+        fig.suptitle("SIMULATED tree", color="#8a6d00")
+
+
+def plot_tree_from_row(grid: Any, frame: TreeFrame, symptoms: list[Any], path: Path,
+                       simulated: bool = False) -> None:
+    """The map as the person in the row sees the tree (module docstring); `symptoms` need .number,
+    .class_id, .position_m."""
+    plt = _mpl()
+    across, _, height, classes = _projected(grid, frame)
+    fig, ax = plt.subplots(figsize=(6.4, 7.6))
+    _scatter_map(ax, across, height, classes)
+    z_top = float(max(height.max() if len(height) else 1.0, 1.0)) + 0.1
+    ax.plot([0, 0], [0, z_top], color="#5b4636", lw=2.5, alpha=0.8)
+    ax.axhline(0, color="#6b8e23", lw=2)
+    _numbers(ax, [(x, h, s) for s in symptoms for x, _, h in [_symptom_xy(s, frame)]])
+    ax.set_xlim(-0.7, 0.7)
+    ax.set_ylim(-0.05, z_top)
+    ax.set_xlabel("your left  <-  trunk  ->  your right [m]")
+    ax.set_ylabel("height above the ground [m]")
+    ax.set_title("the tree as you see it from the row")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    _legend(fig, plt, simulated)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_tree_from_above(grid: Any, frame: TreeFrame, symptoms: list[Any], path: Path,
+                         simulated: bool = False) -> None:
+    """The map from above with the clock face around the trunk, the row at the bottom (6 o'clock)."""
+    plt = _mpl()
+    across, ahead, _, classes = _projected(grid, frame)
+    fig, top = plt.subplots(figsize=(6.4, 7.0))
+    _scatter_map(top, across, ahead, classes)
+    lim = 0.7
+    for r in (0.25, 0.5):
+        top.add_patch(plt.Circle((0, 0), r, fill=False, ls=":", ec="#888"))
+        top.annotate(f"{r:.2f} m", (0.01, -r), fontsize=8, color="#666", ha="left", va="top")
+    for hour in range(1, 13):
+        a = np.radians(hour * 30.0)
+        top.annotate(str(hour), (0.62 * np.sin(a), 0.62 * np.cos(a)), ha="center", va="center", fontsize=11,
+                     color="#333")
+    top.scatter([0], [0], s=120, c="#5b4636", zorder=4)
+    _numbers(top, [(x, y, s) for s in symptoms for x, y, _ in [_symptom_xy(s, frame)]])
+    top.annotate("the row: you stand here", (0, -lim + 0.02), ha="center", va="bottom", fontsize=10)
+    top.set_xlim(-lim, lim)
+    top.set_ylim(-lim, lim)
+    top.set_aspect("equal")
+    top.set_title("from above: the clock face around the trunk")
+    top.set_xticks([])
+    top.set_yticks([])
+    _legend(fig, plt, simulated)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def photo_overview(view: ViewImage, symptoms: list[Any], path: Path, simulated: bool = False) -> int:
+    """Write the numbered photo; returns how many symptoms are marked on it."""
+    img = np.ascontiguousarray(normalise_exposure(view.image_rgb)[:, :, ::-1])  # BGR for OpenCV drawing
+    pts = np.array([s.position_m for s in symptoms], float).reshape(-1, 3)
+    uv, inside = view.project(pts) if len(pts) else (np.zeros((0, 2)), np.zeros(0, bool))
+    r = max(11, img.shape[1] // 45)
+    for s, (u, v), ok in zip(symptoms, uv, inside):
+        if not ok:
+            continue
+        c = (int(round(u)), int(round(v)))
+        cv2.circle(img, c, r, (255, 255, 255), -1, cv2.LINE_AA)
+        cv2.circle(img, c, r, _hex_to_bgr(CLASS_COLORS.get(s.class_id, "#000000")), 2, cv2.LINE_AA)
+        text = str(s.number)
+        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.55, 2)
+        cv2.putText(img, text, (c[0] - tw // 2, c[1] + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 2,
+                    cv2.LINE_AA)
+    label = f"view {view.viewpoint + 1}" + (" - SIMULATED image" if simulated else "")
+    cv2.putText(img, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), img)
+    return int(inside.sum())

@@ -1,0 +1,101 @@
+"""All of a run's grower outputs in one call: symptoms (CSV, JSON, crops), overview pictures, research plots and
+report.html, from the final map, the per-view observations and how the run went."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipeline import report
+from pipeline.report_figures import photo_overview, plot_tree_from_above, plot_tree_from_row
+from pipeline.report_html import ReportPage, write_report
+from pipeline.tree_location import tree_frame
+
+
+@dataclass
+class RunInfo:
+    """How the run went, for the report (see ReportPage for the meaning of each field).
+
+    known_trunk_xy: the trunk's axis when known (the simulated tree's), else it is estimated from the map."""
+    title: str
+    simulated: bool
+    state: str
+    reason: str
+    scene: str
+    planner: str
+    viewpoint_budget: int
+    dry_run: bool = False
+    resumed_from: str | None = None
+    first_viewpoint: int = 0
+    known_trunk_xy: Any | None = None
+    planned_views: list[dict[str, str]] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    recorded: bool = True
+
+
+def write_run_outputs(run_dir: Path, grid: Any, symptom_views: Any, views: list[Any], ground_truth: Any | None,
+                      eval_opts: Any, info: RunInfo) -> tuple[list[report.Symptom], report.SymptomTally]:
+    """Write symptoms.csv/.json, crops/, plots/*.png and report.html into run_dir; returns the symptoms and
+    their tally."""
+    from pipeline.evaluation.matching import evaluate_grid
+
+    run_dir = Path(run_dir)
+    plots_dir = run_dir / "plots"
+    plots_dir.mkdir(exist_ok=True)
+    frame = tree_frame(grid, info.known_trunk_xy)
+    symptoms = report.collect_symptoms(grid, symptom_views, eval_opts, ground_truth, frame)
+    report.write_symptoms(symptoms, run_dir, simulated=info.simulated, frame=frame)
+    t = report.tally(symptoms, ground_truth, grid.coverage())
+
+    overview: list[tuple[Path, str]] = []
+    best = symptom_views.best_overview([s.position_m for s in symptoms]) if symptom_views is not None else None
+    if best is not None:
+        p = plots_dir / "overview_photo.png"
+        n = photo_overview(best, symptoms, p, simulated=info.simulated)
+        overview.append((p, f"the camera's view {best.viewpoint + 1} of the run with the {n} symptom(s) it shows "
+                            "numbered (a number can sit behind a branch)"))
+    p = plots_dir / "tree_from_row.png"
+    plot_tree_from_row(grid, frame, symptoms, p, simulated=info.simulated)
+    overview.append((p, "the map of the tree as you see it from the row: height above the ground, left/right"))
+    p = plots_dir / "tree_from_above.png"
+    plot_tree_from_above(grid, frame, symptoms, p, simulated=info.simulated)
+    overview.append((p, "the map from above: the clock face around the trunk, the row at 6 o'clock"))
+
+    research_plots = [(plots_dir / "metrics.png", "coverage and F1 over viewpoints"),
+                      (plots_dir / "timing.png", "seconds per phase and viewpoint"),
+                      (plots_dir / "map_projections.png", "the map in the robot frame; dashed rings: markers")]
+    report.plot_metrics(views, research_plots[0][0])
+    report.plot_timing(views, research_plots[1][0])
+    report.plot_map_projections(grid, symptoms, ground_truth, research_plots[2][0])
+
+    research = {"coverage (known voxels / voxels of the inspection box)": f"{grid.coverage() * 100:.1f} %",
+                "map resolution": f"{grid.resolution_m * 100:.0f} cm voxels",
+                "detections (map clusters after the filters)": str(len(symptoms))}
+    class_rows: list[dict[str, str]] = []
+    if ground_truth is not None and len(ground_truth.markers):
+        result = evaluate_grid(grid, ground_truth, eval_opts)
+        research["mean F1, paper counting"] = f"{result.mean_f1_paper:.3f}"
+        research["mean F1, one-to-one counting"] = f"{result.mean_f1_strict:.3f}"
+        research["match radius"] = f"{result.radius_m:.2f} m"
+        for cid in sorted(result.paper):
+            mp, ms = result.paper[cid], result.strict[cid]
+            class_rows.append({"class": report.CLASS_NAMES.get(cid, str(cid)),
+                               "precision (paper)": f"{mp.precision:.3f}", "recall (paper)": f"{mp.recall:.3f}",
+                               "F1 (paper)": f"{mp.f1:.3f}", "F1 (one-to-one)": f"{ms.f1:.3f}",
+                               "TP / FP clusters": f"{mp.tp_clusters} / {mp.fp_clusters}",
+                               "markers found / missed": f"{mp.tp_points} / {mp.fn_points}"})
+    files = ["symptoms.csv", "symptoms.json", "crops/", "metrics.csv", "timing.csv", "map.npz", "map.bt",
+             "map.ot", "plots/", "config.toml", "run.json"]
+    if info.recorded:
+        files.append("recording.mcap")
+    if info.planned_views:
+        files.append("planned_views.csv")
+    page = ReportPage(
+        title=info.title, simulated=info.simulated, state=info.state, reason=info.reason, scene=info.scene,
+        planner=info.planner, viewpoints_observed=len(views), viewpoint_budget=info.viewpoint_budget,
+        summary_lines=report.summary_lines(t, info.simulated), symptoms=symptoms, frame=frame,
+        dry_run=info.dry_run, resumed_from=info.resumed_from, first_viewpoint=info.first_viewpoint,
+        overview_images=overview, research=research, class_metrics=class_rows, plots=research_plots,
+        planned_views=info.planned_views, events=info.events, files=files)
+    write_report(run_dir, page)
+    return symptoms, t

@@ -1,0 +1,111 @@
+"""Compile the map's numba kernels before the first viewpoint, so that their one-time compilation (about 30 s
+on a fresh install, cached on disk after: `@njit(cache=True)`, under $NUMBA_CACHE_DIR or __pycache__) is
+announced and never counted in a viewpoint's timings.
+
+`warm_map_kernels` runs the same calls the loop makes (lifting a semantic cloud, integrating it, the map's
+queries, the planners' ray casting in both modes) on a 0.4 m box, with the same array types, so numba
+compiles the same signatures. `CompileWatch` reports numba compilations as they start (numba's event API),
+which is how the announcement is made only when something really compiles and how any compilation left
+inside the loop is seen.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+
+class CompileWatch:
+    """Counts numba compilations (seconds, count) while installed; calls on_first_start(), once, when the
+    first one starts. Use as a context manager."""
+
+    def __init__(self, on_first_start: Callable[[], None] | None = None):
+        self.on_first_start = on_first_start
+        self.seconds = 0.0
+        self.count = 0
+        self._depth = 0
+        self._t0 = 0.0
+        self._announced = False
+        self._lock = threading.Lock()
+        self._listener = None
+
+    def __enter__(self) -> "CompileWatch":
+        from numba.core import event
+
+        watch = self
+
+        class _Listener(event.Listener):
+            def on_start(self, ev: Any) -> None:
+                watch._start()
+
+            def on_end(self, ev: Any) -> None:
+                watch._end()
+
+        self._listener = _Listener()
+        event.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        from numba.core import event
+
+        if self._listener is not None:
+            event.unregister("numba:compile", self._listener)
+            self._listener = None
+
+    def _start(self) -> None:
+        with self._lock:
+            self._depth += 1
+            if self._depth > 1:
+                return  # nested compilations (a kernel calling another) count once
+            self._t0 = time.perf_counter()
+            first = not self._announced
+            self._announced = True
+        if first and self.on_first_start is not None:
+            self.on_first_start()
+
+    def _end(self) -> None:
+        with self._lock:
+            self._depth -= 1
+            if self._depth == 0:
+                self.seconds += time.perf_counter() - self._t0
+                self.count += 1
+
+
+def warm_map_kernels(map_cfg: Any = None, gain_options: Any = None, cloud_options: Any = None) -> None:
+    """Run every numba kernel of a viewpoint once on a tiny map (see the module docstring)."""
+    from calib.stereo_model import Intrinsics
+    from pipeline.mapping.grid import SemanticOccupancyGrid
+    from pipeline.perception.cloud import CloudOptions, lift_semantic_cloud
+    from pipeline.planning.gain import InformationGain
+
+    grid = SemanticOccupancyGrid((-0.2, -0.2, 0.0), (0.2, 0.2, 0.4), map_cfg)
+    h, w = 24, 32
+    depth = np.full((h, w), 0.3, np.float32)
+    depth[:, :4] = np.nan                      # no depth: free-only rays
+    cls = np.full((h, w), -1, np.int32)
+    cls[8:12, 8:12] = 0
+    cls[14:18, 20:24] = 1
+    conf = np.where(cls >= 0, 0.8, 0.0).astype(np.float32)
+    k = Intrinsics(fx=30.0, fy=30.0, cx=w / 2, cy=h / 2, width=w, height=h)
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.0, 0.2)
+    opts = cloud_options or CloudOptions()
+    for step in range(2):
+        T[0, 3] = -0.05 * step
+        c = lift_semantic_cloud(depth, cls, conf, k, T, opts)
+        grid.integrate(c.points_map, c.class_ids, c.confidences, c.free_only, c.origin_map)
+    grid.coverage()
+    grid.counts()
+    grid.summary()
+    grid.voxel_list()
+    grid.occupied_voxel_centers()
+    grid.frontier_voxels()
+    grid.low_confidence_voxels(0.5)
+    grid.clusters()
+    gain = InformationGain(gain_options) if gain_options is not None else InformationGain()
+    gain.compute(grid, T)
+    grid.cast_rays(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 0.5)      # the exact (DDA) mode
+    grid.cast_rays(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 0.5, 0.02)  # the paper's marching mode
