@@ -1,0 +1,135 @@
+"""report.html of a real (short, simulated) inspection, opened in a real headless Chromium.
+
+On screen, at 1280 px (a laptop) and 390 px (a phone) wide: every image loads, nothing sticks out sideways
+(no horizontal scrolling), and a full-page screenshot is saved. Printed on A4 and on Letter: the page count
+is sane, no table row is split across pages (each row's first and last cells are on the same page), and no
+text falls outside the paper.
+
+Skipped where no Chromium is installed (`.ci/run` installs Debian's). Screenshots and PDFs are kept in the
+test's temp dir, and copied to $BLIGHTSCOUT_TEST_ARTIFACTS when set.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from tests.integration.conftest import SMALL_WORKSPACE
+from tests.pipeline.chromium import Chromium, find_chromium
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(find_chromium() is None, reason="no Chromium installed (CI installs Debian's)")]
+
+A4_IN = (210 / 25.4, 297 / 25.4)
+LETTER_IN = (8.5, 11.0)
+
+PAGE_CHECK = """(() => {
+  const de = document.documentElement;
+  const broken = [...document.images].filter(i => !i.complete || i.naturalWidth === 0).map(i => i.alt || i.src.slice(0, 40));
+  const vw = de.clientWidth;
+  const sticking = [...document.querySelectorAll('body *')]
+      .filter(e => e.getBoundingClientRect().right > vw + 1)
+      .map(e => e.tagName.toLowerCase() + (e.className ? '.' + e.className : ''));
+  return {images: document.images.length, broken, scrollWidth: de.scrollWidth, clientWidth: vw,
+          sticking: sticking.slice(0, 10)};
+})()"""
+
+ROWS = """[...document.querySelectorAll('tbody tr')].map(tr => {
+  const cells = [...tr.children].map(td => td.innerText.replace(/\\s+/g, ''));
+  return [cells[0] || '', cells[cells.length - 1] || ''];
+})"""
+
+
+def _artifact(path: Path) -> None:
+    out = os.environ.get("BLIGHTSCOUT_TEST_ARTIFACTS")
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        shutil.copy(path, Path(out) / path.name)
+
+
+@pytest.fixture(scope="module")
+def report_html(tmp_path_factory) -> Path:
+    """A 3-view simulated inspection of benchmark tree 3 (it finds several symptoms in 3 views)."""
+    from blightscout.app import run_inspection
+    from blightscout.config import load_config
+    from blightscout.config_loader import merge
+
+    run_dir = tmp_path_factory.mktemp("report_run")
+    cfg = load_config(None, merge(SMALL_WORKSPACE, {"run": {"viewpoints": 3, "record": False}, "sim": {"tree": 3},
+                                                    "drivers": {"arm": "simulated"}}))
+    r = run_inspection(cfg, run_dir, progress=False, on_fault=None)
+    assert r.state == "completed" and r.symptoms >= 3, "need a few symptoms for a multi-page table"
+    return run_dir / "report.html"
+
+
+@pytest.mark.parametrize("width", [1280, 390])
+def test_report_on_screen_has_no_broken_images_and_no_sideways_overflow(report_html, width, tmp_path):
+    with Chromium() as browser:
+        browser.open(report_html, width)
+        check = browser.evaluate(PAGE_CHECK)
+        shot = tmp_path / f"report_{width}px.png"
+        browser.screenshot(shot)
+    _artifact(shot)
+    assert check["images"] >= 4, check            # overview photo, map from the row, crops, plots
+    assert check["broken"] == [], check
+    assert check["scrollWidth"] <= check["clientWidth"], check
+    assert check["sticking"] == [], check
+    from PIL import Image
+
+    with Image.open(shot) as im:
+        assert width - 20 <= im.width <= width and im.height > 900  # less a scrollbar
+
+
+def _pages_text(pdf: Path) -> tuple[list[str], list[list[tuple[float, float, float, float]]], list[float]]:
+    """Per page: its text without whitespace, its characters' boxes, its width (PDF points)."""
+    import pypdfium2 as pdfium
+
+    doc = pdfium.PdfDocument(str(pdf))
+    texts, boxes, widths = [], [], []
+    try:
+        for page in doc:
+            tp = page.get_textpage()
+            n = tp.count_chars()
+            raw = tp.get_text_range()
+            texts.append(re.sub(r"\s+", "", raw))
+            boxes.append([tp.get_charbox(i) for i in range(n) if not raw[i:i + 1].isspace()] if n else [])
+            widths.append(page.get_width())
+            tp.close()
+            page.close()
+    finally:
+        doc.close()
+    return texts, boxes, widths
+
+
+@pytest.mark.parametrize("paper", ["A4", "Letter"])
+def test_report_prints_without_cut_tables(report_html, paper, tmp_path):
+    size = A4_IN if paper == "A4" else LETTER_IN
+    pdf = tmp_path / f"report_{paper}.pdf"
+    with Chromium() as browser:
+        browser.open(report_html, 1280)
+        rows = browser.evaluate(ROWS)
+        browser.print_pdf(pdf, size)
+    _artifact(pdf)
+    texts, boxes, widths = _pages_text(pdf)
+    assert 2 <= len(texts) <= 20, f"{len(texts)} pages"
+    # every body row: its first cell's text and its last cell's text on one page, in table order
+    page, pos = 0, 0
+    checked = 0
+    for first, last in rows:
+        if not first or not last:
+            continue
+        while page < len(texts) and texts[page].find(first, pos) < 0:
+            page, pos = page + 1, 0
+        assert page < len(texts), f"row {first!r}...{last!r} not found in the PDF after page {page}"
+        i = texts[page].find(first, pos)
+        j = texts[page].find(last, i)
+        assert j >= 0, f"row {first!r}: its last cell {last!r} is not on page {page + 1} ({paper}): the row is cut"
+        pos = j + len(last)
+        checked += 1
+    assert checked >= 5, f"only {checked} table rows checked"
+    for k, (bx, w) in enumerate(zip(boxes, widths)):
+        outside = [b for b in bx if b[2] > w + 0.5 or b[0] < -0.5]
+        assert not outside, f"page {k + 1} ({paper}): {len(outside)} characters beyond the paper's edge"
