@@ -121,8 +121,11 @@ def merge(base: dict, override: dict) -> dict:
 
 
 def to_dict(obj: Any) -> Any:
+    """Plain data of a dataclass tree. Fields marked `metadata={"secret": True}` (passwords) are left out, so
+    the resolved config written into run directories and recordings never carries them."""
     if dataclasses.is_dataclass(obj):
-        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if f.init and not f.metadata.get("secret")}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

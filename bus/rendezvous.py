@@ -90,13 +90,21 @@ def _tcp_probe(endpoint: str, timeout_s: float = 0.5) -> bool | None:
         return False
 
 
-def warn_if_exposed(cfg: BusConfig) -> None:
-    """Warn (once per call) when the bus is reachable from other hosts with neither authentication nor TLS."""
-    exposed = [e for e in [cfg.hub, *cfg.listen, *cfg.connect] if not is_loopback(e)]
-    if exposed and not cfg.auth.configured and not cfg.tls.root_ca_certificate:
+_WARNED: set[tuple[str, ...]] = set()
+
+
+def warn_if_exposed(cfg: BusConfig) -> bool:
+    """Warn (once per process and set of endpoints) when the bus is reachable from other hosts and nobody is
+    authenticated (no user/password, no mutual TLS). Returns whether the config is exposed that way."""
+    exposed = tuple(e for e in [cfg.hub, *cfg.listen, *cfg.connect] if not is_loopback(e))
+    if not exposed or cfg.auth.configured or cfg.tls.enable_mtls:
+        return False
+    if exposed not in _WARNED:
+        _WARNED.add(exposed)
         log.warning("bus endpoint %s is reachable from other hosts without authentication: set [bus.auth] "
                     "(or BLIGHTSCOUT_BUS_USER / BLIGHTSCOUT_BUS_PASSWORD) and TLS for a multi-host setup",
                     ", ".join(exposed))
+    return True
 
 
 # ---------------------------------------------------------------------------------------------- joining

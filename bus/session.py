@@ -57,6 +57,10 @@ class AuthConfig:
     password_file: str = ""
     dictionary_file: str = ""
 
+    def __post_init__(self) -> None:
+        if self.password_file and not os.access(self.password_file, os.R_OK):
+            raise ValueError(f"password_file: cannot read {self.password_file}")
+
     def credentials(self) -> tuple[str, str]:
         """(user, password) after the environment and the password file."""
         user = self.user or os.environ.get(ENV_USER, "")
