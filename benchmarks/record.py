@@ -1,13 +1,17 @@
 """Sustained recording through the bus: two 1440x1080 RGB streams at 10 Hz + joint states at 100 Hz.
 
-`python -m benchmarks record [--duration-s 8] [--out-dir /tmp] [--skip-bus] [--skip-writers]`
+`python -m benchmarks record [--duration-s 8] [--out-dir /tmp] [--skip-bus] [--skip-writers] [--layouts split inline]
+[--configs N]`
 
-Table 1 (through the bus): a spawned publisher process sends CAMERA_LEFT_IMAGE/CAMERA_RIGHT_IMAGE (foxglove
-RawImage, 4.67 MB each, newest-only/DROP as live) and ARM_JOINT_STATE; the recorder node (this process) writes
-them. Per configuration: camera frames sent / received by the recorder / written, frames/s written, frames
+Table 1 (through the bus): a spawned publisher process sends captures exactly as the camera service encodes
+them (layout "split": CAMERA_LEFT_IMAGE + CAMERA_RIGHT_IMAGE foxglove RawImage, 4.67 MB each, newest-only/DROP
+as live, then the pixel-less CAMERA_STEREO pairing; layout "inline": one StereoCapture holding both images, as
+before the per-camera channels) and ARM_JOINT_STATE; the recorder node (this process) writes them. Per
+configuration: captures sent, complete captures in the file (read back and assembled), captures/s, messages
 lost on the bus (sent - received: newest-only publishers drop under congestion), recorder drops (received but
 not written: its queue was full), joint states lost (sent - written), CPU of the recorder process (cores, from
-process CPU time over the publishing window), disk MB/s. Goal: zero drops at 10 Hz raw.
+process CPU time over the publishing window), disk MB/s and file MB per complete capture. Goal: zero drops at
+10 Hz raw, and no more bytes per capture in the split layout than inline.
 
 Table 2 (writers alone, no bus): ms per frame pair + 10 joint states written by the `mcap` package's own
 Writer, foxglove-sdk's Channel writer, and McapRecordWriter (both backends), on the same message bytes.
@@ -43,18 +47,44 @@ def _frames(n: int = 4, seed: int = 0) -> list[np.ndarray]:
     return out
 
 
-def _publisher_main(hub: str, robot: str, duration_s: float, start_delay_s: float, result_q) -> None:
-    """Spawned process: publish the two image streams at 10 Hz and joint states at 100 Hz for duration_s."""
+def _capture_messages(frames: list[np.ndarray], i: int, layout: str) -> list[tuple[object, bytes, str]]:
+    """(topic, payload, type name) of capture i as the camera service sends it: "split" = the two images on
+    their own channels then the pixel-less pairing (today); "inline" = one StereoCapture holding both images
+    (the layout before the per-camera channels)."""
     from bus import topics
-    from bus.messages import JointState, RawImage
+    from bus.convert import joint_state_msg
+    from bus.messages import StereoCapture
+    from drivers.capture_encoding import encode_stereo_capture, raw_image_bytes, raw_image_parts
+
+    stamp = time.time_ns()
+    base = StereoCapture(capture_id=f"bench-{i:06d}", trigger_seq=i, trigger_stamp_ns=stamp, left_stamp_ns=stamp,
+                         right_stamp_ns=stamp, exposure_us=100.0, flash_ms=0.2, source="bench",
+                         left_frame_id="camera_left_optical_frame", right_frame_id="camera_right_optical_frame",
+                         width=W, height=H)
+    base.joint_state.CopyFrom(joint_state_msg(np.full(6, 0.001 * i), stamp))
+    left = raw_image_parts(frames[i % len(frames)], stamp, base.left_frame_id)
+    right = raw_image_parts(frames[(i + 1) % len(frames)], stamp, base.right_frame_id)
+    name = StereoCapture.DESCRIPTOR.full_name
+    if layout == "inline":
+        return [(topics.CAMERA_STEREO, encode_stereo_capture(base, left, right), name)]
+    return [(topics.CAMERA_LEFT_IMAGE, raw_image_bytes(left), "foxglove.RawImage"),
+            (topics.CAMERA_RIGHT_IMAGE, raw_image_bytes(right), "foxglove.RawImage"),
+            (topics.CAMERA_STEREO, encode_stereo_capture(base), name)]
+
+
+def _publisher_main(hub: str, robot: str, duration_s: float, start_delay_s: float, layout: str, result_q) -> None:
+    """Spawned process: publish captures at 10 Hz (two images each) and joint states at 100 Hz for duration_s."""
+    from bus import topics
+    from bus.messages import JointState
     from bus.node import Node
     from bus.session import BusConfig
 
-    frames = [f.tobytes() for f in _frames()]
+    frames = _frames()
     node = Node("bench_drivers", BusConfig(robot=robot, hub=hub))
-    sent = {"left": 0, "right": 0, "joint": 0}
+    sent = {"captures": 0, "joint": 0}
     try:
-        left, right = node.publisher(topics.CAMERA_LEFT_IMAGE), node.publisher(topics.CAMERA_RIGHT_IMAGE)
+        pubs = {t: node.publisher(t) for t in (topics.CAMERA_LEFT_IMAGE, topics.CAMERA_RIGHT_IMAGE,
+                                                 topics.CAMERA_STEREO)}
         js = node.publisher(topics.ARM_JOINT_STATE)
         time.sleep(start_delay_s)
         result_q.put("start")
@@ -70,12 +100,9 @@ def _publisher_main(hub: str, robot: str, duration_s: float, start_delay_s: floa
             js.put(JointState(stamp_ns=time.time_ns(), seq=i, position=[0.001 * i] * 6))
             sent["joint"] += 1
             if i % 10 == 0:
-                for side, pub in (("left", left), ("right", right)):
-                    img = RawImage(width=W, height=H, encoding="rgb8", step=W * 3, frame_id=side,
-                                   data=frames[(i // 10) % len(frames)])
-                    img.timestamp.FromNanoseconds(time.time_ns())
-                    pub.put(img)
-                    sent[side] += 1
+                for topic, payload, type_name in _capture_messages(frames, i // 10, layout):
+                    pubs[topic].put_bytes(payload, type_name)
+                sent["captures"] += 1
             i += 1
         time.sleep(0.3)   # let the last samples leave before the session closes
     finally:
@@ -83,26 +110,29 @@ def _publisher_main(hub: str, robot: str, duration_s: float, start_delay_s: floa
         result_q.put(sent)
 
 
-def _bus_run(out_dir: Path, backend: str, compression: str, jpeg: int, duration_s: float) -> list:
+def _bus_run(out_dir: Path, backend: str, compression: str, jpeg: int, duration_s: float,
+             layout: str = "split") -> list:
     import socket
 
     from bus import topics
     from bus.session import BusConfig
+    from recorder.captures import recorded_captures
     from recorder.config import RecorderConfig
+    from recorder.mcap_reader import iter_recording
     from recorder.recorder_node import RecorderNode
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     bus = BusConfig(robot="bench", hub=f"tcp/127.0.0.1:{port}")
-    path = out_dir / f"bench_{backend}_{compression}_{jpeg}.mcap"
+    path = out_dir / f"bench_{backend}_{compression}_{jpeg}_{layout}.mcap"
     rec = RecorderNode(path, bus, RecorderConfig(backend=backend, compression=compression, jpeg_quality=jpeg,
                                                  min_free_disk_mb=500), role="hub")
     th = rec.run_in_thread()
     rec.ready.wait(10)
     ctx = multiprocessing.get_context("spawn")
     q = ctx.Queue()
-    proc = ctx.Process(target=_publisher_main, args=(bus.hub, bus.robot, duration_s, 2.0, q))
+    proc = ctx.Process(target=_publisher_main, args=(bus.hub, bus.robot, duration_s, 2.0, layout, q))
     proc.start()
     # measure only the publishing window (the publisher waits 2 s for its subscriptions to route)
     assert q.get(timeout=120) == "start"
@@ -114,18 +144,18 @@ def _bus_run(out_dir: Path, backend: str, compression: str, jpeg: int, duration_
     rec.stop()
     th.join(timeout=60)
     c = rec.status_counters()
-    lk, rk, jk = (topics.CAMERA_LEFT_IMAGE.key("bench"), topics.CAMERA_RIGHT_IMAGE.key("bench"),
-                  topics.ARM_JOINT_STATE.key("bench"))
-    written_img = int(c.get(f"{lk}.written", 0) + c.get(f"{rk}.written", 0))
-    received_img = int(c.get(f"{lk}.received", 0) + c.get(f"{rk}.received", 0))
-    sent_img = sent["left"] + sent["right"]
-    size_mb = sum(p.stat().st_size for p in rec.writer.paths) / 1e6
+    keys = [t.key("bench") for t in (topics.CAMERA_LEFT_IMAGE, topics.CAMERA_RIGHT_IMAGE, topics.CAMERA_STEREO)]
+    jk = topics.ARM_JOINT_STATE.key("bench")
+    sent_msgs = sent["captures"] * (1 if layout == "inline" else 3)
+    received = int(sum(c.get(f"{k}.received", 0) for k in keys))
+    complete = sum(1 for _ in recorded_captures(iter_recording(rec.writer.paths)))   # whole captures in the file
+    size = sum(p.stat().st_size for p in rec.writer.paths)
     for p in rec.writer.paths:
         p.unlink()
-    label = f"{backend} {'jpeg q%d' % jpeg if jpeg else compression}"
-    return [label, sent_img, received_img, written_img, written_img / duration_s, sent_img - received_img,
+    label = f"{layout} {backend} {'jpeg q%d' % jpeg if jpeg else compression}"
+    return [label, sent["captures"], complete, complete / duration_s, sent_msgs - received,
             int(c.get("dropped_total", 0)), sent["joint"] - int(c.get(f"{jk}.written", 0)),
-            (cpu1 - cpu0) / (t1 - t0), size_mb / duration_s]
+            (cpu1 - cpu0) / (t1 - t0), size / 1e6 / duration_s, size / max(complete, 1) / 1e6]
 
 
 def _writer_rows(out_dir: Path, n_pairs: int = 20) -> list:
@@ -204,6 +234,10 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--out-dir", default=None, help="where the (deleted) recordings go (default: a temp dir)")
     ap.add_argument("--skip-bus", action="store_true")
     ap.add_argument("--skip-writers", action="store_true")
+    ap.add_argument("--layouts", nargs="+", default=["split", "inline"], choices=["split", "inline"],
+                    help="split: images on their own channels + pairing (what the drivers send); inline: one "
+                         "StereoCapture holding both images (the layout before); default both")
+    ap.add_argument("--configs", type=int, default=6, help="run only the first N writer configurations")
     a = ap.parse_args(argv)
     out_dir = Path(a.out_dir or tempfile.mkdtemp(prefix="bench_record_"))
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -214,13 +248,16 @@ def main(argv: list[str]) -> None:
     try:
         if not a.skip_bus:
             rows = []
-            for backend, comp, jpeg in [("foxglove", "none", 0), ("foxglove", "zstd", 0), ("foxglove", "none", 90),
-                                        ("mcap", "none", 0), ("mcap", "zstd", 0), ("mcap", "none", 90)]:
-                rows.append(_bus_run(out_dir, backend, comp, jpeg, a.duration_s))
-            print_table(f"record through the bus: 2 x {W}x{H} RGB @ 10 Hz + joints @ 100 Hz, {a.duration_s:g} s, "
-                        f"{os.cpu_count()} cores",
-                        ["writer", "frames sent", "received", "written", "frames/s", "lost on bus",
-                         "recorder drops", "joints lost", "CPU cores", "disk MB/s"], rows, packages=PACKAGES)
+            for layout in a.layouts:
+                for backend, comp, jpeg in [("foxglove", "none", 0), ("foxglove", "zstd", 0),
+                                            ("foxglove", "none", 90), ("mcap", "none", 0), ("mcap", "zstd", 0),
+                                            ("mcap", "none", 90)][: a.configs]:
+                    rows.append(_bus_run(out_dir, backend, comp, jpeg, a.duration_s, layout))
+            print_table(f"record through the bus: captures of 2 x {W}x{H} RGB @ 10 Hz + joints @ 100 Hz, "
+                        f"{a.duration_s:g} s, {os.cpu_count()} cores",
+                        ["layout writer", "captures sent", "complete in file", "captures/s", "lost on bus",
+                         "recorder drops", "joints lost", "CPU cores", "disk MB/s", "MB/capture"], rows,
+                        packages=PACKAGES)
         if not a.skip_writers:
             print_table("writers alone, same bytes (2 RawImage 4.67 MB + 10 JointState per step)",
                         ["writer", "ms/step", "frames/s"], _writer_rows(out_dir), packages=PACKAGES)

@@ -187,6 +187,16 @@ def build_parser() -> argparse.ArgumentParser:
 """)
     p.add_argument("input", metavar="FILE.mcap", help="the recording")
 
+    p = _verb(sub, "export", "a recording as a ROS 2 bag (rosbag2, MCAP, CDR), without ROS",
+              "Write a rosbag2 directory (metadata.yaml + MCAP with ros2msg schemas and CDR) from a recording: "
+              "camera images and camera_info, /joint_states, /tf and /tf_static, /robot_description, point "
+              "clouds, symptom markers and planned views. `ros2 bag play OUT_DIR` replays it.", """\
+  blightscout export --ros2 runs/<run>/recording.mcap run_bag
+""")
+    p.add_argument("--ros2", action="store_true", help="write a ROS 2 bag (the only format; required)")
+    p.add_argument("input", metavar="IN.mcap", help="the recording (file, split series or run directory)")
+    p.add_argument("output", metavar="OUT_DIR", help="the bag directory to create (must not exist or be empty)")
+
     p = _verb(sub, "view", "the Rerun viewer, live from the bus or from a recording",
               "Show the arm, the camera images, detections, clouds and the map in Rerun, live from the bus or "
               "from a recording; on a headless machine save a .rrd or serve the web viewer on 127.0.0.1.", """\
@@ -350,7 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
 # verb -> (module in blightscout.commands, what is missing if the module cannot be imported)
 COMMANDS = {
     "inspect": "inspect", "drivers": "drivers", "record": "record", "replay": "replay", "recover": "recover",
-    "info": "info", "view": "view", "calib": "calib", "experiment": "experiment", "workspace": "workspace",
+    "info": "info", "export": "export", "view": "view", "calib": "calib", "experiment": "experiment",
+    "workspace": "workspace",
     "sim": "sim", "doctor": "doctor",
 }
 

@@ -8,6 +8,10 @@ import numpy as np
 
 from bus import messages as m
 
+#: Colours (RGB 0-255) of the map's classes, shared by every view of the map (viewer, Foxglove/ROS markers):
+#: 0 shepherd's crook, 1 canker, -1 background (occupied, no symptom), -2 unset.
+CLASS_RGB = {0: (255, 140, 0), 1: (220, 20, 60), -1: (90, 160, 90), -2: (128, 128, 128)}
+
 _ENCODINGS = {"rgb8": (np.uint8, 3), "bgr8": (np.uint8, 3), "mono8": (np.uint8, 1), "16UC1": (np.uint16, 1),
               "32FC1": (np.float32, 1), "32SC1": (np.int32, 1)}
 
@@ -136,26 +140,25 @@ _PC_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("class_id", "<i
 
 def cloud_to_msg(points_map: np.ndarray, class_ids: np.ndarray, confidences: np.ndarray, free_only: np.ndarray,
                  origin_map: np.ndarray, stamp_ns: int, frame_id: str = "map") -> m.PointCloud:
-    """A foxglove PointCloud in the map frame with fields x y z class_id confidence free_only; the sensor
-    origin is carried as the cloud's pose position (identity rotation: points are already in `frame_id`)."""
+    """A foxglove PointCloud in the map frame with fields x y z class_id confidence free_only. Its pose is the
+    identity (the points are already in `frame_id`: Foxglove, Rerun and PointCloud2 readers apply the pose to
+    the points). `origin_map` (the sensor position) is not stored: it is the left camera's tf at the capture."""
     rec = np.zeros(len(points_map), dtype=_PC_DTYPE)
     rec["x"], rec["y"], rec["z"] = points_map[:, 0], points_map[:, 1], points_map[:, 2]
     rec["class_id"], rec["confidence"], rec["free_only"] = class_ids, confidences, free_only
     msg = m.PointCloud(frame_id=frame_id, point_stride=_PC_DTYPE.itemsize, data=rec.tobytes())
     msg.timestamp.FromNanoseconds(int(stamp_ns))
     msg.pose.orientation.w = 1.0
-    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in origin_map)
     for name, off, typ in _PC_FIELDS:
         msg.fields.add(name=name, offset=off, type=typ)
     return msg
 
 
 def msg_to_cloud(msg: m.PointCloud) -> dict[str, np.ndarray]:
-    """Arrays of a cloud written by `cloud_to_msg`: points (N,3), class_ids, confidences, free_only, origin (3,)."""
+    """Arrays of a cloud written by `cloud_to_msg`: points (N,3), class_ids, confidences, free_only."""
     if msg.point_stride != _PC_DTYPE.itemsize:
         raise ValueError(f"PointCloud stride {msg.point_stride} is not blightscout's semantic cloud layout")
     rec = np.frombuffer(msg.data, dtype=_PC_DTYPE)
     return {"points": np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float64),
             "class_ids": rec["class_id"].astype(np.int32), "confidences": rec["confidence"].astype(np.float32),
-            "free_only": rec["free_only"].astype(bool),
-            "origin": np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])}
+            "free_only": rec["free_only"].astype(bool)}

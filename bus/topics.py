@@ -71,7 +71,14 @@ PERCEPTION_CLOUD = Topic("pipeline", "perception/cloud", m.PointCloud,
                          doc="semantic point cloud in the map frame (fields x y z class_id confidence free_only)")
 MAP_SUMMARY = Topic("pipeline", "map/summary", m.MapSummary, doc="map counts, coverage, symptom clusters")
 MAP_VOXELS = Topic("pipeline", "map/voxels", m.VoxelList, doc="occupied voxels with class and confidence")
+MAP_CLOUD = Topic("pipeline", "map/cloud", m.PointCloud,
+                  doc="occupied voxel centres of the semantic map (x y z class_id confidence red green blue alpha), "
+                      "for Foxglove, Rerun and ROS tools")
+MAP_SYMPTOMS = Topic("pipeline", "map/symptoms", m.SceneUpdate,
+                     doc="one marker (cube + label) per symptom cluster of the map, replacing the previous set")
 PLAN_VIEWPOINT = Topic("pipeline", "planning/viewpoint", m.ViewpointPlan, doc="the chosen next view (or stop)")
+PLAN_VIEWS = Topic("pipeline", "planning/views", m.PosesInFrame,
+                   doc="camera poses (map frame) of the views the planner chose so far, the latest last")
 EVAL_METRICS = Topic("pipeline", "evaluation/metrics", m.Metrics, doc="per-viewpoint F1/coverage/timings")
 PIPELINE_STATUS = Topic("pipeline", "status", m.NodeStatus, doc="pipeline state and counters")
 LOG = Topic("pipeline", "log", m.Log, doc="human-readable events of the inspection")

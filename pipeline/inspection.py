@@ -40,10 +40,10 @@ from pipeline.evaluation.matching import EvaluationOptions, EvaluationResult, ev
 from pipeline.evaluation.messages import metrics_to_msg
 from pipeline.evaluation.metrics_csv import MetricsCsvWriter, ViewpointMetrics, viewpoint_metrics
 from pipeline.mapping.grid import SemanticOccupancyGrid
-from pipeline.mapping.messages import summary_message, voxel_list_message
+from pipeline.mapping.messages import map_cloud_message, summary_message, symptom_scene, voxel_list_message
 from pipeline.perception.frame import StereoFrame
 from pipeline.perception.perception import Perception, PerceptionResult
-from pipeline.planning.messages import decision_to_msg
+from pipeline.planning.messages import decision_to_msg, planned_views_msg
 from pipeline.planning.planner import PlannerState, StopDecision, ViewpointDecision
 from pipeline.symptom_views import SymptomViews
 
@@ -233,7 +233,9 @@ class InspectionLoop:
         self.history: list[np.ndarray] = []
         self._pub = {t: node.publisher(t) for t in (
             topics.PERCEPTION_DETECTIONS, topics.PERCEPTION_CLOUD, topics.MAP_SUMMARY, topics.MAP_VOXELS,
-            topics.PLAN_VIEWPOINT, topics.EVAL_METRICS, topics.PIPELINE_STATUS, topics.LOG)}
+            topics.PLAN_VIEWPOINT, topics.EVAL_METRICS, topics.PIPELINE_STATUS, topics.LOG, topics.MAP_CLOUD,
+            topics.MAP_SYMPTOMS, topics.PLAN_VIEWS)}
+        self._planned_views: list[np.ndarray] = []
         subscribe_captures(node, self._captures.on_capture)   # pairing + both images (bus/stereo.py)
         node.subscribe(topics.ARM_JOINT_STATE, self._on_joints)
 
@@ -408,8 +410,12 @@ class InspectionLoop:
 
     def _publish_map(self, viewpoint: int) -> None:
         g = self.parts.grid
-        self._pub[topics.MAP_SUMMARY].put(summary_message(g.summary(), time.time_ns(), viewpoint))
-        self._pub[topics.MAP_VOXELS].put(voxel_list_message(g.voxel_list(), time.time_ns()))
+        summary = g.summary()
+        self._pub[topics.MAP_SUMMARY].put(summary_message(summary, time.time_ns(), viewpoint))
+        voxels, now = g.voxel_list(), time.time_ns()
+        self._pub[topics.MAP_VOXELS].put(voxel_list_message(voxels, now))
+        self._pub[topics.MAP_CLOUD].put(map_cloud_message(voxels, now))      # the same map for Foxglove/Rerun/ROS
+        self._pub[topics.MAP_SYMPTOMS].put(symptom_scene(summary, now))
 
     def _publish_metrics(self, vm: ViewpointMetrics, result: EvaluationResult | None, rec: ViewRecord) -> None:
         self._pub[topics.EVAL_METRICS].put(metrics_to_msg(vm, result, time.time_ns(), rec.timings_s))
@@ -417,6 +423,10 @@ class InspectionLoop:
     def _publish_plan(self, viewpoint: int, decision: ViewpointDecision | StopDecision) -> None:
         name = str(getattr(self.parts.planner, "name", type(self.parts.planner).__name__))
         self._pub[topics.PLAN_VIEWPOINT].put(decision_to_msg(decision, viewpoint, name, time.time_ns()))
+        if isinstance(decision, ViewpointDecision):
+            T = decision.T_map_cam_reached if decision.T_map_cam_reached is not None else decision.T_map_cam
+            self._planned_views.append(np.asarray(T))
+            self._pub[topics.PLAN_VIEWS].put(planned_views_msg(self._planned_views, time.time_ns()))
 
     # ---- the loop ----------------------------------------------------------------------------------
     def run(self, metrics: MetricsCsvWriter, timing_path: Path) -> LoopOutcome:

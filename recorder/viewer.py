@@ -36,6 +36,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bus.convert import CLASS_RGB
 from bus.stereo import StereoAssembler
 from recorder.mcap_reader import iter_recording, read_attachments, recording_files
 from recorder.pb_schema import decode
@@ -44,8 +45,10 @@ from recorder.urdf_chain import UrdfChain, parse_urdf
 log = logging.getLogger(__name__)
 
 CLASS_NAMES = {0: "shepherd's crook", 1: "canker", -1: "background", -2: "unset"}
-CLASS_COLORS = {0: (255, 140, 0), 1: (220, 20, 60), -1: (90, 160, 90), -2: (128, 128, 128)}
+CLASS_COLORS = CLASS_RGB
 LEFT_FRAME, RIGHT_FRAME = "camera_left_optical_frame", "camera_right_optical_frame"
+# the map's point cloud (for other tools) repeats map/voxels, which the viewer draws as boxes
+_DRAWN_OTHERWISE = ("pipeline/map/cloud",)
 
 
 def class_colors(class_ids: np.ndarray, confidences: np.ndarray | None = None) -> np.ndarray:
@@ -168,7 +171,7 @@ class BlightscoutViewer:
     def handle(self, topic: str, type_name: str, msg, stamp_ns: int) -> bool:
         """Log one decoded message; False when its type is not drawn."""
         fn = self._handlers.get(type_name)
-        if fn is None:
+        if fn is None or topic.endswith(_DRAWN_OTHERWISE):
             return False
         self.rec.set_time("time", timestamp=np.datetime64(int(stamp_ns), "ns"))
         if self.viewpoint is not None:

@@ -1,7 +1,10 @@
-"""Planner decisions as bus messages (`topics.PLAN_VIEWPOINT`, blightscout.ViewpointPlan)."""
+"""Planner decisions as bus messages (`topics.PLAN_VIEWPOINT`, blightscout.ViewpointPlan; `topics.PLAN_VIEWS`,
+foxglove.PosesInFrame of the views chosen so far, for Foxglove, Rerun and ROS tools)."""
 from __future__ import annotations
 
 from bus import messages as m
+import numpy as np
+
 from bus.convert import pose_to_msg
 from pipeline.planning.planner import StopDecision, ViewpointDecision
 
@@ -29,4 +32,13 @@ def decision_to_msg(decision: ViewpointDecision | StopDecision, viewpoint: int, 
         pose_to_msg(c.T_map_cam, cm.pose)
         cm.gain, cm.utility, cm.source = float(c.gain), float(c.utility), c.source
         cm.feasible = bool(c.feasible)
+    return msg
+
+
+def planned_views_msg(T_map_cams: list[np.ndarray], stamp_ns: int, frame_id: str = "map") -> m.PosesInFrame:
+    """foxglove.PosesInFrame of camera poses (4x4 T_map_cam, optical frame: z along the view), oldest first."""
+    msg = m.PosesInFrame(frame_id=frame_id)
+    msg.timestamp.FromNanoseconds(int(stamp_ns))
+    for T in T_map_cams:
+        pose_to_msg(T, msg.poses.add())
     return msg

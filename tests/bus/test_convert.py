@@ -61,4 +61,5 @@ def test_cloud_round_trip():
     back = convert.msg_to_cloud(msg)
     np.testing.assert_allclose(back["points"], pts, atol=1e-6)
     assert back["class_ids"].tolist() == list(range(-1, 9)) and back["free_only"].sum() == 5
-    np.testing.assert_allclose(back["origin"], 1)
+    # identity pose: Foxglove/Rerun/PointCloud2 readers apply the pose to the points, which are already in "map"
+    assert (msg.pose.position.x, msg.pose.position.y, msg.pose.position.z, msg.pose.orientation.w) == (0, 0, 0, 1)
