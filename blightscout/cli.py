@@ -346,6 +346,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--size", default="1440x1080", help="image size WxH (default: 1440x1080)")
     s.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
 
+    p = _verb(sub, "config", "the resolved configuration: show",
+              "What a setup resolves to, key by key, and where each value came from.", """\
+  blightscout config show
+  blightscout config show --config field.toml --set run.speed_scale=0.3
+""")
+    csub = p.add_subparsers(dest="config_verb", metavar="STEP")
+    c = _verb(csub, "show", "print every resolved value with its source (default, file, flag)",
+              "Print the resolved configuration as TOML lines, each with its source: a --set flag, the "
+              "config file, the embedded base it is read over (simulation or field defaults), or the "
+              "options dataclass's default.", """\
+  blightscout config show --config field.toml
+""")
+    _config_args(c)
+
     p = _verb(sub, "doctor", "check a setup before a run: arm, trigger board, cameras, calibration, disk",
               "Check every part a run needs and print one line per check: OK, or what is wrong.", """\
   # the simulated setup
@@ -362,7 +376,7 @@ COMMANDS = {
     "inspect": "inspect", "drivers": "drivers", "record": "record", "replay": "replay", "recover": "recover",
     "info": "info", "export": "export", "view": "view", "calib": "calib", "experiment": "experiment",
     "workspace": "workspace",
-    "sim": "sim", "doctor": "doctor",
+    "sim": "sim", "doctor": "doctor", "config": "config_show",
 }
 
 

@@ -17,9 +17,11 @@ this module only names the sections and composes them:
     [recorder]   recorder.config.RecorderConfig
     [calib]      calib.config.CalibConfig (stereo, hand-eye, marker survey, live capture)
 
-`load_config(path, overrides)` reads the embedded simulation default (`configs/sim_default.toml`), merges the
-file over it, then the CLI overrides; an unknown section or key, a wrong type or an out-of-range value is
-one ConfigError naming the file and the key.
+`load_config(path, overrides)` reads one embedded base — the simulation default (`configs/sim_default.toml`),
+or for a field setup the field defaults (`configs/field_default.toml`; see `choose_base`) — merges the file over
+it, then the CLI overrides; an unknown section or key, a wrong type or an out-of-range value is one ConfigError
+naming the file and the key. `config_layers` gives the three layers (base, file, flags) so that
+`blightscout config show` can say where each value came from.
 """
 from __future__ import annotations
 
@@ -33,7 +35,9 @@ from blightscout.config_loader import ConfigError, from_dict, merge, to_toml
 
 CONFIG_DIR = pathlib.Path(__file__).resolve().parent / "configs"
 DEFAULT_CONFIG = CONFIG_DIR / "sim_default.toml"
+FIELD_DEFAULT = CONFIG_DIR / "field_default.toml"
 FIELD_EXAMPLE = CONFIG_DIR / "field_example.toml"
+BASES = {"sim": DEFAULT_CONFIG, "field": FIELD_DEFAULT}
 
 
 @dataclass
@@ -181,9 +185,10 @@ def section_class(name: str) -> type | None:
 class AppConfig:
     """All sections of one setup, as attributes (`cfg.run.viewpoints`, `cfg.mapping.resolution_m`)."""
 
-    def __init__(self, sections: dict[str, Any], source: str):
+    def __init__(self, sections: dict[str, Any], source: str, base: str = "sim"):
         self.sections = sections
         self.source = source
+        self.base = base  # "sim" or "field": which embedded defaults were under the file
         for k, v in sections.items():
             setattr(self, k, v)
 
@@ -227,26 +232,62 @@ def parse_override(text: str) -> dict:
     return out
 
 
-def load_config(path: str | pathlib.Path | None = None, overrides: dict | None = None) -> AppConfig:
-    """Load the embedded default, `path` over it, and `overrides` (from CLI flags) over both."""
-    data = _read_toml(DEFAULT_CONFIG)
-    source = "embedded default (simulation)"
-    where = str(DEFAULT_CONFIG.name)
+def choose_base(user: dict) -> tuple[str, str]:
+    """(base name, why) for a user's config file: "field" when it says `base = "field"` or its [drivers] names
+    real hardware (arm = "xarm", trigger = "serial", cameras = "harvesters"), else "sim". A field file never
+    inherits simulation values. Only the file decides (a --set flag changes values, not the base)."""
+    explicit = user.get("base")
+    if explicit is not None:
+        if explicit not in BASES:
+            raise ConfigError(f"base: must be one of {', '.join(map(repr, BASES))}, got {explicit!r}")
+        return explicit, f'base = "{explicit}" in the file'
+    drivers = user.get("drivers") if isinstance(user.get("drivers"), dict) else {}
+    real = [f"{k} = {drivers[k]!r}" for k, v in (("arm", "xarm"), ("trigger", "serial"), ("cameras", "harvesters"))
+            if drivers.get(k) == v]
+    if real:
+        return "field", f"its [drivers] {', '.join(real)} is real hardware"
+    return "sim", "no real hardware in its [drivers]" if user else "no config file"
+
+
+def config_layers(path: str | pathlib.Path | None = None,
+                  overrides: dict | None = None) -> list[tuple[str, str, dict]]:
+    """The layers `load_config` merges, in order: (kind, where, table) with kind "default" (the embedded base
+    file), "file" (the user's file, `base` key removed) and "flag" (command-line overrides). Raises ConfigError
+    for unknown sections."""
+    user: dict = {}
+    p = None
     if path is not None:
         p = pathlib.Path(path)
         user = _read_toml(p)
-        unknown = sorted(set(user) - set(SECTIONS))
+        unknown = sorted(set(user) - set(SECTIONS) - {"base"})
         if unknown:
             raise ConfigError(f"{p}: unknown section{'s' if len(unknown) > 1 else ''} "
-                              f"[{'], ['.join(unknown)}] (known: {', '.join(SECTIONS)})")
-        data = merge(data, user)
-        source = str(p)
-        where = str(p)
+                              f"[{'], ['.join(unknown)}] (known: {', '.join(SECTIONS)}; and the key base)")
     if overrides:
         unknown = sorted(set(overrides) - set(SECTIONS))
         if unknown:
             raise ConfigError(f"command line: unknown section(s) {', '.join(unknown)} (known: {', '.join(SECTIONS)})")
-        data = merge(data, overrides)
+    base, _why = choose_base(user)
+    layers = [("default", BASES[base].name, _read_toml(BASES[base]))]
+    if p is not None:
+        layers.append(("file", str(p), {k: v for k, v in user.items() if k != "base"}))
+    if overrides:
+        layers.append(("flag", "command line", overrides))
+    return layers
+
+
+def load_config(path: str | pathlib.Path | None = None, overrides: dict | None = None) -> AppConfig:
+    """Load the embedded base (simulation or field, `choose_base`), `path` over it, and `overrides` (from CLI
+    flags) over both."""
+    layers = config_layers(path, overrides)
+    data: dict = {}
+    for _kind, _where, table in layers:
+        data = merge(data, table)
+    base = "field" if layers[0][1] == FIELD_DEFAULT.name else "sim"
+    source = f"embedded default ({'field' if base == 'field' else 'simulation'})"
+    where = layers[0][1]
+    if path is not None:
+        source = where = str(pathlib.Path(path))
     sections: dict[str, Any] = {}
     for name in SECTIONS:
         cls = section_class(name)
@@ -257,8 +298,7 @@ def load_config(path: str | pathlib.Path | None = None, overrides: dict | None =
             sections[name] = dict(table)  # part not built yet: kept verbatim
             continue
         sections[name] = from_dict(cls, table, f"{where}: [{name}]")
-    return AppConfig(sections, source)
-
+    return AppConfig(sections, source, base)
 
 
 __all__ = ["AppConfig", "ConfigError", "DriversConfig", "RunConfig", "SimConfig", "load_config",

@@ -74,7 +74,7 @@ class XArmConfig:
       report_type: SDK report stream, "real" (30003, 100 Hz) or "rich" (30002, 5 Hz on the real box).
       watchdog_cycles: the watchdog stops the arm after this many periods without stream progress (>= 2).
         A real control box blocks single servo-j calls for about 190 ms now and then (DRIVERS.md §1.1, SDK
-        issue #154), so on the robot this must cover ~0.2 s (field default: 30 cycles at 100 Hz).
+        issue #154), so it must cover ~0.2 s: 30 cycles at the default 100 Hz (scale it with the rate).
       call_timeout_s: SDK command reply timeout (the SDK's default is 2 s).
       stop_timeout_s: how long stop() retries set_state(4) until the controller reports state 4.
       start_tolerance_rad: max distance between a trajectory's first sample and the arm's joints.
@@ -98,7 +98,7 @@ class XArmConfig:
     online_rate_hz: float = 25.0
     velocity_scale: float = 1.0
     report_type: str = "real"
-    watchdog_cycles: int = 5
+    watchdog_cycles: int = 30
     call_timeout_s: float = 0.5
     stop_timeout_s: float = 2.0
     start_tolerance_rad: float = 0.01
