@@ -44,9 +44,9 @@ def fake(request):
 
 
 def _driver(fake, **kw) -> XArmDriver:
-    # The CI machine is shared by many processes: a 100 ms watchdog (25 cycles at 250 Hz) instead of the
-    # default 5 cycles keeps scheduler hiccups from tripping it; the hung-reply test hangs much longer.
-    kw.setdefault("watchdog_cycles", 25)
+    # The CI machine is shared by many processes: a 400 ms watchdog (100 cycles at 250 Hz) keeps scheduler
+    # hiccups (255 ms seen on a loaded 2-core host) from tripping it; the hung-reply tests hang much longer.
+    kw.setdefault("watchdog_cycles", 100)
     kw.setdefault("call_timeout_s", 0.25)
     cfg = XArmConfig(ip=fake.host, **{k: v for k, v in kw.items() if k != "workspace_check"})
     drv = XArmDriver(cfg, **({"workspace_check": kw.pop("workspace_check")} if "workspace_check" in kw else {}))
@@ -193,15 +193,22 @@ def test_injected_controller_errors_end_held_named_and_recoverable(fake, driver,
     _assert_held_and_recoverable(fake, driver, fault)
 
 
-def test_hung_reply_trips_the_watchdog_and_stops_the_arm(fake, driver):
-    fake.hang(0.6, after_commands=30)
-    res = driver.execute(_move(driver))
-    assert not res.ok and res.fault == ArmFault.STREAM_STALLED
-    assert res.stop_confirmed is True and "confirmed state 4" in res.message
-    assert fake.state == 4
-    assert any(not c.answered for c in fake.command_log())
-    assert any(c.name == "SET_STATE" and c.params == (4,) and c.answered for c in fake.command_log())
-    _assert_held_and_recoverable(fake, driver, ArmFault.STREAM_STALLED)
+@pytest.mark.parametrize("watchdog_cycles, fault", [(20, ArmFault.STREAM_STALLED), (100, ArmFault.CALL_TIMEOUT)])
+def test_hung_reply_stops_the_arm_and_says_the_stop_was_confirmed(fake, watchdog_cycles, fault):
+    """A reply that comes 1 s late: the watchdog (80 ms here) or the 250 ms call timeout, whichever is first,
+    ends the stream; once the controller answers again the stop is confirmed, and the message says so."""
+    driver = _driver(fake, stream_rate_hz=250.0, watchdog_cycles=watchdog_cycles)
+    try:
+        fake.hang(1.0, after_commands=30)
+        res = driver.execute(_move(driver))
+        assert not res.ok and res.fault == fault
+        assert res.stop_confirmed is True and "confirmed state 4" in res.message
+        assert fake.state == 4
+        assert any(not c.answered for c in fake.command_log())
+        assert any(c.name == "SET_STATE" and c.params == (4,) and c.answered for c in fake.command_log())
+        _assert_held_and_recoverable(fake, driver, fault)
+    finally:
+        driver.disconnect()
 
 
 def test_disconnect_mid_stream_is_named_and_recovered_by_reconnecting(fake, driver):
