@@ -131,19 +131,13 @@ def test_handeye_from_a_recording(tmp_path, rig720, capsys):
     assert "no blightscout.StereoCapture messages" in capsys.readouterr().err
 
 
-def test_markers_from_a_folder_with_a_configured_calibration(tmp_path, rig720, capsys):
+def test_markers_from_a_folder_with_a_configured_calibration(tmp_path, rig720, capsys, markers_ahead):
     left, right = rig720
     save_camera_info(left, tmp_path / "left.yaml")
     save_camera_info(right, tmp_path / "right.yaml")
     stereo = StereoModel(left, right)
     rm = RobotModel()
-    Tc = rm.fk_camera(HOME)
-    markers = {}
-    for k, mid in enumerate([1, 7, 8]):
-        T = np.eye(4)
-        T[:3, :3] = Tc[:3, :3]
-        T[:3, 3] = Tc[:3, 3] + Tc[:3, :3] @ np.array([(k - 1) * 0.12, 0.02 * k, 0.5])
-        markers[mid] = T
+    markers = markers_ahead(rm.fk_camera(HOME), [1, 7, 8])
     scene = marker_scene_targets(markers)
     caps = []
     for i, dq in enumerate([np.zeros(6), np.radians([2, 1, -1, 2, 2, 0]), np.radians([-2, -1, 1, 0, -2, 3])]):

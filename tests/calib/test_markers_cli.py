@@ -20,7 +20,7 @@ HOME = np.radians([0, -45, -45, 0, 0, 90])
 
 
 @pytest.fixture(scope="module")
-def survey(tmp_path_factory):
+def survey(tmp_path_factory, markers_ahead):
     """Markers 1 and 7 in three captures, marker 8 in the first only (hidden in the others)."""
     tmp = tmp_path_factory.mktemp("markers")
     rig = load_rig_stereo_model()
@@ -29,13 +29,7 @@ def survey(tmp_path_factory):
     save_camera_info(right, tmp / "right.yaml")
     stereo = StereoModel(left, right)
     rm = RobotModel()
-    Tc = rm.fk_camera(HOME)
-    markers = {}
-    for k, mid in enumerate([1, 7, 8]):
-        T = np.eye(4)
-        T[:3, :3] = Tc[:3, :3]
-        T[:3, 3] = Tc[:3, 3] + Tc[:3, :3] @ np.array([(k - 1) * 0.12, 0.02 * k, 0.5])
-        markers[mid] = T
+    markers = markers_ahead(rm.fk_camera(HOME), [1, 7, 8])
     caps = []
     for i, dq in enumerate([np.zeros(6), np.radians([2, 1, -1, 2, 2, 0]), np.radians([-2, -1, 1, 0, -2, 3])]):
         q = HOME + dq
