@@ -257,10 +257,11 @@ def build_parser() -> argparse.ArgumentParser:
     c = _verb(csub, "markers", "triangulate ArUco markers into the paper's GT YAML",
               "Triangulate the ArUco markers placed next to symptoms into a ground-truth file. Marker classes: "
               "an id below --crook-ids-below (default 6) is a shepherd's crook (class 0), any other id a canker "
-              "(class 1), unless --class ID=CLASS (or [calib.markers] class_overrides) says otherwise; the "
-              "paper's trees number crooks first: below 4 (tree 1), 6 (trees 2, 3, 5), 8 (tree 4), 7 (lab "
-              "tree). The map as applied is printed and written in the file's header.", """\
+              "(class 1), unless --class ID=CLASS, --classes-from GT (or [calib.markers] class_overrides) says "
+              "otherwise; the paper's trees number crooks first: below 4 (tree 1), 6 (trees 2, 3, 5), 8 (tree 4), "
+              "7 (lab tree). The map as applied is printed and written in the file's header.", """\
   blightscout calib markers survey.mcap --out gt.yaml
+  blightscout calib markers survey/ --out gt.yaml --classes-from sim_tree_4_gt
 """)
     c.add_argument("input", metavar="DIR_OR_MCAP", help="stereo pairs with arm poses, or a recording")
     c.add_argument("--out", required=True, metavar="GT.yaml", help="the ground-truth file to write (required)")
@@ -270,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ids below N are shepherd's crooks, the others cankers (default: 6)")
     c.add_argument("--class", dest="classes", action="append", default=[], metavar="ID=CLASS",
                    help="class of one id: 0/shepherds_crook or 1/canker, repeatable (default: the rule)")
+    c.add_argument("--classes-from", metavar="GT",
+                   help="take each id's class from a GT file, or a bundled one: sim_tree_1_gt .. sim_tree_5_gt, "
+                        "aruco_gt_points_lab (default: the rule)")
     c.add_argument("--min-sightings", type=int, metavar="N",
                    help="markers seen in fewer captures are listed as unconfirmed, not written (default: 2)")
     for c in csub.choices.values():

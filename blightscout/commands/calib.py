@@ -403,6 +403,12 @@ def _marker_options(args, cfg):
 
     base = calib_config(cfg).markers
     overrides = dict(base.class_overrides)
+    if args.classes_from:
+        from calib.ground_truth import BUNDLED_GT_NAMES, bundled_ground_truth_path, load_ground_truth
+
+        name = args.classes_from.removesuffix(".yaml")
+        path = bundled_ground_truth_path(name) if name in BUNDLED_GT_NAMES else Path(args.classes_from)
+        overrides.update({str(mk.id): mk.class_id for mk in load_ground_truth(path).markers})
     by_name = {v: k for k, v in CLASS_NAMES.items()}
     for item in args.classes:
         key, sep, value = item.partition("=")

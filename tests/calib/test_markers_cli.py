@@ -81,6 +81,12 @@ def test_class_map_as_applied_and_a_calibrated_mount(survey, tmp_path, capsys):
     expected = ("class map: ids < 8 -> shepherds_crook (0), other ids -> canker (1); overrides: 1 -> canker (1); "
                 "applied: shepherds_crook: 7; canker: 1")
     assert expected in cap.out and expected in out.read_text()
+    # classes of a bundled tree's GT (tree 4: ids 0-7 crooks, 8-14 cankers)
+    assert main(["calib", "markers", str(folder), "--out", str(out), "--classes-from", "sim_tree_4_gt"] + sets) == 0
+    assert {mk.id: mk.class_id for mk in load_ground_truth(out).markers} == {1: 0, 7: 0}
+    assert "7 -> shepherds_crook (0)" in capsys.readouterr().out
+    assert main(["calib", "markers", str(folder), "--out", str(out), "--classes-from", "nope.yaml"] + sets) == 2
+    assert "nope.yaml" in capsys.readouterr().err
     assert main(["calib", "markers", str(folder), "--out", str(out), "--class", "1=tree"] + sets) == 2
     assert "--class: expected ID=CLASS" in capsys.readouterr().err
 
