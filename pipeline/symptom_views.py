@@ -189,7 +189,7 @@ class SymptomViews:
         from their centroid (the widest view). None without kept views."""
         if not self.views:
             return None
-        pts = np.atleast_2d(np.asarray(points_map, dtype=np.float64))
+        pts = np.asarray(points_map, dtype=np.float64).reshape(-1, 3)  # no symptoms: (0, 3), not (1, 0)
         best, best_key = None, None
         for v in self.views:
             n_in = int(v.project(pts)[1].sum()) if len(pts) else 0
