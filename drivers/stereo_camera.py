@@ -426,6 +426,27 @@ class HarvestersStereoCamera(PairedStereoCamera):
         """Settings the devices lacked (non-strict mode), per camera."""
         return {side: list(d.skipped) for side, d in self._devices.items()}
 
+    def describe(self) -> dict[str, str]:
+        """Per connected camera ("left", "right"): serial, model and the format it is set to, read back from the
+        device's own nodes (DeviceSerialNumber, DeviceModelName, PixelFormat, Width x Height, TriggerMode,
+        ExposureTime); "?" where a node is missing (software producers)."""
+        out = {}
+        for side, dev in self._devices.items():
+            nm = dev.ia.remote_device.node_map
+
+            def val(name: str) -> str:
+                node = _node(nm, name)
+                try:
+                    return str(node.value) if node is not None else "?"
+                except Exception:  # noqa: BLE001 - a node that cannot be read now
+                    return "?"
+
+            serial = val("DeviceSerialNumber")
+            out[side] = (f"serial {serial if serial != '?' else dev.settings.serial_number}, {val('DeviceModelName')}, "
+                         f"{val('PixelFormat')} {val('Width')}x{val('Height')}, trigger {val('TriggerMode')}, "
+                         f"exposure {val('ExposureTime')} us")
+        return out
+
     # ---------------------------------------------------------------- connect / configure
     def _open(self) -> None:
         try:

@@ -1,7 +1,9 @@
 """`blightscout doctor`: check a setup before a run, one line per check: OK, or what to fix.
 
-Checks: the arm answers on its address and reports no error, the trigger board answers `i` with `ih`, both
-cameras are found with the configured serial numbers, the calibration files load and agree, the ROI and
+Checks: the arm answers on its address (within [arm] connect_timeout_s) with no error, not stopped (state 4),
+in the mode the run will use, and prints its serial number, firmware and the joint-limit table in force; the
+trigger board answers `i` with `ih` and confirms its rate and flash duration (printed, WARN when unconfirmed);
+both cameras are found with the configured serial numbers (serial, model and pixel format printed), the calibration files load and agree, the ROI and
 ground truth are valid, disk space for recordings, the clock, and the reachability map cache. With the
 embedded simulation default the same checks run against the fake devices (started for the check), so the
 command itself is exercised without hardware.
@@ -12,7 +14,6 @@ import argparse
 import contextlib
 import datetime as dt
 import shutil
-import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -30,6 +31,41 @@ def _check(name: str, fn: Callable[[], tuple[str, str]], results: list) -> None:
         status, text = FAIL, f"{type(e).__name__}: {e}"
     results.append((status, name, text, time.perf_counter() - t0))
     print(f"  [{status:4s}] {name:14s} {text}", flush=True)
+
+
+#: what to do about a fault found at connect, by fault name (drivers.arm.ArmFault)
+_FIXES = {
+    "EMERGENCY_STOP": "release the emergency stop (button, control box E-IO or three-state switch), then clear "
+                      "the error in UFACTORY Studio",
+    "SERVO_ERROR": "power-cycle the arm (a servo motor error is not cleared by software)",
+    "MODE_CHANGED": "the controller did not take the run's mode: close UFACTORY Studio or any other program "
+                    "connected to it",
+}
+
+
+def arm_verdict(st, fault, arm_cfg, who: str) -> tuple[str, str]:
+    """OK only when the controller is error-free, not stopped (state 4), in the mode the run will use and no
+    fault latched while the driver connected; otherwise FAIL with what to do."""
+    from drivers.xarm_arm import ONLINE_TRAJECTORY_MODE, SERVO_MODE
+
+    names = {SERVO_MODE: "1 (servo)", ONLINE_TRAJECTORY_MODE: "6 (online trajectory)"}
+    want = arm_cfg.mode
+    if st.error_code or (fault is not None and fault.error_code):
+        code = st.error_code or fault.error_code
+        from drivers.arm import describe_error_code, fault_for_error_code
+
+        fix = _FIXES.get(fault_for_error_code(code).value, "find the cause, then clear the error in UFACTORY Studio "
+                                                           "(or let the run clear it: blightscout asks first)")
+        return FAIL, f"{who}: controller error {describe_error_code(code)}; fix: {fix}"
+    if st.state == 4:
+        return FAIL, (f"{who}: the controller stays stopped (state 4) after enabling; fix: release the emergency "
+                      f"stop and enable the arm (UFACTORY Studio), then run doctor again")
+    if st.mode != want:
+        return FAIL, (f"{who}: the controller is in mode {st.mode}, the run uses mode {names.get(want, want)} "
+                      f"([arm] control_mode = {arm_cfg.control_mode!r}); fix: {_FIXES['MODE_CHANGED']}")
+    if fault is not None:
+        return FAIL, f"{who}: {fault}; fix: {_FIXES.get(fault.fault.value, 'see the message, then run doctor again')}"
+    return OK, f"{who}; mode {names.get(st.mode, st.mode)}, state {st.state}, no error"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,21 +88,22 @@ def run(args: argparse.Namespace) -> int:
                 from blightscout.app import start_fake_controller
 
                 host = start_fake_controller(cfg, stack).host
-            with socket.create_connection((host, 502), timeout=2.0):
-                pass
-            from drivers.xarm_arm import XArmDriver
             from dataclasses import replace
 
+            from drivers.xarm_arm import XArmDriver
+
             drv = XArmDriver(replace(cfg.arm, ip=host))
-            drv.connect()
+            drv.connect()  # bounded by [arm] connect_timeout_s
             try:
                 st = drv.read_state()
+                fault = drv.fault
+                ident, table, limits = drv.identity, drv.limit_table, drv.limits
             finally:
                 drv.disconnect()
             sim = " (SIMULATED controller)" if kind == "fake-xarm" else ""
-            if st.error_code:
-                return FAIL, f"{host}: controller error C{st.error_code}: clear it on the pendant{sim}"
-            return OK, f"{host}: mode {st.mode} state {st.state}, no error, joints {[round(float(v), 2) for v in st.q]}{sim}"
+            who = (f"{host}: SN {ident.get('serial', '?')}, firmware {ident.get('firmware', '?')}, joint limits "
+                   f"{table} (J2 <= {limits.upper[1]:.4f}, J3 >= {limits.lower[2]:.4f} rad){sim}")
+            return arm_verdict(st, fault, cfg.arm, who)
 
         def trigger() -> tuple[str, str]:
             nonlocal fake_board
@@ -83,22 +120,30 @@ def run(args: argparse.Namespace) -> int:
                 tcfg = replace(tcfg, port=fake_board.port)
                 sim = " (SIMULATED microcontroller on a pty)"
             board = SerialTriggerBoard(tcfg)
-            board.connect()
+            board.connect()  # i -> ih, then the flash duration and rate of [trigger]
             try:
-                ident = board.identify()
+                ident, settings = board.identity, board.describe_settings()
+                unconfirmed = not all(board.settings_confirmed.values())
             finally:
                 board.disconnect()
-            return OK, f"{tcfg.port} answered {ident!r}{sim}"
+            text = f"{tcfg.port} ({tcfg.baudrate} baud) identified as {ident!r}; {settings}{sim}"
+            if unconfirmed:
+                return WARN, text + "; the board did not confirm a setting: check its firmware's replies"
+            return OK, text
 
         def cameras() -> tuple[str, str]:
             if d.cameras != "harvesters":
-                return OK, f"fake cameras ({d.cameras}, SIMULATED): expose only when the fake board fires"
+                return OK, (f"fake cameras ({d.cameras}, SIMULATED): {cfg.sim.width}x{cfg.sim.height} RGB8, expose "
+                            f"only when the fake board fires")
             from drivers.stereo_camera import HarvestersStereoCamera
 
             cam = HarvestersStereoCamera(cfg.cameras)
             cam.connect()
-            cam.disconnect()
-            return OK, "both cameras found and configured"
+            try:
+                described = cam.describe()
+            finally:
+                cam.disconnect()
+            return OK, "; ".join(f"{side}: {text}" for side, text in described.items())
 
         def calibration() -> tuple[str, str]:
             sm = stereo_model_for(cfg)

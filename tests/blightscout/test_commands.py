@@ -35,6 +35,6 @@ def test_doctor_checks_the_simulated_setup_through_the_real_drivers(capsys, monk
     monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(tmp_path))
     rc = main(["doctor", "--set", "drivers.arm='simulated'"])
     out = capsys.readouterr().out
-    assert "[OK  ] trigger board" in out and "answered 'ih'" in out
+    assert "[OK  ] trigger board" in out and "identified as 'ih'" in out and "rate 1 Hz (confirmed" in out
     assert "[WARN] workspace" in out   # nothing cached in the fresh cache dir
     assert rc == 0

@@ -52,6 +52,10 @@ def test_viky_open_configure_fetch_stop():
         # viky has no trigger/exposure features: lenient mode skips and lists them.
         assert any(s.startswith("TriggerMode=") for s in skipped["left"])
         assert any(s.startswith("ExposureTime=") for s in skipped["right"])
+        # what doctor prints, read back from the devices: serial and pixel format (viky lacks the rest: "?")
+        described = cam.describe()
+        assert described["left"].startswith("serial 0,") and described["right"].startswith("serial 1,")
+        assert "RGBa8" in described["left"] and "trigger ?" in described["left"]
         cam.start(triggered=False)
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline and not (cam.latest_frame("left") and cam.latest_frame("right")):

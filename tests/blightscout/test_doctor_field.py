@@ -1,0 +1,124 @@
+"""`blightscout doctor` and a short `inspect` on the FIELD path (field defaults, the real xArm driver + SDK)
+against the fake controller, with an older and a 1305-series arm; doctor's FAIL cases with their fixes."""
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from blightscout.cli import main
+from mocks.fake_trigger_board import FakeTriggerBoard
+from mocks.fake_xarm_controller import NEW_SERIES_SN, OLD_SERIES_SN, FakeControllerBindError, FakeXArmConfig, \
+    FakeXArmController
+
+pytestmark = pytest.mark.root
+SERIES = pytest.mark.parametrize("serial", [OLD_SERIES_SN, NEW_SERIES_SN], ids=["sn1200", "sn1305"])
+
+
+@pytest.fixture
+def controller(request):
+    started = []
+
+    def start(**cfg) -> FakeXArmController:
+        try:
+            fake = FakeXArmController.on_free_loopback(config=FakeXArmConfig(**cfg))
+        except FakeControllerBindError as e:
+            pytest.skip(f"fake xArm controller needs ports 502/30001-30003 on 127.0.0.N: {e}")
+        started.append(fake)
+        return fake
+
+    yield start
+    for fake in started:
+        fake.stop()
+
+
+def field_file(tmp_path, host: str, extra: str = "") -> str:
+    """A field setup: the real xArm driver at `host`; trigger board and cameras simulated (no hardware here)."""
+    f = tmp_path / "field.toml"
+    f.write_text(f'base = "field"\n\n[drivers]\narm = "xarm"\ntrigger = "fake"\ncameras = "sim"\n\n'
+                 f'[arm]\nip = "{host}"\nmode_switch_timeout_s = 0.6\n\n[trigger]\nopen_settle_s = 0.0\n\n'
+                 f'[sim]\nwidth = 160\nheight = 120\n\n[workspace]\nn_samples = 20000\n{extra}')
+    return str(f)
+
+
+def _line(out: str, check: str) -> str:
+    m = re.search(rf"^\s+\[(\w+)\s*\] {re.escape(check)}\s+(.*)$", out, re.M)
+    assert m, out
+    return f"{m.group(1)} {m.group(2)}"
+
+
+@SERIES
+def test_doctor_on_the_field_path_reports_the_arm_and_its_limit_table(tmp_path, capsys, monkeypatch, controller,
+                                                                      serial):
+    monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(tmp_path / "cache"))
+    fake = controller(serial_number=serial)
+    rc = main(["doctor", "--config", field_file(tmp_path, fake.host)])
+    out = capsys.readouterr().out
+    arm = _line(out, "arm")
+    table = "xarm6-sn1305 (J2 <= 2.0246" if serial == NEW_SERIES_SN else "xarm6-type6 (J2 <= 2.0944"
+    assert arm.startswith("OK ") and f"SN {serial}" in arm and "firmware 2.5.0" in arm and table in arm, arm
+    assert "mode 1 (servo)" in arm
+    trig = _line(out, "trigger board")
+    assert trig.startswith("OK ") and "'ih'" in trig and "rate 1 Hz (confirmed" in trig and "flash 200 ms" in trig
+    assert rc == 0, out
+
+
+@pytest.mark.parametrize("setup, needle", [
+    ({"inject": 22}, r"controller error C22 Self-collision error; fix:"),
+    ({"inject": 2}, r"controller error C2 .*; fix: release the emergency stop"),
+    ({"stuck_stopped": True}, r"stays stopped \(state 4\).*; fix: release the emergency stop"),
+    ({"locked_mode": 0}, r"in mode 0, the run uses mode 1 \(servo\).*; fix: .*close UFACTORY Studio"),
+], ids=["latched-error", "estop-io", "state-4", "wrong-mode"])
+def test_doctor_fails_a_controller_the_run_could_not_use(tmp_path, capsys, monkeypatch, controller, setup, needle):
+    monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(tmp_path / "cache"))
+    inject = setup.pop("inject", None)
+    fake = controller(serial_number=NEW_SERIES_SN, **setup)
+    if inject:
+        fake.inject_error(inject)
+    rc = main(["doctor", "--config", field_file(tmp_path, fake.host)])
+    out = capsys.readouterr().out
+    arm = _line(out, "arm")
+    assert arm.startswith("FAIL ") and re.search(needle, arm), arm
+    assert f"SN {NEW_SERIES_SN}" in arm  # the identity is printed even when the check fails
+    assert rc == 1 and "fix: arm" in out.splitlines()[-1]
+
+
+def test_doctor_gives_up_on_a_silent_controller_at_the_deadline(tmp_path, capsys, monkeypatch, controller):
+    monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(tmp_path / "cache"))
+    fake = controller()
+    fake.hang(None)
+    rc = main(["doctor", "--config", field_file(tmp_path, fake.host), "--set", "arm.connect_timeout_s=1.0"])
+    arm = _line(capsys.readouterr().out, "arm")
+    assert rc == 1 and arm.startswith("FAIL ") and "no answer within 1 s" in arm
+
+
+def test_doctor_warns_when_the_board_does_not_confirm_its_settings(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(tmp_path / "cache"))
+    f = tmp_path / "board.toml"
+    with FakeTriggerBoard(reword={"f": "done", "c": "OK"}) as board:
+        f.write_text(f'[drivers]\narm = "simulated"\ntrigger = "serial"\ncameras = "sim"\n'
+                     f'[trigger]\nport = "{board.port}"\nopen_settle_s = 0.0\ntimeout_s = 0.3\n')
+        main(["doctor", "--config", str(f)])
+    trig = _line(capsys.readouterr().out, "trigger board")
+    assert trig.startswith("WARN ") and "UNCONFIRMED" in trig and "'ih'" in trig
+
+
+@pytest.mark.slow
+@SERIES
+def test_short_inspect_on_the_field_path(tmp_path, capsys, monkeypatch, controller, serial):
+    from tests.conftest import free_port
+
+    monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(tmp_path / "cache"))
+    fake = controller(serial_number=serial)
+    cfg = field_file(tmp_path, fake.host, extra=f'\n[bus]\nhub = "tcp/127.0.0.1:{free_port()}"\n')
+    rc = main(["inspect", "--config", cfg, "--views", "2", "--out", str(tmp_path / "runs"), "--speed-scale", "1.0"])
+    out, err = capsys.readouterr()
+    assert rc == 0, out + err
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    import json
+
+    st = json.loads((run_dir / "run.json").read_text())
+    assert st["state"] == "completed", st
+    assert len([c for c in fake.servo_log() if c.accepted]) > 10  # the arm really moved, through the SDK
+    resolved = (run_dir / "config.toml").read_text()
+    assert "watchdog_cycles = 30" in resolved  # the field defaults, not the simulation's 25
