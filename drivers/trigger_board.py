@@ -407,6 +407,9 @@ class SerialTriggerBoard:
             try:
                 while True:
                     line = self._read_line(deadline, cmd)
+                    if line is not None and line.strip() == TRIGGER_ACK and self._unacked > 0:
+                        self._unacked -= 1  # the late ack of an earlier trigger, not part of this reply
+                        continue
                     if line is None:
                         if not lines:
                             raise TriggerBoardNoReply(f"trigger board at {self.config.port}: no reply to {shown!r} "

@@ -325,3 +325,18 @@ def test_a_descriptor_closed_under_the_driver_is_a_disconnect(fake):
         board.trigger()
     assert not board.connected
     board.disconnect()
+
+
+def test_a_late_ack_inside_another_reply_is_accounted_for():
+    """The late ack of a timed-out trigger arrives during a rate change: it is not part of that reply, and the
+    next trigger does not wait for it again."""
+    with FakeTriggerBoard(reword={"c": "rate {v}"}) as fake:  # no end line: 'c' waits its whole window
+        with SerialTriggerBoard(_cfg(fake, timeout_s=0.4, late_reply_s=3.0)) as board:
+            fake.set_fault(BoardFault.SLOW_REPLY, count=1, slow_reply_s=0.6)
+            with pytest.raises(TriggerBoardNoReply):
+                board.trigger()
+            board.set_rate_hz(4)  # its reply window (0.4 .. 0.8 s) sees the late ack at 0.6 s
+            assert board.rate_hz == 4 and "Single trigger" not in board.describe_settings()
+            t0 = time.monotonic()
+            assert board.trigger().seq == 1
+            assert time.monotonic() - t0 < 1.5  # not the 3 s late_reply_s wait
