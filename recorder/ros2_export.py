@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import struct
+import sys
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -302,12 +303,12 @@ def export_ros2(recording: str | Path, out_dir: str | Path) -> ExportResult:
 def export_main(args: argparse.Namespace) -> int:
     """`blightscout export --ros2 IN.mcap OUT_DIR`."""
     if not args.ros2:
-        print("error: choose an export format (--ros2)")
+        print("blightscout export: choose the format: --ros2 (the only one)", file=sys.stderr)
         return 2
     try:
         res = export_ros2(args.input, args.output)
     except (ExportError, RecordingReadError) as e:
-        print(f"error: {e}")
+        print(f"blightscout export: {e}", file=sys.stderr)
         return 2
     print(f"wrote ROS 2 bag {res.bag_dir} ({sum(res.counts.values())} messages on {len(res.counts)} topics):")
     for t in sorted(res.counts):

@@ -222,6 +222,14 @@ class BlightscoutViewer:
                       dict(zip(self.chain.movable_joints, js.position)))
 
     def _camera_pose(self, frame_id: str, js=None) -> np.ndarray | None:
+        """T_world_frame: URDF forward kinematics at the capture's joint state, else the tf tree. A frame whose
+        recorded static transform hangs off another camera (right from left: the stereo calibration) is placed
+        from that camera, not from the URDF's nominal mount."""
+        parent = self._tf.get(frame_id, (None,))[0]
+        if parent in (LEFT_FRAME, RIGHT_FRAME) and parent != frame_id:
+            T_parent = self._camera_pose(parent, js)
+            if T_parent is not None:
+                return T_parent @ self._tf[frame_id][1]
         if self.chain is not None and js is not None and len(js.position):
             q = dict(zip(js.names, js.position)) if js.names else dict(zip(self.chain.movable_joints, js.position))
             poses = self.chain.link_poses(q)

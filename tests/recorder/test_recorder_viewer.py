@@ -175,3 +175,19 @@ def test_live_viewer_logs_bus_messages_into_a_file(tmp_path, bus_config):
     assert result["blightscout.JointState"] >= 3
     from rerun.chunk import RrdReader
     assert "/world/robot/arm/link6" in RrdReader(str(tmp_path / "live.rrd")).store().summary()
+
+
+def test_right_camera_is_placed_by_the_recorded_stereo_extrinsics():
+    from recorder.viewer import new_recording
+    rec = new_recording()
+    rec.memory_recording()
+    viewer = BlightscoutViewer(rec, _urdf())
+    tf = FrameTransforms()
+    t = tf.transforms.add(parent_frame_id="camera_left_optical_frame", child_frame_id="camera_right_optical_frame")
+    t.translation.x, t.translation.y, t.rotation.w = 0.0604, 0.001, 1.0
+    viewer.log_tf(tf)
+    js = JointState(names=NAMES, position=Q)
+    T_left = viewer._camera_pose("camera_left_optical_frame", js)
+    T_right = viewer._camera_pose("camera_right_optical_frame", js)
+    np.testing.assert_allclose(np.linalg.inv(T_left) @ T_right[:, 3], [0.0604, 0.001, 0, 1], atol=1e-9)
+    rec.disconnect()
