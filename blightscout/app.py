@@ -354,9 +354,13 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     from pipeline.planning.feasibility import RobotFeasibility
     from pipeline.planning.planner import make_planner
 
+    bus = cfg.bus
+    if cfg.run.drivers == "attach":
+        from blightscout.attach import probe_drivers
+
+        probe_drivers(bus, cfg.run.attach_timeout_s)   # no hub / no drivers: one line, before anything slow
     scene = build_scene(cfg)
     owner.update(scene=scene.description)
-    bus = cfg.bus
     robot = build_robot(cfg, cfg.run.speed_scale)
     eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
     stereo_model = stereo_model_for(cfg)
@@ -380,19 +384,26 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     pipeline_node = None
     error: BaseException | None = None
     try:
-        # the run's own hub: the configured one when free (viewers find it), else a private port; never
-        # another run's bus (bus.rendezvous)
-        drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="run")
-        nodes.append((drivers, _run_reporting_error(drivers)))
-        _warm_kernels(cfg, term)             # while the drivers start
-        if not drivers.ready.wait(60) or drivers.error:
-            raise StartupError(f"the drivers node did not start: {drivers.error or 'no answer within 60 s'}")
-        bus = drivers.bus
-        if progress:
-            print(f"bus: {bus.hub} (robot {bus.robot!r}); watch live with: blightscout view "
-                  f"--set bus.hub={bus.hub}", flush=True)
-        if on_drivers is not None:
-            on_drivers(drivers)
+        if cfg.run.drivers == "attach":
+            from blightscout.attach import wait_for_drivers
+
+            pipeline_node = Node("pipeline", bus, role="member").open()   # no hub: one line at once
+            wait_for_drivers(pipeline_node, cfg.run.attach_timeout_s)
+            _warm_kernels(cfg, term)
+        else:
+            # the run's own hub: the configured one when free (viewers find it), else a private port; never
+            # another run's bus (bus.rendezvous)
+            drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="run")
+            nodes.append((drivers, _run_reporting_error(drivers)))
+            _warm_kernels(cfg, term)             # while the drivers start
+            if not drivers.ready.wait(60) or drivers.error:
+                raise StartupError(f"the drivers node did not start: {drivers.error or 'no answer within 60 s'}")
+            bus = drivers.bus
+            if progress:
+                print(f"bus: {bus.hub} (robot {bus.robot!r}); watch live with: blightscout view "
+                      f"--set bus.hub={bus.hub}", flush=True)
+            if on_drivers is not None:
+                on_drivers(drivers)
         if cfg.run.record:
             from recorder.recorder_node import RecorderNode
 
@@ -403,7 +414,8 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
             recorder = RecorderNode(run_dir / rec_name, bus, cfg.recorder, attachments=att)
             nodes.append((recorder, recorder.run_in_thread()))
             recorder.ready.wait(10)
-        pipeline_node = Node("pipeline", bus).open()
+        if pipeline_node is None:
+            pipeline_node = Node("pipeline", bus).open()
         metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=start_k > 0, simulated=cfg.drivers.simulated)
 
         def on_view(rec, lp) -> None:

@@ -107,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue a stopped run from its saved map (default: start a new run)")
     p.add_argument("--rerun", action="store_true", help="also write a Rerun recording, viewer.rrd (default: off)")
     p.add_argument("--no-record", action="store_true", help="do not write recording.mcap (default: record)")
+    p.add_argument("--drivers", choices=["start", "attach"],
+                   help="start: run the drivers of [drivers] in this process; attach: use drivers already on "
+                        "[bus] hub (blightscout drivers / replay --serve), fail in [run] attach_timeout_s if none "
+                        "answer (default: [run] drivers, start)")
 
     p = _verb(sub, "drivers", "run the drivers node alone (arm, trigger board, cameras) on the bus",
               "The devices of the config (real or fake) as one node on the bus, for setups where the pipeline, "

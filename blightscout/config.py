@@ -56,6 +56,11 @@ class RunConfig:
         capture_retries: extra triggers when a capture is missed.
         seed: added to the seeds of everything random in the run (planner k-means, the simulated oracle
             detector's noise), so that repeated runs differ; 0 keeps the sections' own seeds.
+        drivers: "start" (the drivers node of [drivers] runs inside this process, on the run's own bus) or
+            "attach" (use drivers already running on [bus] hub: `blightscout drivers`, another host, or
+            `blightscout replay FILE --serve`; none start here).
+        attach_timeout_s: with drivers = "attach", how long to wait for the drivers' first joint state
+            before failing with one line.
     """
     name: str = "inspect"
     output_dir: str = "runs"
@@ -67,8 +72,12 @@ class RunConfig:
     rerun: bool = False
     capture_retries: int = 2
     seed: int = 0
+    drivers: Literal["start", "attach"] = "start"
+    attach_timeout_s: float = 5.0
 
     def __post_init__(self) -> None:
+        if self.attach_timeout_s <= 0:
+            raise ValueError(f"attach_timeout_s: must be > 0, got {self.attach_timeout_s}")
         if self.viewpoints < 1:
             raise ValueError(f"viewpoints: must be >= 1, got {self.viewpoints}")
         if not 0.0 < self.speed_scale <= 1.0:

@@ -55,11 +55,13 @@ def alive_key(robot: str, node: str = "*") -> str:
 
 
 def alive_nodes(session: zenoh.Session, robot: str, node: str = "*", timeout_s: float = 1.0) -> list[str]:
-    """Names of the nodes of `robot` alive on the bus now (liveliness tokens)."""
+    """Names of the nodes of `robot` alive on the bus now (liveliness tokens); `robot/node` when `robot` is
+    a wildcard."""
     out = []
     for r in session.liveliness().get(alive_key(robot, node), timeout=timeout_s):
         if r.ok is not None:
-            out.append(str(r.ok.key_expr).split("/")[2])
+            parts = str(r.ok.key_expr).split("/")
+            out.append(parts[2] if "*" not in robot else f"{parts[1]}/{parts[2]}")
     return sorted(set(out))
 
 

@@ -79,7 +79,8 @@ def _clean(err: Exception) -> str:
 
 
 def _tcp_probe(endpoint: str, timeout_s: float = 0.5) -> bool | None:
-    """After a failed connect only (diagnosis, not a check before binding): does anything accept TCP there?"""
+    """Does anything accept TCP there? Only to explain a failed or hopeless connect, never as a check before
+    binding (a hub binds, and the bind itself says whether the port is taken)."""
     proto, host, port = split_endpoint(endpoint)
     if proto not in ("tcp", "tls") or port is None:
         return None
@@ -155,6 +156,10 @@ def _open_hub(cfg: BusConfig) -> Joined:
 
 
 def _open_member(cfg: BusConfig) -> Joined:
+    if is_loopback(cfg.hub) and _tcp_probe(cfg.hub, timeout_s=0.2) is False:
+        # a refused loopback connect is final: say so now instead of after Zenoh's connect timeout
+        raise _NobodyThere(f"bus: no hub at {cfg.hub}: nothing listens there (start `blightscout drivers`, "
+                           "or any blightscout verb, on that host first)")
     try:
         return Joined(open_session(cfg, role="member"), "member", cfg.hub)
     except zenoh.ZError as e:

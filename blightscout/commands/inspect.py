@@ -20,6 +20,8 @@ def flag_overrides(args: argparse.Namespace) -> dict:
         run["dry_run"] = True
     if args.rerun:
         run["rerun"] = True
+    if getattr(args, "drivers", None):
+        run["drivers"] = args.drivers
     if args.no_record:
         run["record"] = False
     if args.tree is not None:
