@@ -25,6 +25,7 @@ import json
 import logging
 import re
 import socket
+import time
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -94,6 +95,17 @@ def _tcp_probe(endpoint: str, timeout_s: float = 0.5) -> bool | None:
 _WARNED: set[tuple[str, ...]] = set()
 
 
+def _wait_listening(endpoint: str, timeout_s: float) -> bool:
+    """Poll a loopback hub until it accepts TCP (a hub started a moment later is found) or `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if _tcp_probe(endpoint, timeout_s=0.2) is not False:
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.05)
+
+
 def warn_if_exposed(cfg: BusConfig) -> bool:
     """Warn (once per process and set of endpoints) when the bus is reachable from other hosts and nobody is
     authenticated (no user/password, no mutual TLS). Returns whether the config is exposed that way."""
@@ -156,8 +168,8 @@ def _open_hub(cfg: BusConfig) -> Joined:
 
 
 def _open_member(cfg: BusConfig) -> Joined:
-    if is_loopback(cfg.hub) and _tcp_probe(cfg.hub, timeout_s=0.2) is False:
-        # a refused loopback connect is final: say so now instead of after Zenoh's connect timeout
+    if is_loopback(cfg.hub) and not _wait_listening(cfg.hub, cfg.connect_timeout_s):
+        # refused on loopback for the whole timeout: say so, naming the cause (Zenoh would say "Timeout")
         raise _NobodyThere(f"bus: no hub at {cfg.hub}: nothing listens there (start `blightscout drivers`, "
                            "or any blightscout verb, on that host first)")
     try:

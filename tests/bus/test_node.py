@@ -10,6 +10,7 @@ import pytest
 from bus import topics
 from bus.messages import ArmGoal, JointState, RawImage
 from bus.node import BusTimeout, Node, RemoteError, spawn_process
+from bus.rendezvous import BusStartError
 
 
 def _wait(q: queue.Queue, timeout: float = 10.0):
@@ -19,6 +20,13 @@ def _wait(q: queue.Queue, timeout: float = 10.0):
 def test_two_processes_exchange_a_full_image_and_a_joint_state(bus_config):
     proc = spawn_process("tests.bus.echo_node:make_echo", bus_config.hub)
     node = Node("tester", bus_config)
+    deadline = time.time() + 30
+    while True:               # the echo process is the hub; a member without its hub fails fast, so retry
+        try:
+            node.open()
+            break
+        except BusStartError:
+            assert time.time() < deadline, "the echo process never listened"
     try:
         images, joints = queue.Queue(), queue.Queue()
         node.subscribe(topics.CAMERA_RIGHT_IMAGE, images.put, newest_only=False)
