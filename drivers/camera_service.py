@@ -296,6 +296,7 @@ class CameraService:
                     self._waiters.pop(ev.seq, None)
                 if got and not w.error:
                     self.counts["capture_ok"] += 1
+                    self._state, self._message = "running", ""  # a trigger failure before this one is over
                     return True, w.capture_id, ev.seq, f"trigger {ev.seq}" + (f" (attempt {attempt + 1})" if attempt else "")
                 last = w.error or f"no stereo pair for trigger {ev.seq} within {timeout_s:.2f} s"
             self.counts["capture_failed"] += 1

@@ -199,20 +199,22 @@ def test_continuous_mode_publishes_at_board_rate(service):
 
 def test_unplugged_board_is_a_reported_fault(service):
     fake, svc, client, got = service
+    before = svc.counts["trigger_errors"]
     fake.unplug()
     reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r6"), timeout_s=5.0)
     assert not reply.ok and "device gone" in reply.message
     reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="r7"), timeout_s=5.0)
     assert not reply.ok and "reconnect failed" in reply.message and "no device" in reply.message
-    st = _get(got["status"], lambda m: m.node == "drivers/camera" and m.state == "fault")
-    assert "reconnect failed" in st.message
-    assert svc.counts["trigger_errors"] == 2
+    st = _get(got["status"], lambda m: m.node == "drivers/camera" and m.state == "fault"
+              and "reconnect failed" in m.message)  # (a slow warm-up trigger on a loaded host may fault first)
+    assert svc.counts["trigger_errors"] == before + 2
 
 
 def test_board_vanishing_while_a_write_drains_is_a_reported_fault(service):
     """tcdrain fails with termios.error when the device goes away mid-write: the capture fails with one clear
     message, the board is marked gone, the service reports the fault; nothing escapes to the bus."""
     fake, svc, client, got = service
+    before = svc.counts["trigger_errors"]
     real_write = svc.board._ser.write
 
     def write_then_vanish(data):
@@ -224,9 +226,8 @@ def test_board_vanishing_while_a_write_drains_is_a_reported_fault(service):
     reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="v1"), timeout_s=5.0)
     assert not reply.ok and "device gone" in reply.message and "trigger failed" in reply.message
     assert not svc.board.connected
-    st = _get(got["status"], lambda m: m.node == "drivers/camera" and m.state == "fault")
-    assert "device gone" in st.message
-    assert svc.counts["trigger_errors"] == 1
+    _get(got["status"], lambda m: m.node == "drivers/camera" and m.state == "fault" and "device gone" in m.message)
+    assert svc.counts["trigger_errors"] == before + 1
 
 
 def test_stop_and_start_again(service):
