@@ -89,7 +89,8 @@ def test_xarm_driver_on_the_bus_with_stop(nodes):
     except FakeControllerBindError as e:
         pytest.skip(f"fake xArm controller needs ports 502/30001-30003 on 127.0.0.N: {e}")
     server, client = nodes
-    drv = XArmDriver(XArmConfig(ip=fake.host, watchdog_cycles=25, call_timeout_s=0.25))
+    # 1 s watchdog and the SDK's 2 s reply timeout: load on the test machine never trips them
+    drv = XArmDriver(XArmConfig(ip=fake.host, watchdog_cycles=100, call_timeout_s=2.0))
     try:
         drv.connect()
         status = queue.Queue()

@@ -43,11 +43,19 @@ def fake(request):
     f.stop()
 
 
+#: Watchdog and SDK reply timeout of the tests' drivers. The machine running the tests may be loaded by other
+#: jobs: a stream thread descheduled for 117 ms tripped a 100 ms watchdog (2 busy cores). One second of no
+#: progress, and the SDK's own 2 s reply timeout, are far beyond any scheduler hiccup; the tests that trip
+#: them on purpose hang the fake for longer still.
+TEST_WATCHDOG_S = 1.0
+TEST_CALL_TIMEOUT_S = 2.0
+
+
 def _driver(fake, **kw) -> XArmDriver:
-    # The CI machine is shared by many processes: a 400 ms watchdog (100 cycles at 250 Hz) keeps scheduler
-    # hiccups (255 ms seen on a loaded 2-core host) from tripping it; the hung-reply tests hang much longer.
-    kw.setdefault("watchdog_cycles", 100)
-    kw.setdefault("call_timeout_s", 0.25)
+    period = 1.0 / (kw.get("online_rate_hz", XArmConfig.online_rate_hz) if kw.get("control_mode") == "online"
+                    else kw.get("stream_rate_hz", XArmConfig.stream_rate_hz))
+    kw.setdefault("watchdog_cycles", round(TEST_WATCHDOG_S / period))
+    kw.setdefault("call_timeout_s", TEST_CALL_TIMEOUT_S)
     cfg = XArmConfig(ip=fake.host, **{k: v for k, v in kw.items() if k != "workspace_check"})
     drv = XArmDriver(cfg, **({"workspace_check": kw.pop("workspace_check")} if "workspace_check" in kw else {}))
     drv.connect()
@@ -64,6 +72,22 @@ def driver(fake):
 def _move(drv, delta=DELTA, dt=0.004) -> TimedTrajectory:
     q0 = drv.read_state().q
     return point_to_point(q0, q0 + delta, XARM6_LIMITS, dt_s=dt)
+
+
+def _during_stream(fake, action, after_samples: int = 20, **kwargs) -> threading.Thread:
+    """Call action(**kwargs) on a thread once the fake has received `after_samples` more servo commands: mid-
+    stream on a quiet or a loaded machine (a fixed timer can fire before the stream starts, or after it ends)."""
+    n0 = len(fake.servo_log())
+
+    def run() -> None:
+        deadline = time.monotonic() + 30.0
+        while len(fake.servo_log()) < n0 + after_samples and time.monotonic() < deadline:
+            time.sleep(0.002)
+        action(**kwargs)
+
+    th = threading.Thread(target=run, name="during-stream", daemon=True)
+    th.start()
+    return th
 
 
 def _twice_as_fast(t: TimedTrajectory) -> TimedTrajectory:
@@ -193,13 +217,16 @@ def test_injected_controller_errors_end_held_named_and_recoverable(fake, driver,
     _assert_held_and_recoverable(fake, driver, fault)
 
 
-@pytest.mark.parametrize("watchdog_cycles, fault", [(20, ArmFault.STREAM_STALLED), (100, ArmFault.CALL_TIMEOUT)])
-def test_hung_reply_stops_the_arm_and_says_the_stop_was_confirmed(fake, watchdog_cycles, fault):
-    """A reply that comes 1 s late: the watchdog (80 ms here) or the 250 ms call timeout, whichever is first,
-    ends the stream; once the controller answers again the stop is confirmed, and the message says so."""
-    driver = _driver(fake, stream_rate_hz=250.0, watchdog_cycles=watchdog_cycles)
+@pytest.mark.parametrize("watchdog_s, call_timeout_s, fault", [(0.4, 1.2, ArmFault.STREAM_STALLED),
+                                                             (2.5, 0.25, ArmFault.CALL_TIMEOUT)])
+def test_hung_reply_stops_the_arm_and_says_the_stop_was_confirmed(fake, watchdog_s, call_timeout_s, fault):
+    """A controller that stops answering for 1.5 s: the watchdog or the SDK's reply timeout, whichever is
+    first (by at least 0.8 s, so load cannot swap them), ends the stream; once the controller answers again
+    the stop is confirmed, and the message says so."""
+    driver = _driver(fake, stream_rate_hz=250.0, watchdog_cycles=round(watchdog_s * 250.0),
+                     call_timeout_s=call_timeout_s, stop_timeout_s=5.0)
     try:
-        fake.hang(1.0, after_commands=30)
+        fake.hang(1.5, after_commands=30)
         res = driver.execute(_move(driver))
         assert not res.ok and res.fault == fault
         assert res.stop_confirmed is True and "confirmed state 4" in res.message
@@ -212,7 +239,7 @@ def test_hung_reply_stops_the_arm_and_says_the_stop_was_confirmed(fake, watchdog
 
 
 def test_disconnect_mid_stream_is_named_and_recovered_by_reconnecting(fake, driver):
-    threading.Timer(0.15, fake.drop_connections).start()
+    _during_stream(fake, fake.drop_connections)
     res = driver.execute(_move(driver))
     assert not res.ok and res.fault == ArmFault.DISCONNECTED
     assert not driver.connected
@@ -221,7 +248,7 @@ def test_disconnect_mid_stream_is_named_and_recovered_by_reconnecting(fake, driv
 
 
 def test_external_stop_mid_stream_is_named(fake, driver):
-    threading.Timer(0.15, fake.external_command, kwargs={"state": 4}).start()  # stop pressed in Studio
+    _during_stream(fake, fake.external_command, state=4)  # stop pressed in Studio
     res = driver.execute(_move(driver))
     assert not res.ok and res.fault == ArmFault.STOPPED
     _assert_held_and_recoverable(fake, driver, ArmFault.STOPPED)
@@ -231,7 +258,7 @@ def test_external_stop_mid_stream_is_named(fake, driver):
 def test_external_mode_change_mid_stream_is_named(fake, driver):
     # In mode 0 set_servo_angle_j returns 0 and only logs "The mode may be incorrect": the driver's own
     # mode check must catch it.
-    threading.Timer(0.15, fake.external_command, kwargs={"mode": 0}).start()  # another client set mode 0
+    _during_stream(fake, fake.external_command, mode=0)  # another client set mode 0
     res = driver.execute(_move(driver))
     assert not res.ok and res.fault == ArmFault.MODE_CHANGED and "mode 0" in res.message
     assert fake.state == 4
@@ -240,7 +267,7 @@ def test_external_mode_change_mid_stream_is_named(fake, driver):
 
 
 def test_stop_request_stops_now_and_latches_nothing(fake, driver):
-    threading.Timer(0.2, driver.stop).start()
+    _during_stream(fake, driver.stop, after_samples=40)
     res = driver.execute(_move(driver))
     assert not res.ok and res.fault == ArmFault.STOP_REQUESTED
     assert fake.state == 4 and driver.fault is None
@@ -250,7 +277,7 @@ def test_stop_request_stops_now_and_latches_nothing(fake, driver):
 def test_hold_request_decelerates_smoothly_and_holds(fake, driver):
     traj = _move(driver)
     fake.clear_logs()
-    threading.Timer(0.3, driver.hold).start()
+    _during_stream(fake, driver.hold, after_samples=60)
     res = driver.execute(traj)
     assert res.fault == ArmFault.HOLD_REQUESTED and driver.fault is None
     received = np.array([r.q for r in fake.servo_log()])

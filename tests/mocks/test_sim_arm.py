@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -81,15 +82,29 @@ def test_emergency_stop_is_not_software_clearable(arm):
         arm.clear_faults()
 
 
+def _after_samples(arm, action, n: int = 10) -> None:
+    """Call action() on a thread once the arm has sent n more samples: mid-motion however loaded the machine
+    is (a fixed timer may fire before the motion starts)."""
+    n0 = len(arm.sent_log)
+
+    def run() -> None:
+        deadline = time.monotonic() + 30.0
+        while len(arm.sent_log) < n0 + n and time.monotonic() < deadline:
+            time.sleep(0.002)
+        action()
+
+    threading.Thread(target=run, daemon=True).start()
+
+
 def test_stop_and_hold_during_a_real_time_motion():
     with SimulatedArm(SimArmConfig(time_scale=1.0)) as arm:
         traj = _move(arm, DELTA * 3)
-        threading.Timer(0.15, arm.stop).start()
+        _after_samples(arm, arm.stop)
         res = arm.execute(traj)
         assert res.fault == ArmFault.STOP_REQUESTED and arm.fault is None and arm.read_state().state == 4
         traj = _move(arm, -DELTA * 3)
         n_before = len(arm.sent_log)
-        threading.Timer(0.15, arm.hold).start()
+        _after_samples(arm, arm.hold)
         res = arm.execute(traj)
         assert res.fault == ArmFault.HOLD_REQUESTED and arm.fault is None
         sent = np.array([q for _, q in arm.sent_log[n_before:]])
