@@ -195,6 +195,7 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
 
             renderer = stack.enter_context(StereoRenderer(scene.sim_tree, load_rig_stereo_model(),
                                                           cfg.sim.width, cfg.sim.height))
+            renderer.warm_up()  # compile the shading kernels before the first capture's timeout runs
             source = SimCameraSource(renderer, robot_model)
         else:
             from mocks.replay_source import ReplayImageSource

@@ -416,6 +416,14 @@ class StereoRenderer:
         h, w = self.height, self.width
         return CameraRender(rgb.reshape(h, w, 3), depth.reshape(h, w), inst.reshape(h, w))
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the shading kernels now by rendering one pair from the tree's
+        centre. The first compile takes seconds, tens of seconds on a busy machine: done at start-up it cannot
+        make the first capture miss its timeout."""
+        T = np.eye(4)
+        T[:3, 3] = self._centre
+        self.render(T)
+
     def render(self, T_map_leftoptical: np.ndarray, noise_seed: int = 0) -> SimStereoFrame:
         """Render the SIMULATED stereo pair from the left optical pose (4x4, map frame)."""
         T_l = np.asarray(T_map_leftoptical, dtype=np.float64)

@@ -213,3 +213,15 @@ def test_gt_positions_are_on_the_rendered_symptom_pixels(renderer, tree):
         win = cam.instance_ids[v - 1:v + 2, u - 1:u + 2]
         assert (win == s.id).any(), f"symptom {s.id}: GT pixel ({u}, {v}) shows {np.unique(win)}"
         assert abs(float(np.median(cam.depth[v - 1:v + 2, u - 1:u + 2])) - p_cam[2]) < 0.006
+
+
+def test_warm_up_compiles_the_shading_kernels(renderer):
+    """After warm_up() the numba kernels a capture needs exist for the argument types a render passes, so the
+    first capture does not wait for a compile (which took over 30 s on a loaded machine with a cold cache)."""
+    from mocks.sim import renderer as renderer_module
+
+    renderer.warm_up()
+    assert renderer_module._shade.signatures and renderer_module._rotate_rays.signatures
+    n_before = len(renderer_module._shade.signatures)
+    renderer.render(look_at((0.0, -0.2, 1.0), (0.0, -1.0, 1.0)))
+    assert len(renderer_module._shade.signatures) == n_before  # the capture reused warm_up's compilation
