@@ -26,6 +26,7 @@ fails the gate unless forced (and then marks the file as forced).
 """
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import tomllib
@@ -350,6 +351,50 @@ def _consistent(A: list[np.ndarray], B: list[np.ndarray], opts: HandEyeOptions, 
     return fit is not None and all(_score(a, b, *fit, opts)[0] <= 1.0 for a, b in zip(A, B))
 
 
+def _find_culprits(A: list[np.ndarray], B: list[np.ndarray], opts: HandEyeOptions, methods: tuple[str, ...]
+                   ) -> dict[int, tuple[float, float]] | None:
+    """The fewest views without which the rest agree (every per-view score <= 1 under a closed-form fit of
+    the rest), each with its held-out board pose error (mm, deg): every single view, then every pair (a
+    swapped pair corrupts a small set too much for one-at-a-time removal), then greedy leave-one-out (drop
+    the view whose held-out board pose is worst) down to 4 views, which still over-determine X. None if no
+    such set is found."""
+    n = len(A)
+
+    def without(excl: tuple[int, ...]) -> tuple[dict[int, tuple[float, float]], float] | None:
+        rest = [j for j in range(n) if j not in excl]
+        fit = _consistency_fit([A[j] for j in rest], [B[j] for j in rest], methods)
+        if fit is None:
+            return None
+        worst_rest = max(_score(A[j], B[j], *fit, opts)[0] for j in rest)
+        if worst_rest > 1.0:
+            return None
+        return {i: _score(A[i], B[i], *fit, opts)[1:] for i in excl}, worst_rest
+
+    for size in (1, 2):
+        if n - size < 4:
+            break
+        found = [r for r in (without(c) for c in itertools.combinations(range(n), size)) if r is not None]
+        if found:
+            return min(found, key=lambda r: r[1])[0]
+    active = list(range(n))
+    removed: dict[int, tuple[float, float]] = {}
+    while len(active) > 4:
+        worst = None
+        for i in active:
+            rest = [j for j in active if j != i]
+            fit = _consistency_fit([A[j] for j in rest], [B[j] for j in rest], methods)
+            if fit is not None:
+                s = _score(A[i], B[i], *fit, opts)
+                worst = s + (i,) if worst is None or s[0] > worst[0] else worst
+        if worst is None or worst[0] <= 1.0:
+            return None
+        removed[worst[3]] = (worst[1], worst[2])
+        active.remove(worst[3])
+        if _consistent([A[i] for i in active], [B[i] for i in active], opts, methods):
+            return removed
+    return None
+
+
 def assess_hand_eye(res: HandEyeResult, T_base_flange: list[np.ndarray], T_cam_board: list[np.ndarray],
                     opts: HandEyeOptions, *, board_points: list[np.ndarray] | None = None,
                     image_points: list[np.ndarray] | None = None, K: np.ndarray | None = None,
@@ -367,44 +412,13 @@ def assess_hand_eye(res: HandEyeResult, T_base_flange: list[np.ndarray], T_cam_b
             or (v.reprojection_px is not None and v.reprojection_px > opts.max_view_reprojection_px)]
     if not over:
         return q
-    methods = tuple(dict.fromkeys(("PARK", "TSAI", "HORAUD", "DANIILIDIS", "ANDREFF")))
+    methods = ("PARK", "TSAI", "HORAUD", "DANIILIDIS", "ANDREFF")  # closed forms for the checks, in this order
     limits = (f"limits {opts.max_view_translation_mm:g} mm / {opts.max_view_rotation_deg:g} deg / "
               f"{opts.max_view_reprojection_px:g} px")
-    # greedy leave-one-out: drop the view whose held-out board pose is worst until the rest agree
-    active = list(range(len(A)))
-    suspects: dict[str, str] = {}
-    agreed = False
-    while len(active) > opts.min_poses:
-        if _consistent([A[i] for i in active], [B[i] for i in active], opts, methods):
-            agreed = True
-            break
-        worst = None
-        for i in active:
-            rest = [j for j in active if j != i]
-            fit = _consistency_fit([A[j] for j in rest], [B[j] for j in rest], methods)
-            if fit is None:
-                continue
-            s = _score(A[i], B[i], *fit, opts)
-            if worst is None or s[0] > worst[1][0]:
-                worst = (i, s)
-        if worst is None or worst[1][0] <= 1.0:
-            break
-        i, (_s, mm, deg) = worst
-        suspects[names[i]] = f"held-out board pose off by {mm:.1f} mm / {deg:.2f} deg"
-        active.remove(i)
-    else:
-        agreed = _consistent([A[i] for i in active], [B[i] for i in active], opts, methods)
     worst_txt = ", ".join(f"{v.name} ({v.translation_mm:.1f} mm / {v.rotation_deg:.2f} deg"
                           + (f" / {v.reprojection_px:.1f} px" if v.reprojection_px is not None else "") + ")"
                           for v in sorted(over, key=lambda v: -v.translation_mm)[:4])
-    if agreed and suspects and len(suspects) <= len(A) // 3:
-        q.suspects = suspects
-        q.problems.append(f"the joint state of view(s) {', '.join(suspects)} does not belong to its image "
-                          f"(without them the other {len(active)} views agree within the per-view limits; "
-                          + "; ".join(f"{k}: {v}" for k, v in suspects.items())
-                          + "): swapped or mislabelled joint states? fix or remove those captures")
-        return q
-    # no small set of culprits: joint states shifted against the images?
+    # joint states shifted against the images? (cheap: a few fits; every view is wrong then)
     if order is not None:
         F = [np.asarray(f, float) for f in order.flanges]
         for shift in (1, -1, 2, -2):
@@ -419,6 +433,16 @@ def assess_hand_eye(res: HandEyeResult, T_base_flange: list[np.ndarray], T_cam_b
                                   f"{len(pairs)} views agree); as paired, the views disagree (worst: {worst_txt}; "
                                   f"{limits}): a joint state sampled at the wrong capture?")
                 return q
+    # else the fewest views whose joint state does not belong to their image
+    culprits = _find_culprits(A, B, opts, methods)
+    if culprits and len(culprits) <= len(A) // 3:
+        q.suspects = suspects = {names[i]: f"held-out board pose off by {mm:.1f} mm / {deg:.2f} deg"
+                                 for i, (mm, deg) in sorted(culprits.items(), key=lambda kv: -kv[1][0])}
+        q.problems.append(f"the joint state of view(s) {', '.join(suspects)} does not belong to its image "
+                          f"(without them the other {len(A) - len(culprits)} views agree within the per-view limits; "
+                          + "; ".join(f"{k}: {v}" for k, v in suspects.items())
+                          + "): swapped or mislabelled joint states? fix or remove those captures")
+        return q
     q.problems.append(f"{len(over)} of {len(A)} views exceed the per-view residual limits ({limits}; worst: "
                       f"{worst_txt}) and no small set of views explains it: check that the joint states belong "
                       f"to these images (order, units), that the board did not move and the camera mount is "

@@ -77,6 +77,17 @@ def test_swapped_pair_is_refused_and_named(scene, tmp_path):
     assert "FORCED despite a failed quality gate" in path.read_text()
 
 
+@pytest.mark.parametrize("order", [[1, 0, 2, 3, 4, 5], [0, 1, 5, 3, 4, 2], [0, 1, 2, 0, 4, 5]],
+                         ids=["swap-01", "swap-25", "one-wrong"])
+def test_small_set_names_the_culprits(scene, order):
+    """6 views: one wrong view corrupts a small set's fit too much for one-at-a-time removal; the pair search
+    still names exactly the views whose joint state is not theirs."""
+    rm, cam, qs, _images, views = scene
+    names = [f"{i:03d}" for i in range(6)]
+    res = calibrate_hand_eye_from_views([rm.fk_flange(qs[k]) for k in order], views[:6], cam.K, cam.D, names=names)
+    assert set(res.quality.suspects) == {names[i] for i, k in enumerate(order) if i != k}, res.quality.problems
+
+
 @pytest.mark.parametrize("shift", [1, -1])
 def test_joint_states_shifted_by_one_capture_are_diagnosed(scene, shift):
     # entry k of the joint list holds the joint state of capture k + shift
