@@ -6,9 +6,9 @@ import pytest
 
 from bus import codec, topics
 from bus.convert import cloud_to_msg
-from bus.messages import CameraCalibration, FrameTransforms, JointState, PosesInFrame, RawImage, SceneUpdate
+from bus.messages import (CameraCalibration, FrameTransforms, JointState, PosesInFrame, RawImage, SceneUpdate,
+                          StereoCapture)
 from bus.stereo import split_capture
-from bus.messages import StereoCapture
 from recorder.mcap_writer import McapRecordWriter, McapWriterOptions
 from recorder.robot_description import SCHEMA_DATA, robot_description_key, string_cdr
 from recorder.ros2_export import ExportError, export_ros2
@@ -101,3 +101,26 @@ def test_export_refuses_a_non_empty_directory(tmp_path):
     (tmp_path / "bag" / "x").write_text("")
     with pytest.raises(ExportError, match="not an empty directory"):
         export_ros2(tmp_path / "rec.mcap", tmp_path / "bag")
+
+
+def test_jpeg_recording_exports_compressed_images(tmp_path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    img = np.zeros((48, 64, 3), np.uint8)
+    img[:, :32] = 200
+    msg = RawImage(width=64, height=48, encoding="rgb8", step=192, data=img.tobytes(),
+                   frame_id="camera_left_optical_frame")
+    with McapRecordWriter(tmp_path / "j.mcap", McapWriterOptions(min_free_disk_mb=1, jpeg_quality=90)) as w:
+        w.write(topics.CAMERA_LEFT_IMAGE.key(ROBOT), "foxglove.RawImage", "protobuf",
+                codec.schema_for("foxglove.RawImage"), msg.SerializeToString(), 1_000)
+    export_ros2(tmp_path / "j.mcap", tmp_path / "bag")
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    with Reader(tmp_path / "bag") as reader:
+        (conn,) = reader.connections
+        assert (conn.topic, conn.msgtype) == ("/camera/left/image_raw/compressed", "sensor_msgs/msg/CompressedImage")
+        (c,) = [store.deserialize_cdr(raw, conn.msgtype) for _, _, raw in reader.messages()]
+    import cv2
+    assert c.format == "jpeg" and c.header.frame_id == "camera_left_optical_frame"
+    back = cv2.imdecode(np.asarray(c.data, np.uint8), cv2.IMREAD_COLOR)
+    assert back.shape == (48, 64, 3) and abs(int(back[10, 10, 0]) - 200) < 10
