@@ -2,8 +2,8 @@
 
 The real SerialTriggerBoard talks to the fake microcontroller on a pty; FakeStereoCamera exposes on its
 pulses with the synthetic PatternImageSource (1440x1080 RGB, 2 x 4.7 MB per capture); CameraService
-publishes StereoCapture on a loopback Zenoh bus; a client node in the same process (the default one-process
-deployment) requests captures and receives them.
+publishes each capture (two RawImages + the StereoCapture pairing) on a loopback Zenoh bus; a client node in the
+same process (the default one-process deployment) requests captures and receives them, assembled.
 
 Rows:
 - triggered: sequential camera/capture requests, as the planner issues them (one trigger each);
@@ -26,6 +26,7 @@ from benchmarks.common import percentile_ms, print_table
 from bus import topics
 from bus.messages import CaptureRequest
 from bus.node import BusTimeout, Node
+from bus.stereo import subscribe_captures
 from bus.session import BusConfig
 from drivers.camera_service import CameraService, CameraServiceOptions
 from drivers.joint_sample import JointSample
@@ -57,12 +58,13 @@ def main(argv: list[str]) -> None:
     with FakeTriggerBoard() as fake:
         board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, open_settle_s=0.0, value_delay_s=0.01))
         cam = FakeStereoCamera(fake, PatternImageSource(W, H), _joint_state)
-        drivers = Node("drivers", cfg, role="hub")
+        drivers = Node("drivers", cfg, role="hub").open()   # the hub listens before the client joins
         client = Node("client", cfg)
         svc = CameraService(board, cam, drivers, _joint_state, options=CameraServiceOptions(capture_timeout_s=1.0))
         received: queue.Queue = queue.Queue()
         try:
-            client.subscribe(topics.CAMERA_STEREO, lambda msg: received.put((time.time_ns(), msg)), newest_only=False)
+            # a capture is received when its pairing and both images have arrived (bus/stereo.py)
+            subscribe_captures(client, lambda msg: received.put((time.time_ns(), msg)))
             svc.start()
             deadline = time.monotonic() + 20
             while True:
