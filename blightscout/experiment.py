@@ -5,7 +5,8 @@ writing `<out>/tree<T>/<planner>/run_<R>/`. A run whose directory already says i
 so an interrupted experiment resumes where it stopped.
 
 Aggregation follows the paper: per viewpoint, the mean over classes of the per-class F1 (paper counting) and
-the coverage; per tree the mean and standard deviation over its runs; then the mean of those over trees.
+the coverage (both metrics: ours, known voxel centres in the ROI, and the paper's, known voxels of the
+key-inclusive box over volume / res^3, see pipeline/evaluation/metrics_csv.py); per tree the mean and standard deviation over its runs; then the mean of those over trees.
 A run that ended before the budget (the planner's stop rule) keeps its last values for the later viewpoints.
 """
 from __future__ import annotations
@@ -103,8 +104,12 @@ def run_experiment(specs: list[RunSpec], out: Path, views: int, config_path: str
     return results
 
 
-def read_run_curves(run_dir: Path, views: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """(mean F1 per viewpoint, coverage % per viewpoint), length `views`, from a run's metrics.csv."""
+def read_run_curves(run_dir: Path, views: int, coverage_column: str = "Coverage_Percent"
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(mean F1 per viewpoint, coverage % per viewpoint), length `views`, from a run's metrics.csv.
+
+    coverage_column: "Coverage_Percent" (ours) or "Coverage_Paper_Percent" (the paper's metric; NaN where a
+    file lacks it)."""
     f = run_dir / "metrics.csv"
     if not f.exists():
         return None
@@ -113,7 +118,8 @@ def read_run_curves(run_dir: Path, views: int) -> tuple[np.ndarray, np.ndarray] 
     with open(f) as fh:
         for row in csv.DictReader(fh):
             k = int(row["Viewpoint"])
-            cov[k] = float(row["Coverage_Percent"])
+            cell = row.get(coverage_column) or ""
+            cov[k] = float(cell) if cell != "" else np.nan
             if row["F1_Score"] != "":
                 f1.setdefault(k, []).append(float(row["F1_Score"]))
     if not cov:
@@ -137,6 +143,8 @@ class Aggregate:
     cov_curve: np.ndarray
     cov_std: np.ndarray
     runs: int
+    cov_paper_curve: np.ndarray | None = None  # the paper's coverage metric (metrics.csv Coverage_Paper_Percent)
+    cov_paper_std: np.ndarray | None = None
 
 
 def aggregate(out: Path, specs: list[RunSpec], views: int) -> dict[str, Aggregate]:
@@ -144,41 +152,52 @@ def aggregate(out: Path, specs: list[RunSpec], views: int) -> dict[str, Aggregat
     for s in specs:
         curves = read_run_curves(s.directory(out), views)
         if curves is not None:
-            by_planner.setdefault(s.planner, {}).setdefault(s.tree, []).append(curves)
+            paper = read_run_curves(s.directory(out), views, "Coverage_Paper_Percent")
+            by_planner.setdefault(s.planner, {}).setdefault(s.tree, []).append((*curves, paper[1]))
     result = {}
     for planner, trees in by_planner.items():
-        fm, fs, cm, cs = [], [], [], []
+        fm, fs, cm, cs, pm, ps = [], [], [], [], [], []
         n = 0
         for runs in trees.values():
             F = np.stack([r[0] for r in runs])
             C = np.stack([r[1] for r in runs])
+            P = np.stack([r[2] for r in runs])
             fm.append(np.nanmean(F, 0))
             fs.append(np.nanstd(F, 0))
             cm.append(np.nanmean(C, 0))
             cs.append(np.nanstd(C, 0))
+            with np.errstate(all="ignore"):  # runs written before the paper's column: NaN, no warning
+                pm.append(np.nanmean(P, 0) if np.isfinite(P).any() else np.full(views, np.nan))
+                ps.append(np.nanstd(P, 0) if np.isfinite(P).any() else np.full(views, np.nan))
             n += len(runs)
-        result[planner] = Aggregate(planner, np.mean(fm, 0), np.mean(fs, 0), np.mean(cm, 0), np.mean(cs, 0), n)
+        result[planner] = Aggregate(planner, np.mean(fm, 0), np.mean(fs, 0), np.mean(cm, 0), np.mean(cs, 0), n,
+                                    np.mean(pm, 0), np.mean(ps, 0))
     return result
 
 
 def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[int]) -> str:
     """experiment_table.md/.csv beside the paper's numbers, and the two figures; returns the table text."""
-    lines = [f"| planner | runs | F1 @ {views} views | paper F1 | coverage @ {views} views [%] | paper coverage [%] |",
-             "|---|---|---|---|---|---|"]
+    lines = [f"| planner | runs | F1 @ {views} views | paper F1 | coverage @ {views} views [%] "
+             f"| coverage, paper's metric [%] | paper coverage [%] |",
+             "|---|---|---|---|---|---|---|"]
     with open(out / "experiment_table.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["planner", "runs", "f1_mean", "f1_std", "coverage_mean", "coverage_std", "paper_f1",
-                    "paper_coverage", "trees"])
+        w.writerow(["planner", "runs", "f1_mean", "f1_std", "coverage_mean", "coverage_std",
+                    "coverage_paper_metric_mean", "coverage_paper_metric_std", "paper_f1", "paper_coverage", "trees"])
         for planner in ("baseline", "volumetric", "semantic"):
             a = agg.get(planner)
             if a is None:
                 continue
             k = views - 1
             pf, pc = PAPER_SIM[planner]
+            pm = np.nan if a.cov_paper_curve is None else a.cov_paper_curve[k]
+            psd = np.nan if a.cov_paper_std is None else a.cov_paper_std[k]
+            paper_metric = "n/a" if np.isnan(pm) else f"{pm:.2f} ± {psd:.2f}"
             lines.append(f"| {planner} | {a.runs} | {a.f1_curve[k]:.4f} ± {a.f1_std[k]:.4f} | {pf:.4f} | "
-                         f"{a.cov_curve[k]:.2f} ± {a.cov_std[k]:.2f} | {pc:.2f} |")
+                         f"{a.cov_curve[k]:.2f} ± {a.cov_std[k]:.2f} | {paper_metric} | {pc:.2f} |")
             w.writerow([planner, a.runs, f"{a.f1_curve[k]:.4f}", f"{a.f1_std[k]:.4f}", f"{a.cov_curve[k]:.2f}",
-                        f"{a.cov_std[k]:.2f}", pf, pc, " ".join(map(str, trees))])
+                        f"{a.cov_std[k]:.2f}", "" if np.isnan(pm) else f"{pm:.2f}",
+                        "" if np.isnan(psd) else f"{psd:.2f}", pf, pc, " ".join(map(str, trees))])
     table = "\n".join(lines)
     (out / "experiment_table.md").write_text(
         f"# Simulated experiment (trees {', '.join(map(str, trees))}), SIMULATED oracle detector\n\n{table}\n")

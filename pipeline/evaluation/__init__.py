@@ -14,6 +14,7 @@ from pipeline.evaluation.matching import (
 )
 from pipeline.evaluation.metrics_csv import (
     METRICS_CSV_HEADER,
+    PAPER_METRICS_CSV_HEADER,
     MetricsCsvWriter,
     ViewpointMetrics,
     format_rows,
@@ -21,7 +22,7 @@ from pipeline.evaluation.metrics_csv import (
 )
 
 __all__ = [
-    "COUNTING_RULES", "METRICS_CSV_HEADER", "ClassMetrics", "EvaluationConfig", "EvaluationOptions", "EvaluationResult",
+    "COUNTING_RULES", "METRICS_CSV_HEADER", "PAPER_METRICS_CSV_HEADER", "ClassMetrics", "EvaluationConfig", "EvaluationOptions", "EvaluationResult",
     "GroundTruthOutsideRoiError", "GtMatch", "MetricsCsvWriter", "PredictedSymptom", "ViewpointMetrics",
     "check_gt_in_roi", "evaluate_grid", "format_rows", "match_clusters", "predicted_symptoms",
     "viewpoint_metrics",

@@ -422,6 +422,15 @@ class SemanticOccupancyGrid:
         c = self.counts()
         return c.known_in_roi / c.roi_voxels if c.roi_voxels else 0.0
 
+    def coverage_paper(self) -> float:
+        """The paper's coverage exactly as its code computes it (`calculateCoverage`, UPSTREAM.md 4.5), as a
+        fraction: known (occupied + free) leaves of its unpruned tree, i.e. every known voxel of the
+        key-inclusive box (this whole grid: OctoMap's BBX mode creates voxels only there), over the ROI
+        volume / res^3. The box holds more voxels than volume / res^3, so it can exceed 1 (up to about 1.07-1.14
+        for the paper's ROIs); `coverage()` is ours (voxel centres inside the ROI, in [0, 1])."""
+        volume = float(np.prod(self.roi_max - self.roi_min))
+        return int(np.count_nonzero(self._observed)) / (volume / self.resolution_m ** 3)
+
     def summary(self) -> MapSummary:
         c = self.counts()
         return MapSummary(resolution_m=self.resolution_m, roi_min=self.roi_min.copy(), roi_max=self.roi_max.copy(),

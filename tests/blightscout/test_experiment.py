@@ -39,3 +39,22 @@ def test_aggregate_means_per_tree_then_across_trees(tmp_path):
     assert "| semantic | 3 | 0.6000 ± 0.0500 | 0.6106 |" in table
     assert (tmp_path / "experiment_f1.png").stat().st_size > 1000
     assert (tmp_path / "experiment_coverage.png").exists() and (tmp_path / "experiment_table.csv").exists()
+
+
+def test_the_table_has_both_coverage_metrics(tmp_path):
+    """Ours (Coverage_Percent) and the paper's metric (Coverage_Paper_Percent, may exceed 100) side by side;
+    runs written before the paper's column read as n/a."""
+    s = RunSpec(1, "volumetric", 0, 0)
+    d = s.directory(tmp_path)
+    d.mkdir(parents=True)
+    lines = [METRICS_CSV_HEADER] + [f"{k},{k}.0,10,20,30,{50 + k:.2f},0,1,0,1,0,1.0000,1.0000,0.5000,{104 + k:.2f}"
+                                    for k in range(3)]
+    (d / "metrics.csv").write_text("\n".join(lines) + "\n")
+    old = RunSpec(1, "semantic", 0, 0)
+    _write_metrics(old.directory(tmp_path), [(0.5,)] * 3, [40.0] * 3)
+    agg = aggregate(tmp_path, [s, old], 3)
+    np.testing.assert_allclose(agg["volumetric"].cov_paper_curve, [104, 105, 106])
+    np.testing.assert_allclose(agg["volumetric"].cov_curve, [50, 51, 52])
+    table = write_outputs(tmp_path, agg, 3, [1])
+    assert "| volumetric | 1 | 0.5000 ± 0.0000 | 0.5125 | 52.00 ± 0.00 | 106.00 ± 0.00 | 85.82 |" in table
+    assert "| semantic | 1 | 0.5000 ± 0.0000 | 0.6106 | 40.00 ± 0.00 | n/a | 74.34 |" in table
