@@ -426,7 +426,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
             if stop_event is not None and stop_event.is_set():
                 lp.request_stop()
 
-        loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home()), run_dir,
+        loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home(), cfg.drivers.simulated), run_dir,
                               feasibility=feas, on_view=on_view, start_viewpoint=start_k, on_fault=on_fault)
         loop.restore(restored.views, restored.observations, restored.elapsed_s)
         box: dict[str, Any] = {}

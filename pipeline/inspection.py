@@ -69,6 +69,9 @@ class LoopOptions:
         motion_timeout_margin_s: an arm goal's reply may take the trajectory's duration plus this.
         home_joints_rad: the start pose (the paper's [0,-45,-45,0,0,90] deg); None = start where the arm is.
         unknown_as_obstacle: also treat unknown voxels of the ROI as obstacles for motion.
+        clock: the run's clock (metrics.csv Time): "wall" = wall-clock seconds since the first evaluation;
+            "motion" = seconds of arm motion executed since then (the sum of the trajectories' durations),
+            which is what a simulated run uses: the same config and seed then give the same metrics.csv.
     """
     viewpoints: int = 30
     dry_run: bool = False
@@ -77,6 +80,11 @@ class LoopOptions:
     motion_timeout_margin_s: float = 10.0
     home_joints_rad: tuple[float, ...] | None = None
     unknown_as_obstacle: bool = False
+    clock: str = "wall"
+
+    def __post_init__(self) -> None:
+        if self.clock not in ("wall", "motion"):
+            raise ValueError(f"clock: must be 'wall' or 'motion', got {self.clock!r}")
 
 
 @dataclass
@@ -230,6 +238,7 @@ class InspectionLoop:
         self.views: list[ViewRecord] = []
         self.symptom_views = SymptomViews()
         self.t0 = time.monotonic()
+        self.motion_s = 0.0  # arm motion executed since the first evaluation (the "motion" clock)
         self.history: list[np.ndarray] = []
         self._pub = {t: node.publisher(t) for t in (
             topics.PERCEPTION_DETECTIONS, topics.PERCEPTION_CLOUD, topics.MAP_SUMMARY, topics.MAP_VOXELS,
@@ -275,9 +284,12 @@ class InspectionLoop:
         self.history = [v.T_map_cam for v in views]
         self.symptom_views.observations = list(observations)
         self.t0 = time.monotonic() - float(elapsed_s)
+        self.motion_s = float(elapsed_s)
 
     def elapsed_s(self) -> float:
-        """Seconds on the run's clock (metrics.csv Time), across resumed segments."""
+        """Seconds on the run's clock (metrics.csv Time, LoopOptions.clock), across resumed segments."""
+        if self.options.clock == "motion":
+            return self.motion_s
         return time.monotonic() - self.t0
 
     def request_stop(self) -> None:
@@ -520,6 +532,8 @@ class InspectionLoop:
                                 r = self._dry_check(traj, f"view-{k + 1}")
                             else:
                                 r = self.move(traj, f"view-{k + 1}")
+                                if r.ok:
+                                    self.motion_s += float(traj.duration_s)
                                 if r.ok and not opts.dry_run and not self.wait_settled(
                                         np.asarray(traj.q[-1]), time.time_ns()):
                                     self.say(f"the arm did not settle at viewpoint {k + 1} within 5 s", 3)
@@ -550,11 +564,12 @@ class InspectionLoop:
         return LoopOutcome("completed", f"view budget of {opts.viewpoints} reached", self.views, last_eval)
 
 
-def options_from_run(run_cfg: Any, home_joints_rad: Any | None) -> LoopOptions:
-    """LoopOptions from the [run] section."""
+def options_from_run(run_cfg: Any, home_joints_rad: Any | None, simulated: bool = False) -> LoopOptions:
+    """LoopOptions from the [run] section; a simulated setup runs on the motion clock (deterministic)."""
     return LoopOptions(viewpoints=run_cfg.viewpoints, dry_run=run_cfg.dry_run,
                        capture_retries=run_cfg.capture_retries,
-                       home_joints_rad=None if home_joints_rad is None else tuple(float(v) for v in home_joints_rad))
+                       home_joints_rad=None if home_joints_rad is None else tuple(float(v) for v in home_joints_rad),
+                       clock="motion" if simulated else "wall")
 
 
 __all__ = ["InspectionLoop", "LoopOptions", "LoopParts", "LoopOutcome", "ViewRecord", "MotionFeasibility",

@@ -117,10 +117,14 @@ class MotionOptions:
     jerk_scale: float = 1.0
     #: Sampling period of the returned trajectory (s); the arm driver streams at 100-250 Hz.
     dt_s: float = 0.01
-    #: Wall-clock budget of RRTConnect (s).
-    planning_time_s: float = 1.0
-    #: Wall-clock budget of OMPL's path simplification (s).
-    simplify_time_s: float = 0.1
+    #: RRTConnect stops after this many iterations (an iteration limit, not a time limit, so the outcome
+    #: does not depend on the machine's speed or load: same seed, same path).
+    rrt_max_iterations: int = 3000
+    #: Optional wall-clock cap of RRTConnect (s) on top of the iteration limit; None = none (deterministic).
+    planning_time_s: float | None = None
+    #: Wall-clock budget of OMPL's path simplification (s); 0 = skip it (the default: its outcome depends on
+    #: time; the seeded random shortcutting below shortens the path instead).
+    simplify_time_s: float = 0.0
     #: RRTConnect extension range (rad, Euclidean in joint space); 0 = OMPL's default (20% of the extent).
     rrt_range_rad: float = 0.0
     #: Try the straight joint-space segment first.
@@ -135,7 +139,9 @@ class MotionOptions:
     #: If the start configuration touches map voxels (and nothing else), plan as if the voxels it touches
     #: were free, so the arm can back out of spurious or unknown voxels around itself instead of being stuck.
     escape_start_collision: bool = True
-    #: Seed of OMPL's random generator (None: OMPL's own seeding).
+    #: Seed of OMPL's random generator and of the via points and shortcutting (None: unseeded). OMPL takes
+    #: its seed once per process; blightscout runs one inspection per process (the CLI, the experiment's
+    #: spawned workers), so each run has its own OMPL generator, seeded alike.
     random_seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -145,8 +151,10 @@ class MotionOptions:
                 raise ValueError(f"{name}: must be in (0, 1], got {v}")
         if not 0.0 < self.dt_s <= 0.1:
             raise ValueError(f"dt_s: must be in (0, 0.1], got {self.dt_s}")
-        if not self.planning_time_s > 0:
-            raise ValueError(f"planning_time_s: must be > 0, got {self.planning_time_s}")
+        if not (isinstance(self.rrt_max_iterations, int) and self.rrt_max_iterations >= 1):
+            raise ValueError(f"rrt_max_iterations: must be an integer >= 1, got {self.rrt_max_iterations!r}")
+        if self.planning_time_s is not None and not self.planning_time_s > 0:
+            raise ValueError(f"planning_time_s: must be None or > 0, got {self.planning_time_s}")
         if self.simplify_time_s < 0:
             raise ValueError(f"simplify_time_s: must be >= 0, got {self.simplify_time_s}")
         if self.rrt_range_rad < 0:

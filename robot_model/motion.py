@@ -48,6 +48,21 @@ class PlanInfo:
     n_escaped_cells: int = 0  # map cells ignored because the start touched them
 
 
+def _iteration_limit(max_iterations: int, max_time_s: float | None):
+    """An OMPL termination condition that ends a solve after max_iterations checks (RRTConnect checks once per
+    iteration) or, if max_time_s is set, after that many seconds, whichever comes first."""
+    from ompl import base as ob
+
+    count = [0]
+    deadline = None if max_time_s is None else time.monotonic() + max_time_s
+
+    def done() -> bool:
+        count[0] += 1
+        return count[0] > max_iterations or (deadline is not None and time.monotonic() > deadline)
+
+    return ob.PlannerTerminationCondition(done)
+
+
 def path_length(waypoints: np.ndarray) -> float:
     """Sum of Euclidean joint-space lengths of the pieces (rad)."""
     w = np.asarray(waypoints, float)
@@ -266,9 +281,9 @@ class MotionPlanner:
         if self.options.rrt_range_rad > 0:
             planner.setRange(self.options.rrt_range_rad)
         ss.setPlanner(planner)
-        status = ss.solve(self.options.planning_time_s)
+        status = ss.solve(_iteration_limit(self.options.rrt_max_iterations, self.options.planning_time_s))
         if not (bool(status) and ss.haveExactSolutionPath()):
-            raise PlanningError(f"RRTConnect found no path in {self.options.planning_time_s} s "
+            raise PlanningError(f"RRTConnect found no path in {self.options.rrt_max_iterations} iterations "
                                 f"({status}) from {np.round(qs, 3).tolist()} to {np.round(qg, 3).tolist()}")
         if self.options.simplify_time_s > 0:
             ss.simplifySolution(self.options.simplify_time_s)

@@ -17,6 +17,7 @@ sampled at the trigger (``RobotModel.fk_camera`` or any callable q -> T_map_left
 from __future__ import annotations
 
 import threading
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -48,6 +49,13 @@ def joint_positions(joint_state) -> np.ndarray:
     if q.shape != (6,) or not np.all(np.isfinite(q)):
         raise ValueError(f"joint_state: expected 6 finite joint positions (rad), got {q!r}")
     return q
+
+
+def pose_noise_seed(q: np.ndarray) -> int:
+    """The sensor-noise seed of a SIMULATED capture at joints q: a hash of q (rounded to 1e-9 rad), not of
+    the trigger count, so a capture retried after a miss (e.g. a timeout on a loaded machine) sees the same
+    image, and the same config and seed give the same run."""
+    return zlib.crc32(np.round(np.asarray(q, dtype=np.float64), 9).tobytes()) & 0x3FFFFFFF
 
 
 class SimCameraSource:
@@ -86,7 +94,8 @@ class SimCameraSource:
         return (self.renderer.width, self.renderer.height)
 
     def render(self, capture_index: int, joint_state) -> SourceFrame:
-        """Render the SIMULATED pair seen at joint state ``joint_state`` (sensor noise seeded by the index).
+        """Render the SIMULATED pair seen at joint state ``joint_state`` (sensor noise seeded by the pose,
+        `pose_noise_seed`).
 
         ``joint_state`` None (no joint sample at the trigger): the last rendered pose is reused and
         ``extras["joint_state_missing"]`` is True; with no earlier render this raises ValueError."""
@@ -101,7 +110,7 @@ class SimCameraSource:
                 q = joint_positions(joint_state)
             self._last_q = q
             T = np.asarray(self._fk(q), dtype=np.float64)
-            frame = self.renderer.render(T, noise_seed=int(capture_index))
+            frame = self.renderer.render(T, noise_seed=pose_noise_seed(q))
         extras = {
             "simulated": True,
             "source": self.name,

@@ -30,7 +30,8 @@ class SelectionOptions:
             ignore candidates below the threshold and stop only when none is left (fix).
         max_iterations: stop after this many planned viewpoints (paper 100; its plots show 30).
         max_feasibility_attempts: candidates tried for feasibility per step (paper: unlimited = None).
-        max_feasibility_time_s: wall-clock budget for feasibility checks per step (paper: None).
+        max_feasibility_time_s: wall-clock budget for feasibility checks per step (paper: None; default None:
+            the attempt limit bounds the step, and a time limit would make the outcome depend on the machine).
         frontiers_include_occupied: frontiers are free voxels next to unknown (paper's code, False) or
             also occupied ones (the paper's text, True).
         low_confidence_tau: semantic targets are occupied voxels with confidence <= tau (paper 1.0:
@@ -42,7 +43,7 @@ class SelectionOptions:
     stop_rule: str = "popped"
     max_iterations: int | None = 100
     max_feasibility_attempts: int | None = 200
-    max_feasibility_time_s: float | None = 10.0
+    max_feasibility_time_s: float | None = None
     frontiers_include_occupied: bool = False
     low_confidence_tau: float = 1.0
     report_top_k: int = 20

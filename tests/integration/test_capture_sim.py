@@ -29,7 +29,7 @@ pytestmark = pytest.mark.slow
 
 def test_simulated_capture_on_the_bus(bus_config):
     from mocks.sim.benchmark_trees import benchmark_tree
-    from mocks.sim.camera_source import SimCameraSource
+    from mocks.sim.camera_source import SimCameraSource, pose_noise_seed
     from mocks.sim.renderer import RenderOptions, StereoRenderer, scaled_camera_info
     from robot_model.kinematics import RobotModel
     from robot_model.xarm6 import HOME_Q
@@ -83,8 +83,8 @@ def test_simulated_capture_on_the_bus(bus_config):
             cam.disconnect()
 
         assert msg.simulated and msg.source.startswith("fake:sim:")
-        # Exactly what the renderer sees from FK(q at the trigger), with the pulse number as noise seed.
-        direct = renderer.render(robot.fk_camera(q_home), noise_seed=int(fake.pulses[-1].seq))
+        # Exactly what the renderer sees from FK(q at the trigger), with the pose's noise seed.
+        direct = renderer.render(robot.fk_camera(q_home), noise_seed=pose_noise_seed(q_home))
         np.testing.assert_array_equal(msg_to_image(msg.left), direct.left)
         np.testing.assert_array_equal(msg_to_image(msg.right), direct.right)
         t = msg.sim_truth

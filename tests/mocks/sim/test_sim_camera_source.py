@@ -6,7 +6,7 @@ import pytest
 
 from calib.stereo_model import load_rig_stereo_model
 from mocks.sim.benchmark_trees import benchmark_tree
-from mocks.sim.camera_source import SimCameraSource, joint_positions
+from mocks.sim.camera_source import SimCameraSource, joint_positions, pose_noise_seed
 from mocks.sim.renderer import RenderOptions, StereoRenderer
 
 
@@ -35,7 +35,7 @@ def test_renders_from_forward_kinematics_of_the_joint_state(renderer, robot):
     ex = frame.extras
     assert ex["simulated"] is True and ex["capture_index"] == 3 and not ex["joint_state_missing"]
     np.testing.assert_allclose(ex["T_map_leftoptical"], robot.fk_camera(HOME_Q))
-    direct = renderer.render(robot.fk_camera(HOME_Q), noise_seed=3)
+    direct = renderer.render(robot.fk_camera(HOME_Q), noise_seed=pose_noise_seed(HOME_Q))
     np.testing.assert_array_equal(frame.left, direct.left)
     np.testing.assert_array_equal(ex["instance_ids"], direct.instance_ids_left)
     np.testing.assert_array_equal(ex["depth"], direct.depth_left)

@@ -1,0 +1,39 @@
+"""Same config and seed, same metrics.csv: a short simulated inspection run twice, byte for byte.
+
+Each run is its own `blightscout inspect` process (as the CLI and the experiment's workers run them), on
+the simulated arm played instantly: real Zenoh sessions, the simulated tree rendered, SGBM, the oracle
+detector, the volumetric planner (seeded candidates, IK seeds, via points, shortcutting, OMPL seeded per
+process with an iteration-limited RRTConnect, no wall-clock limits) and metrics.csv's Time on the
+simulated motion clock.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _run(out: Path, name: str) -> Path:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "blightscout.cli", "inspect", "--planner", "volumetric", "--views", "4",
+           "--tree", "3", "--seed", "3", "--out", str(out), "--name", name, "--no-record",
+           "--set", "workspace.n_samples=20000", "--set", "drivers.arm='simulated'", "--set", "sim.time_scale=0.0"]
+    r = subprocess.run(cmd, cwd=out, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    (run_dir,) = out.glob(f"*-{name}")
+    return run_dir
+
+
+@pytest.mark.slow
+def test_same_config_and_seed_give_a_byte_identical_metrics_csv(tmp_path):
+    a = (_run(tmp_path, "first") / "metrics.csv").read_bytes()
+    b = (_run(tmp_path, "second") / "metrics.csv").read_bytes()
+    rows = a.decode().splitlines()
+    assert len(rows) == 1 + 4 * 2, rows  # 4 viewpoints x 2 GT classes: the planner and the arm really ran
+    assert float(rows[-1].split(",")[1]) > 0, "Time is the executed motion time: the arm moved"
+    assert a == b
