@@ -133,3 +133,14 @@ def test_append_continues_a_resumed_run(tmp_path):
     (tmp_path / "other.csv").write_text("a,b\n1,2\n")
     with pytest.raises(ValueError, match="header"):
         MetricsCsvWriter(tmp_path / "other.csv", append=True)
+
+
+def test_simulated_flag_comes_after_the_papers_coverage(tmp_path):
+    with MetricsCsvWriter(tmp_path / "m.csv", simulated=True) as w:
+        w.write(ViewpointMetrics(0, 0.0, 1, 1, 1.0, 1.25), None)
+    lines = (tmp_path / "m.csv").read_text().splitlines()
+    assert lines[0] == METRICS_CSV_HEADER + ",Simulated"
+    assert lines[1] == "0,0.000,1,1,2,1.00,,,,,,,,,1.25,1"
+    with MetricsCsvWriter(tmp_path / "m.csv", append=True, simulated=True) as w:
+        w.write(ViewpointMetrics(1, 1.0, 1, 1, 1.0, 1.5), None)
+    assert (tmp_path / "m.csv").read_text().splitlines()[2] == "1,1.000,1,1,2,1.00,,,,,,,,,1.50,1"
