@@ -76,6 +76,9 @@ class XArmConfig:
         A real control box blocks single servo-j calls for about 190 ms now and then (DRIVERS.md §1.1, SDK
         issue #154), so it must cover ~0.2 s: 30 cycles at the default 100 Hz (scale it with the rate).
       call_timeout_s: SDK command reply timeout (the SDK's default is 2 s).
+      max_stream_lag_s: a stream that falls this far behind its schedule (the sum of its re-anchored
+        overruns), and by more than half the trajectory time streamed so far, is stopped as STREAM_STALLED:
+        a controller whose replies are slow but not hung must not stretch a 1 s move into 10 s.
       stop_timeout_s: how long stop() retries set_state(4) until the controller reports state 4.
       start_tolerance_rad: max distance between a trajectory's first sample and the arm's joints.
       goal_tolerance_rad: the end counts as reached when every measured joint is this close.
@@ -100,6 +103,7 @@ class XArmConfig:
     report_type: str = "real"
     watchdog_cycles: int = 30
     call_timeout_s: float = 0.5
+    max_stream_lag_s: float = 1.0
     stop_timeout_s: float = 2.0
     start_tolerance_rad: float = 0.01
     goal_tolerance_rad: float = 0.01
@@ -124,7 +128,7 @@ class XArmConfig:
             raise ValueError(f"report_type: must be 'real' or 'rich', got {self.report_type!r}")
         if int(self.watchdog_cycles) < 2:
             raise ValueError(f"watchdog_cycles: must be >= 2, got {self.watchdog_cycles}")
-        for name in ("connect_timeout_s", "call_timeout_s", "stop_timeout_s", "start_tolerance_rad", "goal_tolerance_rad",
+        for name in ("connect_timeout_s", "call_timeout_s", "max_stream_lag_s", "stop_timeout_s", "start_tolerance_rad", "goal_tolerance_rad",
                      "settle_timeout_s", "mode_switch_timeout_s", "error_poll_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
@@ -665,6 +669,8 @@ class XArmDriver:
         offsets_ns = np.round(samples.t_s * 1e9).astype(np.int64)
         t0 = time.monotonic_ns() + 1_000_000  # 1 ms lead
         period_ns = int(period * 1e9)
+        lag_ns = 0  # how far the stream is behind its schedule (the re-anchored overruns)
+        max_lag_ns = int(self.cfg.max_stream_lag_s * 1e9)
         k = 0
         try:
             while k < samples.n_samples:
@@ -676,6 +682,15 @@ class XArmDriver:
                 jitter.append((now - deadline) * 1e-9)  # the real lateness, also when re-anchoring below
                 if now - deadline > period_ns:
                     t0 += now - deadline  # overrun: re-anchor so the next targets are not sent in a burst
+                    lag_ns += now - deadline
+                    if lag_ns > max_lag_ns and lag_ns > offsets_ns[k] // 2:
+                        mean_ms = float(np.mean(latency)) * 1e3 if latency else 0.0
+                        raise _Abort(ArmFaultError(
+                            ArmFault.STREAM_STALLED,
+                            f"the controller answers too slowly: the stream is {lag_ns * 1e-9:.2f} s behind its "
+                            f"schedule after {k} of {samples.n_samples} samples (calls take {mean_ms:.1f} ms on "
+                            f"average, the period is {period * 1e3:.1f} ms; arm.max_stream_lag_s "
+                            f"{self.cfg.max_stream_lag_s:g})"))
                 q = samples.q[k]
                 c0 = time.perf_counter()
                 code = self._send(q)

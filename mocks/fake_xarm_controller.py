@@ -20,7 +20,7 @@ Errors raised by the plant itself: C23 (a servo/joint target outside the control
 C24 (the servo target runs ahead of the joint by more than `servo_lag_limit_rad`, i.e. the commanded speed
 exceeds what the joint can do). Injected: any error code (C31 collision, C24, C23, ...), optionally after
 the N-th servo command; a disconnect (all client sockets closed); a hung controller (commands received
-but neither executed nor answered for a while).
+but neither executed nor answered for a while); a slow one (every reply late, `slow_replies`).
 
 Every received command is logged with its arrival time (`command_log()`, `servo_log()`), which is what
 tests check the driver against. Bind one `127.0.0.N` per test: the SDK's ports are fixed, and binding 502
@@ -332,6 +332,7 @@ class FakeXArmController:
         self._hang_count = 0
         self._hang_armed = False
         self._hang_duration = 0.0
+        self._reply_delay_s = 0.0
         self._pending_injection: tuple[int, int] | None = None  # (code, after_n_servo)
         self._servo_since_injection = 0
         self._cmd_count = 0
@@ -550,6 +551,11 @@ class FakeXArmController:
             self._hang_duration = math.inf if duration_s is None else float(duration_s)
             self._hang_armed = True
 
+    def slow_replies(self, delay_s: float) -> None:
+        """Answer every later command `delay_s` late (a slow, overloaded controller; 0 = normal)."""
+        with self._lock:
+            self._reply_delay_s = max(float(delay_s), 0.0)
+
     def unhang(self) -> None:
         with self._lock:
             self._hang_armed = False
@@ -619,6 +625,8 @@ class FakeXArmController:
                     frame, buf = buf[:length], buf[length:]
                     reply = self._handle_frame(frame)
                     if reply is not None:
+                        if self._reply_delay_s:
+                            self._stop.wait(self._reply_delay_s)
                         conn.sendall(reply)
         except OSError:
             pass

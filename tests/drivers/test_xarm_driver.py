@@ -56,6 +56,7 @@ def _driver(fake, **kw) -> XArmDriver:
                     else kw.get("stream_rate_hz", XArmConfig.stream_rate_hz))
     kw.setdefault("watchdog_cycles", round(TEST_WATCHDOG_S / period))
     kw.setdefault("call_timeout_s", TEST_CALL_TIMEOUT_S)
+    kw.setdefault("max_stream_lag_s", 3.0)
     cfg = XArmConfig(ip=fake.host, **{k: v for k, v in kw.items() if k != "workspace_check"})
     drv = XArmDriver(cfg, **({"workspace_check": kw.pop("workspace_check")} if "workspace_check" in kw else {}))
     drv.connect()
@@ -405,3 +406,23 @@ def test_controller_that_stops_answering_mid_stream_is_reported_honestly(fake, d
     fake.unhang()
     driver.clear_faults()
     assert driver.execute(_move(driver, -DELTA * 0.2)).ok
+
+
+def test_a_slow_controller_stops_the_move_instead_of_stretching_it(fake):
+    """Every reply 20 ms late at a 4 ms period: not hung (the watchdog sees progress), but the move would take
+    five times its planned time. It is stopped once it is max_stream_lag_s behind, and says why."""
+    driver = _driver(fake, stream_rate_hz=250.0, max_stream_lag_s=0.5, call_timeout_s=0.5)
+    try:
+        traj = _move(driver)
+        fake.slow_replies(0.02)
+        t0 = time.monotonic()
+        res = driver.execute(traj)
+        elapsed = time.monotonic() - t0
+        assert not res.ok and res.fault == ArmFault.STREAM_STALLED and "answers too slowly" in res.message
+        assert res.samples_sent < traj.resampled(0.004).n_samples
+        assert res.stop_confirmed is True and "confirmed state 4" in res.message
+        assert elapsed < 5 * traj.duration_s  # it did not stream the whole stretched move
+        fake.slow_replies(0.0)
+        _assert_held_and_recoverable(fake, driver, ArmFault.STREAM_STALLED)
+    finally:
+        driver.disconnect()
