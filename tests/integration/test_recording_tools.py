@@ -63,6 +63,30 @@ def test_rerun_loader_shows_both_cameras_with_calibration_and_the_tf_tree(inspec
     assert "'Points3D:positions'" in cols(_key("pipeline/perception/cloud"))
     # the arm from the robot_description channel (Rerun's URDF importer), placed by the tf tree
     assert any("/visual_geometries/link3/" in ln for ln in lines)
+    # each image lies in its pinhole's image plane, and the pinhole hangs in the camera's tf frame
+    values = _columns(out)
+    for side in ("left", "right"):
+        frame = f"camera_{side}_optical_frame"
+        image_frames = values[(_key(f"drivers/camera/{side}/image_raw"), "CoordinateFrame:frame")]
+        info = _key(f"drivers/camera/{side}/camera_info")
+        assert set(image_frames) == set(values[(info, "Pinhole:child_frame")]) == {frame + "_image_plane"}
+        assert set(values[(info, "Pinhole:parent_frame")]) == {frame}
+    static_children = set(values[(_key("drivers/tf_static"), "Transform3D:child_frame")])
+    assert {"camera_left_optical_frame", "camera_right_optical_frame", "link_base"} <= static_children
+
+
+def _columns(rrd) -> dict[tuple[str, str], list]:
+    """(entity path, frame column) -> every frame name logged (flattened), read back with Rerun's chunk reader."""
+    from rerun.chunk import RrdReader
+    out: dict[tuple[str, str], list] = {}
+    for chunk in RrdReader(str(rrd)).store().stream():
+        batch = chunk.to_record_batch()
+        for col in batch.schema.names:
+            if col.endswith(("_frame", ":frame")):          # frame names only (time columns need pandas)
+                vals = batch.column(col).to_pylist()
+                out.setdefault((str(chunk.entity_path), col), []).extend(
+                    v for row in vals if row is not None for v in (row if isinstance(row, list) else [row]))
+    return out
 
 
 @pytest.mark.slow
