@@ -10,8 +10,10 @@ before the per-camera channels) and ARM_JOINT_STATE; the recorder node (this pro
 configuration: captures sent, complete captures in the file (read back and assembled), captures/s, messages
 lost on the bus (sent - received: newest-only publishers drop under congestion), recorder drops (received but
 not written: its queue was full), joint states lost (sent - written), CPU of the recorder process (cores, from
-process CPU time over the publishing window), disk MB/s and file MB per complete capture. Goal: zero drops at
-10 Hz raw, and no more bytes per capture in the split layout than inline.
+process CPU time over the publishing window), disk MB/s and file MB per capture (file size over the camera
+messages written, in captures). A second table writes 20 captures of each layout with no bus (nothing lost):
+file and payload bytes per capture. Goal: zero drops at 10 Hz raw, and no more bytes per capture in the split
+layout than inline.
 
 Table 2 (writers alone, no bus): ms per frame pair + 10 joint states written by the `mcap` package's own
 Writer, foxglove-sdk's Channel writer, and McapRecordWriter (both backends), on the same message bytes.
@@ -150,12 +152,36 @@ def _bus_run(out_dir: Path, backend: str, compression: str, jpeg: int, duration_
     received = int(sum(c.get(f"{k}.received", 0) for k in keys))
     complete = sum(1 for _ in recorded_captures(iter_recording(rec.writer.paths)))   # whole captures in the file
     size = sum(p.stat().st_size for p in rec.writer.paths)
+    # file bytes per capture's worth of written camera messages (lost halves of a capture do not inflate it)
+    per_capture = int(sum(c.get(f"{k}.written", 0) for k in keys)) / (1 if layout == "inline" else 3)
     for p in rec.writer.paths:
         p.unlink()
     label = f"{layout} {backend} {'jpeg q%d' % jpeg if jpeg else compression}"
     return [label, sent["captures"], complete, complete / duration_s, sent_msgs - received,
             int(c.get("dropped_total", 0)), sent["joint"] - int(c.get(f"{jk}.written", 0)),
-            (cpu1 - cpu0) / (t1 - t0), size / 1e6 / duration_s, size / max(complete, 1) / 1e6]
+            (cpu1 - cpu0) / (t1 - t0), size / 1e6 / duration_s, size / max(per_capture, 1) / 1e6]
+
+
+def _bytes_rows(out_dir: Path, n: int = 20) -> list:
+    """Writers alone (no bus, nothing lost): file and payload bytes per capture of both layouts."""
+    from bus import codec
+    from recorder.mcap_writer import McapRecordWriter, McapWriterOptions
+
+    frames = _frames()
+    rows = []
+    for layout in ("inline", "split"):
+        for comp in ("none", "zstd"):
+            path = out_dir / f"bytes_{layout}_{comp}.mcap"
+            payload = 0
+            with McapRecordWriter(path, McapWriterOptions(compression=comp, min_free_disk_mb=100)) as w:
+                for i in range(n):
+                    for k, (topic, data, name) in enumerate(_capture_messages(frames, i, layout)):
+                        payload += len(data)
+                        w.write(topic.key("bench"), name, "protobuf", codec.schema_for(name), data,
+                                1_000_000_000 + i * 100_000_000 + k)
+            rows.append([f"{layout} {comp}", n, str(round(path.stat().st_size / n)), str(round(payload / n))])
+            path.unlink()
+    return rows
 
 
 def _writer_rows(out_dir: Path, n_pairs: int = 20) -> list:
@@ -258,6 +284,9 @@ def main(argv: list[str]) -> None:
                         ["layout writer", "captures sent", "complete in file", "captures/s", "lost on bus",
                          "recorder drops", "joints lost", "CPU cores", "disk MB/s", "MB/capture"], rows,
                         packages=PACKAGES)
+            print_table(f"bytes per capture, McapRecordWriter alone ({W}x{H} RGB pairs)",
+                        ["layout compression", "captures", "file bytes/capture", "payload bytes/capture"],
+                        _bytes_rows(out_dir), packages=PACKAGES)
         if not a.skip_writers:
             print_table("writers alone, same bytes (2 RawImage 4.67 MB + 10 JointState per step)",
                         ["writer", "ms/step", "frames/s"], _writer_rows(out_dir), packages=PACKAGES)
