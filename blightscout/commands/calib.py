@@ -343,6 +343,7 @@ def _run_handeye(args, cfg) -> int:
 
     spec = _board(args, cfg)
     model = RobotModel(cfg.robot)
+    folder = args.input
     if args.input == "live":
         caps = _live_captures(cfg, spec, calib_config(cfg).live.handeye_poses)
         folder = save_capture_folder(caps, Path(args.out).with_name(Path(args.out).stem + "_captures"))
@@ -375,7 +376,7 @@ def _run_handeye(args, cfg) -> int:
                                       indent=2) + "\n")
     print(f"report written to {report_path}")
     if not passed and not args.force:
-        files = _capture_files(args.input, res.quality.suspects)
+        files = _capture_files(folder, res.quality.suspects)
         raise CalibrationFailed(args.input, "quality gate", "camera mount NOT written: "
                                 + " | ".join(res.quality.problems) + files + " (--force writes it anyway)")
     if not passed:
@@ -386,7 +387,7 @@ def _run_handeye(args, cfg) -> int:
     return 0
 
 
-def _capture_files(source: str, names) -> str:
+def _capture_files(source: str | Path, names) -> str:
     """'; files: DIR/left_K.png, ...' of captures ``names`` of a capture folder ('' for recordings)."""
     p = Path(source)
     if not names or not p.is_dir():
