@@ -227,6 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = _verb(csub, "board", "print a ChArUco board and an ArUco marker sheet",
               "Write the calibration board and the ground-truth marker sheet as printable files.", """\
   blightscout calib board --out boards/ --square-mm 25 --marker-mm 18
+  blightscout calib board --out boards/ --dictionary DICT_5X5_100 --page A3
 """)
     c.add_argument("--out", required=True, metavar="DIR", help="directory for the printable files (required)")
     _board_args(c)
@@ -239,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
               "writes ROS camera_info YAML files.", """\
   # a folder of left_<key>.png / right_<key>.png pairs
   blightscout calib stereo pairs/ --out calib/
+  blightscout calib stereo pairs/ --out calib/ --dictionary DICT_5X5_100
   blightscout calib stereo board.mcap --out calib/
   blightscout calib stereo live --out calib/ --config field.toml
 """)

@@ -185,3 +185,21 @@ def test_dictionary_names_in_any_spelling():
     assert BoardSpec(dictionary="aruco_original").dictionary == "DICT_ARUCO_ORIGINAL"
     with pytest.raises(ValueError, match="DICT_7X7_1000.*got 'DICT_9X9_1'"):
         BoardSpec(dictionary="DICT_9X9_1")
+
+
+def test_marker_sheet_pdf_is_vector_with_true_size_codes(tmp_path):
+    import pypdfium2 as pdfium
+
+    paths = write_marker_sheet(tmp_path, ids=range(3), marker_mm=50, dpi=72, dictionary="DICT_5X5_50")
+    assert b"/Image" not in paths["sheet_0_pdf"].read_bytes()
+    doc = pdfium.PdfDocument(str(paths["sheet_0_pdf"]))
+    try:
+        img = doc[0].render(scale=300 / 72, grayscale=True).to_numpy()
+    finally:
+        doc.close()
+    img = img[..., 0] if img.ndim == 3 else img
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_5X5_50))
+    corners, ids, _ = det.detectMarkers(img)
+    assert sorted(ids.ravel().tolist()) == [0, 1, 2]
+    sides_mm = [np.linalg.norm(c[0, 0] - c[0, 1]) / (300 / 25.4) for c in corners]
+    assert sides_mm == pytest.approx([50.0] * 3, abs=0.15)
