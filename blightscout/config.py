@@ -205,7 +205,8 @@ class AppConfig:
         return f"AppConfig(source={self.source!r}, sections={list(self.sections)})"
 
     def to_toml(self) -> str:
-        return f"# resolved configuration (from {self.source})\n" + to_toml(
+        base = 'base = "field"\n\n' if self.base == "field" else ""
+        return f"# resolved configuration (from {self.source})\n" + base + to_toml(
             {k: v for k, v in self.sections.items()})
 
 
@@ -241,14 +242,14 @@ def parse_override(text: str) -> dict:
     return out
 
 
-def choose_base(user: dict) -> tuple[str, str]:
+def choose_base(user: dict, where: str = "config file") -> tuple[str, str]:
     """(base name, why) for a user's config file: "field" when it says `base = "field"` or its [drivers] names
     real hardware (arm = "xarm", trigger = "serial", cameras = "harvesters"), else "sim". A field file never
     inherits simulation values. Only the file decides (a --set flag changes values, not the base)."""
     explicit = user.get("base")
     if explicit is not None:
         if explicit not in BASES:
-            raise ConfigError(f"base: must be one of {', '.join(map(repr, BASES))}, got {explicit!r}")
+            raise ConfigError(f"{where}: base: must be one of {', '.join(map(repr, BASES))}, got {explicit!r}")
         return explicit, f'base = "{explicit}" in the file'
     drivers = user.get("drivers") if isinstance(user.get("drivers"), dict) else {}
     real = [f"{k} = {drivers[k]!r}" for k, v in (("arm", "xarm"), ("trigger", "serial"), ("cameras", "harvesters"))
@@ -276,7 +277,7 @@ def config_layers(path: str | pathlib.Path | None = None,
         unknown = sorted(set(overrides) - set(SECTIONS))
         if unknown:
             raise ConfigError(f"command line: unknown section(s) {', '.join(unknown)} (known: {', '.join(SECTIONS)})")
-    base, _why = choose_base(user)
+    base, _why = choose_base(user, str(p) if p is not None else "config file")
     layers = [("default", BASES[base].name, _read_toml(BASES[base]))]
     if p is not None:
         layers.append(("file", str(p), {k: v for k, v in user.items() if k != "base"}))

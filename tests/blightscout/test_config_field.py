@@ -25,6 +25,10 @@ def test_a_field_file_is_read_over_the_field_defaults_not_the_simulation(tmp_pat
     assert field.bus.robot != "sim" and field.trigger.open_settle_s >= 1.0
     assert field.drivers.trigger == "serial" and field.drivers.cameras == "harvesters"
     assert field.arm.ip == "10.1.2.3" and field.arm.connect_timeout_s == XArmConfig().connect_timeout_s
+    resolved = tmp_path / "resolved.toml"  # what a run directory keeps: read back, still the field setup
+    resolved.write_text(field.to_toml())
+    again = load_config(resolved)
+    assert again.base == "field" and again.to_toml().splitlines()[1:] == field.to_toml().splitlines()[1:]
 
 
 def test_base_can_be_named_and_is_checked(tmp_path):
@@ -32,7 +36,7 @@ def test_base_can_be_named_and_is_checked(tmp_path):
     f.write_text('base = "field"\n[drivers]\narm = "simulated"\ntrigger = "fake"\ncameras = "sim"\n')
     assert load_config(f).base == "field" and load_config(f).arm.watchdog_cycles == 30
     f.write_text('base = "orchard"\n')
-    with pytest.raises(ConfigError, match="base: must be one of"):
+    with pytest.raises(ConfigError, match=r"lab.toml: base: must be one of"):
         load_config(f)
     f.write_text('[drivers]\narm = "simulated"\n')
     assert load_config(f).base == "sim"
