@@ -29,6 +29,7 @@ from bus.stereo import has_pixels
 from recorder.captures import CAPTURE_SCHEMAS, capture_images
 from recorder.jpeg_reencode import restore_raw_images
 from recorder.mcap_reader import RecordingReadError, iter_recording, recording_files
+from recorder.robot_description import ROBOT_DESCRIPTION
 
 log = logging.getLogger(__name__)
 STEREO = "blightscout.StereoCapture"
@@ -96,8 +97,8 @@ def remap_key(key: str, opts: ReplayOptions) -> str:
 def _selected(key: str, opts: ReplayOptions) -> bool:
     parts = key.split("/", 2)
     rel = parts[2] if len(parts) == 3 and parts[0] == topics.PREFIX else key
-    if rel == topics.RECORDER_STATUS.relative():
-        return False
+    if rel in (topics.RECORDER_STATUS.relative(), ROBOT_DESCRIPTION):
+        return False   # the recorder's own: its status, and the URDF channel it writes from its attachment
 
     def match(pats: list[str]) -> bool:
         return any(fnmatch.fnmatchcase(key, p) or fnmatch.fnmatchcase(rel, p) for p in pats)

@@ -17,11 +17,12 @@ SCHEMA_ENCODING = "ros2msg"
 SCHEMA_DATA = b"string data"
 MESSAGE_ENCODING = "cdr"
 _CDR_LE_HEADER = b"\x00\x01\x00\x00"   # encapsulation: plain CDR, little endian
+ROBOT_DESCRIPTION = "robot_description"   # the channel's name below the robot (not a bus topic: never replayed)
 
 
 def robot_description_key(robot: str) -> str:
     """The channel's topic: `blightscout/<robot>/robot_description`."""
-    return f"{topics.PREFIX}/{robot}/robot_description"
+    return f"{topics.PREFIX}/{robot}/{ROBOT_DESCRIPTION}"
 
 
 def string_cdr(text: str) -> bytes:

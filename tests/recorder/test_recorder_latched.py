@@ -58,3 +58,9 @@ def test_late_recorder_gets_latched_state_and_every_split_file_has_it(tmp_path, 
         assert CameraCalibration.FromString(cal.data).K[0] == 50.0
         rd = next(m for m in msgs if m.topic == robot_description_key(bus_config.robot))
         assert (rd.schema_encoding, rd.message_encoding) == ("ros2msg", "cdr") and b"<robot" in rd.data
+
+
+def test_replay_leaves_the_recorders_robot_description_to_the_next_recorder():
+    from recorder.replay import ReplayOptions, _selected
+    assert not _selected(robot_description_key("sim"), ReplayOptions())      # the recorder writes it itself
+    assert _selected(topics.TF_STATIC.key("sim"), ReplayOptions())
