@@ -49,7 +49,7 @@ class _TimedReplay(ReplayNode):
 
 
 def _replay_span(path, bus_config, rate: float, n: int) -> float:
-    player = _TimedReplay(path, bus_config, ReplayOptions(rate=rate))
+    player = _TimedReplay(path, bus_config, ReplayOptions(rate=rate), role="hub")   # alone on its bus
     t = player.run_in_thread()
     try:
         assert player.done.wait(60), "replay did not finish"
