@@ -172,6 +172,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--remap", action="append", default=[], metavar="FROM=TO",
                    help="rename topics on the way out (repeatable; default: none)")
     p.add_argument("--robot", default="", help="publish as this robot name (default: the recorded one)")
+    p.add_argument("--serve", action="store_true",
+                   help="stand in for the drivers: answer arm goals (the nearest recorded view) and capture "
+                        "requests (its recorded capture) until Ctrl-C, so `inspect --drivers attach` runs the "
+                        "loop on the recording (default: off)")
     p.add_argument("--answer-queries", action="store_true",
                    help="also answer camera/capture and arm/goal from the recording, to re-run the pipeline on "
                         "it (default: off)")

@@ -33,6 +33,8 @@ _USAGE_TYPES: tuple[tuple[str, str, str], ...] = (
     ("recorder.recover", "RecoveryError", "recording"),
     ("recorder.urdf_chain", "UrdfError", "recording"),
     ("mocks.replay_source", "ReplaySourceError", "replay"),
+    ("recorder.replay_serve", "ReplayServeError", "replay"),
+    ("recorder.replay", "ReplayError", "replay"),
     ("robot_model.reachability", "ReachabilityFileError", "reachability map"),
     ("drivers.camera_settings", "CameraSettingsError", "camera settings"),
     ("tomllib", "TOMLDecodeError", "not valid TOML"),

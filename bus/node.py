@@ -49,9 +49,10 @@ def now_ns() -> int:
     return time.time_ns()
 
 
-def alive_key(robot: str, node: str = "*") -> str:
-    """The liveliness token key of node `node` of `robot` (`*`: any node)."""
-    return f"{PREFIX}/{robot}/{node}/alive"
+def alive_key(robot: str, node: str = "*", session_id: str = "*") -> str:
+    """The liveliness token key of node `node` of `robot` in session `session_id` (`*`: any); one key per
+    session, so that two nodes of one name (two drivers of one robot) are two tokens."""
+    return f"{PREFIX}/{robot}/{node}/alive/{session_id}"
 
 
 def alive_nodes(session: zenoh.Session, robot: str, node: str = "*", timeout_s: float = 1.0) -> list[str]:
@@ -129,8 +130,9 @@ class Node:
             self.session, self.joined_as = joined.session, joined.role
             if joined.hub != self.bus.hub:
                 self.bus = replace(self.bus, hub=joined.hub)
-            # who is up, for others to ask (`blightscout/<robot>/<node>/alive`, a Zenoh liveliness token)
-            self._entities.append(self.session.liveliness().declare_token(alive_key(self.bus.robot, self.name)))
+            # who is up, for others to ask (`blightscout/<robot>/<node>/alive/<zid>`, a Zenoh liveliness token)
+            self._entities.append(self.session.liveliness().declare_token(
+                alive_key(self.bus.robot, self.name, str(self.session.info.zid()))))
         return self
 
     def __enter__(self) -> "Node":

@@ -23,7 +23,7 @@ import zenoh
 
 from bus import topics
 from bus.messages import ArmGoalResult, CaptureReply, StereoCapture
-from bus.node import Node
+from bus.node import Node, alive_nodes
 from bus.session import BusConfig
 from bus.stereo import has_pixels
 from recorder.captures import CAPTURE_SCHEMAS, capture_images
@@ -81,6 +81,10 @@ class ReplayOptions:
             raise ValueError(f"wait_for_subscribers_s: must be >= 0, got {self.wait_for_subscribers_s}")
 
 
+class ReplayError(RuntimeError):
+    """The recording cannot be replayed here (one line, naming why)."""
+
+
 def remap_key(key: str, opts: ReplayOptions) -> str:
     """The key a recorded key is published on: robot renaming, then the first matching FROM=TO prefix rule."""
     if opts.robot:
@@ -131,6 +135,7 @@ class ReplayNode(Node):
         self._capture_lock = threading.Lock()
 
     def setup(self) -> None:
+        self._refuse_live_drivers()
         if not self.options.answer_queries:
             return
         self._captures = [(m.topic, m.log_time_ns) for m in iter_recording(self.files)
@@ -140,6 +145,23 @@ class ReplayNode(Node):
         self.serve(topics.CAMERA_CAPTURE, self._on_capture, robot=robot)
         self.serve(topics.ARM_GOAL, self._on_goal, robot=robot)
         self.serve(topics.ARM_STOP, self._on_goal, robot=robot)
+
+    def _refuse_live_drivers(self) -> None:
+        """A replay onto the bus of a live run would inject into it: refuse when drivers of a robot this
+        recording publishes as are alive on the bus (the loop would take replayed captures for its own)."""
+        robots = set()
+        for f in self.files:
+            from mcap.reader import make_reader
+            with open(f, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+            for ch in (summary.channels.values() if summary is not None else []):
+                parts = remap_key(ch.topic, self.options).split("/")
+                if len(parts) > 2 and parts[0] == topics.PREFIX and _selected(ch.topic, self.options):
+                    robots.add(parts[1])
+        for robot in sorted(robots):
+            if alive_nodes(self.session, robot, "drivers", timeout_s=0.5):
+                raise ReplayError(f"drivers of robot {robot!r} are live on {self.bus.hub}: replaying "
+                                  f"{self.path.name} there would inject into that run (use --robot NAME)")
 
     def _next_capture(self, consume: bool):
         with self._capture_lock:
