@@ -146,18 +146,31 @@ class ReplayNode(Node):
         self.serve(topics.ARM_GOAL, self._on_goal, robot=robot)
         self.serve(topics.ARM_STOP, self._on_goal, robot=robot)
 
+    def _recorded_keys(self) -> set[str]:
+        """The topic of every channel in the recording's files (from their summaries)."""
+        from mcap.reader import make_reader
+
+        keys = set()
+        for f in self.files:
+            try:
+                with open(f, "rb") as fh:
+                    summary = make_reader(fh).get_summary()
+            except Exception as e:  # noqa: BLE001 - the mcap reader raises many types for a damaged file
+                raise RecordingReadError(
+                    f"{f}: not a readable, finalized MCAP file ({type(e).__name__}: {e}); if the recorder was "
+                    f"killed, salvage it with `blightscout recover {f} OUT.mcap`") from e
+            if summary is not None:
+                keys.update(ch.topic for ch in summary.channels.values())
+        return keys
+
     def _refuse_live_drivers(self) -> None:
         """A replay onto the bus of a live run would inject into it: refuse when drivers of a robot this
         recording publishes as are alive on the bus (the loop would take replayed captures for its own)."""
         robots = set()
-        for f in self.files:
-            from mcap.reader import make_reader
-            with open(f, "rb") as fh:
-                summary = make_reader(fh).get_summary()
-            for ch in (summary.channels.values() if summary is not None else []):
-                parts = remap_key(ch.topic, self.options).split("/")
-                if len(parts) > 2 and parts[0] == topics.PREFIX and _selected(ch.topic, self.options):
-                    robots.add(parts[1])
+        for key in self._recorded_keys():
+            parts = remap_key(key, self.options).split("/")
+            if len(parts) > 2 and parts[0] == topics.PREFIX and _selected(key, self.options):
+                robots.add(parts[1])
         for robot in sorted(robots):
             if alive_nodes(self.session, robot, "drivers", timeout_s=0.5):
                 raise ReplayError(f"drivers of robot {robot!r} are live on {self.bus.hub}: replaying "
@@ -220,19 +233,7 @@ class ReplayNode(Node):
 
     def _declare_all(self) -> None:
         """Declare every publisher first and wait (bounded) until each has a subscriber, so nothing is lost."""
-        keys = set()
-        for f in self.files:
-            from mcap.reader import make_reader
-            try:
-                with open(f, "rb") as fh:
-                    summary = make_reader(fh).get_summary()
-            except Exception as e:  # noqa: BLE001 - the mcap reader raises many types for a damaged file
-                raise RecordingReadError(
-                    f"{f}: not a readable, finalized MCAP file ({type(e).__name__}: {e}); if the recorder was "
-                    f"killed, salvage it with `blightscout recover {f} OUT.mcap`") from e
-            if summary is not None:
-                keys.update(ch.topic for ch in summary.channels.values())
-        for k in sorted(k for k in keys if _selected(k, self.options)):
+        for k in sorted(k for k in self._recorded_keys() if _selected(k, self.options)):
             self._publisher(remap_key(k, self.options))
         deadline = time.monotonic() + self.options.wait_for_subscribers_s
         while time.monotonic() < deadline and not self.stop_event.is_set():
