@@ -59,7 +59,8 @@ def test_rerun_loader_shows_both_cameras_with_calibration_and_the_tf_tree(inspec
         assert "'Pinhole:image_from_camera'" in cols(_key(f"drivers/camera/{side}/camera_info"))
     assert "'Transform3D:child_frame'" in cols(_key("drivers/tf"))
     assert "'Transform3D:child_frame'" in cols(_key("drivers/tf_static"))
-    assert "'Points3D:positions'" in cols(_key("pipeline/map/cloud"))
+    assert "'Points3D:colors'" in cols(_key("pipeline/map/cloud"))         # the map, symptoms in class colours
+    assert "'InstancePoses3D:translations'" in cols(_key("pipeline/planning/views"))   # the chosen views
     assert "'Points3D:positions'" in cols(_key("pipeline/perception/cloud"))
     # the arm from the robot_description channel (Rerun's URDF importer), placed by the tf tree
     assert any("/visual_geometries/link3/" in ln for ln in lines)
