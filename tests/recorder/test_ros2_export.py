@@ -124,3 +124,15 @@ def test_jpeg_recording_exports_compressed_images(tmp_path):
     assert c.format == "jpeg" and c.header.frame_id == "camera_left_optical_frame"
     back = cv2.imdecode(np.asarray(c.data, np.uint8), cv2.IMREAD_COLOR)
     assert back.shape == (48, 64, 3) and abs(int(back[10, 10, 0]) - 200) < 10
+
+
+def test_export_verb(tmp_path, capsys):
+    from blightscout.cli import main
+    _recording(tmp_path / "rec.mcap")
+    assert main(["export", "--ros2", str(tmp_path / "rec.mcap"), str(tmp_path / "bag")]) == 0
+    out = capsys.readouterr().out
+    assert "wrote ROS 2 bag" in out and "/camera/left/image_raw" in out and "left out" in out
+    assert (tmp_path / "bag" / "metadata.yaml").is_file()
+    assert main(["export", str(tmp_path / "rec.mcap"), str(tmp_path / "bag2")]) == 2
+    assert main(["export", "--ros2", str(tmp_path / "missing.mcap"), str(tmp_path / "bag3")]) == 2
+    assert "blightscout export: " in capsys.readouterr().err and not (tmp_path / "bag3").exists()
