@@ -541,6 +541,8 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     if grid.frames_integrated != journal.committed_frames:
         grid = journal.committed_grid() or SemanticOccupancyGrid(scene.roi_min, scene.roi_max, cfg.mapping)
     views = [v for v in (loop.views if loop is not None else []) if v.viewpoint <= committed]
+    for stale in (run_dir / "crops").glob("symptom_*.png"):   # an earlier segment's ids are not this list's
+        stale.unlink()
     observations = None
     if loop is not None:
         loop.symptom_views.observations = [o for o in loop.symptom_views.observations if o.viewpoint <= committed]

@@ -43,6 +43,8 @@ _USAGE_TYPES: tuple[tuple[str, str, str], ...] = (
     ("onnxruntime", "*", "ONNX model"),
     ("onnx", "*", "ONNX model"),
 )
+# what the libraries' decoding errors are called: they do not name the file they were reading
+_NAMES_NO_FILE = {"not valid TOML", "not valid YAML", "not a readable MCAP file", "ONNX model"}
 _RUN_TYPES: tuple[tuple[str, str, str], ...] = (
     ("blightscout.app", "StartupError", "start-up"),
     ("drivers.arm", "ArmError", "arm"),
@@ -120,7 +122,7 @@ def error_line(exc: BaseException, context: str = "") -> tuple[str, int]:
         text += " (this is a bug: run with -v for the traceback and report it)"
     elif what and not text:
         text = type(exc).__name__
-    if context and status == EXIT_USAGE and context not in text:
+    if context and what in _NAMES_NO_FILE and context not in text:
         text = f"{context}: {text}"       # a decoding error of the verb's input file names no file itself
     if not what or what.lower() in text.lower():
         return text, status

@@ -19,8 +19,8 @@ with their crops (every symptom keeps the views that saw it in earlier segments)
 """
 from __future__ import annotations
 
+import dataclasses
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -80,11 +80,7 @@ class RunJournal:
             if o.crop_png:
                 crop = f"{CROPS_DIR}/v{k:04d}-{i:02d}.png"
                 (self.run_dir / crop).write_bytes(o.crop_png)
-            obs_rows.append({"viewpoint": int(o.viewpoint), "class_id": int(o.class_id), "class_name": o.class_name,
-                             "score": float(o.score), "position_map_m": [float(v) for v in o.position_map],
-                             "crop": crop, "simulated": bool(o.simulated),
-                             "box_xyxy": _list(getattr(o, "box_xyxy", None)), "K": _list(getattr(o, "K", None)),
-                             "T_map_rect": _list(getattr(o, "T_map_rect", None))})
+            obs_rows.append(_observation_row(o, crop))
         line = {"viewpoint": k, "capture_id": rec.capture_id, "elapsed_s": float(elapsed_s),
                 "q_rad": _list(rec.q), "T_map_cam": _list(rec.T_map_cam),
                 "n_detections": int(rec.n_detections), "detections": list(getattr(rec, "detections", [])),
@@ -168,12 +164,7 @@ class RunJournal:
                 mean_f1=d["mean_f1"], mean_f1_strict=d["mean_f1_strict"], timings_s=dict(d["timings_s"]),
                 planner_reason=d["planner_reason"], detections=list(d.get("detections", []))))
             for o in d["observations"]:
-                crop = (self.run_dir / o["crop"]).read_bytes() if o["crop"] else b""
-                box = o.get("box_xyxy")
-                obs.append(SymptomObservation(int(o["viewpoint"]), int(o["class_id"]), o["class_name"],
-                                              float(o["score"]), np.asarray(o["position_map_m"], dtype=float),
-                                              crop, bool(o["simulated"]), None if box is None else tuple(box),
-                                              _array(o.get("K")), _array(o.get("T_map_rect"))))
+                obs.append(_observation(SymptomObservation, o, self.run_dir))
         if [v.viewpoint for v in views] != list(range(k + 1)):
             raise RunDirError(f"{self.run_dir / 'views.jsonl'}: viewpoints {[v.viewpoint for v in views]} are not "
                               f"contiguous up to the checkpoint's {k}")
@@ -185,6 +176,35 @@ class RunJournal:
 
         st = self.state()
         return None if st is None else SemanticOccupancyGrid.load_npz(self.ckpt / st["map"])
+
+
+def _observation_row(o: Any, crop: str) -> dict:
+    """A SymptomObservation as JSON: every field (arrays as lists), its PNG crop as the file `crop`."""
+    row: dict = {"crop": crop}
+    for f in dataclasses.fields(o):
+        if f.name == "crop_png":
+            continue
+        v = getattr(o, f.name)
+        row[f.name] = np.asarray(v).tolist() if isinstance(v, (np.ndarray, tuple)) else _scalar(v)
+    return row
+
+
+def _observation(cls: Any, row: dict, run_dir: Path) -> Any:
+    """The SymptomObservation of a journal row (fields the class no longer has are ignored; new ones default)."""
+    kw = {}
+    for f in dataclasses.fields(cls):
+        if f.name == "crop_png":
+            kw[f.name] = (run_dir / row["crop"]).read_bytes() if row.get("crop") else b""
+        elif f.name in row:
+            v = row[f.name]
+            if isinstance(v, list):      # arrays were written as lists; tuples (a box) stay tuples
+                v = np.asarray(v, dtype=float) if "ndarray" in str(f.type) else tuple(v)
+            kw[f.name] = v
+    return cls(**kw)
+
+
+def _scalar(v: Any) -> Any:
+    return v.item() if isinstance(v, np.generic) else v
 
 
 def _size(f: Path) -> int:

@@ -105,6 +105,10 @@ def _as_killed(run_dir: pathlib.Path, data: dict) -> dict:
         last = max((p.stat().st_mtime for p in run_dir.iterdir() if p.is_file()), default=time.time())
         segments[-1].update(how="killed", reason=reason.split(";")[0],
                             ended=time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(last)))
+        rec = segments[-1].get("recording")
+        if rec and (run_dir / rec).exists():   # a killed recorder never wrote the MCAP summary
+            segments[-1]["recording_note"] = (f"{rec} was not finalized; salvage it with "
+                                              f"`blightscout recover {run_dir / rec} OUT.mcap`")
     data["segments"] = segments
     return data
 
@@ -173,7 +177,9 @@ class RunOwner:
             data = _read_json(self.run_dir / "run.json")
             if data.get("state") == RUNNING:          # its owner died: the lock is ours now
                 data = _as_killed(self.run_dir, data)
-        segments = list(data.get("segments", []))
+        segments = [dict(sg) for sg in data.get("segments", [])]
+        if segments:   # the journal is the truth of how far the last one got (a kill can beat run.json to it)
+            segments[-1]["next_viewpoint"] = first_viewpoint
         self.segment = {"started": now_iso(), "ended": None, "how": RUNNING, "reason": "",
                         "first_viewpoint": first_viewpoint, "next_viewpoint": first_viewpoint, "pid": os.getpid()}
         segments.append(self.segment)

@@ -23,6 +23,7 @@ bound to 127.0.0.1 (`--web`; the SDK's own servers bind 0.0.0.0).
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import os
 import signal
@@ -621,6 +622,8 @@ def view_main(args: argparse.Namespace, bus=None, urdf_text: str | None = None) 
     sinks = []
     partial = partial_path(args.save) if args.save else None
     if partial is not None:
+        if not partial.parent.is_dir():      # Rerun's sink would fail later with a RuntimeError naming the temp file
+            raise FileNotFoundError(errno.ENOENT, "no such directory for --save", str(partial.parent))
         sinks.append(rr.FileSink(str(partial)))
     if args.web:
         server = WebViewerServer()
