@@ -324,7 +324,9 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
         owner.begin(fresh=not resuming, first_viewpoint=restored.viewpoint + 1, planner=cfg.run.planner,
                     viewpoints=cfg.run.viewpoints, recording=rec_name if cfg.run.record else None,
                     resumed_from=str(run_dir) if resuming else None)
-        (run_dir / "config.toml").write_text(cfg.to_toml())
+        tmp = run_dir / ".config.toml.tmp"     # a resume reads it back: never half a file, even on Ctrl-C
+        tmp.write_text(cfg.to_toml())
+        tmp.replace(run_dir / "config.toml")
         result = _run_segment(cfg, run_dir, owner, journal, restored, earlier_faults, rec_name, progress,
                               stop_event, on_fault, on_drivers)
     except BaseException as e:
@@ -420,7 +422,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
         metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=start_k > 0, simulated=cfg.drivers.simulated)
 
         def on_view(rec, lp) -> None:
-            journal.commit(rec, lp.symptom_views.observations, grid, lp.elapsed_s())
+            journal.commit(rec, lp.symptom_views.observations, grid, lp.elapsed_s(), lp.symptom_views.views)
             owner.update(next_viewpoint=rec.viewpoint + 1)
             term.view_done(rec)
             if stop_event is not None and stop_event.is_set():
@@ -428,7 +430,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
 
         loop = InspectionLoop(pipeline_node, parts, options_from_run(cfg.run, _home(), cfg.drivers.simulated), run_dir,
                               feasibility=feas, on_view=on_view, start_viewpoint=start_k, on_fault=on_fault)
-        loop.restore(restored.views, restored.observations, restored.elapsed_s)
+        loop.restore(restored.views, restored.observations, restored.elapsed_s, restored.view_images)
         box: dict[str, Any] = {}
 
         def work() -> None:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from blightscout.rundir import RunDirError
@@ -42,6 +43,7 @@ class Restored:
     views: list[Any]               # pipeline.inspection.ViewRecord, one per committed viewpoint
     observations: list[Any]        # pipeline.symptom_views.SymptomObservation, crops included
     elapsed_s: float               # the loop's clock (metrics.csv Time) at the last commit
+    view_images: list[Any] = dataclasses.field(default_factory=list)   # SymptomViews.views (report overview)
 
 
 class RunJournal:
@@ -52,6 +54,7 @@ class RunJournal:
         self.ckpt = self.run_dir / CHECKPOINT_DIR
         self.crops = self.run_dir / CROPS_DIR
         self._committed_obs = 0
+        self._committed_images = 0
         self.committed_viewpoint = -1
         self.committed_frames = 0
 
@@ -64,12 +67,14 @@ class RunJournal:
             if d.is_dir():
                 for f in d.iterdir():
                     f.unlink()
-        self.committed_viewpoint, self.committed_frames, self._committed_obs = -1, 0, 0
+        self.committed_viewpoint, self.committed_frames, self._committed_obs, self._committed_images = -1, 0, 0, 0
 
     # ---- per viewpoint ----------------------------------------------------------------------------
-    def commit(self, rec: Any, observations: list[Any], grid: Any, elapsed_s: float) -> None:
-        """Commit viewpoint `rec.viewpoint` (a ViewRecord): its new symptom observations (those of
-        `observations` added since the last commit), the map after it, and where the appended files end."""
+    def commit(self, rec: Any, observations: list[Any], grid: Any, elapsed_s: float,
+               view_images: list[Any] = ()) -> None:
+        """Commit viewpoint `rec.viewpoint` (a ViewRecord): its new symptom observations and view images
+        (those of `observations` / `view_images` added since the last commit: SymptomViews.observations and
+        .views), the map after it, and where the appended files end."""
         k = int(rec.viewpoint)
         self.ckpt.mkdir(exist_ok=True)
         self.crops.mkdir(exist_ok=True)
@@ -81,12 +86,19 @@ class RunJournal:
                 crop = f"{CROPS_DIR}/v{k:04d}-{i:02d}.png"
                 (self.run_dir / crop).write_bytes(o.crop_png)
             obs_rows.append(_observation_row(o, crop))
+        image_rows = []
+        for i, v in enumerate(view_images[self._committed_images:]):
+            name = f"{CROPS_DIR}/v{k:04d}-view{i:02d}.png"
+            ok, png = cv2.imencode(".png", cv2.cvtColor(v.image_rgb, cv2.COLOR_RGB2BGR))
+            if ok:
+                (self.run_dir / name).write_bytes(png.tobytes())
+                image_rows.append(_observation_row(v, name, skip="image_rgb"))
         line = {"viewpoint": k, "capture_id": rec.capture_id, "elapsed_s": float(elapsed_s),
                 "q_rad": _list(rec.q), "T_map_cam": _list(rec.T_map_cam),
                 "n_detections": int(rec.n_detections), "detections": list(getattr(rec, "detections", [])),
                 "coverage": float(rec.coverage), "mean_f1": rec.mean_f1, "mean_f1_strict": rec.mean_f1_strict,
                 "timings_s": {p: float(v) for p, v in rec.timings_s.items()}, "planner_reason": rec.planner_reason,
-                "observations": obs_rows}
+                "observations": obs_rows, "view_images": image_rows}
         with open(self.run_dir / "views.jsonl", "a", encoding="utf-8") as f:
             f.write(json.dumps(line) + "\n")
         map_name = f"map-{k:04d}.npz"
@@ -94,7 +106,7 @@ class RunJournal:
         grid.save_npz(tmp)
         tmp.replace(self.ckpt / map_name)
         state = {"viewpoint": k, "map": map_name, "frames_integrated": int(grid.frames_integrated),
-                 "elapsed_s": float(elapsed_s), "observations": len(observations),
+                 "elapsed_s": float(elapsed_s), "observations": len(observations), "view_images": len(view_images),
                  "lengths": {n: _size(self.run_dir / n) for n in APPENDED_FILES}}
         tmp = self.ckpt / ".state.json.tmp"
         tmp.write_text(json.dumps(state, indent=1))
@@ -103,7 +115,7 @@ class RunJournal:
             if old.name != map_name:
                 old.unlink(missing_ok=True)
         self.committed_viewpoint, self.committed_frames = k, int(grid.frames_integrated)
-        self._committed_obs = len(observations)
+        self._committed_obs, self._committed_images = len(observations), len(view_images)
 
     # ---- after any stop ---------------------------------------------------------------------------
     def state(self) -> dict | None:
@@ -139,20 +151,21 @@ class RunJournal:
                 f.unlink(missing_ok=True)
         self.committed_viewpoint, self.committed_frames = k, int(st.get("frames_integrated", 0))
         self._committed_obs = int(st.get("observations", 0))
+        self._committed_images = int(st.get("view_images", 0))
         return k
 
     def restore(self) -> Restored:
         """Roll back, then load the committed map, views and symptom observations."""
         from pipeline.inspection import ViewRecord
         from pipeline.mapping.grid import SemanticOccupancyGrid
-        from pipeline.symptom_views import SymptomObservation
+        from pipeline.symptom_views import SymptomObservation, ViewImage
 
         k = self.rollback()
         if k < 0:
             return Restored(-1, None, [], [], 0.0)
         st = self.state()
         grid = SemanticOccupancyGrid.load_npz(self.ckpt / st["map"])
-        views, obs = [], []
+        views, obs, images = [], [], []
         for n, text in enumerate((self.run_dir / "views.jsonl").read_text(encoding="utf-8").splitlines()):
             try:
                 d = json.loads(text)
@@ -165,10 +178,14 @@ class RunJournal:
                 planner_reason=d["planner_reason"], detections=list(d.get("detections", []))))
             for o in d["observations"]:
                 obs.append(_observation(SymptomObservation, o, self.run_dir))
+            for v in d.get("view_images", []):
+                png = np.frombuffer((self.run_dir / v["crop"]).read_bytes(), dtype=np.uint8)
+                rgb = cv2.cvtColor(cv2.imdecode(png, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+                images.append(_observation(ViewImage, {**v, "image_rgb": rgb}, self.run_dir))
         if [v.viewpoint for v in views] != list(range(k + 1)):
             raise RunDirError(f"{self.run_dir / 'views.jsonl'}: viewpoints {[v.viewpoint for v in views]} are not "
                               f"contiguous up to the checkpoint's {k}")
-        return Restored(k, grid, views, obs, float(st.get("elapsed_s", 0.0)))
+        return Restored(k, grid, views, obs, float(st.get("elapsed_s", 0.0)), images)
 
     def committed_grid(self) -> Any | None:
         """The map as of the last commit (None: nothing committed)."""
@@ -178,11 +195,12 @@ class RunJournal:
         return None if st is None else SemanticOccupancyGrid.load_npz(self.ckpt / st["map"])
 
 
-def _observation_row(o: Any, crop: str) -> dict:
-    """A SymptomObservation as JSON: every field (arrays as lists), its PNG crop as the file `crop`."""
+def _observation_row(o: Any, crop: str, skip: str = "crop_png") -> dict:
+    """A SymptomObservation (or ViewImage) as JSON: every field (arrays as lists) but `skip`, the image,
+    which is the PNG file `crop`."""
     row: dict = {"crop": crop}
     for f in dataclasses.fields(o):
-        if f.name == "crop_png":
+        if f.name == skip:
             continue
         v = getattr(o, f.name)
         row[f.name] = np.asarray(v).tolist() if isinstance(v, (np.ndarray, tuple)) else _scalar(v)
@@ -195,6 +213,8 @@ def _observation(cls: Any, row: dict, run_dir: Path) -> Any:
     for f in dataclasses.fields(cls):
         if f.name == "crop_png":
             kw[f.name] = (run_dir / row["crop"]).read_bytes() if row.get("crop") else b""
+        elif f.name == "image_rgb":
+            kw[f.name] = row[f.name]
         elif f.name in row:
             v = row[f.name]
             if isinstance(v, list):      # arrays were written as lists; tuples (a box) stay tuples

@@ -277,12 +277,15 @@ class InspectionLoop:
                                       f"{timeout_s:.0f} s: is the drivers node running?")
             time.sleep(0.02)
 
-    def restore(self, views: list[ViewRecord], observations: list[Any], elapsed_s: float) -> None:
+    def restore(self, views: list[ViewRecord], observations: list[Any], elapsed_s: float,
+                view_images: list[Any] = ()) -> None:
         """Take over the committed viewpoints of earlier segments of this run (a resume): their records,
-        camera poses (the planner's history), symptom observations, and the clock of metrics.csv's Time."""
+        camera poses (the planner's history), symptom observations and view images, and the clock of
+        metrics.csv's Time."""
         self.views = list(views)
         self.history = [v.T_map_cam for v in views]
         self.symptom_views.observations = list(observations)
+        self.symptom_views.views = list(view_images)
         self.t0 = time.monotonic() - float(elapsed_s)
         self.motion_s = float(elapsed_s)
 

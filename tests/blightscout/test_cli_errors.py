@@ -147,3 +147,31 @@ def test_decoding_errors_of_libraries_name_the_input_file():
     except yaml.YAMLError as e:
         line, status = error_line(e, context="gt.yaml")
     assert status == EXIT_USAGE and "gt.yaml" in line and "\n" not in line
+
+
+def _failed_run(files: Path, *needles: str) -> None:
+    (run_dir,) = (files / "runs").iterdir()
+    st = json.loads((run_dir / "run.json").read_text())
+    assert st["state"] == "failed" and st["pid"] is None and st["segments"][-1]["how"] == "failed", st
+    for n in needles:
+        assert n in st["reason"], (n, st["reason"])
+
+
+@pytest.mark.slow
+def test_inspect_with_a_missing_serial_port_leaves_a_run_that_says_failed(files):
+    r = _cli(files, "inspect", *SMALL, *_free_hub(), "--out", "runs", "--set", "drivers.arm='simulated'",
+             "--set", "drivers.trigger='serial'", "--set", "drivers.cameras='harvesters'",
+             "--set", "trigger.port='/dev/ttyNOPE'", "--set", "scene.roi_min_m=[-0.6,-1.4,0.1]",
+             "--set", "scene.roi_max_m=[0.6,-0.6,2.0]")
+    _one_error_line(r, EXIT_FAILED, "/dev/ttyNOPE")
+    _failed_run(files, "/dev/ttyNOPE")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["bad.onnx", "missing.onnx"])
+def test_inspect_with_a_wrong_model_leaves_a_run_that_says_failed(files, model):
+    (files / "bad.onnx").write_bytes(bytes(range(256)) * 20)
+    r = _cli(files, "inspect", *SMALL, *_free_hub(), "--out", "runs", "--set", "perception.detector='yolo'",
+             "--set", f"perception.yolo.model_path='{model}'")
+    _one_error_line(r, EXIT_USAGE, model)
+    _failed_run(files, model)

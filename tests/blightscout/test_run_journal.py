@@ -13,11 +13,14 @@ from pipeline.evaluation.metrics_csv import MetricsCsvWriter, viewpoint_metrics
 from pipeline.inspection import ViewRecord
 from pipeline.mapping.config import MapConfig
 from pipeline.mapping.grid import SemanticOccupancyGrid
-from pipeline.symptom_views import SymptomObservation
+from pipeline.symptom_views import SymptomObservation, ViewImage
 
 
 def _grid() -> SemanticOccupancyGrid:
     return SemanticOccupancyGrid([-0.2, -0.2, 0.0], [0.2, 0.2, 0.4], MapConfig(resolution_m=0.05))
+
+
+IMAGES: list = []
 
 
 def _view(grid: SemanticOccupancyGrid, k: int, obs: list, metrics: MetricsCsvWriter, timing) -> ViewRecord:
@@ -27,19 +30,22 @@ def _view(grid: SemanticOccupancyGrid, k: int, obs: list, metrics: MetricsCsvWri
     metrics.write(viewpoint_metrics(k, float(k), grid), None)
     timing.write(f"{k},0.1\n")
     timing.flush()
-    obs.append(SymptomObservation(k, 1, "canker", 0.5 + 0.1 * k, pts[0], b"\x89PNG-%d" % k, True))
+    obs.append(SymptomObservation(k, 1, "canker", 0.5 + 0.1 * k, pts[0], b"\x89PNG-%d" % k, True, (1, 2, 3, 4),
+                                  np.eye(3), np.eye(4)))
+    IMAGES.append(ViewImage(k, np.full((6, 8, 3), 10 * k, np.uint8), np.eye(3) * (k + 1), np.eye(4), True))
     return ViewRecord(viewpoint=k, capture_id=f"c{k}", T_map_cam=np.eye(4), q=np.zeros(6), n_detections=1,
                       coverage=0.1 * k, timings_s={"capture": 0.1},
                       detections=[{"class_id": 1, "class_name": "canker", "score": 0.5, "box_xyxy": [0, 0, 4, 4]}])
 
 
 def test_a_view_cut_short_is_rolled_back_and_the_committed_ones_restored(tmp_path):
+    IMAGES.clear()
     j = RunJournal(tmp_path)
     grid, obs = _grid(), []
     metrics = MetricsCsvWriter(tmp_path / "metrics.csv")
     with open(tmp_path / "timing.csv", "a") as timing:
         for k in range(3):
-            j.commit(_view(grid, k, obs, metrics, timing), obs, grid, elapsed_s=float(k))
+            j.commit(_view(grid, k, obs, metrics, timing), obs, grid, elapsed_s=float(k), view_images=IMAGES)
         committed = {n: (tmp_path / n).read_bytes() for n in ("metrics.csv", "timing.csv", "views.jsonl")}
         _view(grid, 3, obs, metrics, timing)                   # viewpoint 3 is written, never committed ...
         (tmp_path / "view_crops" / "v0003-00.png").write_bytes(b"partial")
@@ -55,6 +61,9 @@ def test_a_view_cut_short_is_rolled_back_and_the_committed_ones_restored(tmp_pat
     assert [v.viewpoint for v in r.views] == [0, 1, 2] and r.views[2].capture_id == "c2"
     assert r.views[0].detections[0]["box_xyxy"] == [0, 0, 4, 4]
     assert [(o.viewpoint, o.crop_png) for o in r.observations] == [(k, b"\x89PNG-%d" % k) for k in range(3)]
+    assert r.observations[1].box_xyxy == (1, 2, 3, 4) and isinstance(r.observations[1].T_map_rect, np.ndarray)
+    assert [v.viewpoint for v in r.view_images] == [0, 1, 2]
+    assert np.array_equal(r.view_images[2].image_rgb, IMAGES[2].image_rgb) and r.view_images[2].K[0, 0] == 3
     assert r.grid.frames_integrated == 3 and np.array_equal(r.grid.observed, _three_views().observed)
     # the writer continues after the committed viewpoints (no "viewpoint must increase")
     with MetricsCsvWriter(tmp_path / "metrics.csv", append=True) as m:

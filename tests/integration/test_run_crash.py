@@ -91,8 +91,9 @@ def check_run_dir(run_dir: Path, views: int) -> None:
     assert [j["viewpoint"] for j in journal] == list(range(views))
     assert len({j["capture_id"] for j in journal}) == views, "every viewpoint has its own capture"
     # every observation keeps its crop; no crop of an uncommitted view is left
-    referenced = {o["crop"] for j in journal for o in j["observations"] if o["crop"]}
+    referenced = {o["crop"] for j in journal for o in j["observations"] + j["view_images"] if o["crop"]}
     assert referenced and all((run_dir / c).stat().st_size > 0 for c in referenced)
+    assert [v["viewpoint"] for j in journal for v in j["view_images"]] == list(range(views)), "each view's image"
     assert {f"view_crops/{p.name}" for p in (run_dir / "view_crops").iterdir()} == referenced
     # the map integrated each viewpoint exactly once
     from pipeline.mapping.grid import SemanticOccupancyGrid
@@ -110,8 +111,8 @@ def check_run_dir(run_dir: Path, views: int) -> None:
     assert sum(int(s["views"]) for s in sym) >= 1 and max(int(s["views"]) for s in sym) <= len(seen)
     # the report covers the whole run
     report = (run_dir / "report.html").read_text()
-    assert f"<th>viewpoints observed</th><td>{views}</td>" in report
-    for p in ("map_projections.png", "metrics.png", "timing.png"):
+    assert f"{views} of {views} viewpoints" in report, "the report counts every segment's views"
+    for p in ("metrics.png", "timing.png"):
         assert (run_dir / "plots" / p).stat().st_size > 0
     # every recording file belongs to a segment; the last segment's recording is a finalized MCAP
     recs = {s.get("recording") for s in segs}
