@@ -54,17 +54,6 @@ def _key(c, res_factor):
 
 
 @njit(cache=True)
-def _flat(kx, ky, kz, kmin, shape):
-    """Flat grid index of key (kx, ky, kz), or -1 when the key lies outside the grid box."""
-    ix = kx - kmin[0]
-    iy = ky - kmin[1]
-    iz = kz - kmin[2]
-    if ix < 0 or iy < 0 or iz < 0 or ix >= shape[0] or iy >= shape[1] or iz >= shape[2]:
-        return -1
-    return (ix * shape[1] + iy) * shape[2] + iz
-
-
-@njit(cache=True)
 def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi):
     """True if the segment a -> b meets the axis-aligned box [lo, hi] (slab test, double precision)."""
     t0 = 0.0
