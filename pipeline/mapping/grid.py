@@ -53,8 +53,7 @@ class IntegrationStats:
     """What one `integrate` call did.
 
     points_in: points passed; points_dropped: non-finite, out of key range, or (not free-only) confidence
-    <= 0; endpoint_voxels: endpoint voxels after per-frame de-duplication (one ray each; exact inside the
-    grid, per chunk of points outside it, where a repeated key only repeats an identical ray); rays: rays
+    <= 0; endpoint_voxels: unique endpoint voxels after per-frame de-duplication (one ray each); rays: rays
     walked; rays_skipped: rays of endpoints outside the grid that cannot reach it; hits: occupied endpoint
     updates; free_updates: free updates; semantic_updates: voxels whose semantics were fused; elapsed_s:
     wall time. All but elapsed_s are the same on any machine and thread count.

@@ -96,11 +96,26 @@ def _pack(kx, ky, kz):
 
 
 @njit(cache=True)
+def _hash_insert(table, packed):
+    """Insert into an open-addressing set (size a power of two, -1 = empty); True if it was new."""
+    mask = table.shape[0] - 1
+    slot = np.int64((np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(24)) & mask
+    while True:
+        t = table[slot]
+        if t == -1:
+            table[slot] = packed
+            return True
+        if t == packed:
+            return False
+        slot = (slot + 1) & mask
+
+
+@njit(cache=True)
 def _key_chunk(i0, i1, pts, conf, free_only, res_factor, kmin, shape, code, out, table):
     """Key points [i0, i1): code[i] = flat grid index of an in-grid endpoint, -1 dropped (non-finite, key
     outside OctoMap's range, or not free-only with confidence <= 0), -2 out of the grid. Out-of-grid keys
-    are packed into out[i0:i0 + m], de-duplicated through `table` (a direct-mapped cache, -1 = empty):
-    duplicates it misses only repeat an identical ray. Returns (m, n_dropped)."""
+    are packed into out[i0:i0 + m], thinned through `table` (a direct-mapped cache of recent keys, -1 =
+    empty; `_aggregate` removes the repeats it misses). Returns (m, n_dropped)."""
     nx = shape[0]
     ny = shape[1]
     nz = shape[2]
@@ -169,7 +184,7 @@ def _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape,
 def _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority):
     """Per-voxel aggregation of the keyed points, in point order (the first point wins ties): in-grid
     voxels are marked in `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get the index of
-    their representative point in `rep`; the chunks' out-of-grid keys are gathered.
+    their representative point in `rep`; the chunks' out-of-grid keys are gathered and de-duplicated.
     Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32, n_dropped)."""
     n = code.shape[0]
     nchunks = counts.shape[0]
@@ -195,17 +210,24 @@ def _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_pr
     for c in range(nchunks):
         m += counts[c, 0]
         dropped += counts[c, 1]
+    # The chunks' keys, de-duplicated across chunks too (in chunk order): one ray per voxel, as OctoMap.
+    size = 1024
+    while size < 2 * m:
+        size *= 2
+    table = np.full(size, -1, dtype=np.int64)
     out_keys = np.empty((m, 3), dtype=np.int32)
     j = 0
     for c in range(nchunks):
         base = c * n // nchunks
         for k in range(counts[c, 0]):
             p = out[base + k]
+            if not _hash_insert(table, p):
+                continue
             out_keys[j, 0] = ((p >> 32) & 0xFFFF) - _KEY_LIMIT
             out_keys[j, 1] = ((p >> 16) & 0xFFFF) - _KEY_LIMIT
             out_keys[j, 2] = (p & 0xFFFF) - _KEY_LIMIT
             j += 1
-    return grid_list[:g], out_keys, dropped
+    return grid_list[:g], out_keys[:j], dropped
 
 
 def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmark, detection_priority, parallel):
@@ -218,8 +240,8 @@ def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmar
     else the highest confidence regardless of class (the paper). Keying runs in fixed chunks of points
     (POINT_CHUNK, on all threads if `parallel`), so the result never depends on the thread count.
 
-    Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 out-of-grid
-    endpoint keys (unique within a chunk; a repeat only repeats an identical ray), n_dropped).
+    Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 unique out-of-grid
+    endpoint keys, n_dropped).
     """
     n = pts.shape[0]
     nchunks = max(1, -(-n // POINT_CHUNK))

@@ -278,3 +278,18 @@ def test_box_entry_jump_equals_the_step_by_step_walk_and_cast():
             assert got[1:4] == ref[1:4]
             n_hits += 1
     assert n_hits > 500
+
+
+def test_one_ray_per_unique_endpoint_voxel_across_chunks():
+    """Endpoints repeat across the fixed point chunks (a shuffled cloud with every point three times): still
+    one ray per unique voxel key, in the grid and outside it, as OctoMap's discretize."""
+    from pipeline.mapping import kernels
+    rng = np.random.default_rng(9)
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig())
+    origin = np.array([0.0, -0.3, 0.7])
+    base = _random_cloud(rng, origin, 15000, r_max=3.0)
+    pts = np.concatenate([base, base, base])[rng.permutation(3 * len(base))]
+    assert len(pts) > 2 * kernels.POINT_CHUNK
+    st = grid.integrate(pts, np.zeros(len(pts), int), np.full(len(pts), 0.6), np.zeros(len(pts), bool), origin)
+    keys = np.floor(grid._res_factor * pts.astype(np.float32).astype(np.float64)).astype(np.int64)
+    assert st.endpoint_voxels == len(np.unique(keys, axis=0))
