@@ -11,10 +11,12 @@ Clouds are SIMULATED depth images seen from a camera outside the tree-1 ROI box,
 at 448x224 (the paper's processing resolution) and 1440x1080 (full sensor). Both maps get the same float64
 points and origin; OctoMap runs `insertPointCloud(points, origin, 0.9, lazy_eval=True, discretize=True)`
 plus `updateInnerOccupancy()` (the paper's call, the same semantics as the grid). "default" is the grid as
-configured (MapConfig.parallel_min_items decides serial or parallel), "1 thread" never goes parallel,
+configured (MapConfig.parallel_min_items/points decide serial or parallel), "1 thread" never goes parallel,
 "all threads" always does. Times are the min and median over --repeat runs (the machine may be shared:
-the min is the least disturbed run). Agreement = share of grid voxels whose unknown/free/occupied state
-equals OctoMap's, and the largest log-odds difference.
+the min is the least disturbed run); "min CPU ms" is the calling thread's CPU time, given for the
+single-threaded runs (grid "1 thread", OctoMap): on a machine loaded by others it still compares the two
+implementations' work, where wall-clock ratios mostly measure who got the cores. Agreement = share of
+grid voxels whose unknown/free/occupied state equals OctoMap's, and the largest log-odds difference.
 
 Ray casting: the planner's batch (990 candidate poses x 32 rays) through a mapped grid, in the exact DDA
 mode (OctoMap castRay's semantics) and the paper's sampled mode (22 samples, 0.04 m). The fair baselines
@@ -22,7 +24,7 @@ are OctoMap's own traversals in C++ loops (benchmarks/octomap_native.py: castRay
 with search() per sample), timed inside C++; castRay from a Python loop is shown for reference.
 
 --threshold: serial vs parallel times of the kernels over job sizes (the data behind
-MapConfig.parallel_min_items).
+MapConfig.parallel_min_items and parallel_min_points).
 """
 from __future__ import annotations
 
@@ -92,8 +94,8 @@ def _octomap_states(t, grid) -> tuple[np.ndarray, np.ndarray]:
 
 def _configs():
     from pipeline.mapping import MapConfig
-    return {"default": MapConfig(), "1 thread": MapConfig(parallel_min_items=2**62),
-            "all threads": MapConfig(parallel_min_items=0)}
+    return {"default": MapConfig(), "1 thread": MapConfig(parallel_min_items=2**62, parallel_min_points=2**62),
+            "all threads": MapConfig(parallel_min_items=0, parallel_min_points=0)}
 
 
 def _ms(times) -> tuple[str, str]:
@@ -111,24 +113,26 @@ def bench_integration(width: int, height: int, kind: str, repeat: int) -> list[l
     cfg = configs["default"]
     grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
     grid.integrate(pts, cls, conf, bg, origin)  # JIT warm-up (cache) and the agreement frame
-    timings = {}
+    timings, cpu = {}, {}
     for name, c in configs.items():
         SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c).integrate(pts, cls, conf, bg, origin)
-        times = []
+        times, cpus = [], []
         for _ in range(repeat):
             g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             g.integrate(pts, cls, conf, bg, origin)
             times.append(time.perf_counter() - t0)
+            cpus.append(time.thread_time() - c0)
             np.testing.assert_array_equal(g.log_odds, grid.log_odds)  # same map whatever the threads
-        timings[name] = times
-    octo = []
+        timings[name], cpu[name] = times, cpus
+    octo, octo_cpu = [], []
     for _ in range(repeat):
         t = _octree(cfg)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         t.insertPointCloud(pts, origin, cfg.max_range_m, True, True)
         t.updateInnerOccupancy()
         octo.append(time.perf_counter() - t0)
+        octo_cpu.append(time.thread_time() - c0)
     obs, lo = _octomap_states(t, grid)
     agree = np.mean((obs == grid.observed) & ((obs & (lo >= 0)) == grid.occupied_mask()))
     both = obs & grid.observed
@@ -136,10 +140,13 @@ def bench_integration(width: int, height: int, kind: str, repeat: int) -> list[l
     label = f"{kind} {width}x{height}"
     rows = []
     for name, times in timings.items():
-        rows.append([label, f"grid ({name})", n, *_ms(times), f"{min(octo) / min(times):.1f}x",
-                     f"{np.median(octo) / np.median(times):.1f}x",
+        serial = name == "1 thread"
+        rows.append([label, f"grid ({name})", n, *_ms(times), f"{min(cpu[name]) * 1e3:.2f}" if serial else "",
+                     f"{min(octo) / min(times):.1f}x", f"{np.median(octo) / np.median(times):.1f}x",
+                     f"{min(octo_cpu) / min(cpu[name]):.1f}x" if serial else "",
                      f"{100 * agree:.4f}% (max |dL| {dl:.0e})" if name == "default" else "same map"])
-    rows.append([label, "octomap insertPointCloud", n, *_ms(octo), "1.0x", "1.0x", "reference"])
+    rows.append([label, "octomap insertPointCloud", n, *_ms(octo), f"{min(octo_cpu) * 1e3:.2f}", "1.0x", "1.0x",
+                 "1.0x", "reference"])
     return rows
 
 
@@ -159,13 +166,17 @@ def planner_batch(seed: int = 1):
     return grid, origins.astype(np.float32).astype(np.float64), dirs.astype(np.float32).astype(np.float64)
 
 
-def _time(fn, repeat: int) -> list[float]:
+def _time(fn, repeat: int, cpu: list[float] | None = None) -> list[float]:
+    """Wall seconds of `repeat` calls of fn (after one untimed call); the calling thread's CPU seconds of each
+    are appended to `cpu` if given."""
     fn()
     out = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         fn()
         out.append(time.perf_counter() - t0)
+        if cpu is not None:
+            cpu.append(time.thread_time() - c0)
     return out
 
 
@@ -183,8 +194,11 @@ def bench_rays(repeat: int) -> list[list[object]]:
         g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c)
         g._log_odds[:], g._observed[:] = grid._log_odds, grid._observed
         grids[name] = g
-    t_dda = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_dda), repeat) for k, g in grids.items()}
-    t_smp = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_smp, step), repeat) for k, g in grids.items()}
+    cpu_dda, cpu_smp = [], []  # of the 1-thread runs
+    t_dda = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_dda), repeat, cpu_dda if k == "1 thread" else None)
+             for k, g in grids.items()}
+    t_smp = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_smp, step), repeat,
+                      cpu_smp if k == "1 thread" else None) for k, g in grids.items()}
     dda = grid.cast_rays(origins, dirs, mr_dda)
     smp = grid.cast_rays(origins, dirs, mr_smp, step)
     idx = np.argwhere(grid.observed)
@@ -196,22 +210,29 @@ def bench_rays(repeat: int) -> list[list[object]]:
         tree = octomap_native.NativeOcTree(lib, grid.cfg, centers, values)
         kmax = grid.key_min + np.array(grid.shape) - 1
         runs = [tree.cast_rays(origins, dirs, mr_dda) for _ in range(repeat)]
-        native_cast = [r[0] for r in runs]
-        hit_c = runs[0][1]
+        native_cast, native_cast_cpu = [r[0] for r in runs], [r[1] for r in runs]
+        hit_c = runs[0][2]
         runs = [tree.march_rays(origins, dirs, step, 22, grid.key_min, kmax) for _ in range(repeat)]
-        native_march = [r[0] for r in runs]
-        unk_m, hit_m = runs[0][1], runs[0][2]
+        native_march, native_march_cpu = [r[0] for r in runs], [r[1] for r in runs]
+        unk_m, hit_m = runs[0][2], runs[0][3]
         tree.close()
     except octomap_native.NativeUnavailable as e:
         print(f"(C++ baseline skipped: {e})")
+    def ratios(base, base_cpu, times, name, cpu_list):
+        if not base:
+            return ["", "-", "-", ""]
+        serial = name == "1 thread"
+        return [f"{min(cpu_list) * 1e3:.2f}" if serial else "", f"{min(base) / min(times):.1f}x",
+                f"{np.median(base) / np.median(times):.1f}x", f"{min(base_cpu) / min(cpu_list):.1f}x" if serial else ""]
+
     for name, times in t_dda.items():
-        ratio = f"{min(native_cast) / min(times):.1f}x" if native_cast else "-"
-        ratio_med = f"{np.median(native_cast) / np.median(times):.1f}x" if native_cast else "-"
         agree = (f"hits {100 * np.mean(hit_c == dda.hit):.3f}% = castRay ({int(dda.hit.sum())})"
                  if native_cast and name == "default" else "")
-        rows.append([f"grid DDA exact ({name})", n_rays, *_ms(times), ratio, ratio_med, agree])
+        rows.append([f"grid DDA exact ({name})", n_rays, *_ms(times),
+                     *ratios(native_cast, native_cast_cpu if native_cast else None, times, name, cpu_dda), agree])
     if native_cast:
-        rows.append(["octomap castRay, C++ loop", n_rays, *_ms(native_cast), "1.0x", "1.0x", "fair baseline (DDA)"])
+        rows.append(["octomap castRay, C++ loop", n_rays, *_ms(native_cast), f"{min(native_cast_cpu) * 1e3:.2f}",
+                     "1.0x", "1.0x", "1.0x", "fair baseline (DDA)"])
     tree_py = _octree(grid.cfg)
     for c, v in zip(centers, values):
         tree_py.updateNode(c, float(v), True)
@@ -220,18 +241,17 @@ def bench_rays(repeat: int) -> list[list[object]]:
     t0 = time.perf_counter()
     hits_py = np.array([tree_py.castRay(origins[i], dirs[i], end, True, mr_dda) for i in range(n_rays)], dtype=bool)
     t_py = time.perf_counter() - t0
-    rows.append(["octomap castRay, Python loop", n_rays, f"{t_py * 1e3:.1f}", "", "", "",
+    rows.append(["octomap castRay, Python loop", n_rays, f"{t_py * 1e3:.1f}", "", "", "", "", "",
                  f"hits {100 * np.mean(hits_py == dda.hit):.3f}% = grid (~2 us/call of Python)"])
     for name, times in t_smp.items():
-        ratio = f"{min(native_march) / min(times):.1f}x" if native_march else "-"
-        ratio_med = f"{np.median(native_march) / np.median(times):.1f}x" if native_march else "-"
         agree = (f"unknown {100 * np.mean(unk_m == smp.unknown_count):.3f}%, hits "
                  f"{100 * np.mean(hit_m == smp.hit):.3f}% = paper marching" if native_march and name == "default"
                  else "")
-        rows.append([f"grid sampled, paper ({name})", n_rays, *_ms(times), ratio, ratio_med, agree])
+        rows.append([f"grid sampled, paper ({name})", n_rays, *_ms(times),
+                     *ratios(native_march, native_march_cpu if native_march else None, times, name, cpu_smp), agree])
     if native_march:
-        rows.append(["paper marching (search/sample), C++", n_rays, *_ms(native_march), "1.0x", "1.0x",
-                     "fair baseline (sampled)"])
+        rows.append(["paper marching (search/sample), C++", n_rays, *_ms(native_march),
+                     f"{min(native_march_cpu) * 1e3:.2f}", "1.0x", "1.0x", "1.0x", "fair baseline (sampled)"])
     return rows
 
 
@@ -274,7 +294,9 @@ def main(argv: list[str]) -> None:
 
     from pipeline.mapping import MapConfig
 
-    threads = f"numba threads {numba.get_num_threads()}, parallel_min_items {MapConfig().parallel_min_items}"
+    c = MapConfig()
+    threads = (f"numba threads {numba.get_num_threads()}, parallel from {c.parallel_min_items} rays / "
+               f"{c.parallel_min_points} points")
     if args.threshold:
         print_table(f"serial vs parallel kernels ({threads}; min of {args.repeat})",
                     ["job", "items", "1 thread ms", "all threads ms", "speed-up"], bench_threshold(args.repeat),
@@ -287,9 +309,10 @@ def main(argv: list[str]) -> None:
             rows += bench_integration(w, h, kind, args.repeat)
     print_table(f"map integration, SIMULATED clouds, ROI tree 1 at 0.04 m, max range 0.9 m ({threads}; "
                 f"{args.repeat} runs)",
-                ["cloud", "method", "points", "min ms", "median ms", "octomap/grid (min)", "(median)",
-                 "state agreement"], rows, packages=["numba", "octomap-python"])
+                ["cloud", "method", "points", "min ms", "median ms", "min CPU ms", "octomap/grid (min)", "(median)",
+                 "(CPU)", "state agreement"], rows, packages=["numba", "octomap-python"])
     print()
     print_table(f"planner ray casting, {N_POSES} poses x {RAYS_PER_POSE} rays ({threads}; {args.repeat} runs)",
-                ["method", "rays", "min ms", "median ms", "baseline/grid (min)", "(median)", "agreement"],
+                ["method", "rays", "min ms", "median ms", "min CPU ms", "baseline/grid (min)", "(median)", "(CPU)",
+                 "agreement"],
                 bench_rays(args.repeat), packages=["numba", "octomap-python"])

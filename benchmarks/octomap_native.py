@@ -70,28 +70,31 @@ class NativeOcTree:
             self._lib.tree_free(self._tree)
             self._tree = None
 
-    def cast_rays(self, origins, dirs, max_range: float) -> tuple[float, np.ndarray, np.ndarray]:
-        """(seconds of the C++ loop, hit (R,) bool, end (R,3)) of castRay(ignoreUnknownCells=true)."""
+    def cast_rays(self, origins, dirs, max_range: float) -> tuple[float, float, np.ndarray, np.ndarray]:
+        """(wall and CPU seconds of the C++ loop, hit (R,) bool, end (R,3)) of castRay(ignoreUnknownCells=true)."""
         o = np.ascontiguousarray(origins, dtype=np.float64)
         d = np.ascontiguousarray(dirs, dtype=np.float64)
         hit = np.zeros(len(o), dtype=np.uint8)
         end = np.zeros((len(o), 3))
+        cpu = ctypes.c_double()
         s = self._lib.cast_rays(self._tree, len(o), o.ctypes.data, d.ctypes.data, float(max_range), hit.ctypes.data,
-                                end.ctypes.data)
-        return s, hit.astype(bool), end
+                                end.ctypes.data, ctypes.byref(cpu))
+        return s, cpu.value, hit.astype(bool), end
 
     def march_rays(self, origins, dirs, step_m: float, n_samples: int, key_min, key_max
-                   ) -> tuple[float, np.ndarray, np.ndarray]:
-        """(seconds of the C++ loop, unknown counts (R,), hit (R,) bool) of the paper's sampled marching."""
+                   ) -> tuple[float, float, np.ndarray, np.ndarray]:
+        """(wall and CPU seconds of the C++ loop, unknown counts (R,), hit (R,) bool) of the paper's marching."""
         o = np.ascontiguousarray(origins, dtype=np.float64)
         d = np.ascontiguousarray(dirs, dtype=np.float64)
         kmin = np.ascontiguousarray(key_min, dtype=np.int64)
         kmax = np.ascontiguousarray(key_max, dtype=np.int64)
         unknown = np.zeros(len(o), dtype=np.int32)
         hit = np.zeros(len(o), dtype=np.uint8)
+        cpu = ctypes.c_double()
         s = self._lib.march_rays(self._tree, len(o), o.ctypes.data, d.ctypes.data, float(step_m), int(n_samples),
-                                 kmin.ctypes.data, kmax.ctypes.data, unknown.ctypes.data, hit.ctypes.data)
-        return s, unknown, hit.astype(bool)
+                                 kmin.ctypes.data, kmax.ctypes.data, unknown.ctypes.data, hit.ctypes.data,
+                                 ctypes.byref(cpu))
+        return s, cpu.value, unknown, hit.astype(bool)
 
 
 def load() -> ctypes.CDLL:
@@ -103,7 +106,7 @@ def load() -> ctypes.CDLL:
     lib.tree_free.argtypes = [vp]
     lib.tree_set.argtypes = [vp, i64, vp, vp]
     lib.cast_rays.restype = dbl
-    lib.cast_rays.argtypes = [vp, i64, vp, vp, dbl, vp, vp]
+    lib.cast_rays.argtypes = [vp, i64, vp, vp, dbl, vp, vp, vp]
     lib.march_rays.restype = dbl
-    lib.march_rays.argtypes = [vp, i64, vp, vp, dbl, i64, vp, vp, vp, vp]
+    lib.march_rays.argtypes = [vp, i64, vp, vp, dbl, i64, vp, vp, vp, vp, vp]
     return lib

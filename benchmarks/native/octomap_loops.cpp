@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <ctime>
 
 using octomap::OcTree;
 using octomap::OcTreeKey;
@@ -14,6 +15,13 @@ using octomap::point3d;
 
 static double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// CPU seconds of this thread (the loops are single-threaded): robust on a machine shared with other work.
+static double thread_cpu_s() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 
 extern "C" {
@@ -37,10 +45,12 @@ void tree_set(void* tree, int64_t n, const double* xyz, const float* log_odds) {
   t->updateInnerOccupancy();
 }
 
-// castRay(origin, direction, end, ignoreUnknownCells=true, maxRange) for n rays; returns the loop's seconds.
+// castRay(origin, direction, end, ignoreUnknownCells=true, maxRange) for n rays; returns the loop's wall
+// seconds and writes its CPU seconds to *cpu_s.
 double cast_rays(void* tree, int64_t n, const double* origins, const double* dirs, double max_range, uint8_t* hit,
-                 double* end) {
+                 double* end, double* cpu_s) {
   OcTree* t = static_cast<OcTree*>(tree);
+  const double c0 = thread_cpu_s();
   auto t0 = std::chrono::steady_clock::now();
   for (int64_t i = 0; i < n; ++i) {
     point3d e;
@@ -50,16 +60,18 @@ double cast_rays(void* tree, int64_t n, const double* origins, const double* dir
     end[3 * i + 1] = e.y();
     end[3 * i + 2] = e.z();
   }
+  *cpu_s = thread_cpu_s() - c0;
   return seconds_since(t0);
 }
 
 // The paper's information-gain marching (UPSTREAM.md 2.4 item 7) on the tree: samples at t = i * step,
 // i < n_samples, along the normalised direction (double); keys outside [kmin, kmax] (the ROI's keys, offset
 // removed) are ignored before the ray enters and end it after; search() per sample: no node counts as
-// unknown, an occupied node ends the ray. Returns the loop's seconds.
+// unknown, an occupied node ends the ray. Returns the loop's wall seconds, its CPU seconds in *cpu_s.
 double march_rays(void* tree, int64_t n, const double* origins, const double* dirs, double step, int64_t n_samples,
-                  const int64_t* kmin, const int64_t* kmax, int32_t* unknown, uint8_t* hit) {
+                  const int64_t* kmin, const int64_t* kmax, int32_t* unknown, uint8_t* hit, double* cpu_s) {
   OcTree* t = static_cast<OcTree*>(tree);
+  const double c0 = thread_cpu_s();
   auto t0 = std::chrono::steady_clock::now();
   for (int64_t r = 0; r < n; ++r) {
     double dx = dirs[3 * r], dy = dirs[3 * r + 1], dz = dirs[3 * r + 2];
@@ -96,6 +108,7 @@ double march_rays(void* tree, int64_t n, const double* origins, const double* di
     unknown[r] = count;
     hit[r] = h;
   }
+  *cpu_s = thread_cpu_s() - c0;
   return seconds_since(t0);
 }
 

@@ -57,11 +57,13 @@ class MapConfig:
         cluster_min_voxels: symptom clusters smaller than this many voxels are dropped (paper 0: none).
         cluster_min_confidence: symptom clusters whose mean voxel confidence is below this are dropped
             (paper 0.0: none).
-        parallel_min_items: kernels run on all numba threads only for at least this many points (keying in
-            integrate) or rays (ray walks in integrate, cast_rays), else on one thread; thread start-up and a
-            busy CPU make small jobs slower in parallel (`python -m benchmarks map --threshold`: on 2 shared
-            cores parallel wins from about 8,000 rays). 0 = always parallel. Work is split into chunks of a
-            fixed size, so results are identical either way and on any thread count.
+        parallel_min_items: ray jobs (the ray walks of integrate, cast_rays) run on all numba threads only
+            from this many rays, else on one thread: thread wake-up, and a second core that a busy machine
+            does not give, make small jobs slower in parallel (`python -m benchmarks map --threshold`, 2 cores
+            shared with other work: no gain below ~16k rays, some at the planner's 31,680). 0 = always.
+        parallel_min_points: the same for keying the points of integrate (no gain measured at 0.1-0.3 M
+            points on those 2 shared cores). Work is split into chunks of a fixed size, so results are
+            identical either way and on any thread count.
     """
 
     resolution_m: float = 0.04
@@ -79,7 +81,8 @@ class MapConfig:
     frontier_include_occupied: bool = True
     cluster_min_voxels: int = 0
     cluster_min_confidence: float = 0.0
-    parallel_min_items: int = 8192
+    parallel_min_items: int = 16384
+    parallel_min_points: int = 400_000
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, what: str) -> None:
@@ -107,6 +110,8 @@ class MapConfig:
         need(0.0 <= self.cluster_min_confidence <= 1.0, "cluster_min_confidence", "in [0, 1]")
         need(isinstance(self.parallel_min_items, int) and self.parallel_min_items >= 0,
              "parallel_min_items", "an int >= 0")
+        need(isinstance(self.parallel_min_points, int) and self.parallel_min_points >= 0,
+             "parallel_min_points", "an int >= 0")
 
     # Log-odds as float32-rounded values, exactly as OctoMap stores them (float).
     @property

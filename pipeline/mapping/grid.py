@@ -296,7 +296,8 @@ class SemanticOccupancyGrid:
         cfg = self.cfg
         grid_list, out_keys, dropped = kernels.keys_aggregate(pts, conf, fo, cls, self._res_factor, self.key_min,
                                                               self._shape_arr, self._rep, self._gmark,
-                                                              cfg.detection_priority, self._parallel(n))
+                                                              cfg.detection_priority,
+                                                              self._parallel(n, cfg.parallel_min_points))
         n_rays, n_hits = kernels.mark_frame(o, grid_list, out_keys, self._gmark, self.resolution_m,
                                             self._res_factor, cfg.max_range_m, self.key_min,
                                             self._shape_arr, self._flag, self._free, self._box_lo, self._box_hi,
@@ -316,9 +317,10 @@ class SemanticOccupancyGrid:
                                 rays_skipped=skipped, hits=int(n_hits), free_updates=int(n_free),
                                 semantic_updates=int(n_sem), elapsed_s=time.perf_counter() - t0)
 
-    def _parallel(self, n_items: int) -> bool:
-        """Whether a job of n_items points or rays runs on all numba threads (else on the calling thread)."""
-        return numba.get_num_threads() > 1 and n_items >= self.cfg.parallel_min_items
+    def _parallel(self, n_items: int, threshold: int | None = None) -> bool:
+        """Whether a job of n_items rays (or points, with their threshold) runs on all numba threads."""
+        limit = self.cfg.parallel_min_items if threshold is None else threshold
+        return numba.get_num_threads() > 1 and n_items >= limit
 
     def clear(self) -> None:
         """Forget everything (all voxels unknown, semantics unset)."""

@@ -142,13 +142,14 @@ def test_max_range_cuts_rays_and_drops_the_endpoint():
 
 
 def test_parallel_kernels_give_identical_maps_and_rays():
-    """parallel_min_items=0 forces the chunked parallel kernels; results must equal the serial ones."""
+    """Thresholds 0 force the chunked parallel kernels; results must equal the serial ones."""
     rng = np.random.default_rng(21)
-    serial = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig())
-    parallel = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig(parallel_min_items=0))
-    for _ in range(3):
+    never = 2 ** 62
+    serial = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig(parallel_min_items=never, parallel_min_points=never))
+    parallel = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig(parallel_min_items=0, parallel_min_points=0))
+    for n in (4000, 40000, 4000):  # 40000 points: three keying chunks
         origin = rng.uniform(ROI_MIN - 0.3, ROI_MAX + 0.3)
-        pts = _random_cloud(rng, origin, 4000)
+        pts = _random_cloud(rng, origin, n)
         cls = rng.integers(-1, 2, len(pts))
         conf = rng.uniform(0.2, 1.0, len(pts))
         fo = rng.random(len(pts)) < 0.2
