@@ -124,25 +124,29 @@ def _key_chunk(i0, i1, pts, conf, free_only, res_factor, kmin, shape, code, out,
     dropped = 0
     last = np.int64(-1)
     for i in range(i0, i1):
-        x = np.float32(pts[i, 0])  # OctoMap's point3d is float
-        y = np.float32(pts[i, 1])
-        z = np.float32(pts[i, 2])
-        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (not free_only[i] and not conf[i] > 0):
-            code[i] = -1
-            dropped += 1
-            continue
-        kx = _key(x, res_factor)
-        ky = _key(y, res_factor)
-        kz = _key(z, res_factor)
-        if (kx < -_KEY_LIMIT or ky < -_KEY_LIMIT or kz < -_KEY_LIMIT
-                or kx >= _KEY_LIMIT or ky >= _KEY_LIMIT or kz >= _KEY_LIMIT):
-            code[i] = -1
-            dropped += 1
-            continue
+        # OctoMap's point3d is float; scaled in double. |f| < 32768 also rejects NaN and infinities.
+        fx = res_factor * np.float64(np.float32(pts[i, 0]))
+        fy = res_factor * np.float64(np.float32(pts[i, 1]))
+        fz = res_factor * np.float64(np.float32(pts[i, 2]))
+        if not (abs(fx) < _KEY_LIMIT and abs(fy) < _KEY_LIMIT and abs(fz) < _KEY_LIMIT) or (
+                not free_only[i] and not conf[i] > 0):
+            if not (np.isfinite(fx) and np.isfinite(fy) and np.isfinite(fz)) or (
+                    not free_only[i] and not conf[i] > 0):
+                code[i] = -1
+                dropped += 1
+                continue
+            if not (fx >= -_KEY_LIMIT and fy >= -_KEY_LIMIT and fz >= -_KEY_LIMIT
+                    and fx < _KEY_LIMIT and fy < _KEY_LIMIT and fz < _KEY_LIMIT):
+                code[i] = -1  # key outside OctoMap's range
+                dropped += 1
+                continue
+        kx = int(math.floor(fx))
+        ky = int(math.floor(fy))
+        kz = int(math.floor(fz))
         ix = kx - kmin[0]
         iy = ky - kmin[1]
         iz = kz - kmin[2]
-        if 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz:
+        if (np.uint64(ix) < np.uint64(nx)) & (np.uint64(iy) < np.uint64(ny)) & (np.uint64(iz) < np.uint64(nz)):
             code[i] = (ix * ny + iy) * nz + iz
             continue
         code[i] = -2

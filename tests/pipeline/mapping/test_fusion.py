@@ -113,3 +113,11 @@ def test_integrate_rejects_mismatched_lengths():
         g.integrate(np.zeros((3, 3)), [0, 0, 0], [0.5], [False] * 3, ORIGIN)
     with pytest.raises(ValueError, match="origin"):
         g.integrate(np.zeros((1, 3)), [0], [0.5], [False], [0, 0])
+
+
+def test_points_beyond_octomaps_key_range_are_dropped():
+    """Keys must lie in [-32768, 32767] (OctoMap's 16-bit keys): 2 km away at 0.04 m is out of range."""
+    g = _one_voxel_grid()
+    pts = np.array([[2000.0, 0.1, 0.1], [0.1, -2000.0, 0.1], [0.1, 0.1, 1e30], TARGET])
+    st = g.integrate(pts, [0, 0, 0, 0], [0.5] * 4, [False] * 4, ORIGIN)
+    assert st.points_dropped == 3 and st.hits == 1
