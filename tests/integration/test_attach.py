@@ -86,3 +86,27 @@ def test_attach_to_a_hub_without_drivers_says_so(tmp_path):
     assert r.returncode == 1, r.stdout + r.stderr
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "no drivers of robot 'sim'" in err[0] and "elsewhere/recorder" in err[0], r.stderr
+
+
+@pytest.mark.slow
+def test_inspect_attached_to_replay_serve_runs_the_loop_on_the_recording(tmp_path):
+    """The CLI end to end: `replay FILE --serve` in one process, `inspect --drivers attach` in another."""
+    from tests.data.replay_session import OVERRIDES, RECORDING
+
+    p = subprocess.Popen(_cli("replay", str(RECORDING), "--serve", "--set", "bus.hub=tcp/127.0.0.1:0"),
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_env(), cwd=ROOT)
+    try:
+        line = p.stdout.readline()
+        m = re.search(r" on (tcp/127\.0\.0\.1:\d+) \(hub\)", line)
+        assert m and "REPLAYED drivers" in line, line + (p.stdout.read() if p.poll() is not None else "")
+        sets = [f"{sec}.{k}={v}" for sec, kv in OVERRIDES.items() for k, v in kv.items()
+                if not isinstance(v, (list, dict))]
+        args = [a for s in sets for a in ("--set", s)]
+        r = subprocess.run(_cli("inspect", "--drivers", "attach", "--out", str(tmp_path), "--set", f"bus.hub={m.group(1)}",
+                                *args), capture_output=True, text=True, env=_env(), cwd=ROOT, timeout=300)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert "completed" in r.stdout and "4 viewpoints" in r.stdout, r.stdout
+    finally:
+        p.send_signal(signal.SIGTERM)
+        out, _ = p.communicate(timeout=60)
+    assert p.returncode == 0 and "served 4 captures" in out, out
