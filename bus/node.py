@@ -30,7 +30,7 @@ import zenoh
 from google.protobuf.message import Message
 
 from bus import codec
-from bus.rendezvous import BusStartError, join
+from bus.rendezvous import BusStartError, Joined, join
 from bus.session import BusConfig
 from bus.topics import PREFIX, Topic
 
@@ -117,12 +117,13 @@ class Node:
         self._closed = False
 
     # ---- lifecycle ---------------------------------------------------------------------------------
-    def open(self) -> "Node":
-        """Join the bus. A private or port-0 hub updates `bus.hub` to the endpoint actually bound, so other
-        nodes of the run can be pointed at it. Raises BusStartError (one line, also in `error`)."""
+    def open(self, joined: Joined | None = None) -> "Node":
+        """Join the bus (or take over a session `joined` earlier, e.g. before slow device set-up, so a bus
+        problem is reported first). A private or port-0 hub updates `bus.hub` to the endpoint actually bound,
+        so other nodes of the run can be pointed at it. Raises BusStartError (one line, also in `error`)."""
         if self.session is None:
             try:
-                joined = join(self.bus, self.role)  # type: ignore[arg-type]
+                joined = joined or join(self.bus, self.role)  # type: ignore[arg-type]
             except BusStartError as e:
                 self.error = self.error or str(e)
                 self.ready.set()

@@ -14,16 +14,19 @@ from blightscout.commands.common import config_from_args
 
 def run(args: argparse.Namespace) -> int:
     from blightscout.app import build_drivers_node, build_scene
+    from bus.rendezvous import join
     from robot_model.kinematics import RobotModel
 
     cfg = config_from_args(args)
-    scene = build_scene(cfg)
+    role = "hub" if args.hub else "auto"
+    joined = join(cfg.bus, role)         # the bus first (BusStartError: one line), then the slow devices
     with contextlib.ExitStack() as stack:
-        node = build_drivers_node(cfg, cfg.bus, scene, RobotModel(cfg.robot), stack,
-                                  role="hub" if args.hub else "auto")
+        stack.callback(lambda: joined.session.is_closed() or joined.session.close())
+        scene = build_scene(cfg)
+        node = build_drivers_node(cfg, cfg.bus, scene, RobotModel(cfg.robot), stack, role=role)
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, lambda *_: node.stop())
-        node.open()                      # BusStartError: one line from the CLI
+        node.open(joined)
         print(f"drivers node ({node.description}) on {node.bus.hub} ({node.joined_as}) as robot "
               f"{cfg.bus.robot!r}; Ctrl-C stops", flush=True)
         node.run()                       # a device that does not start: one line from the CLI
