@@ -7,7 +7,9 @@ fails, naming itself.
 from __future__ import annotations
 
 import os
+import random
 import socket
+import time
 
 import pytest
 
@@ -17,17 +19,26 @@ os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(os.path.dirname(__file__),
 
 
 def free_port() -> int:
+    """A port free a moment ago (another process may take it before it is used: prefer port 0 or
+    unique_loopback_hub() for bus hubs)."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
+def unique_loopback_hub(port: int = 7447) -> str:
+    """A hub endpoint on an address of 127.0.0.0/8 that no other test picks (random per call): parallel tests
+    and runs never race for a port that only looked free."""
+    rng = random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
+    return f"tcp/127.{rng.randint(1, 254)}.{rng.randint(1, 254)}.{rng.randint(2, 254)}:{port}"
+
+
 @pytest.fixture
 def bus_config():
-    """A BusConfig whose hub is a free loopback port (robot name "test")."""
+    """A BusConfig whose hub is on a loopback address of its own (robot name "test")."""
     from bus.session import BusConfig
 
-    return BusConfig(robot="test", hub=f"tcp/127.0.0.1:{free_port()}")
+    return BusConfig(robot="test", hub=unique_loopback_hub())
 
 
 @pytest.fixture(autouse=True)

@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 
 from bus.messages import JointState, StereoCapture
 from recorder.mcap_reader import iter_recording
-from tests.integration.test_record_replay_cli import unique_loopback_hub
+from tests.conftest import unique_loopback_hub
 
 ROOT = Path(__file__).resolve().parents[2]
 JOINTS, STEREO = "blightscout/sim/drivers/arm/joint_state", "blightscout/sim/drivers/camera/stereo"

@@ -3,7 +3,6 @@ and round-trip every channel of a recording: same counts, same bytes. Real proce
 from __future__ import annotations
 
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -16,15 +15,10 @@ from bus.node import Node, alive_nodes
 from bus.session import BusConfig
 from recorder.mcap_reader import iter_recording
 from recorder.robot_description import robot_description_key
+from tests.conftest import unique_loopback_hub
 from tests.data.replay_session import RECORDING
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def unique_loopback_hub() -> str:
-    """The default port on an address of 127.0.0.0/8 no other test uses (no port picked by a free-port check)."""
-    rng = random.Random(os.getpid() * 1000 + time.monotonic_ns())
-    return f"tcp/127.{rng.randint(1, 254)}.{rng.randint(1, 254)}.{rng.randint(2, 254)}:7447"
 
 
 def _by_topic(path) -> dict[str, list[tuple[str, bytes]]]:
