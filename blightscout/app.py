@@ -368,7 +368,10 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
     stereo_model = stereo_model_for(cfg)
     perc_cfg, plan_cfg = seeded(cfg)
-    perception = Perception(perc_cfg, stereo_model)
+    perception = Perception(perc_cfg, stereo_model)      # a model's contract is checked here, before any motion
+    from pipeline.perception.perception import detector_description
+
+    owner.update(detector=detector_description(perception.detector))
     start_k = restored.viewpoint + 1
     grid = restored.grid if restored.grid is not None else SemanticOccupancyGrid(scene.roi_min, scene.roi_max,
                                                                                  cfg.mapping)
@@ -537,6 +540,7 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     write the map, symptoms, plots and report of the whole run, and how this segment ended into run.json."""
     from blightscout.rundir import read_status
     from pipeline.mapping.grid import SemanticOccupancyGrid
+    from pipeline.perception.perception import detector_description
     from pipeline.report_outputs import RunInfo, write_run_outputs
 
     committed = journal.rollback()
@@ -568,7 +572,8 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
                    viewpoint_budget=cfg.run.viewpoints, dry_run=cfg.run.dry_run, resumed_from=resumed,
                    first_viewpoint=int(segments[-1].get("first_viewpoint", 0)) if segments else 0,
                    known_trunk_xy=None if scene.sim_tree is None else scene.sim_tree.trunk_xy,
-                   planned_views=planned_views or [], events=events or [], recorded=cfg.run.record)
+                   planned_views=planned_views or [], events=events or [], recorded=cfg.run.record,
+                   detector="" if loop is None else detector_description(loop.parts.perception.detector))
     symptoms, _ = write_run_outputs(run_dir, grid, observations, views, scene.ground_truth, eval_opts, info)
     if cfg.run.rerun and (run_dir / "recording.mcap").exists():
         from recorder.viewer import mcap_to_rrd

@@ -194,7 +194,7 @@ class RunOwner:
         """Merge `status` into run.json and into this segment's fields of the same name (next_viewpoint)."""
         data = _read_json(self.run_dir / "run.json")
         data.update(status)
-        for k in ("next_viewpoint", "recording"):
+        for k in ("next_viewpoint", "recording", "detector"):
             if k in status:
                 self.segment[k] = status[k]
         data["segments"] = [*data.get("segments", [])[:-1], self.segment]

@@ -42,7 +42,7 @@ from pipeline.evaluation.metrics_csv import MetricsCsvWriter, ViewpointMetrics, 
 from pipeline.mapping.grid import SemanticOccupancyGrid
 from pipeline.mapping.messages import map_cloud_message, summary_message, symptom_scene, voxel_list_message
 from pipeline.perception.frame import StereoFrame
-from pipeline.perception.perception import Perception, PerceptionResult
+from pipeline.perception.perception import Perception, PerceptionResult, detector_description
 from pipeline.planning.messages import decision_to_msg, planned_views_msg
 from pipeline.planning.planner import PlannerState, StopDecision, ViewpointDecision
 from pipeline.symptom_views import SymptomViews
@@ -365,6 +365,19 @@ class InspectionLoop:
         self.say("faults cleared; resuming from where the arm holds")
         return True
 
+    def _perception_fault(self, viewpoint: int, error: Exception, last_eval: EvaluationResult | None) -> LoopOutcome:
+        """Perception (a detector model's inference, most often) failed on a capture: hold the arm (arm/stop,
+        best effort: it is already still between moves) and end the run as a fault; the caller writes every
+        output of the views committed so far."""
+        log.debug("perception failed at viewpoint %d", viewpoint, exc_info=error)
+        try:
+            self.node.request(topics.ARM_STOP, m.ArmGoal(goal_id="perception-fault"), timeout_s=2.0)
+        except (BusTimeout, RemoteError) as e:
+            self.say(f"arm/stop after the perception fault got no answer: {e}", 3)
+        reason = f"perception failed at viewpoint {viewpoint}: {error}"
+        self.say(f"{reason}; the arm holds", 4)
+        return LoopOutcome("fault", reason, self.views, last_eval)
+
     def _start_pose(self) -> np.ndarray | None:
         """The camera at the run's start pose (home joints), also on a resumed run; else the first view."""
         if self.options.home_joints_rad is not None:
@@ -410,7 +423,7 @@ class InspectionLoop:
     def _publish_perception(self, cap: m.StereoCapture, res: PerceptionResult) -> None:
         det = m.Detections(capture_id=cap.capture_id, stamp_ns=res.stamp_ns, image_width=res.left_rect.shape[1],
                            image_height=res.left_rect.shape[0], simulated=res.simulated,
-                           detector=type(self.parts.perception.detector).__name__ + (" (simulated)" if res.simulated else ""))
+                           detector=detector_description(self.parts.perception.detector))
         for d in res.detections:
             x1, y1, x2, y2 = (float(v) for v in d.box_xyxy)
             item = det.detections.add(class_id=int(d.class_id), class_name=d.class_name, score=float(d.score),
@@ -474,7 +487,10 @@ class InspectionLoop:
                     t["capture"] = time.perf_counter() - t0
                     t0 = time.perf_counter()
                     frame = capture_to_frame(cap, self.parts.robot_model)
-                    res = self.parts.perception.process(frame)
+                    try:
+                        res = self.parts.perception.process(frame)
+                    except Exception as e:  # noqa: BLE001 - a model failing mid-run ends the run as a fault
+                        return self._perception_fault(k, e, last_eval)
                     self._publish_perception(cap, res)
                     t["perception"] = time.perf_counter() - t0
                     t0 = time.perf_counter()

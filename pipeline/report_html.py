@@ -90,6 +90,7 @@ class ReportPage:
         planned_views: dry run: rows (dicts) of the planned views table.
         events: warnings and faults of the run, as printed to the operator.
         files: the run directory's files worth opening.
+        detector: which detector ran ("oracle (SIMULATED ...)", "model PATH (...)"); "" = not known.
     """
     title: str
     simulated: bool
@@ -112,6 +113,7 @@ class ReportPage:
     planned_views: list[dict[str, str]] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
     files: list[str] = field(default_factory=list)
+    detector: str = ""
 
 
 def _e(x: Any) -> str:
@@ -171,8 +173,10 @@ def render(page: ReportPage) -> str:
     """The page's HTML text."""
     banners = []
     if page.simulated:
-        banners.append('<p class="banner sim"><b>SIMULATED run</b>: fake hardware, a simulated tree and a '
-                       "simulated (oracle) detector. The numbers describe the simulation, not an orchard.</p>")
+        oracle = not page.detector or page.detector.startswith("oracle")
+        what = "a simulated (oracle) detector" if oracle else f"the detector {_e(page.detector)}"
+        banners.append('<p class="banner sim"><b>SIMULATED run</b>: fake hardware, a simulated tree and '
+                       f"{what}. The numbers describe the simulation, not an orchard.</p>")
     if page.dry_run:
         banners.append('<p class="banner dry"><b>DRY RUN</b>: the arm did not move. One picture was taken from '
                        "the start pose; every later viewpoint was only planned and its motion checked (see "
@@ -186,7 +190,9 @@ def render(page: ReportPage) -> str:
                        f"{_e(page.reason)}). What was seen until then is below; it can be resumed with "
                        "<code>blightscout inspect --resume RUN_DIR</code>.</p>")
     summary = "".join(f"<li>{_e(line[0].upper() + line[1:])}.</li>" for line in page.summary_lines)
-    run_line = (f"{_e(page.scene)}; {_e(page.planner)} planner; {page.viewpoints_observed} of "
+    run_line = (f"{_e(page.scene)}; {_e(page.planner)} planner; "
+                + (f"detector: {_e(page.detector)}; " if page.detector else "")
+                + f"{page.viewpoints_observed} of "
                 f"{page.viewpoint_budget} viewpoints; {_e(page.state)}: {_e(page.reason)}")
     figures = "".join(
         f'<figure><img src="data:image/png;base64,{base64.b64encode(p.read_bytes()).decode()}" '

@@ -16,7 +16,8 @@ from pipeline.tree_location import tree_frame
 class RunInfo:
     """How the run went, for the report (see ReportPage for the meaning of each field).
 
-    known_trunk_xy: the trunk's axis when known (the simulated tree's), else it is estimated from the map."""
+    known_trunk_xy: the trunk's axis when known (the simulated tree's), else it is estimated from the map.
+    detector: which detector ran (pipeline.perception.detector_description), "" when unknown."""
     title: str
     simulated: bool
     state: str
@@ -31,6 +32,7 @@ class RunInfo:
     planned_views: list[dict[str, str]] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
     recorded: bool = True
+    detector: str = ""
 
 
 def write_run_outputs(run_dir: Path, grid: Any, symptom_views: Any, views: list[Any], ground_truth: Any | None,
@@ -71,6 +73,8 @@ def write_run_outputs(run_dir: Path, grid: Any, symptom_views: Any, views: list[
     research = {"coverage (known voxels / voxels of the inspection box)": f"{grid.coverage() * 100:.1f} %",
                 "map resolution": f"{grid.resolution_m * 100:.0f} cm voxels",
                 "detections (map clusters after the filters)": str(len(symptoms))}
+    if info.detector:
+        research = {"detector": info.detector, **research}
     class_rows: list[dict[str, str]] = []
     if ground_truth is not None and len(ground_truth.markers):
         result = evaluate_grid(grid, ground_truth, eval_opts)
@@ -96,6 +100,6 @@ def write_run_outputs(run_dir: Path, grid: Any, symptom_views: Any, views: list[
         summary_lines=report.summary_lines(t, info.simulated), symptoms=symptoms, frame=frame,
         dry_run=info.dry_run, resumed_from=info.resumed_from, first_viewpoint=info.first_viewpoint,
         overview_images=overview, research=research, class_metrics=class_rows, plots=research_plots,
-        planned_views=info.planned_views, events=info.events, files=files)
+        planned_views=info.planned_views, events=info.events, files=files, detector=info.detector)
     write_report(run_dir, page)
     return symptoms, t

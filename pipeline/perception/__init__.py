@@ -11,7 +11,8 @@ from pipeline.perception.frame import StereoFrame
 from pipeline.perception.onnx_stereo import OnnxStereoMatcher, OnnxStereoOptions
 from pipeline.perception.oracle import OracleDetector, OracleOptions
 from pipeline.perception.config import PerceptionConfig
-from pipeline.perception.perception import Perception, PerceptionResult, make_detector, make_stereo_matcher
+from pipeline.perception.perception import (Perception, PerceptionResult, detector_description, make_detector,
+                                            make_stereo_matcher)
 from pipeline.perception.rasterize import rasterize_detections
 from pipeline.perception.rectify import RectifiedPair, Rectifier
 from pipeline.perception.sgbm import SgbmMatcher, SgbmOptions
@@ -22,7 +23,7 @@ __all__ = [
     "BACKGROUND", "CANKER", "SHEPHERDS_CROOK", "CloudOptions", "Detection", "DetectionContext", "Detector",
     "FrameError", "ModelContractError", "ModelFileError", "OnnxStereoMatcher", "OnnxStereoOptions",
     "OracleDetector", "OracleOptions", "Perception", "PerceptionConfig", "PerceptionError", "PerceptionResult",
-    "RectifiedPair", "Rectifier", "make_detector", "make_stereo_matcher",
+    "RectifiedPair", "Rectifier", "detector_description", "make_detector", "make_stereo_matcher",
     "SemanticCloud", "SgbmMatcher", "SgbmOptions", "StereoFrame", "StereoMatcher", "YoloSegDetector",
     "YoloSegOptions", "disparity_to_depth", "filter_speckles", "lift_semantic_cloud", "rasterize_detections",
 ]

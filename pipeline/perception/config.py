@@ -12,7 +12,7 @@ from pipeline.perception.sgbm import SgbmOptions
 from pipeline.perception.yolo_seg import YoloSegOptions
 
 MATCHERS = ("sgbm", "onnx")
-DETECTORS = ("oracle", "yolo", "none")
+DETECTORS = ("oracle", "model", "yolo", "none")  # "yolo": the older name of "model"
 
 
 @dataclass
@@ -25,7 +25,8 @@ class PerceptionConfig:
     rectify_method: "pyramid" (pyrDown the raw pair, then one remap straight to the processing size: ~7 ms for
         both images) or "full" (calib's full-resolution remap then area resize: ~50-130 ms); see rectify.py.
     matcher: "sgbm" (OpenCV, default) or "onnx" (FoundationStereo-class model, `onnx_stereo.model_path`).
-    detector: "oracle" (SIMULATED captures only), "yolo" (ONNX YOLO-seg, `yolo.model_path`) or "none".
+    detector: "oracle" (SIMULATED captures only), "model" (a trained ONNX YOLO-seg network at
+        `yolo.model_path`; "yolo" is the same) or "none".
     """
 
     width: int = 448

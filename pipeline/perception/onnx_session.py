@@ -19,7 +19,7 @@ def open_onnx_session(model_path: str | Path, intra_op_threads: int, what: str):
     so = ort.SessionOptions()
     so.intra_op_num_threads = intra_op_threads
     so.inter_op_num_threads = 1
-    so.log_severity_level = 3
+    so.log_severity_level = 4   # fatal only: a failing run raises, and the caller reports it in one line
     try:
         return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
     except Exception as exc:  # noqa: BLE001 - ORT raises several exception types for a bad file

@@ -103,6 +103,7 @@ class OracleDetector:
 
     simulated = True
     needs_full_resolution = False
+    description = "oracle (SIMULATED: the renderer's instance masks plus a noise model, no network)"
 
     def __init__(self, options: OracleOptions | None = None):
         self.options = options or OracleOptions()

@@ -53,6 +53,7 @@ class _NoDetector:
 
     simulated = False
     needs_full_resolution = False
+    description = "none (no detector: every pixel is background)"
 
     def detect(self, image_rgb: np.ndarray, context: DetectionContext | None = None) -> list[Detection]:
         return []
@@ -66,11 +67,19 @@ def make_stereo_matcher(cfg: PerceptionConfig, fx_px: float, baseline_m: float) 
 
 
 def make_detector(cfg: PerceptionConfig) -> Detector:
+    """The configured detector: "oracle" (SIMULATED), "model"/"yolo" (the ONNX model at yolo.model_path, its
+    contract checked now, before anything moves) or "none"."""
     if cfg.detector == "oracle":
         return OracleDetector(cfg.oracle)
-    if cfg.detector == "yolo":
+    if cfg.detector in ("model", "yolo"):
         return YoloSegDetector(cfg.yolo)
     return _NoDetector()
+
+
+def detector_description(detector: Detector) -> str:
+    """Which detector ran, in words for run.json, the report and the Detections messages: "oracle (SIMULATED
+    ...)", "model PATH (YOLO-seg ...)" or "none (...)"; a detector without a `description` by its type."""
+    return str(getattr(detector, "description", type(detector).__name__))
 
 
 class Perception:

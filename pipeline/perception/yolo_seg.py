@@ -12,17 +12,20 @@ letterbox padding removed.
 """
 from __future__ import annotations
 
-import ast
+import logging
 import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from pipeline.perception.detection import Detection, DetectionContext, integer_box
-from pipeline.perception.errors import ModelContractError
+from pipeline.perception.detection import DEFAULT_CLASS_NAMES, Detection, DetectionContext, integer_box
+from pipeline.perception.errors import ModelContractError, PerceptionError
 from pipeline.perception.letterbox import LetterboxTransform, letterbox
+from pipeline.perception.model_classes import describe_class_map, resolve_class_map
 from pipeline.perception.onnx_session import describe_io, open_onnx_session
+
+log = logging.getLogger(__name__)
 
 LAYOUTS = ("auto", "end2end", "v8")
 EXPECTED_IO = ("expected one input float32 [1, 3, H, W] (e.g. 'images') and two outputs: 'output0' "
@@ -43,7 +46,9 @@ class YoloSegOptions:
     merge_duplicates: apply `duplicate_iou`.
     max_detections: cap after thresholding/NMS.
     mask_threshold: probability threshold of the instance masks.
-    class_names: names by class index; empty = the model's `names` metadata, else "class_<i>".
+    class_names: the model's classes by index, each a symptom class name ("shepherds_crook"/"crook", "canker")
+        or "ignore"; empty = the model's `names` metadata, which must then name exactly crook and canker
+        (model_classes.py). Either way detections carry the map's class ids (0 crook, 1 canker).
     layout: "auto" (metadata `end2end`, else the output shape), "end2end" or "v8".
     input_width, input_height: letterbox size for models with dynamic H, W (ignored for fixed-size models).
     pad_value: letterbox padding grey level (Ultralytics: 114).
@@ -184,36 +189,36 @@ def masks_in_boxes(coeffs: np.ndarray, protos: np.ndarray, boxes_img: np.ndarray
     return out
 
 
-def parse_names(metadata: dict[str, str]) -> dict[int, str]:
-    """Class names from Ultralytics metadata `names` ("{0: 'crook', 1: 'canker'}"), or {} when absent."""
-    text = metadata.get("names")
-    if not text:
-        return {}
-    try:
-        names = ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return {}
-    if isinstance(names, dict):
-        return {int(k): str(v) for k, v in names.items()}
-    if isinstance(names, (list, tuple)):
-        return {i: str(v) for i, v in enumerate(names)}
-    return {}
+class DetectorInferenceError(PerceptionError):
+    """The detector model failed while running on a capture (ONNX Runtime error or outputs that break the
+    contract checked at load)."""
+
+
+def _dim(d) -> int | None:
+    """An ONNX Runtime dimension: the int, or None for a symbolic (dynamic) one."""
+    return d if isinstance(d, int) and d >= 0 else None
 
 
 class YoloSegDetector:
-    """`Detector` running an Ultralytics YOLO-seg ONNX export (YOLO26 end-to-end or YOLOv8/11)."""
+    """`Detector` running an Ultralytics YOLO-seg ONNX export (YOLO26 end-to-end or YOLOv8/11).
+
+    Loading checks the whole contract before anything moves: one float input [1, 3, H, W], a detection
+    output and a prototype output of the ranks and static sizes of `EXPECTED_IO`, the classes (model_classes.py:
+    by name from the metadata or from `class_names`), and one test inference on a blank image whose output
+    shapes must match. Errors are ModelContractError naming the model. Detections carry the map's class ids
+    (0 crook, 1 canker), whatever the model's own class order."""
 
     simulated = False
 
     def __init__(self, options: YoloSegOptions):
         self.options = options
         self.needs_full_resolution = options.full_resolution
+        self._where = where = f"YoloSegDetector: model {options.model_path!r}"
         self._session = open_onnx_session(options.model_path, options.intra_op_threads, "YoloSegDetector")
         inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
-        where = f"YoloSegDetector: model {options.model_path!r}"
         got = f"got inputs {describe_io(inputs)}; outputs {describe_io(outputs)}"
         if len(inputs) != 1 or len(inputs[0].shape) != 4 or inputs[0].type != "tensor(float)" \
-                or (isinstance(inputs[0].shape[1], int) and inputs[0].shape[1] != 3):
+                or _dim(inputs[0].shape[1]) not in (None, 3) or _dim(inputs[0].shape[0]) not in (None, 1):
             raise ModelContractError(f"{where}: {EXPECTED_IO}; {got}")
         by_name = {o.name: o for o in outputs}
         if "output0" in by_name and "output1" in by_name:
@@ -224,56 +229,93 @@ class YoloSegDetector:
             if len(rank3) != 1 or len(rank4) != 1:
                 raise ModelContractError(f"{where}: {EXPECTED_IO}; {got}")
             det_out, proto_out = rank3[0], rank4[0]
-        if len(det_out.shape) != 3 or len(proto_out.shape) != 4:
+        if len(det_out.shape) != 3 or len(proto_out.shape) != 4 \
+                or "float" not in det_out.type or "float" not in proto_out.type:
             raise ModelContractError(f"{where}: {EXPECTED_IO}; {got}")
         self._input_name = inputs[0].name
         self._output_names = [det_out.name, proto_out.name]
-        ih, iw = inputs[0].shape[2], inputs[0].shape[3]
-        self.input_height = ih if isinstance(ih, int) else options.input_height
-        self.input_width = iw if isinstance(iw, int) else options.input_width
+        ih, iw = _dim(inputs[0].shape[2]), _dim(inputs[0].shape[3])
+        self.input_height = ih if ih else options.input_height
+        self.input_width = iw if iw else options.input_width
         self.metadata = dict(self._session.get_modelmeta().custom_metadata_map)
-        meta_names = parse_names(self.metadata)
-        if options.class_names:
-            self.class_names = dict(enumerate(options.class_names))
-        else:
-            self.class_names = meta_names
+        self.class_map = resolve_class_map(self.metadata, options.class_names, where)
         self.layout = options.layout
         if self.layout == "auto" and "end2end" in self.metadata:
             self.layout = "end2end" if self.metadata["end2end"].strip().lower() == "true" else "v8"
+        # static shapes: everything known before the first inference is checked now
+        self._check_shapes([_dim(d) for d in det_out.shape], [_dim(d) for d in proto_out.shape], got)
+        # one inference on a blank letterbox: dynamic shapes, unsupported operators and runtime failures of a
+        # wrong model show here, at start-up, not at the first viewpoint after the arm has moved
+        try:
+            blank = np.full((1, 3, self.input_height, self.input_width), options.pad_value / 255.0, np.float32)
+            out0, protos = self._session.run(self._output_names, {self._input_name: blank})
+        except Exception as exc:  # noqa: BLE001 - ORT raises several types; all mean: this model cannot run
+            raise ModelContractError(f"{where}: the test inference at load failed: {' '.join(str(exc).split())}") \
+                from exc
+        self._check_shapes(list(np.shape(out0)), list(np.shape(protos)), "the test inference returned "
+                           f"output0 {list(np.shape(out0))}, output1 {list(np.shape(protos))}")
+        self._unknown_warned = False
+        self.description = (f"model {options.model_path} (YOLO-seg {self.layout}, ONNX Runtime, "
+                            f"{self.input_width} x {self.input_height} input; classes {describe_class_map(self.class_map)})")
+
+    def _check_shapes(self, det: list, proto: list, got: str) -> None:
+        """Check output shapes (None = not known yet) against the contract; resolve layout "auto" once the
+        detection output's width is known. Raises ModelContractError naming the model."""
+        where = self._where
+        if proto[0] not in (None, 1) or det[0] not in (None, 1):
+            raise ModelContractError(f"{where}: outputs must have batch 1; {got}")
+        nm = proto[1]
+        if nm is None:
+            raise ModelContractError(f"{where}: output1 (prototypes) needs a fixed mask count; {got}")
+        ph, pw = proto[2], proto[3]
+        if ph is not None and pw is not None:
+            if ph < 1 or pw < 1 or self.input_height % ph or self.input_width % pw \
+                    or self.input_height // ph != self.input_width // pw:
+                raise ModelContractError(f"{where}: prototypes {ph} x {pw} are not the input "
+                                         f"{self.input_height} x {self.input_width} over one integer stride; {got}")
+        if self.layout == "auto" and det[2] is not None:
+            self.layout = "end2end" if det[2] == 6 + nm else "v8"
+        if self.layout == "end2end" and det[2] is not None and det[2] != 6 + nm:
+            raise ModelContractError(f"{where}: end-to-end output0 must be [1, N, {6 + nm}] for {nm} prototypes; "
+                                     f"{got}")
+        if self.layout == "v8" and det[1] is not None:
+            nc = det[1] - 4 - nm
+            if nc != len(self.class_map):
+                raise ModelContractError(f"{where}: YOLOv8/11 output0 must be [1, 4 + nc + {nm}, N] with nc = "
+                                         f"{len(self.class_map)} classes (the model's names), so "
+                                         f"{4 + len(self.class_map) + nm} rows; {got}")
 
     def name_of(self, class_id: int) -> str:
-        return self.class_names.get(int(class_id), f"class_{int(class_id)}")
-
-    def _resolve_layout(self, out0: np.ndarray, nm: int) -> str:
-        where = f"YoloSegDetector: model {self.options.model_path!r}"
-        if out0.ndim != 3 or out0.shape[0] != 1:
-            raise ModelContractError(f"{where}: output0 has shape {list(out0.shape)}; {EXPECTED_IO}")
-        layout = self.layout
-        if layout == "auto":
-            layout = "end2end" if out0.shape[2] == 6 + nm else "v8"
-        if layout == "end2end" and out0.shape[2] != 6 + nm:
-            raise ModelContractError(f"{where}: end-to-end output0 must be [1, N, {6 + nm}] for {nm} prototypes, "
-                                     f"got {list(out0.shape)}")
-        if layout == "v8" and out0.shape[1] <= 4 + nm:
-            raise ModelContractError(f"{where}: YOLOv8/11 output0 must be [1, 4 + nc + {nm}, N] with nc >= 1, "
-                                     f"got {list(out0.shape)}")
-        return layout
+        return DEFAULT_CLASS_NAMES.get(int(class_id), f"class_{int(class_id)}")
 
     def detect(self, image_rgb: np.ndarray, context: DetectionContext | None = None) -> list[Detection]:
-        """Instances in an RGB uint8 image, in its pixel coordinates, by descending score."""
+        """Instances in an RGB uint8 image, in its pixel coordinates, by descending score; class ids are the
+        map's (0 crook, 1 canker). Raises DetectorInferenceError when the model fails on this image."""
         o = self.options
         h, w = image_rgb.shape[:2]
         lb_img, lb = letterbox(image_rgb, self.input_width, self.input_height, o.pad_value)
         blob = np.ascontiguousarray(lb_img.transpose(2, 0, 1)[None], dtype=np.float32) * np.float32(1 / 255.0)
-        out0, protos = self._session.run(self._output_names, {self._input_name: blob})
-        if protos.ndim != 4 or protos.shape[0] != 1:
-            raise ModelContractError(f"YoloSegDetector: model {o.model_path!r}: output1 has shape "
-                                     f"{list(protos.shape)}; {EXPECTED_IO}")
+        try:
+            out0, protos = self._session.run(self._output_names, {self._input_name: blob})
+            self._check_shapes(list(out0.shape), list(protos.shape), f"got output0 {list(out0.shape)}, "
+                               f"output1 {list(protos.shape)}")
+        except Exception as exc:  # noqa: BLE001 - any failure of the model on this image
+            first = " ".join(str(exc).split())   # ORT messages span lines; run.json wants one
+            raise DetectorInferenceError(f"{self._where}: inference failed: {first}") from exc
         nm = protos.shape[1]
-        if self._resolve_layout(out0, nm) == "end2end":
+        if self.layout == "end2end":
             raw = decode_end2end(out0, nm, o.score_threshold)
         else:
             raw = decode_v8(out0, nm, o.score_threshold, o.nms_iou)
+        # model index -> map class; -1 = ignored (class_names "ignore") or outside the model's names
+        mapped = np.array([-1 if self.class_map.get(int(c)) is None else self.class_map[int(c)]
+                           for c in raw.classes], dtype=np.int64)
+        if (~np.isin(raw.classes, list(self.class_map))).any() and not self._unknown_warned:
+            log.warning("%s: class ids %s outside the model's names are dropped", self._where,
+                        sorted(set(raw.classes.tolist()) - set(self.class_map)))
+            self._unknown_warned = True
+        raw = raw.take(np.flatnonzero(mapped >= 0))
+        raw.classes = mapped[mapped >= 0]
         if o.merge_duplicates and len(raw.scores) > 1:
             raw = raw.take(nms(raw.boxes, raw.scores, o.duplicate_iou))
         raw = raw.take(np.arange(min(len(raw.scores), o.max_detections)))

@@ -43,6 +43,36 @@ def constant_yolo_graph(path: Path, output0: np.ndarray, output1: np.ndarray, in
     return _save(helper.make_graph(nodes, "yolo_seg_constant", [inp], outs, inits), path, metadata)
 
 
+def yolo_graph_failing_on_real_images(path: Path, output0: np.ndarray, output1: np.ndarray,
+                                      input_hw: tuple[int, int], metadata: dict[str, str] | None = None,
+                                      blank_mean: float = 114 / 255) -> Path:
+    """A YOLO-seg-shaped model that runs on a blank letterbox (mean pixel `blank_mean`: the runner's test
+    inference at load) but fails inside ONNX Runtime on any other image: output0 is Reshape(c0) to a shape
+    one row larger when |mean(images) - blank_mean| > 0.01, which ORT refuses at run time. output0's shape
+    is data-dependent, so ONNX Runtime declares it [1, ?, ?]: only an inference shows it."""
+    h, w = input_hw
+    n, cols = output0.shape[1], output0.shape[2]
+    inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, h, w])
+    outs = [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, "n", "c"]),
+            helper.make_tensor_value_info("output1", TensorProto.FLOAT, list(output1.shape))]
+    inits = [numpy_helper.from_array(output0.astype(np.float32), "c0"),
+             numpy_helper.from_array(output1.astype(np.float32), "c1"),
+             numpy_helper.from_array(np.array(blank_mean, np.float32), "blank"),
+             numpy_helper.from_array(np.array(0.01, np.float32), "tol"),
+             numpy_helper.from_array(np.array([1, n, cols], np.int64), "shape"),
+             numpy_helper.from_array(np.array([0, 1, 0], np.int64), "one_row")]
+    nodes = [helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0),
+             helper.make_node("Sub", ["m", "blank"], ["d"]),
+             helper.make_node("Abs", ["d"], ["ad"]),
+             helper.make_node("Greater", ["ad", "tol"], ["differs"]),
+             helper.make_node("Cast", ["differs"], ["flag"], to=TensorProto.INT64),
+             helper.make_node("Mul", ["one_row", "flag"], ["extra"]),
+             helper.make_node("Add", ["shape", "extra"], ["target"]),
+             helper.make_node("Reshape", ["c0", "target"], ["output0"]),
+             helper.make_node("Identity", ["c1"], ["output1"])]
+    return _save(helper.make_graph(nodes, "yolo_seg_failing", [inp], outs, inits), path, metadata)
+
+
 def random_yolo26_graph(path: Path, input_hw: tuple[int, int] = (640, 640), width: int = 16, seed: int = 0,
                         nc: int = 2, nm: int = 32, max_det: int = 300) -> tuple[Path, float]:
     """A RANDOM-WEIGHT network with YOLO26-seg's I/O (for timing only, outputs are meaningless):
@@ -92,7 +122,8 @@ def random_yolo26_graph(path: Path, input_hw: tuple[int, int] = (640, 640), widt
     inp = helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, h, w])
     outs = [helper.make_tensor_value_info("output0", TensorProto.FLOAT, [1, max_det, 6 + nm]),
             helper.make_tensor_value_info("output1", TensorProto.FLOAT, [1, nm, h // 4, w // 4])]
-    meta = {"task": "segment", "names": str({i: f"class_{i}" for i in range(nc)}), "end2end": "True",
+    names = {0: "shepherds_crook", 1: "canker"} if nc == 2 else {i: f"class_{i}" for i in range(nc)}
+    meta = {"task": "segment", "names": str(names), "end2end": "True",
             "stride": "32", "imgsz": str([h, w])}
     return _save(helper.make_graph(nodes, "yolo26_seg_random", [inp], outs, inits), path, meta), macs[0]
 

@@ -94,7 +94,8 @@ def test_yolo_chain_scales_full_resolution_detections(capture, tmp_path):
     rows[0, 0, 6] = 1.0
     protos = np.zeros((1, 32, 64, 64), np.float32)
     protos[0, 0] = 10.0
-    model = constant_yolo_graph(tmp_path / "y.onnx", rows, protos, (256, 256), {"end2end": "True"})
+    model = constant_yolo_graph(tmp_path / "y.onnx", rows, protos, (256, 256),
+                                {"end2end": "True", "names": "{0: 'shepherds_crook', 1: 'canker'}"})
     cfg = PerceptionConfig(detector="yolo", yolo=YoloSegOptions(model_path=str(model)))
     result = Perception(cfg, ideal_stereo_model()).process(frame)
     (det,) = result.detections

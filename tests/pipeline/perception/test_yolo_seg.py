@@ -144,12 +144,14 @@ def test_v8_layout_with_nms(v8_model):
     assert [(d.class_id, round(d.score, 3)) for d in dets] == [(0, 0.9), (1, 0.6), (1, 0.5)]
 
 
-def test_threshold_and_class_names_from_config(v8_model):
+def test_threshold_and_an_explicit_class_mapping_from_config(v8_model):
+    # the configuration says model class 0 is canker and 1 is the crook (overriding the metadata)
     det = YoloSegDetector(YoloSegOptions(model_path=str(v8_model), score_threshold=0.2,
-                                         class_names=("crook", "canker")))
+                                         class_names=("canker", "Shepherd's crook")))
     dets = det.detect(image())
-    assert [d.class_name for d in dets] == ["crook", "canker", "crook"]
+    assert [(d.class_id, d.class_name) for d in dets] == [(1, "canker"), (0, "shepherds_crook"), (1, "canker")]
     assert dets[-1].score == pytest.approx(0.25)
+    assert "0->canker, 1->shepherds_crook" in det.description and str(v8_model) in det.description
 
 
 def test_letterbox_geometry():
@@ -182,12 +184,11 @@ def test_unexpected_outputs_name_what_was_expected(tmp_path):
         YoloSegDetector(YoloSegOptions(model_path=str(bad)))
 
 
-def test_end2end_width_mismatch_is_reported(tmp_path):
+def test_end2end_width_mismatch_is_refused_at_load(tmp_path):
     rows = np.zeros((1, 300, 40), np.float32)  # 6 + 34 columns but 32 prototypes
-    m = constant_yolo_graph(tmp_path / "m.onnx", rows, prototypes(), (IN, IN), {"end2end": "True"})
-    det = YoloSegDetector(YoloSegOptions(model_path=str(m)))
-    with pytest.raises(ModelContractError, match=r"\[1, N, 38\] for 32 prototypes"):
-        det.detect(image())
+    m = constant_yolo_graph(tmp_path / "m.onnx", rows, prototypes(), (IN, IN), {"end2end": "True", "names": NAMES})
+    with pytest.raises(ModelContractError, match=r"m.onnx.*\[1, N, 38\] for 32 prototypes"):
+        YoloSegDetector(YoloSegOptions(model_path=str(m)))
 
 
 def test_dynamic_input_size_uses_the_configured_letterbox(tmp_path):
@@ -196,7 +197,91 @@ def test_dynamic_input_size_uses_the_configured_letterbox(tmp_path):
     rows[0, 0, 6:] = coeffs(0)
     m = constant_yolo_graph(tmp_path / "dyn.onnx", rows, prototypes(), ("height", "width"), {"names": NAMES})
     det = YoloSegDetector(YoloSegOptions(model_path=str(m), input_width=IN, input_height=IN))
-    assert (det.input_width, det.input_height) == (IN, IN) and det.layout == "auto"
+    assert (det.input_width, det.input_height) == (IN, IN) and det.layout == "end2end"  # from the test inference
     (a,) = det.detect(image())
     np.testing.assert_allclose(a.box_xyxy, BOX_A, atol=1e-4)
     assert_mask_a(a.mask)
+
+
+# ---- the model contract, checked at load (issue 15) ----------------------------------------------------------
+
+def _e2e_rows(model_class: int) -> np.ndarray:
+    rows = np.zeros((1, 300, 6 + NM), np.float32)
+    rows[0, 0, :6] = [*to_lb(BOX_A), 0.9, model_class]
+    rows[0, 0, 6:] = coeffs(0)
+    return rows
+
+
+def test_classes_are_mapped_by_name_not_by_index(tmp_path):
+    m = constant_yolo_graph(tmp_path / "swapped.onnx", _e2e_rows(0), prototypes(), (IN, IN),
+                            {"end2end": "True", "names": "{0: 'canker', 1: 'crook'}"})
+    det = YoloSegDetector(YoloSegOptions(model_path=str(m)))
+    (a,) = det.detect(image())
+    assert (a.class_id, a.class_name) == (1, "canker")      # the map's canker id, not the model's index 0
+    assert det.class_map == {0: 1, 1: 0}
+
+
+@pytest.mark.parametrize("names, needle", [
+    ("{0: 'crook', 1: 'canker', 2: 'apple'}", r"model classes \{2: 'apple'\} are not symptom classes"),
+    ("{0: 'canker'}", r"has no shepherds_crook class"),
+    ("{0: 'crook', 1: 'shepherds_crook', 2: 'canker'}", r"model classes \[0, 1\] all name shepherds_crook"),
+    ("not a literal [", r"metadata 'names' is not a dict or list literal"),
+    (None, r"no class names \(ONNX metadata 'names' is missing\)"),
+])
+def test_unknown_or_missing_classes_are_one_clear_error_at_load(tmp_path, names, needle):
+    meta = {"end2end": "True"} | ({"names": names} if names is not None else {})
+    m = constant_yolo_graph(tmp_path / "named.onnx", _e2e_rows(0), prototypes(), (IN, IN), meta)
+    with pytest.raises(ModelContractError, match=needle) as err:
+        YoloSegDetector(YoloSegOptions(model_path=str(m)))
+    msg = str(err.value)
+    assert "named.onnx" in msg and "\n" not in msg and "perception.yolo.class_names" in msg
+
+
+def test_an_explicit_mapping_may_ignore_a_class_and_must_name_symptoms(tmp_path):
+    m = constant_yolo_graph(tmp_path / "three.onnx", _e2e_rows(2), prototypes(), (IN, IN),
+                            {"end2end": "True", "names": "{0: 'leaf', 1: 'canker', 2: 'crook'}"})
+    with pytest.raises(ModelContractError, match="leaf"):
+        YoloSegDetector(YoloSegOptions(model_path=str(m)))
+    det = YoloSegDetector(YoloSegOptions(model_path=str(m), class_names=("ignore", "canker", "crook")))
+    (a,) = det.detect(image())
+    assert a.class_id == 0
+    det = YoloSegDetector(YoloSegOptions(model_path=str(m), class_names=("crook", "canker", "ignore")))
+    assert det.detect(image()) == []                        # model class 2 is ignored
+    with pytest.raises(ModelContractError, match=r"class_names\[1\] = 'bark' is not a symptom class"):
+        YoloSegDetector(YoloSegOptions(model_path=str(m), class_names=("crook", "bark", "canker")))
+
+
+def test_v8_class_count_must_match_the_names(tmp_path):
+    out = np.zeros((1, 4 + 3 + NM, 64), np.float32)         # 3 class rows, 2 names
+    m = constant_yolo_graph(tmp_path / "v8_3.onnx", out, prototypes(), (IN, IN), {"names": NAMES})
+    with pytest.raises(ModelContractError, match=r"nc = 2 classes .* so 38 rows"):
+        YoloSegDetector(YoloSegOptions(model_path=str(m), layout="v8"))
+
+
+def test_prototypes_that_are_not_the_input_over_one_stride_are_refused(tmp_path):
+    protos = np.zeros((1, NM, 64, 48), np.float32)          # 256 / 64 = 4 but 256 / 48 is not an integer
+    m = constant_yolo_graph(tmp_path / "p.onnx", _e2e_rows(0), protos, (IN, IN), {"names": NAMES})
+    with pytest.raises(ModelContractError, match=r"prototypes 64 x 48 are not the input 256 x 256"):
+        YoloSegDetector(YoloSegOptions(model_path=str(m)))
+
+
+def test_dynamic_output_shapes_are_checked_by_the_test_inference_at_load(tmp_path):
+    from .onnx_graphs import yolo_graph_failing_on_real_images
+
+    rows = np.zeros((1, 300, 40), np.float32)               # declared [1, n, c]: only the inference tells
+    m = yolo_graph_failing_on_real_images(tmp_path / "dyn_out.onnx", rows, prototypes(), (IN, IN),
+                                          {"end2end": "True", "names": NAMES})
+    with pytest.raises(ModelContractError, match=r"\[1, N, 38\] for 32 prototypes.*test inference returned"):
+        YoloSegDetector(YoloSegOptions(model_path=str(m)))
+
+
+def test_a_model_failing_at_inference_raises_one_detector_error(tmp_path):
+    from pipeline.perception.yolo_seg import DetectorInferenceError
+
+    from .onnx_graphs import yolo_graph_failing_on_real_images
+
+    m = yolo_graph_failing_on_real_images(tmp_path / "fails.onnx", _e2e_rows(0), prototypes(), (IN, IN),
+                                          {"end2end": "True", "names": NAMES})
+    det = YoloSegDetector(YoloSegOptions(model_path=str(m)))   # the blank test inference passes
+    with pytest.raises(DetectorInferenceError, match=r"fails.onnx.*inference failed"):
+        det.detect(image())
