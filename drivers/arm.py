@@ -156,7 +156,8 @@ class ExecutionResult:
 
     ok: the trajectory was streamed completely and the measured joints settled at its end within the
     driver's goal tolerance. fault/message/error_code say why not. send_jitter_s: per-cycle lateness of each
-    send against its absolute deadline (s); call_latency_s: duration of each SDK call (s).
+    send against its absolute deadline (s); call_latency_s: duration of each SDK call (s). samples_skipped:
+    samples never sent because their deadline passed while the stream was stalled (drivers/stream_schedule.py).
     max_tracking_error_rad: max over cycles of |measured - commanded| (includes the report latency).
     stop_confirmed: after a fault or a stop request, whether the controller confirmed the stop (state 4);
     None when no stop was needed (success, hold).
@@ -172,6 +173,7 @@ class ExecutionResult:
     max_tracking_error_rad: float = 0.0
     send_jitter_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     call_latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    samples_skipped: int = 0
     stop_confirmed: bool | None = None
 
     def raise_for_fault(self) -> None:

@@ -37,6 +37,9 @@ from drivers.arm import (ArmConnectionError, ArmFault, ArmFaultError, ArmState, 
                          TargetRejected, describe_error_code, describe_warn_code, fault_for_error_code)
 from drivers.arm_checks import WorkspaceCheck, prepare_stream
 from drivers.joint_motion import braking
+from drivers.realtime import apply_realtime_priority
+from drivers.stream_schedule import ScheduleOutcome, run_schedule, sleep_until_ns
+from drivers.xarm_stream_process import REQUEST_ABORT, REQUEST_HOLD, StreamJob, StreamProcess, StreamProcessError
 from robot_model.trajectory import TimedTrajectory
 from robot_model.xarm6 import (LIMIT_TABLES, XARM6_LIMITS, JointLimits, intersect_limits, limit_table_for_serial,
                                 limits_for_table)
@@ -76,9 +79,15 @@ class XArmConfig:
         A real control box blocks single servo-j calls for about 190 ms now and then (DRIVERS.md §1.1, SDK
         issue #154), so it must cover ~0.2 s: 30 cycles at the default 100 Hz (scale it with the rate).
       call_timeout_s: SDK command reply timeout (the SDK's default is 2 s).
-      max_stream_lag_s: a stream that falls this far behind its schedule (the sum of its re-anchored
-        overruns), and by more than half the trajectory time streamed so far, is stopped as STREAM_STALLED:
-        a controller whose replies are slow but not hung must not stretch a 1 s move into 10 s.
+      max_stream_lag_s: the stream keeps absolute deadlines and skips samples whose deadline passed while it
+        was stalled (drivers/stream_schedule.py). Once the skipped samples add up to this much trajectory
+        time, and to more than half the time streamed so far, the move is stopped as STREAM_STALLED: a
+        controller whose replies are slower than the period must not turn a 250 Hz stream into a 20 Hz one.
+      stream_process: stream from a process of its own (drivers/xarm_stream_process.py, 'spawn' start, its
+        own SDK connection to port 502: the control box takes several clients), so the GIL of this process
+        (camera encoding, bus handlers, numba) never delays a sample. False: a thread of this process.
+      realtime_priority: 1-99 runs the stream (its process, or its thread) under SCHED_FIFO at this priority
+        where permitted, else at nice -10, and logs one line saying which (drivers/realtime.py); 0 = off.
       stop_timeout_s: how long stop() retries set_state(4) until the controller reports state 4.
       start_tolerance_rad: max distance between a trajectory's first sample and the arm's joints.
       goal_tolerance_rad: the end counts as reached when every measured joint is this close.
@@ -114,6 +123,8 @@ class XArmConfig:
     check_jerk: bool = True
     spin_s: float = 0.0
     sdk_info_log: bool = False
+    stream_process: bool = False
+    realtime_priority: int = 0
 
     def __post_init__(self) -> None:
         if self.control_mode not in ("servo", "online"):
@@ -134,6 +145,11 @@ class XArmConfig:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
         if not 0.0 <= self.spin_s <= 0.005:
             raise ValueError(f"spin_s: must be in [0, 0.005], got {self.spin_s}")
+        if not 0 <= int(self.realtime_priority) <= 99:
+            raise ValueError(f"realtime_priority: must be 0 (off) or 1..99 (SCHED_FIFO), got {self.realtime_priority}")
+        if int(self.realtime_priority) > 0 and self.spin_s > 0:
+            raise ValueError("spin_s: must be 0 with realtime_priority (a SCHED_FIFO thread that spins starves "
+                             "every normal thread on its core)")
         if not -1 <= int(self.collision_sensitivity) <= 5:
             raise ValueError(f"collision_sensitivity: must be -1 (unchanged) or 0..5, got {self.collision_sensitivity}")
 
@@ -144,20 +160,6 @@ class XArmConfig:
     @property
     def period_s(self) -> float:
         return 1.0 / (self.stream_rate_hz if self.control_mode == "servo" else self.online_rate_hz)
-
-
-def _sleep_until_ns(deadline_ns: int, spin_s: float) -> int:
-    """Sleep until time.monotonic_ns() >= deadline_ns: time.sleep to spin_s before it, then yield-spin
-    (time.sleep(0) releases the GIL) for the last stretch. Returns the wake-up time (ns)."""
-    now = time.monotonic_ns()
-    coarse = deadline_ns - int(spin_s * 1e9)
-    if coarse > now:
-        time.sleep((coarse - now) * 1e-9)
-        now = time.monotonic_ns()
-    while now < deadline_ns:
-        time.sleep(0)
-        now = time.monotonic_ns()
-    return now
 
 
 class _Abort(Exception):
@@ -218,6 +220,8 @@ class XArmDriver:
         self._default_socket_timeout: float | None = None
         self._report_count = 0
         self._scale = 1.0
+        self._stream_proc: StreamProcess | None = None
+        self._stream_proc_lost = False  # the stream process lost its own connection: restart at clear_faults()
 
     def __repr__(self) -> str:
         return f"XArmDriver(ip={self.cfg.ip!r}, mode={self.cfg.control_mode}, connected={self.connected})"
@@ -271,6 +275,31 @@ class XArmDriver:
             except ArmFaultError as e:  # connected but not ready: report it as a fault, recover() may fix it
                 self._latch(e)
         self._start_monitor()
+        self._start_stream_process()
+
+    def _start_stream_process(self) -> None:
+        """With stream_process: (re)start the stream process and its own connection (drivers/xarm_stream_process).
+        Raises ArmConnectionError (after closing this connection) when it does not come up."""
+        if not self.cfg.stream_process:
+            return
+        self._close_stream_process()
+        proc = StreamProcess(self.cfg.ip, self.cfg.report_type, self.cfg.call_timeout_s, self.cfg.realtime_priority,
+                             self.cfg.sdk_info_log)
+        try:
+            note = proc.start(self.cfg.connect_timeout_s + 10.0)  # + the child's interpreter and imports
+        except StreamProcessError as e:
+            self.disconnect()
+            raise ArmConnectionError(f"xArm at {self.cfg.ip}: {e}") from None
+        self._stream_proc = proc
+        if self.cfg.realtime_priority > 0 and not note.startswith("SCHED_FIFO"):
+            log.warning("xArm %s stream process (pid %s): %s", self.cfg.ip, proc.pid, note)
+        else:
+            log.info("xArm %s stream process (pid %s): %s", self.cfg.ip, proc.pid, note)
+
+    def _close_stream_process(self) -> None:
+        proc, self._stream_proc = self._stream_proc, None
+        if proc is not None:
+            proc.close()
 
     def _sdk_stdout(self):
         """The SDK print()s its version at import and the controller's identity at connect: keep that out of
@@ -396,9 +425,10 @@ class XArmDriver:
         socket.setdefaulttimeout(self._default_socket_timeout)
 
     def disconnect(self) -> None:
-        """Stop any motion, stop the monitor and close the SDK's sockets."""
+        """Stop any motion, stop the monitor and the stream process, and close the SDK's sockets."""
         if self._streaming:
             self.stop()
+        self._close_stream_process()
         self._monitor_stop.set()
         if self._monitor is not None:
             self._monitor.join(timeout=2.0)
@@ -595,9 +625,13 @@ class XArmDriver:
                                     name=f"xarm-watchdog-{self.cfg.ip}", daemon=True)
         self._watchdog_stop: bool | None = None  # the watchdog's stop attempt: confirmed / not / none made
         t0 = time.monotonic()
-        streamer.start()
-        watchdog.start()
-        streamer.join()
+        if self.cfg.stream_process:
+            watchdog.start()
+            self._stream_via_process(samples, period, box)
+        else:
+            streamer.start()
+            watchdog.start()
+            streamer.join()
         done.set()
         watchdog.join()
         self._streaming = False
@@ -607,6 +641,7 @@ class XArmDriver:
             self.last_jitter_p99_ms = float(np.percentile(jitter, 99) * 1e3)
         err: ArmFaultError | None = self._abort or box.get("error")
         result = ExecutionResult(ok=False, samples_sent=int(box.get("sent", 0)), duration_s=time.monotonic() - t0,
+                                 samples_skipped=int(box.get("skipped", 0)),
                                  max_tracking_error_rad=float(box.get("tracking", 0.0)),
                                  send_jitter_s=jitter, call_latency_s=latency)
         if err is None:
@@ -661,81 +696,167 @@ class XArmDriver:
             raise _Abort(ArmFaultError(ArmFault.STOPPED, f"stream sample {k}: controller stopped (state 4)"))
 
     def _stream_thread(self, samples: TimedTrajectory, period: float, box: dict, done: threading.Event) -> None:
-        jitter: list[float] = []
-        latency: list[float] = []
-        box["jitter"], box["latency"] = jitter, latency
-        tracking = 0.0
-        sent = 0
-        offsets_ns = np.round(samples.t_s * 1e9).astype(np.int64)
-        t0 = time.monotonic_ns() + 1_000_000  # 1 ms lead
-        period_ns = int(period * 1e9)
-        lag_ns = 0  # how far the stream is behind its schedule (the re-anchored overruns)
-        max_lag_ns = int(self.cfg.max_stream_lag_s * 1e9)
-        k = 0
+        """Stream `samples` on their absolute deadlines by the missed-cycle policy of drivers.stream_schedule
+        (one sample per wake-up, the one due now; stale ones skipped, never sent in a burst)."""
+        realtime_note = apply_realtime_priority(self.cfg.realtime_priority)  # this thread only (Linux)
+        if realtime_note:
+            log.info("xArm %s stream thread: %s", self.cfg.ip, realtime_note)
+        out = ScheduleOutcome()
+        box["jitter"], box["latency"] = out.jitter_s, out.latency_s
+        tracking = [0.0]
+
+        def send(k: int) -> None:
+            if self._abort is not None:
+                raise _Abort(self._abort)
+            q = samples.q[k]
+            code = self._send(q)
+            self._check_cycle(code, k)
+            with self._lock:
+                self._q_cmd, self._qd_cmd, self._qdd_cmd = q, samples.qd[k], samples.qdd[k]
+                tracking[0] = max(tracking[0], float(np.max(np.abs(self._q_meas - q))))
+            self._progress_mono = time.monotonic()
+
         try:
-            while k < samples.n_samples:
-                if self._hold_requested:
-                    self._brake(period, jitter, latency)
-                    raise _Abort(ArmFaultError(ArmFault.HOLD_REQUESTED, f"held on request after {sent} samples"))
-                deadline = t0 + int(offsets_ns[k])
-                now = _sleep_until_ns(deadline, self.cfg.spin_s)
-                jitter.append((now - deadline) * 1e-9)  # the real lateness, also when re-anchoring below
-                if now - deadline > period_ns:
-                    t0 += now - deadline  # overrun: re-anchor so the next targets are not sent in a burst
-                    lag_ns += now - deadline
-                    if lag_ns > max_lag_ns and lag_ns > offsets_ns[k] // 2:
-                        mean_ms = float(np.mean(latency)) * 1e3 if latency else 0.0
-                        raise _Abort(ArmFaultError(
-                            ArmFault.STREAM_STALLED,
-                            f"the controller answers too slowly: the stream is {lag_ns * 1e-9:.2f} s behind its "
-                            f"schedule after {k} of {samples.n_samples} samples (calls take {mean_ms:.1f} ms on "
-                            f"average, the period is {period * 1e3:.1f} ms; arm.max_stream_lag_s "
-                            f"{self.cfg.max_stream_lag_s:g})"))
-                q = samples.q[k]
-                c0 = time.perf_counter()
-                code = self._send(q)
-                latency.append(time.perf_counter() - c0)
-                self._check_cycle(code, k)
-                sent += 1
-                with self._lock:
-                    self._q_cmd, self._qd_cmd, self._qdd_cmd = q, samples.qd[k], samples.qdd[k]
-                    tracking = max(tracking, float(np.max(np.abs(self._q_meas - q))))
-                self._progress_mono = time.monotonic()
-                k += 1
+            run_schedule(np.round(samples.t_s * 1e9).astype(np.int64), send, period_s=period,
+                         max_lost_s=self.cfg.max_stream_lag_s,
+                         positions=samples.q, max_step=self._max_step(period), should_hold=lambda: self._hold_requested,
+                         sleep_until=lambda deadline: sleep_until_ns(deadline, self.cfg.spin_s), outcome=out)
+            if out.stopped == "hold":
+                self._brake(period, out)
+                raise _Abort(ArmFaultError(ArmFault.HOLD_REQUESTED, f"held on request after {out.sent} samples"))
+            if out.stopped == "slow":
+                raise _Abort(self._too_slow(out.message, samples.n_samples))
         except _Abort as a:
             box["error"] = a.err
         except Exception as e:  # noqa: BLE001 - anything unexpected must still stop the arm
             log.exception("stream thread failed")
             box["error"] = ArmFaultError(ArmFault.SDK_ERROR, f"stream thread raised {type(e).__name__}: {e}")
         finally:
-            box["sent"] = sent
-            box["tracking"] = tracking
+            box["sent"] = out.sent
+            box["skipped"] = out.skipped
+            box["tracking"] = tracking[0]
 
-    def _brake(self, period: float, jitter: list, latency: list) -> None:
-        """Stream a jerk-limited deceleration from the commanded state to standstill (for hold())."""
+    def _stream_via_process(self, samples: TimedTrajectory, period: float, box: dict) -> None:
+        """Stream `samples` from the stream process (same schedule and policy as _stream_thread), forward
+        stop/hold to it, follow its progress for commanded_q and the tracking error, and put its outcome in
+        `box` as _stream_thread does."""
+        proc = self._stream_proc
+        box["jitter"], box["latency"], box["sent"], box["skipped"] = [], [], 0, 0
+        if proc is None or not proc.alive():
+            box["error"] = ArmFaultError(ArmFault.SDK_ERROR, "the stream process is not running (clear_faults() "
+                                                             "restarts it)")
+            return
+        cfg = self.cfg
+        proc.submit(StreamJob(t_s=samples.t_s, q=samples.q, qd=samples.qd, qdd=samples.qdd, period_s=period,
+                              mode=cfg.mode, online_speed=float(np.min(self.limits.velocity)) * self._scale,
+                              online_mvacc=float(np.min(self.limits.acceleration)) * self._scale ** 2,
+                              max_step=self._max_step(period), max_lost_s=cfg.max_stream_lag_s, spin_s=cfg.spin_s,
+                              limits=self.limits, mode_wait_s=cfg.mode_switch_timeout_s))
+        tracking, seen, give_up = 0.0, -1, None
+        while True:
+            res = proc.poll_result(period)
+            if self._abort is not None:
+                proc.request.value = REQUEST_ABORT
+                # The child ends at its next sample, or when a blocked call times out; never wait longer.
+                give_up = give_up or time.monotonic() + cfg.call_timeout_s + 2.0
+            elif self._hold_requested:
+                proc.request.value = REQUEST_HOLD
+            k = int(proc.last_index.value)
+            if 0 <= k != seen and self._abort is None:
+                seen = k
+                with self._lock:
+                    self._q_cmd, self._qd_cmd, self._qdd_cmd = samples.q[k], samples.qd[k], samples.qdd[k]
+                    tracking = max(tracking, float(np.max(np.abs(self._q_meas - samples.q[k]))))
+            if res is not None:
+                break
+            if give_up is not None and time.monotonic() > give_up:
+                log.error("xArm %s: the stream process (pid %s) did not end after a stop; ending it", cfg.ip, proc.pid)
+                self._close_stream_process()
+                res = {"kind": "died", "message": "the stream process did not answer after a stop and was ended",
+                       "sent": max(seen + 1, 0), "skipped": 0, "jitter": [], "latency": []}
+                break
+        box.update(jitter=res.get("jitter", []), latency=res.get("latency", []), sent=res.get("sent", 0),
+                   skipped=res.get("skipped", 0), tracking=tracking)
+        if res.get("q_cmd") is not None and self._abort is None:
+            with self._lock:
+                self._q_cmd, self._qd_cmd, self._qdd_cmd = res["q_cmd"], res["qd_cmd"], res["qdd_cmd"]
+        if res["kind"] in ("disconnected", "died", "exception"):
+            self._stream_proc_lost = True
+        err = self._fault_from_stream_end(res, samples.n_samples)
+        if err is not None:
+            box["error"] = err
+
+    def _fault_from_stream_end(self, res: dict, n_samples: int) -> ArmFaultError | None:
+        """The fault behind a stream process's result (the same faults and words as _check_cycle)."""
+        kind, k = res["kind"], res.get("k", res.get("last_index", -1))
+        if self._abort is not None:
+            return self._abort
+        if kind == "done":
+            return None
+        if kind == "hold":
+            return ArmFaultError(ArmFault.HOLD_REQUESTED, f"held on request after {res.get('sent', 0)} samples")
+        if kind == "slow":
+            return self._too_slow(res["message"], n_samples)
+        if kind == "code":
+            return self._fault_from_code(int(res["code"]), f"stream sample {k}")
+        if kind == "disconnected":
+            return ArmFaultError(ArmFault.DISCONNECTED, f"stream sample {k}: connection lost")
+        if kind == "error_code":
+            err = int(res["error_code"])
+            return ArmFaultError(fault_for_error_code(err), f"stream sample {k}: {describe_error_code(err)}", err)
+        if kind == "mode":
+            return ArmFaultError(ArmFault.MODE_CHANGED, f"stream sample {k}: controller in mode {res['mode']}, "
+                                                        f"expected {self.cfg.mode}")
+        if kind == "stopped":
+            return ArmFaultError(ArmFault.STOPPED, f"stream sample {k}: controller stopped (state 4)")
+        if kind == "abort":
+            return ArmFaultError(ArmFault.STOP_REQUESTED, "stopped on request")
+        return ArmFaultError(ArmFault.SDK_ERROR, f"stream process: {kind}: {res.get('message', '')}")
+
+    def _max_step(self, period: float) -> np.ndarray:
+        """How far (rad, per joint) a skip may move the target in one period: the joint speed limit at the
+        execution's speed scale, the speed the operator allowed (drivers/stream_schedule.py)."""
+        return self.limits.velocity * self._scale * period
+
+    def _too_slow(self, message: str, n_samples: int) -> ArmFaultError:
+        return ArmFaultError(ArmFault.STREAM_STALLED,
+                             f"the controller answers too slowly: {message} ({n_samples} samples in the move; "
+                             f"arm.max_stream_lag_s {self.cfg.max_stream_lag_s:g})")
+
+    def _brake(self, period: float, out: ScheduleOutcome) -> None:
+        """Stream a jerk-limited deceleration from the commanded state to standstill (for hold()), on the same
+        deadlines and missed-cycle policy as the move; its sends are counted in `out`."""
         with self._lock:
             if self._q_cmd is None:
                 return
             q, qd, qdd = self._q_cmd.copy(), self._qd_cmd.copy(), self._qdd_cmd.copy()
         stop = braking(q, qd, qdd, self.limits, dt_s=period)
-        t0 = time.monotonic_ns()
-        for k in range(1, stop.n_samples):
-            deadline = t0 + int(stop.t_s[k] * 1e9)
-            now = time.monotonic_ns()
-            if deadline > now:
-                time.sleep((deadline - now) * 1e-9)
-            qk = self.limits.clip(stop.q[k])
+        if stop.n_samples < 2:
+            return
+
+        def send(k: int) -> None:
+            qk = self.limits.clip(stop.q[k + 1])
             code = self._send(qk)
             if code != 0 or self._abort is not None:
-                raise _Abort(self._abort or self._fault_from_code(code, f"braking sample {k}"))
+                raise _Abort(self._abort or self._fault_from_code(code, f"braking sample {k + 1}"))
             with self._lock:
-                self._q_cmd, self._qd_cmd, self._qdd_cmd = qk, stop.qd[k], stop.qdd[k]
+                self._q_cmd, self._qd_cmd, self._qdd_cmd = qk, stop.qd[k + 1], stop.qdd[k + 1]
             self._progress_mono = time.monotonic()
+
+        braked = run_schedule(np.round((stop.t_s[1:] - stop.t_s[0]) * 1e9).astype(np.int64),
+                              send, period_s=period, lead_ns=0, positions=stop.q[1:],
+                              max_step=self._max_step(period),
+                              sleep_until=lambda deadline: sleep_until_ns(deadline, self.cfg.spin_s))
+        out.jitter_s.extend(braked.jitter_s)
+        out.latency_s.extend(braked.latency_s)
+        out.sent += braked.sent
 
     def _watchdog_thread(self, period: float, done: threading.Event) -> None:
         limit = self.cfg.watchdog_cycles * period
         while not done.wait(period):
-            stalled = time.monotonic() - self._progress_mono
+            proc = self._stream_proc if self.cfg.stream_process else None
+            progress = self._progress_mono if proc is None else max(self._progress_mono, proc.progress_ns.value * 1e-9)
+            stalled = time.monotonic() - progress
             if stalled > limit and self._abort is None:
                 self._abort = ArmFaultError(ArmFault.STREAM_STALLED,
                                             f"no stream progress for {stalled * 1e3:.0f} ms (> {self.cfg.watchdog_cycles} "
@@ -835,6 +956,11 @@ class XArmDriver:
                     pass
             self._open_api()
             self._start_monitor()
+            self._start_stream_process()
+        elif self.cfg.stream_process and (self._stream_proc is None or not self._stream_proc.alive()
+                                          or self._stream_proc_lost):
+            self._start_stream_process()
+        self._stream_proc_lost = False
         api = self._api
         api.clean_error()
         api.clean_warn()

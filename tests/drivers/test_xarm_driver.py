@@ -131,10 +131,15 @@ def test_streamed_trajectory_arrives_within_tolerance_and_never_exceeds_limits(f
     assert res.ok, res.message
     log = fake.servo_log()
     expected = traj.resampled(0.004)
-    assert len(log) == expected.n_samples == res.samples_sent
+    # Every sample arrives, except those the stream skipped after a stall on a loaded machine (the
+    # missed-cycle policy, tests/drivers/test_stream_schedule.py); those that arrive are planned samples, in order.
+    assert len(log) == res.samples_sent == expected.n_samples - res.samples_skipped
     received = np.array([r.q for r in log])
     assert all(r.accepted for r in log)
-    assert np.max(np.abs(received - expected.q)) < 1e-5  # fp32 on the wire
+    index = np.argmin(np.abs(received[:, None, :] - expected.q[None, :, :]).max(axis=2), axis=1)
+    assert np.max(np.abs(received - expected.q[index])) < 1e-5  # fp32 on the wire
+    assert np.all(np.diff(index) >= 0)  # in order (the last samples of a move can be equal)
+    assert np.max(np.abs(received[-1] - expected.q[-1])) < 1e-5
     steps = np.abs(np.diff(received, axis=0))
     assert np.all(steps <= XARM6_LIMITS.velocity * 0.004 * 1.01 + 1e-6)
     assert np.all(received >= XARM6_LIMITS.lower) and np.all(received <= XARM6_LIMITS.upper)
@@ -154,7 +159,7 @@ def test_speed_scale_slows_the_stream_down(fake, driver):
     res = driver.execute(traj, speed_scale=0.5)
     assert res.ok, res.message
     received = np.array([r.q for r in fake.servo_log()])
-    assert len(received) == time_scaled(traj, 0.5).resampled(0.004).n_samples  # twice as long
+    assert len(received) == time_scaled(traj, 0.5).resampled(0.004).n_samples - res.samples_skipped  # twice as long
     assert len(received) > 1.9 * traj.resampled(0.004).n_samples
     assert np.max(np.abs(np.diff(received, axis=0))) <= np.max(XARM6_LIMITS.velocity) * 0.5 * 0.004 * 1.01
 

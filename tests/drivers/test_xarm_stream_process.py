@@ -1,0 +1,113 @@
+"""XArmDriver with stream_process=True: the stream runs in a process of its own (drivers/xarm_stream_process.py)
+on a second SDK connection, against the fake controller on 127.0.0.N (real ports, unmodified SDK).
+
+The fault tests of test_xarm_driver.py run here again, unchanged, with this module's `driver` fixture (one
+serial-number series: the limit tables are the thread path's business)."""
+from __future__ import annotations
+
+import os
+import threading
+
+import numpy as np
+import pytest
+
+from drivers.arm import ArmFault
+from drivers.realtime import apply_realtime_priority
+from mocks.fake_xarm_controller import OLD_SERIES_SN
+from tests.drivers.test_xarm_driver import (  # noqa: F401 - collected here again with this module's fixtures
+    DELTA, _driver, _during_stream, _move, _start_fake, _wait,
+    test_controller_that_stops_answering_mid_stream_is_reported_honestly,
+    test_disconnect_mid_stream_is_named_and_recovered_by_reconnecting,
+    test_external_mode_change_mid_stream_is_named, test_external_stop_mid_stream_is_named,
+    test_hold_request_decelerates_smoothly_and_holds, test_injected_controller_errors_end_held_named_and_recoverable,
+    test_stop_request_stops_now_and_latches_nothing,
+    test_streamed_trajectory_arrives_within_tolerance_and_never_exceeds_limits)
+
+pytestmark = pytest.mark.root
+
+
+@pytest.fixture
+def fake():
+    f = _start_fake(serial_number=OLD_SERIES_SN)
+    yield f
+    f.stop()
+
+
+@pytest.fixture
+def driver(fake):
+    drv = _driver(fake, stream_rate_hz=250.0, stream_process=True)
+    yield drv
+    drv.disconnect()
+
+
+def _pid_gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:  # a zombie of ours (already reaped by multiprocessing in the normal case)
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] == "Z"
+    except OSError:
+        return True
+
+
+def test_the_stream_comes_from_another_process_on_a_second_connection(fake, driver):
+    proc = driver._stream_proc
+    assert proc is not None and proc.alive() and proc.pid != os.getpid()
+    assert fake.n_clients >= 4  # two command sockets (502) and two report sockets
+    res = driver.execute(_move(driver))
+    assert res.ok, res.message
+    assert res.samples_sent + res.samples_skipped == _move(driver).resampled(0.004).n_samples
+    assert np.allclose(driver.commanded_q, fake.servo_log()[-1].q, atol=1e-5)
+    pid = proc.pid
+    driver.disconnect()
+    assert _wait(lambda: _pid_gone(pid), 5.0)
+
+
+def test_the_watchdog_stops_the_arm_when_the_stream_process_is_stalled(fake):
+    """The controller stops answering the stream's calls: the parent's watchdog, reading the child's progress
+    from shared memory, stops the arm over the parent's own connection once the controller answers again."""
+    driver = _driver(fake, stream_rate_hz=250.0, watchdog_cycles=100, call_timeout_s=1.2, stop_timeout_s=5.0,
+                     stream_process=True)
+    try:
+        fake.hang(1.5, after_commands=30)
+        res = driver.execute(_move(driver))
+        assert not res.ok and res.fault == ArmFault.STREAM_STALLED
+        assert res.stop_confirmed is True and fake.state == 4
+        fake.unhang()
+        driver.clear_faults()
+        assert driver.execute(_move(driver, -DELTA * 0.2)).ok
+    finally:
+        driver.disconnect()
+
+
+def test_a_stream_process_that_dies_is_a_fault_and_clear_faults_restarts_it(fake, driver):
+    old = driver._stream_proc
+    _during_stream(fake, old._proc.kill, after_samples=30)
+    res = driver.execute(_move(driver))
+    assert not res.ok and res.fault == ArmFault.SDK_ERROR and "stream process" in res.message
+    assert res.stop_confirmed is True and fake.state == 4  # the parent stopped the arm itself
+    driver.clear_faults()
+    assert driver._stream_proc is not old and driver._stream_proc.alive()
+    assert driver.execute(_move(driver, -DELTA * 0.2)).ok
+
+
+def test_realtime_priority_says_in_one_line_what_the_thread_got():
+    box = {}
+    th = threading.Thread(target=lambda: box.setdefault("note", apply_realtime_priority(5)))
+    th.start()
+    th.join()
+    note = box["note"]
+    assert "\n" not in note
+    assert note == "SCHED_FIFO priority 5" or "not permitted" in note
+    assert apply_realtime_priority(0) == ""
+
+
+def test_realtime_priority_and_spinning_are_refused_together():
+    from drivers.xarm_arm import XArmConfig
+
+    with pytest.raises(ValueError, match="spin_s"):
+        XArmConfig(realtime_priority=10, spin_s=0.001)
+    with pytest.raises(ValueError, match="realtime_priority"):
+        XArmConfig(realtime_priority=100)
