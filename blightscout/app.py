@@ -395,13 +395,13 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
 
             pipeline_node = Node("pipeline", bus, role="member").open()   # no hub: one line at once
             wait_for_drivers(pipeline_node, cfg.run.attach_timeout_s)
-            _warm_kernels(cfg, term)
+            _warm_kernels(cfg, term, robot, None)   # the drivers (and their camera) run elsewhere
         else:
             # the run's own hub: the configured one when free (viewers find it), else a private port; never
             # another run's bus (bus.rendezvous)
             drivers = build_drivers_node(cfg, bus, scene, robot.robot_model, stack, role="run")
             nodes.append((drivers, _run_reporting_error(drivers)))
-            _warm_kernels(cfg, term)             # while the drivers start
+            _warm_kernels(cfg, term, robot, scene)   # while the drivers start
             if not drivers.ready.wait(60) or drivers.error:
                 raise StartupError(f"the drivers node did not start: {drivers.error or 'no answer within 60 s'}")
             bus = drivers.bus
@@ -495,17 +495,25 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     return result
 
 
-def _warm_kernels(cfg: AppConfig, term: Any) -> None:
-    """Compile (or load from numba's disk cache) the map kernels before the first viewpoint, announced when
-    they really compile, so their one-time cost is not in the first view's timings."""
-    from pipeline.warmup import CompileWatch, warm_map_kernels
+def _warm_kernels(cfg: AppConfig, term: Any, robot: RobotParts, scene: Scene | None) -> None:
+    """Compile (or load from numba's disk cache) the map, robot and simulated-camera kernels before the first
+    viewpoint, announced when they really compile, so their one-time cost is in no view's timings (and the
+    first capture does not outlast its timeout while the renderer compiles)."""
+    from pipeline.warmup import CompileWatch, warm_map_kernels, warm_robot_kernels
 
     t0 = time.perf_counter()
-    with CompileWatch(lambda: term.note("compiling map kernels, once: up to about 30 s (cached for later runs)")) \
-            as w:
+    announce = "compiling map, robot and camera kernels, once: about a minute (cached for later runs)"
+    with CompileWatch(lambda: term.note(announce)) as w:
         warm_map_kernels(cfg.mapping, cfg.planning.gain, cfg.perception.cloud)
+        warm_robot_kernels(robot.robot_model, robot.collision, robot.motion, robot.reachability)
+        if scene is not None and scene.sim_tree is not None:
+            from calib.stereo_model import load_rig_stereo_model
+            from mocks.sim.renderer import StereoRenderer
+
+            with StereoRenderer(scene.sim_tree, load_rig_stereo_model(), 16, 12) as r:   # SIMULATED camera
+                r.render(np.asarray(robot.robot_model.fk_camera(_home())))
     if w.count:
-        term.note(f"map kernels compiled in {time.perf_counter() - t0:.0f} s")
+        term.note(f"kernels compiled in {time.perf_counter() - t0:.0f} s")
 
 
 class StartupError(RuntimeError):

@@ -109,3 +109,26 @@ def warm_map_kernels(map_cfg: Any = None, gain_options: Any = None, cloud_option
     gain.compute(grid, T)
     grid.cast_rays(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 0.5)      # the exact (DDA) mode
     grid.cast_rays(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 0.5, 0.02)  # the paper's marching mode
+
+
+def warm_robot_kernels(robot_model: Any, collision: Any, motion: Any, reachability: Any | None = None) -> None:
+    """Run the robot side's numba kernels (forward kinematics, damped least-squares IK, the collision checks
+    and the motion planner's segment checks) once, through the same objects the planners use: a feasibility
+    check of a camera pose a few centimetres from the start pose, with a few obstacle voxels set and cleared
+    again (the loop sets the map's obstacles itself before every plan)."""
+    from pipeline.inspection import MotionFeasibility
+    from pipeline.planning.feasibility import RobotFeasibility
+    from robot_model.xarm6 import HOME_Q
+
+    q0 = np.asarray(HOME_Q, dtype=np.float64)
+    T = np.asarray(robot_model.fk_camera(q0), dtype=np.float64).copy()
+    T[:3, 3] += (0.02, 0.0, 0.02)
+    res = 0.04
+    collision.set_obstacles(np.array([[0.0, -1.0, 1.0], [res, -1.0, 1.0]]), res)
+    try:
+        MotionFeasibility(RobotFeasibility(robot_model, collision, reachability), motion).check(T, q0)
+        collision.in_collision(q0)
+        collision.in_collision_batch(np.stack([q0, q0]))
+        collision.segment_valid(q0, q0 + 0.01)
+    finally:
+        collision.set_obstacles(np.zeros((0, 3)), res)

@@ -1,0 +1,49 @@
+"""Kernel warm-up before the first viewpoint: compilations are seen as they start, and the warm-up runs the
+real map and robot code paths."""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from pipeline.warmup import CompileWatch, warm_map_kernels, warm_robot_kernels
+
+
+def test_compile_watch_announces_the_first_compilation_once_and_counts_them():
+    calls = []
+
+    @njit(cache=False)
+    def twice(x):
+        return 2 * x
+
+    with CompileWatch(lambda: calls.append(1)) as w:
+        assert twice(2) == 4            # compiles (int64)
+        assert twice(2.5) == 5.0        # compiles again (float64)
+        assert twice(3) == 6            # compiled already
+    assert calls == [1] and w.count == 2 and w.seconds > 0
+    with CompileWatch() as w2:
+        twice(4)
+    assert w2.count == 0
+
+
+def test_warm_up_runs_the_map_and_robot_paths_and_leaves_no_obstacles():
+    from blightscout.config import load_config
+    from robot_model.collision import CollisionModel
+    from robot_model.kinematics import RobotModel
+    from robot_model.motion import MotionPlanner
+    from robot_model.xarm6 import HOME_Q
+
+    cfg = load_config(None, {})
+    warm_map_kernels(cfg.mapping, cfg.planning.gain, cfg.perception.cloud)
+    model = RobotModel(cfg.robot)
+    collision = CollisionModel(model)
+    calls = []
+    real = collision.set_obstacles
+
+    def spy(centers, size, *a, **k):
+        calls.append(len(np.asarray(centers).reshape(-1, 3)))
+        return real(centers, size, *a, **k)
+
+    collision.set_obstacles = spy
+    warm_robot_kernels(model, collision, MotionPlanner(model, collision, cfg.robot.motion))
+    assert calls == [2, 0], "obstacles set for the checks, then cleared again"
+    assert not collision.in_collision(np.asarray(HOME_Q))
