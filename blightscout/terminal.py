@@ -155,7 +155,8 @@ def view_line(rec: Any, total: int) -> str:
     f1 = "" if rec.mean_f1 is None else f", F1 {rec.mean_f1:.2f}"
     det = f"{rec.n_detections} detection{'s' if rec.n_detections != 1 else ''}"
     nxt = f"; next: {rec.planner_reason}" if rec.planner_reason else ""
-    return f"viewpoint {rec.viewpoint + 1}/{total}: {seconds:.1f} s, coverage {rec.coverage * 100:.1f} %, {det}{f1}{nxt}"
+    return (f"viewpoint {rec.viewpoint + 1}/{total}: {seconds:.1f} s, coverage {rec.coverage * 100:.1f} %, "
+            f"{det}{f1}{nxt}")
 
 
 # ---------------------------------------------------------------------------------------------- dry run

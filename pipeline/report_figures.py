@@ -16,20 +16,11 @@ import cv2
 import numpy as np
 
 from pipeline.mapping.config import CLASS_CANKER, CLASS_SHEPHERDS_CROOK
+from pipeline.report import CLASS_COLORS, CLASS_NAMES, _mpl
 from pipeline.symptom_views import ViewImage, normalise_exposure
 from pipeline.tree_location import TreeFrame
 
-CLASS_COLORS = {CLASS_SHEPHERDS_CROOK: "#d62728", CLASS_CANKER: "#ff7f0e"}
-CLASS_NAMES = {CLASS_SHEPHERDS_CROOK: "shepherd's crook", CLASS_CANKER: "canker"}
-
-
-def _mpl():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+SYMPTOM_CLASSES = (CLASS_SHEPHERDS_CROOK, CLASS_CANKER)
 
 
 def _hex_to_bgr(h: str) -> tuple[int, int, int]:
@@ -55,12 +46,12 @@ def _symptom_xy(s: Any, frame: TreeFrame) -> tuple[float, float, float]:
 
 
 def _scatter_map(ax: Any, u: np.ndarray, v: np.ndarray, classes: np.ndarray) -> None:
-    wood = ~np.isin(classes, list(CLASS_COLORS))
+    wood = ~np.isin(classes, SYMPTOM_CLASSES)
     ax.scatter(u[wood], v[wood], s=6, c="#9a8f80", alpha=0.45, linewidths=0)
-    for cid, col in CLASS_COLORS.items():
+    for cid in SYMPTOM_CLASSES:
         sel = classes == cid
         if sel.any():
-            ax.scatter(u[sel], v[sel], s=10, c=col, alpha=0.7, linewidths=0)
+            ax.scatter(u[sel], v[sel], s=10, c=CLASS_COLORS[cid], alpha=0.7, linewidths=0)
 
 
 def _numbers(ax: Any, points: list[tuple[float, float, Any]]) -> None:
@@ -71,8 +62,8 @@ def _numbers(ax: Any, points: list[tuple[float, float, Any]]) -> None:
 
 
 def _legend(fig: Any, plt: Any, simulated: bool) -> None:
-    handles = [plt.Line2D([], [], marker="o", ls="", mfc="white", mec=c, mew=2, label=CLASS_NAMES[k])
-               for k, c in CLASS_COLORS.items()]
+    handles = [plt.Line2D([], [], marker="o", ls="", mfc="white", mec=CLASS_COLORS[k], mew=2, label=CLASS_NAMES[k])
+               for k in SYMPTOM_CLASSES]
     fig.legend(handles=handles, loc="lower center", ncol=2)
     if simulated:
         fig.suptitle("SIMULATED tree", color="#8a6d00")

@@ -153,7 +153,8 @@ def _symptom_rows(symptoms: list[Symptom]) -> str:
             cells = ["", "", "", ""]
         x, y, z = (float(v) for v in s.position_m)
         marker = "none" if s.matched_marker is None else f"marker {s.matched_marker}"
-        crop = _png(s.crop_png, f"symptom {s.number}: best view", 256) if s.crop_png else "<span class=muted>no photo</span>"
+        crop = (_png(s.crop_png, f"symptom {s.number}: best view", 256) if s.crop_png
+                else "<span class=muted>no photo</span>")
         rows.append(
             f'<tr><td data-label="No." class="num">#{s.number}</td>'
             f'<td data-label="What" style="color:{color}"><b>{_e(s.class_name)}</b></td>'

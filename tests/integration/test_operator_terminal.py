@@ -19,7 +19,8 @@ def test_dry_run_prints_a_line_per_view_and_the_planned_views(tmp_path):
     cmd = [sys.executable, "-m", "blightscout.cli", "inspect", "--dry-run", "--views", "3", "--tree", "2",
            "--out", str(tmp_path), "--name", "dry", "--no-record", "--set", "workspace.n_samples=20000",
            "--set", "drivers.arm='simulated'"]
-    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL)
+    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600,
+                       stdin=subprocess.DEVNULL)
     out = r.stdout
     assert r.returncode == 0, out[-3000:] + r.stderr[-3000:]
     lines = out.splitlines()

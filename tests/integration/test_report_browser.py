@@ -28,7 +28,8 @@ LETTER_IN = (8.5, 11.0)
 
 PAGE_CHECK = """(() => {
   const de = document.documentElement;
-  const broken = [...document.images].filter(i => !i.complete || i.naturalWidth === 0).map(i => i.alt || i.src.slice(0, 40));
+  const broken = [...document.images].filter(i => !i.complete || i.naturalWidth === 0)
+      .map(i => i.alt || i.src.slice(0, 40));
   const vw = de.clientWidth;
   const sticking = [...document.querySelectorAll('body *')]
       .filter(e => e.getBoundingClientRect().right > vw + 1)

@@ -38,7 +38,8 @@ def scene():
                 np.full(60, CLASS_CANKER)]
     for origin in ((0.0, -0.35, 1.0), (0.3, -0.4, 0.5), (-0.3, -0.4, 1.3)):  # within max_range_m
         g.integrate(pts, cls, np.full(len(pts), 0.9), np.zeros(len(pts), bool), origin)
-    gt = GroundTruth("map", (GTMarker(1, CLASS_CANKER, np.array(CANKER)), GTMarker(2, CLASS_SHEPHERDS_CROOK, np.array(CROOK)),
+    gt = GroundTruth("map", (GTMarker(1, CLASS_CANKER, np.array(CANKER)),
+                            GTMarker(2, CLASS_SHEPHERDS_CROOK, np.array(CROOK)),
                             GTMarker(3, CLASS_SHEPHERDS_CROOK, np.array((0.2, -1.3, 1.4)))))
     views = [SimpleNamespace(viewpoint=k, coverage=0.1 * (k + 1), mean_f1=0.3, mean_f1_strict=0.3,
                              timings_s={"capture": 0.2, "planning": 0.1}) for k in range(3)]
