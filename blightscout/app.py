@@ -422,6 +422,9 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
             recorder.ready.wait(10)
         if pipeline_node is None:
             pipeline_node = Node("pipeline", bus).open()
+        # every arm fault, as it happens (also from a drivers process elsewhere), is an operator event
+        pipeline_node.subscribe(topics.ARM_FAULT, lambda f: term.event(
+            logging.ERROR, f"arm {f.name or 'fault'} (code {f.code}): {f.message}"))
         metrics = MetricsCsvWriter(run_dir / "metrics.csv", append=start_k > 0, simulated=cfg.drivers.simulated)
 
         def on_view(rec, lp) -> None:

@@ -76,23 +76,39 @@ class CompileWatch:
 
 def warm_map_kernels(map_cfg: Any = None, gain_options: Any = None, cloud_options: Any = None) -> None:
     """Run every numba kernel of a viewpoint once on a tiny map (see the module docstring)."""
+    from dataclasses import replace
+
+    from pipeline.mapping.config import MapConfig
+
+    map_cfg = map_cfg or MapConfig()
+    # both variants of the kernels: one thread (small inputs) and all threads (a view's cloud and the planners'
+    # ray bundles: more than one chunk of points or rays, at least parallel_min_items)
+    _warm_grid(map_cfg, gain_options, cloud_options, big=False)
+    _warm_grid(replace(map_cfg, parallel_min_items=0, parallel_min_points=0), gain_options, cloud_options, big=True)
+
+
+def _warm_grid(map_cfg: Any, gain_options: Any, cloud_options: Any, big: bool) -> None:
     from calib.stereo_model import Intrinsics
     from pipeline.mapping.grid import SemanticOccupancyGrid
     from pipeline.perception.cloud import CloudOptions, lift_semantic_cloud
+    from pipeline.mapping.kernels import POINT_CHUNK, RAY_CHUNK
     from pipeline.planning.gain import InformationGain
 
     grid = SemanticOccupancyGrid((-0.2, -0.2, 0.0), (0.2, 0.2, 0.4), map_cfg)
-    h, w = 24, 32
-    depth = np.full((h, w), 0.3, np.float32)
+    opts = cloud_options or CloudOptions()
+    stride = max(1, int(opts.stride_px))
+    side = int(np.ceil(np.sqrt(2.5 * POINT_CHUNK))) * stride if big else 24
+    h, w = side, side + 8
+    # depths spread over a metre, so the endpoints fall in many voxels (in and out of the box) as a tree's do
+    depth = np.random.default_rng(0).uniform(0.05, 1.2, (h, w)).astype(np.float32)
     depth[:, :4] = np.nan                      # no depth: free-only rays
     cls = np.full((h, w), -1, np.int32)
-    cls[8:12, 8:12] = 0
-    cls[14:18, 20:24] = 1
+    cls[h // 3:h // 2, w // 4:w // 3] = 0
+    cls[h // 2:2 * h // 3, w // 2:2 * w // 3] = 1
     conf = np.where(cls >= 0, 0.8, 0.0).astype(np.float32)
-    k = Intrinsics(fx=30.0, fy=30.0, cx=w / 2, cy=h / 2, width=w, height=h)
+    k = Intrinsics(fx=w / 2, fy=w / 2, cx=w / 2, cy=h / 2, width=w, height=h)
     T = np.eye(4)
     T[:3, 3] = (0.0, 0.0, 0.2)
-    opts = cloud_options or CloudOptions()
     for step in range(2):
         T[0, 3] = -0.05 * step
         c = lift_semantic_cloud(depth, cls, conf, k, T, opts)
@@ -107,8 +123,10 @@ def warm_map_kernels(map_cfg: Any = None, gain_options: Any = None, cloud_option
     grid.clusters()
     gain = InformationGain(gain_options) if gain_options is not None else InformationGain()
     gain.compute(grid, T)
-    grid.cast_rays(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 0.5)      # the exact (DDA) mode
-    grid.cast_rays(np.zeros((1, 3)), np.array([[0.0, 0.0, 1.0]]), 0.5, 0.02)  # the paper's marching mode
+    n = 3 * RAY_CHUNK if big else 1
+    dirs = np.tile([[0.0, 0.1, 1.0]], (n, 1))
+    grid.cast_rays(np.zeros((n, 3)), dirs, 0.5)            # the exact (DDA) mode
+    grid.cast_rays(np.zeros((n, 3)), dirs, 0.5, 0.02)      # the paper's marching mode
 
 
 def warm_robot_kernels(robot_model: Any, collision: Any, motion: Any, reachability: Any | None = None) -> None:

@@ -81,6 +81,8 @@ def test_a_fault_injected_in_the_fake_arm_mid_move_is_survived(tmp_path):
     assert _topics(tmp_path / "recording.mcap").get("blightscout/sim/drivers/arm/fault", 0) >= 1
     status = json.loads((tmp_path / "run.json").read_text())
     assert status["faults"] == r.faults
+    page = (tmp_path / "report.html").read_text()
+    assert "Warnings and faults during the run" in page and "(code 31)" in page, "the operator's events reach the report"
 
 
 @pytest.mark.slow
