@@ -149,3 +149,30 @@ def test_nodes_announce_themselves_and_a_private_node_updates_its_hub():
             assert alive_nodes(other.session, "lv", "drivers") == ["drivers"]
     finally:
         hub.close()
+
+
+def test_members_keep_talking_when_the_hub_process_leaves(private_hub):
+    """Members also meet directly (gossip over their own loopback listeners): the hub can be any process,
+    e.g. a viewer that is closed before the run ends."""
+    cfg = BusConfig(robot="mesh", hub=private_hub.hub)
+    with Node("drivers", cfg) as a, Node("pipeline", cfg) as b:
+        got = []
+        b.subscribe(topics.ARM_JOINT_STATE, got.append)
+        pub = a.publisher(topics.ARM_JOINT_STATE)
+
+        def delivered(seq: int) -> bool:
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:
+                pub.put(JointState(seq=seq))
+                time.sleep(0.05)
+                if any(m.seq == seq for m in got):
+                    return True
+            return False
+
+        assert delivered(1)
+        deadline = time.monotonic() + 10          # the direct link between the members is up
+        while b.session.info.zid() not in a.session.info.peers_zid() or len(a.session.info.peers_zid()) < 2:
+            assert time.monotonic() < deadline, "the members never met directly"
+            time.sleep(0.05)
+        private_hub.session.close()
+        assert delivered(2), "no message after the hub left"
