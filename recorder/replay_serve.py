@@ -26,12 +26,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import zenoh
 
 from bus import topics
 from bus.latched import latched_publisher
 from bus.messages import ArmGoal, ArmGoalResult, CaptureReply, CaptureRequest, JointState, StereoCapture
-from bus.node import Node, alive_key
+from bus.node import Node, Publisher, alive_key
 from bus.session import BusConfig
 from bus.stereo import STEREO_TYPE
 from recorder.captures import capture_images
@@ -129,7 +128,7 @@ class ReplayDriversNode(Node):
         self.served: list[str] = []
         self.goals: list[tuple[str, int, float]] = []
         self._lock = threading.Lock()
-        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._pubs: dict[str, Publisher] = {}
 
     # ---- lifecycle -----------------------------------------------------------------------------------------
     def setup(self) -> None:
@@ -217,18 +216,14 @@ class ReplayDriversNode(Node):
     def _put(self, rec: RecordedMessage) -> None:
         """Publish a recorded message on its key (under the served robot), with its type as attachment."""
         key = self._key(rec.topic)
-        pub = self._pubs.get(key)
-        if pub is None:
-            # reliable for every key: a served capture must arrive (it was asked for)
-            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                                 priority=zenoh.Priority.DATA)
-            self._pubs[key] = pub
-            self._entities.append(pub)
         name, data = rec.schema_name, rec.data
         restored = restore_raw_images(rec.schema_name, rec.schema_data, rec.data) if rec.schema_data else None
         if restored is not None:
             name, _, data = restored
-        pub.put(data, attachment=name.encode())
+        pub = self._pubs.get(key)
+        if pub is None:      # reliable (blocking) for every key: a served capture must arrive, it was asked for
+            pub = self._pubs[key] = self.raw_publisher(key, name)
+        pub.put_bytes(data, name)
 
 
 def serve_main(path: str, bus: BusConfig, options: ServeOptions) -> int:

@@ -9,21 +9,14 @@ import sys
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
 
 from bus.messages import JointState, StereoCapture
 from recorder.mcap_reader import iter_recording
 from tests.conftest import unique_loopback_hub
+from tests.integration.test_inspection import _topics
 
 ROOT = Path(__file__).resolve().parents[2]
 JOINTS, STEREO = "blightscout/sim/drivers/arm/joint_state", "blightscout/sim/drivers/camera/stereo"
-
-
-def _counts(path: Path) -> dict[str, int]:
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    counts = summary.statistics.channel_message_counts
-    return {ch.topic: counts.get(cid, 0) for cid, ch in summary.channels.items()}
 
 
 @pytest.mark.slow
@@ -42,7 +35,7 @@ def test_two_inspections_started_together_both_complete_without_cross_talk(tmp_p
     for name in ("a", "b"):
         (run_dir,) = (tmp_path / name).iterdir()
         rec = run_dir / "recording.mcap"
-        assert _counts(rec)["blightscout/sim/pipeline/evaluation/metrics"] == 2
+        assert _topics(rec)["blightscout/sim/pipeline/evaluation/metrics"] == 2
         # one drivers node only: its joint-state and trigger sequence numbers never repeat or go back (a
         # second run's drivers on the same bus would interleave their own)
         seqs = [JointState.FromString(m.data).seq for m in iter_recording(rec, topics=[JOINTS])]
