@@ -359,6 +359,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="six joint angles in degrees (default: 0,-45,-45,0,0,90, the start pose)")
     s.add_argument("--size", default="1440x1080", help="image size WxH (default: 1440x1080)")
     s.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
+    s = _verb(ssub, "dataset", "render a YOLO-seg training set of random trees (train + held-out val)",
+              "Render SIMULATED views of random trees (seeds >= 100: never the benchmark trees or the "
+              "experiments' seeds), rectified at the processing resolution, with the renderer's instance "
+              "masks as YOLO-seg polygon labels: images/, labels/, masks/, meta/, data.yaml. The val split "
+              "uses other trees. Same options, same files (mocks/sim/dataset.py).", """\
+  blightscout sim dataset --out data/sim_symptoms
+  blightscout sim dataset --train-trees 4 --val-trees 2 --views 10 --out tiny/
+""")
+    s.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
+    s.add_argument("--train-trees", type=int, default=40, help="random trees of the train split (default: 40)")
+    s.add_argument("--val-trees", type=int, default=8, help="held-out trees of the val split (default: 8)")
+    s.add_argument("--views", type=int, default=30, help="views per tree (default: 30)")
+    s.add_argument("--seed", type=int, default=1000,
+                   help="first tree seed, >= 100; train trees take the next seeds, then val (default: 1000)")
+    s.add_argument("--size", default="448x336",
+                   help="processing resolution WxH of images and labels (default: 448x336, [perception])")
 
     p = _verb(sub, "config", "the resolved configuration: show",
               "What a setup resolves to, key by key, and where each value came from.", """\

@@ -1,7 +1,9 @@
-"""`blightscout sim tree|render`: export SIMULATED trees and render stereo pairs from joint angles."""
+"""`blightscout sim tree|render|dataset`: export SIMULATED trees, render stereo pairs from joint angles, render
+a YOLO-seg training set (mocks/sim/dataset.py)."""
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 
@@ -41,5 +43,27 @@ def run(args: argparse.Namespace) -> int:
         for kind, p in paths.items():
             print(f"  {kind:12s} {p}")
         return 0
-    print("usage: blightscout sim tree|render (see --help)")
+    if args.sim_verb == "dataset":
+        return _dataset(args)
+    print("usage: blightscout sim tree|render|dataset (see --help)")
     return 2
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    from mocks.sim.dataset import DatasetOptions, print_progress, write_dataset
+
+    try:
+        w, h = (int(v) for v in args.size.lower().split("x"))
+        opts = DatasetOptions(train_trees=args.train_trees, val_trees=args.val_trees, views_per_tree=args.views,
+                              seed=args.seed, width=w, height=h)
+    except ValueError as e:
+        print(f"blightscout sim dataset: {e} (--size is WxH, e.g. 448x336)", file=sys.stderr)
+        return 2
+    summary = write_dataset(opts, args.out, print_progress)
+    for split, c in summary["splits"].items():
+        lines = ", ".join(f"{n} {k}" for k, n in c["label_lines"].items())
+        print(f"SIMULATED {split}: {c['images']} images of {c['trees']} trees (seeds {c['tree_seeds'][0]}-"
+              f"{c['tree_seeds'][-1]}), {c['images_with_symptoms']} with symptoms; label polygons: {lines}"
+              if c["trees"] else f"SIMULATED {split}: no trees")
+    print(f"data YAML: {args.out}/data.yaml")
+    return 0

@@ -63,6 +63,13 @@ class Rectifier:
         m1, m2 = self._maps[which]
         return cv2.remap(img, m1, m2, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
+    def rectify_left(self, left_raw: np.ndarray) -> np.ndarray:
+        """The rectified left RGB image alone at the processing size, exactly as `rectify` returns it (for
+        datasets of what the detector sees)."""
+        if self.method == "full":
+            return self.stereo_model.rectify(left_raw, "left", self.size)
+        return self._pyramid(left_raw, "left")
+
     def rectify(self, left_raw: np.ndarray, right_raw: np.ndarray, full_left: bool = False,
                 right_rgb: bool = False) -> RectifiedPair:
         """Rectified pair at the processing size (right as grey, which is all SGBM needs, unless `right_rgb`);
