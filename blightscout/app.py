@@ -549,7 +549,7 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
             events: list[str] | None = None) -> RunResult:
     """Cut the run back to its last committed viewpoint (a view cut short by a stop is not half kept), then
     write the map, symptoms, plots and report of the whole run, and how this segment ended into run.json."""
-    from blightscout.rundir import read_status
+    from blightscout.rundir import read_status, staged_outputs
     from pipeline.mapping.grid import SemanticOccupancyGrid
     from pipeline.perception.perception import detector_description
     from pipeline.report_outputs import RunInfo, write_run_outputs
@@ -558,17 +558,11 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     if grid.frames_integrated != journal.committed_frames:
         grid = journal.committed_grid() or SemanticOccupancyGrid(scene.roi_min, scene.roi_max, cfg.mapping)
     views = [v for v in (loop.views if loop is not None else []) if v.viewpoint <= committed]
-    for stale in (run_dir / "crops").glob("symptom_*.png"):   # an earlier segment's ids are not this list's
-        stale.unlink()
     observations = None
     if loop is not None:
         loop.symptom_views.observations = [o for o in loop.symptom_views.observations if o.viewpoint <= committed]
         loop.symptom_views.views = [v for v in loop.symptom_views.views if v.viewpoint <= committed]
         observations = loop.symptom_views
-    grid.save_npz(run_dir / ".map.npz.tmp")
-    (run_dir / ".map.npz.tmp").replace(run_dir / "map.npz")
-    grid.write_bt(run_dir / "map.bt")
-    grid.write_ot(run_dir / "map.ot")
     state = outcome.state if outcome is not None else "failed"
     reason = outcome.reason if outcome is not None else "the run failed before the loop ended"
     last = views[-1] if views else None
@@ -585,7 +579,11 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
                    known_trunk_xy=None if scene.sim_tree is None else scene.sim_tree.trunk_xy,
                    planned_views=planned_views or [], events=events or [], recorded=cfg.run.record,
                    detector="" if loop is None else detector_description(loop.parts.perception.detector))
-    symptoms, _ = write_run_outputs(run_dir, grid, observations, views, scene.ground_truth, eval_opts, info)
+    with staged_outputs(run_dir) as out:      # each output appears complete, or not at all
+        grid.save_npz(out / "map.npz")
+        grid.write_bt(out / "map.bt")
+        grid.write_ot(out / "map.ot")
+        symptoms, _ = write_run_outputs(out, grid, observations, views, scene.ground_truth, eval_opts, info)
     if cfg.run.rerun and (run_dir / "recording.mcap").exists():
         from recorder.viewer import mcap_to_rrd
         from robot_model.urdf import build_urdf

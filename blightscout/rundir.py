@@ -15,12 +15,15 @@ at and reached, its pid and recording file.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import fcntl
 import json
 import os
 import pathlib
+import shutil
 import time
+from collections.abc import Iterator
 from typing import Any
 
 RUNNING = "running"
@@ -222,3 +225,37 @@ class RunOwner:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = None
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+STAGING = ".outputs.tmp"
+
+
+@contextlib.contextmanager
+def staged_outputs(run_dir: str | pathlib.Path,
+                   last: tuple[str, ...] = ("symptoms.csv", "symptoms.json", "report.html"),
+                   replaced_dirs: tuple[str, ...] = ("crops",)) -> Iterator[pathlib.Path]:
+    """A directory to write a run's final outputs into; on success each file is renamed into the run directory
+    (plots and crops first, `last` at the end), so no output under its final name is ever half written: a
+    process killed while writing them leaves the previous complete ones (and the journal to redo them).
+    In `replaced_dirs` (symptom crops, numbered by symptom) files the new outputs do not have are removed."""
+    run_dir = pathlib.Path(run_dir)
+    staging = run_dir / STAGING
+    if staging.exists():
+        shutil.rmtree(staging)          # a killed finish's leftovers
+    staging.mkdir()
+    try:
+        yield staging
+        files = sorted((p for p in staging.rglob("*") if p.is_file()),
+                       key=lambda p: (p.relative_to(staging).as_posix() in last, p.as_posix()))
+        for sub in {p.parent for p in files}:
+            (run_dir / sub.relative_to(staging)).mkdir(parents=True, exist_ok=True)
+        new = {p.relative_to(staging) for p in files}
+        for p in files:
+            p.replace(run_dir / p.relative_to(staging))
+        for d in replaced_dirs:
+            for old in (run_dir / d).glob("*") if (run_dir / d).is_dir() else ():
+                if old.is_file() and old.relative_to(run_dir) not in new:
+                    old.unlink()
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

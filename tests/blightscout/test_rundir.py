@@ -87,3 +87,24 @@ def test_create_run_dir_never_shares_a_directory(tmp_path):
     now = dt.datetime(2026, 1, 1, 12, 0, 0)
     a, b = create_run_dir(tmp_path, "r", now), create_run_dir(tmp_path, "r", now)
     assert a != b and b.name.endswith("-2") and (b / "plots").is_dir()
+
+
+def test_staged_outputs_appear_complete_or_not_at_all(tmp_path):
+    from blightscout.rundir import staged_outputs
+
+    (tmp_path / "crops").mkdir()
+    (tmp_path / "crops" / "symptom_009.png").write_bytes(b"old")     # a symptom id of an earlier segment
+    (tmp_path / "report.html").write_text("old report")
+    with pytest.raises(RuntimeError):
+        with staged_outputs(tmp_path) as out:
+            (out / "report.html").write_text("half a rep")
+            raise RuntimeError("killed while writing")
+    assert (tmp_path / "report.html").read_text() == "old report" and not (tmp_path / ".outputs.tmp").exists()
+    with staged_outputs(tmp_path) as out:
+        (out / "crops").mkdir()
+        (out / "crops" / "symptom_001.png").write_bytes(b"new")
+        (out / "plots").mkdir()
+        (out / "plots" / "a.png").write_bytes(b"png")
+        (out / "report.html").write_text("new report")
+    assert (tmp_path / "report.html").read_text() == "new report" and (tmp_path / "plots" / "a.png").exists()
+    assert sorted(p.name for p in (tmp_path / "crops").iterdir()) == ["symptom_001.png"]
