@@ -84,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
   # simulated tree 1, semantic planner, 30 viewpoints
   blightscout inspect
   blightscout inspect --planner volumetric --views 10 --tree 3
+  # a trained detector network instead of the simulated oracle
+  blightscout inspect --model models/symptoms.onnx
   # print and save the planned views, move nothing
   blightscout inspect --dry-run --views 5
   blightscout inspect --config field.toml --speed-scale 0.5
@@ -97,6 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tree", type=int, metavar="N",
                    help="simulated benchmark tree 1-5, or 0 for a random tree (default: [sim] tree, 1)")
     p.add_argument("--seed", type=int, help="random tree seed (with --tree 0) and run seed (default: 0)")
+    p.add_argument("--detector", choices=["oracle", "model", "none"],
+                   help="oracle: the SIMULATED renderer-truth detector; model: the ONNX YOLO-seg network of "
+                        "--model / [perception.yolo] model_path; none (default: [perception] detector, oracle)")
+    p.add_argument("--model", metavar="FILE.onnx",
+                   help="the detector network (implies --detector model; default: [perception.yolo] model_path)")
     p.add_argument("--out", metavar="DIR", help="parent directory of the run directory (default: runs/)")
     p.add_argument("--name", help="run name; the run directory is <timestamp>-<name> (default: inspect)")
     p.add_argument("--dry-run", action="store_true",

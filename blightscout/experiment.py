@@ -175,8 +175,24 @@ def aggregate(out: Path, specs: list[RunSpec], views: int) -> dict[str, Aggregat
     return result
 
 
-def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[int]) -> str:
-    """experiment_table.md/.csv beside the paper's numbers, and the two figures; returns the table text."""
+def run_detectors(out: Path, specs: list[RunSpec]) -> list[str]:
+    """The detectors the runs' run.json name (sorted, unique); runs without one are left out."""
+    found = set()
+    for s in specs:
+        f = s.directory(out) / "run.json"
+        try:
+            d = json.loads(f.read_text()).get("detector") if f.exists() else None
+        except json.JSONDecodeError:
+            d = None
+        if d:
+            found.add(str(d))
+    return sorted(found)
+
+
+def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[int],
+                  detectors: list[str] | None = None) -> str:
+    """experiment_table.md/.csv beside the paper's numbers, and the two figures; returns the table text.
+    `detectors`: which detector(s) the runs used (run_detectors), named in the table's title."""
     lines = [f"| planner | runs | F1 @ {views} views | paper F1 | coverage @ {views} views [%] "
              f"| coverage, paper's metric [%] | paper coverage [%] |",
              "|---|---|---|---|---|---|---|"]
@@ -200,7 +216,8 @@ def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[
                         "" if np.isnan(psd) else f"{psd:.2f}", pf, pc, " ".join(map(str, trees))])
     table = "\n".join(lines)
     (out / "experiment_table.md").write_text(
-        f"# Simulated experiment (trees {', '.join(map(str, trees))}), SIMULATED oracle detector\n\n{table}\n")
+        f"# Simulated experiment (trees {', '.join(map(str, trees))}), detector: "
+        f"{'; '.join(detectors) if detectors else 'not recorded'}\n\n{table}\n")
     import matplotlib
 
     matplotlib.use("Agg")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from blightscout.experiment import RunSpec, aggregate, default_jobs, run_experiment, write_outputs
+from blightscout.experiment import RunSpec, aggregate, default_jobs, run_detectors, run_experiment, write_outputs
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
         overrides = merge(overrides, parse_override(text))
     results = run_experiment(specs, out, args.views, args.config, jobs, overrides or None, progress)
     failed = [(s, st) for s, st in results if st.startswith("failed")]
-    table = write_outputs(out, aggregate(out, specs, args.views), args.views, trees)
+    table = write_outputs(out, aggregate(out, specs, args.views), args.views, trees, run_detectors(out, specs))
     print(table)
     print(f"wrote {out / 'experiment_table.md'}, experiment_f1.png, experiment_coverage.png")
     if failed:

@@ -29,7 +29,13 @@ def flag_overrides(args: argparse.Namespace) -> dict:
     if args.seed is not None:
         sim["seed"] = args.seed
         run["seed"] = args.seed
-    return {k: v for k, v in (("run", run), ("sim", sim)) if v}
+    perception: dict = {}
+    if getattr(args, "detector", None):
+        perception["detector"] = args.detector
+    if getattr(args, "model", None):
+        perception.setdefault("detector", "model")
+        perception["yolo"] = {"model_path": str(Path(args.model).expanduser().resolve())}  # resumable anywhere
+    return {k: v for k, v in (("run", run), ("sim", sim), ("perception", perception)) if v}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,10 +52,14 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args, flag_overrides(args))
     run_dir = resume if resume is not None else create_run_dir(cfg.run.output_dir, cfg.run.name)
     sim = " (SIMULATED hardware and tree)" if cfg.drivers.simulated else ""
-    print(f"blightscout inspect{sim}: {cfg.run.planner} planner, {cfg.run.viewpoints} viewpoints -> {run_dir}")
+    det = cfg.perception.detector
+    det = f"model {cfg.perception.yolo.model_path}" if det in ("model", "yolo") else det
+    print(f"blightscout inspect{sim}: {cfg.run.planner} planner, {cfg.run.viewpoints} viewpoints, detector "
+          f"{det} -> {run_dir}")
     result = run_inspection(cfg, run_dir, resume_from=resume)
     f1 = "" if result.mean_f1 is None else f", mean F1 {result.mean_f1:.3f}"
     print(f"{result.state}: {result.reason}")
+    print(f"detector: {read_status(run_dir).get('detector', det)}")
     print(f"{result.views} viewpoints, coverage {result.coverage * 100:.1f}%{f1}, {result.symptoms} symptoms found")
     print(f"outputs: {run_dir}/report.html, symptoms.csv, metrics.csv, map.npz"
           + (", recording.mcap" if cfg.run.record else ""))

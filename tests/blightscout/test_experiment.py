@@ -58,3 +58,20 @@ def test_the_table_has_both_coverage_metrics(tmp_path):
     table = write_outputs(tmp_path, agg, 3, [1])
     assert "| volumetric | 1 | 0.5000 ± 0.0000 | 0.5125 | 52.00 ± 0.00 | 106.00 ± 0.00 | 85.82 |" in table
     assert "| semantic | 1 | 0.5000 ± 0.0000 | 0.6106 | 40.00 ± 0.00 | n/a | 74.34 |" in table
+
+
+def test_the_table_names_the_detectors_the_runs_used(tmp_path):
+    import json
+
+    from blightscout.experiment import run_detectors
+
+    specs = [RunSpec(1, "semantic", r, r) for r in range(3)]
+    for s, det in zip(specs, ("model /m/a.onnx (YOLO-seg end2end)", "model /m/a.onnx (YOLO-seg end2end)", None)):
+        _write_metrics(s.directory(tmp_path), [(0.5, 0.5)] * 3, [50.0] * 3)
+        (s.directory(tmp_path) / "run.json").write_text(json.dumps({"state": "completed"} | (
+            {"detector": det} if det else {})))
+    dets = run_detectors(tmp_path, specs)
+    assert dets == ["model /m/a.onnx (YOLO-seg end2end)"]
+    write_outputs(tmp_path, aggregate(tmp_path, specs, 3), 3, [1], dets)
+    title = (tmp_path / "experiment_table.md").read_text().splitlines()[0]
+    assert title.endswith("detector: model /m/a.onnx (YOLO-seg end2end)") and "oracle" not in title

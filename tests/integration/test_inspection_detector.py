@@ -67,3 +67,29 @@ def test_a_model_failing_mid_run_ends_the_run_as_a_fault_with_every_output(tmp_p
                  "report.html", "run.json"):
         assert (run_dir / name).exists(), name
     assert "fails.onnx" in (run_dir / "report.html").read_text()
+
+
+@pytest.mark.slow
+def test_inspect_with_model_runs_the_network_and_says_so(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tests.conftest import free_port
+
+    model = constant_yolo_graph(tmp_path / "crook_centre.onnx", *_outputs(), (IN, IN),
+                                {"end2end": "True", "names": NAMES})
+    root = Path(__file__).resolve().parents[2]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    r = subprocess.run([sys.executable, "-m", "blightscout.cli", "inspect", "--model", "crook_centre.onnx",
+                        "--views", "2", "--no-record", "--out", "runs", "--set", "workspace.n_samples=20000",
+                        "--set", "sim.width=160", "--set", "sim.height=120", "--set", "drivers.arm='simulated'",
+                        "--set", f"bus.hub='tcp/127.0.0.1:{free_port()}'"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"detector model {model} -> " in r.stdout                  # the start line, path made absolute
+    assert f"detector: model {model} (YOLO-seg end2end" in r.stdout    # the end: what actually ran
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert json.loads((run_dir / "run.json").read_text())["detector"].startswith(f"model {model}")
+    assert "detector = \"model\"" in (run_dir / "config.toml").read_text()
