@@ -486,7 +486,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     if cfg.run.dry_run and loop is not None:
         from blightscout.terminal import planned_views, planned_views_table, write_planned_views
 
-        planned = planned_views(loop.views)
+        planned = planned_views(loop.views, cfg.drivers.simulated)
         write_planned_views(planned, run_dir / "planned_views.csv")
         if progress:
             print("planned views (dry run, nothing moved; also in planned_views.csv):")

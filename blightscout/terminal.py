@@ -161,10 +161,10 @@ def view_line(rec: Any, total: int) -> str:
 
 # ---------------------------------------------------------------------------------------------- dry run
 PLANNED_VIEW_COLUMNS = ["viewpoint", "x_m", "y_m", "z_m", "axis_x", "axis_y", "axis_z", "gain", "motion_s",
-                        "feasible", "check", "planner_reason"] + [f"q{i}_deg" for i in range(1, 7)]
+                        "feasible", "check", "planner_reason"] + [f"q{i}_deg" for i in range(1, 7)] + ["simulated"]
 
 
-def planned_views(views: list[Any]) -> list[dict[str, str]]:
+def planned_views(views: list[Any], simulated: bool = False) -> list[dict[str, str]]:
     """The planned views of a dry run, from the loop's ViewRecords (each names the view it planned next):
     camera position and optical axis (map frame), the planner's gain, the motion's duration and the check.
     Views are counted as on the terminal, from 1 = the start pose (timing.csv's viewpoint 0)."""
@@ -184,6 +184,7 @@ def planned_views(views: list[Any]) -> list[dict[str, str]]:
                "planner_reason": rec.planner_reason}
         for i in range(6):
             row[f"q{i + 1}_deg"] = "" if q is None else f"{np.degrees(q[i]):.1f}"
+        row["simulated"] = "true" if simulated else "false"
         rows.append(row)
     return rows
 

@@ -210,7 +210,12 @@ def render(page: ReportPage) -> str:
              "<p>No symptoms were detected.</p>")
     plan = ""
     if page.planned_views:
-        plan = (f'<h2 id="plan">Planned views (dry run, nothing moved)</h2>{_table(page.planned_views, "plan")}'
+        shown = [{"view": r.get("viewpoint", ""),
+                  "camera x, y, z (m)": ", ".join(r.get(k, "") for k in ("x_m", "y_m", "z_m")),
+                  "looks along": ", ".join(r.get(k, "") for k in ("axis_x", "axis_y", "axis_z")),
+                  "gain": r.get("gain", ""), "motion (s)": r.get("motion_s", ""),
+                  "feasible": r.get("feasible", ""), "check": r.get("check", "")} for r in page.planned_views]
+        plan = (f'<h2 id="plan">Planned views (dry run, nothing moved)</h2>{_table(shown, "plan")}'
                 "<p class=muted>Also in planned_views.csv.</p>")
     events = ""
     if page.events:

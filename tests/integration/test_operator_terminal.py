@@ -35,7 +35,8 @@ def test_dry_run_prints_a_line_per_view_and_the_planned_views(tmp_path):
     run_dir = next(tmp_path.glob("*-dry"))
     rows = list(csv.DictReader(open(run_dir / "planned_views.csv")))
     assert [row["viewpoint"] for row in rows] == ["2", "3"], "counted as on the terminal: 1 = the start pose"
-    assert all(row["feasible"] in ("yes", "no") and row["gain"] and row["check"] for row in rows)
+    assert all(row["feasible"] in ("yes", "no") and row["gain"] and row["check"] and row["simulated"] == "true"
+               for row in rows)
     page = (run_dir / "report.html").read_text()
     assert "DRY RUN" in page and "Planned views (dry run, nothing moved)" in page
     assert "SIMULATED" in (run_dir / "symptoms.csv").read_text().upper()

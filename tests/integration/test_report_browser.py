@@ -51,27 +51,45 @@ def _artifact(path: Path) -> None:
         shutil.copy(path, Path(out) / path.name)
 
 
-@pytest.fixture(scope="module")
-def report_html(tmp_path_factory) -> Path:
-    """A 3-view simulated inspection of benchmark tree 3 (it finds several symptoms in 3 views)."""
+def _run(tmp_path_factory, name: str, **run) -> Path:
     from blightscout.app import run_inspection
     from blightscout.config import load_config
     from blightscout.config_loader import merge
 
-    run_dir = tmp_path_factory.mktemp("report_run")
-    cfg = load_config(None, merge(SMALL_WORKSPACE, {"run": {"viewpoints": 3, "record": False}, "sim": {"tree": 3},
-                                                    "drivers": {"arm": "simulated"}}))
+    run_dir = tmp_path_factory.mktemp(name)
+    cfg = load_config(None, merge(SMALL_WORKSPACE, {"run": {"viewpoints": 3, "record": False, **run},
+                                                    "sim": {"tree": 3}, "drivers": {"arm": "simulated"}}))
     r = run_inspection(cfg, run_dir, progress=False, on_fault=None)
-    assert r.state == "completed" and r.symptoms >= 3, "need a few symptoms for a multi-page table"
+    assert r.state == "completed", r.reason
     return run_dir / "report.html"
 
 
-@pytest.mark.parametrize("width", [1280, 390])
-def test_report_on_screen_has_no_broken_images_and_no_sideways_overflow(report_html, width, tmp_path):
+@pytest.fixture(scope="module")
+def report_html(tmp_path_factory) -> Path:
+    """A 3-view simulated inspection of benchmark tree 3 (it finds several symptoms in 3 views)."""
+    page = _run(tmp_path_factory, "report_run")
+    assert page.read_text().count('class="num">#') >= 3, "need a few symptoms for a multi-page table"
+    return page
+
+
+@pytest.fixture(scope="module")
+def dry_report_html(tmp_path_factory) -> Path:
+    """A dry run's report: its planned views table is the widest table of any report."""
+    page = _run(tmp_path_factory, "dry_run", dry_run=True)
+    assert "Planned views" in page.read_text()
+    return page
+
+
+def _page(request, kind: str) -> Path:
+    return request.getfixturevalue("report_html" if kind == "run" else "dry_report_html")
+
+
+@pytest.mark.parametrize("width,kind", [(1280, "run"), (390, "run"), (1280, "dry"), (390, "dry")])
+def test_report_on_screen_has_no_broken_images_and_no_sideways_overflow(request, width, kind, tmp_path):
     with Chromium() as browser:
-        browser.open(report_html, width)
+        browser.open(_page(request, kind), width)
         check = browser.evaluate(PAGE_CHECK)
-        shot = tmp_path / f"report_{width}px.png"
+        shot = tmp_path / f"report_{kind}_{width}px.png"
         browser.screenshot(shot)
     _artifact(shot)
     assert check["images"] >= 4, check            # overview photo, map from the row, crops, plots
@@ -105,17 +123,17 @@ def _pages_text(pdf: Path) -> tuple[list[str], list[list[tuple[float, float, flo
     return texts, boxes, widths
 
 
-@pytest.mark.parametrize("paper", ["A4", "Letter"])
-def test_report_prints_without_cut_tables(report_html, paper, tmp_path):
+@pytest.mark.parametrize("paper,kind", [("A4", "run"), ("Letter", "run"), ("A4", "dry")])
+def test_report_prints_without_cut_tables(request, paper, kind, tmp_path):
     size = A4_IN if paper == "A4" else LETTER_IN
-    pdf = tmp_path / f"report_{paper}.pdf"
+    pdf = tmp_path / f"report_{kind}_{paper}.pdf"
     with Chromium() as browser:
-        browser.open(report_html, 1280)
+        browser.open(_page(request, kind), 1280)
         rows = browser.evaluate(ROWS)
         browser.print_pdf(pdf, size)
     _artifact(pdf)
     texts, boxes, widths = _pages_text(pdf)
-    assert 2 <= len(texts) <= 20, f"{len(texts)} pages"
+    assert 1 <= len(texts) <= 20, f"{len(texts)} pages"
     # every body row: its first cell's text and its last cell's text on one page, in table order
     page, pos = 0, 0
     checked = 0
@@ -130,7 +148,7 @@ def test_report_prints_without_cut_tables(report_html, paper, tmp_path):
         assert j >= 0, f"row {first!r}: its last cell {last!r} is not on page {page + 1} ({paper}): the row is cut"
         pos = j + len(last)
         checked += 1
-    assert checked >= 5, f"only {checked} table rows checked"
+    assert checked >= 4, f"only {checked} table rows checked"
     for k, (bx, w) in enumerate(zip(boxes, widths)):
         outside = [b for b in bx if b[2] > w + 0.5 or b[0] < -0.5]
         assert not outside, f"page {k + 1} ({paper}): {len(outside)} characters beyond the paper's edge"

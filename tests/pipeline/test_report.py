@@ -94,8 +94,11 @@ def test_dry_run_and_resumed_runs_say_so():
                 symptoms=[])
     plain = render(ReportPage(**base))
     assert "DRY RUN" not in plain and "RESUMED" not in plain and "SIMULATED" not in plain
-    dry = render(ReportPage(**base, dry_run=True, planned_views=[{"viewpoint": "2", "gain": "5.1"}]))
+    dry = render(ReportPage(**base, dry_run=True, planned_views=[
+        {"viewpoint": "2", "x_m": "0.400", "y_m": "-0.500", "z_m": "0.900", "gain": "5.1", "feasible": "yes",
+         "q1_deg": "12.5"}]))
     assert "DRY RUN" in dry and "Planned views (dry run, nothing moved)" in dry and ">5.1<" in dry
+    assert ">0.400, -0.500, 0.900<" in dry and "12.5" not in dry, "a compact table: joints stay in the CSV"
     resumed = render(ReportPage(**base, resumed_from="runs/a", first_viewpoint=4))
     assert "RESUMED run" in resumed and "viewpoint 4" in resumed
     stopped = render(ReportPage(**{**base, "state": "interrupted", "reason": "Ctrl-C"}))
