@@ -34,13 +34,12 @@ class CoreModule:
 
     path: str
     tests: tuple[str, ...]
-    timeout_s: float = 120.0
 
 
 CORE_MODULES: dict[str, CoreModule] = {
     "kernels": CoreModule("pipeline/mapping/kernels.py",
                           ("tests/pipeline/mapping/test_fusion.py", "tests/pipeline/mapping/test_queries.py",
-                           "tests/pipeline/mapping/test_octomap_agreement.py"), timeout_s=300.0),
+                           "tests/pipeline/mapping/test_octomap_agreement.py")),
     "matching": CoreModule("pipeline/evaluation/matching.py",
                            ("tests/pipeline/evaluation/test_evaluation_matching.py",
                             "tests/pipeline/evaluation/test_evaluation_outputs.py")),
@@ -65,11 +64,13 @@ def _copy_checkout(dest: Path, rev: str | None = None) -> None:
             shutil.copy2(src, dest / rel)
 
 
-def _config(mod: CoreModule, tests: list[str]) -> str:
-    tests = " ".join(tests)
-    return (f'[cosmic-ray]\nmodule-path = "{mod.path}"\ntimeout = {mod.timeout_s}\nexcluded-modules = []\n'
-            f'test-command = "{sys.executable} -m pytest -x -q -p no:cacheprovider -p no:randomly {tests}"\n\n'
-            f'[cosmic-ray.distributor]\nname = "local"\n')
+def _test_command(tests: list[str]) -> list[str]:
+    return [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+
+
+def _config(mod: CoreModule, tests: list[str], timeout_s: float) -> str:
+    return (f'[cosmic-ray]\nmodule-path = "{mod.path}"\ntimeout = {timeout_s:.0f}\nexcluded-modules = []\n'
+            f'test-command = "{" ".join(_test_command(tests))}"\n\n[cosmic-ray.distributor]\nname = "local"\n')
 
 
 def _sample(session: Path, keep: int, seed: int) -> tuple[int, int]:
@@ -78,7 +79,9 @@ def _sample(session: Path, keep: int, seed: int) -> tuple[int, int]:
     from cosmic_ray.work_item import WorkerOutcome, WorkResult
 
     with use_db(str(session)) as db:
-        items = sorted(db.pending_work_items, key=lambda w: w.job_id)
+        # ordered by what each mutant is (job ids are random): the same source gives the same sample
+        items = sorted(db.pending_work_items, key=lambda w: [(str(m.module_path), m.operator_name, m.occurrence,
+                                                                tuple(m.start_pos)) for m in w.mutations])
         if keep <= 0 or keep >= len(items):
             return len(items), len(items)
         chosen = set(w.job_id for w in random.Random(seed).sample(items, keep))
@@ -116,13 +119,16 @@ def run_module(name: str, sample: int, seed: int, work: Path, rev: str | None = 
         print(f"{name}: {mod.path} or its tests are not in this tree; skipped", flush=True)
         return None
     cfg, session = tree / "cosmic-ray.toml", tree / "session.sqlite"
-    cfg.write_text(_config(mod, tests))
     env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(tree / ".numba_cache"), MPLBACKEND="Agg")
     t0 = time.monotonic()
-    base = subprocess.run([sys.executable, "-m", "cosmic_ray.cli", "baseline", str(cfg)], cwd=tree, env=env,
-                          capture_output=True, text=True)
+    # Baseline without a mutation, which also fills the copy's numba cache (minutes on a busy machine): each
+    # mutant then gets three times the warm duration (plus 30 s) before it counts as a timeout.
+    base = subprocess.run(_test_command(tests), cwd=tree, env=env, capture_output=True, text=True, timeout=3600)
     if base.returncode != 0:
-        raise SystemExit(f"{name}: the tests fail without any mutation:\n{base.stdout[-2000:]}{base.stderr[-2000:]}")
+        raise SystemExit(f"{name}: the tests fail without any mutation:\n{base.stdout[-3000:]}{base.stderr[-2000:]}")
+    t1 = time.monotonic()
+    subprocess.run(_test_command(tests), cwd=tree, env=env, capture_output=True, check=True, timeout=3600)
+    cfg.write_text(_config(mod, tests, 3.0 * (time.monotonic() - t1) + 30.0))
     subprocess.run([sys.executable, "-m", "cosmic_ray.cli", "init", str(cfg), str(session)], cwd=tree, env=env,
                    check=True, capture_output=True)
     total, kept = _sample(session, sample, seed)

@@ -95,7 +95,42 @@ def test_streamed_samples_are_checked_against_the_joint_limits_themselves():
     traj = overshooting_trajectory(HOME_Q)
     traj.check_limits(XARM6_LIMITS)  # the earlier check passes it: the next refusal can only be the stream's own
     assert traj.resampled(0.004).q[:, 2].max() > XARM6_LIMITS.upper[2]
-    with pytest.raises(TargetRejected, match=r"streamed sample \d+ .* joint3 = .* outside"):
-        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01)
+    first = int(np.argmax(traj.resampled(0.004).q[:, 2] > XARM6_LIMITS.upper[2]))
+    with pytest.raises(TargetRejected, match=rf"streamed sample {first} \(t = .* joint3 = .* outside"):
+        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01)  # names the first sample outside
     below = overshooting_trajectory(HOME_Q, margin_rad=-0.05)  # the same kind of bulge, 0.05 rad short of it
     assert prepare_stream(below, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01).q[:, 2].max() < XARM6_LIMITS.upper[2]
+
+
+def _straight(rate_factor: float, n: int = 50, dt: float = 0.004) -> TimedTrajectory:
+    """joint1 moving at rate_factor x its velocity limit while its qd claims exactly the limit (a trajectory
+    whose q and qd disagree by rate_factor - 1)."""
+    v = XARM6_LIMITS.velocity[0]
+    t = np.arange(n) * dt
+    q = np.tile(HOME_Q, (n, 1))
+    q[:, 0] += rate_factor * v * t
+    qd = np.zeros((n, 6))
+    qd[:, 0] = v
+    return TimedTrajectory(t, q, qd, np.zeros((n, 6)))
+
+
+@pytest.mark.parametrize("rate_factor, refused", [(1.005, False), (1.02, True)])
+def test_step_check_tolerates_one_percent_between_q_and_qd(rate_factor, refused):
+    """Streamed steps may exceed velocity x period by the documented 1 % (q and qd from one planner agree to
+    round-off), not by 2 %; the refusal names the step, its time and the resulting speed."""
+    traj = _straight(rate_factor)
+    if not refused:
+        assert prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01).n_samples == traj.n_samples
+        return
+    v = rate_factor * XARM6_LIMITS.velocity[0]
+    with pytest.raises(TargetRejected, match=rf"step 0->1 \(t = 0.0000 s\) moves joint1 .* = {v:.3f} rad/s, over"):
+        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01)
+
+
+def test_a_two_sample_jump_is_refused():
+    """The shortest stream (two samples one period apart) still has its step checked: qd says 0, q jumps."""
+    q = np.stack([HOME_Q, HOME_Q + np.array([0.1, 0, 0, 0, 0, 0])])
+    traj = TimedTrajectory(np.array([0.0, 0.004]), q, np.zeros((2, 6)), np.zeros((2, 6)))
+    traj.check_limits(XARM6_LIMITS)  # its stored velocities and accelerations are all within the limits
+    with pytest.raises(TargetRejected, match=r"step 0->1 .* joint1 by 0.10000 rad"):
+        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01)
