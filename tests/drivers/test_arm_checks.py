@@ -127,6 +127,27 @@ def test_step_check_tolerates_one_percent_between_q_and_qd(rate_factor, refused)
         prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01)
 
 
+def test_a_step_after_a_legal_one_is_named_with_its_own_speed():
+    traj = _straight(1.02)
+    traj.q[1:, 0] -= 0.02 * XARM6_LIMITS.velocity[0] * 0.004  # step 0->1 at the limit, the rest 2 % over it
+    v = 1.02 * XARM6_LIMITS.velocity[0]
+    with pytest.raises(TargetRejected, match=rf"step 1->2 \(t = 0.0040 s\) moves joint1 .* = {v:.3f} rad/s, over"):
+        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, HOME_Q, 0.01)
+
+
+@pytest.mark.parametrize("offset, refused", [(0.009, False), (0.05, True)])
+def test_start_tolerance_on_both_sides(offset, refused):
+    """A trajectory must start within start_tolerance_rad of the arm's joints (0.01 rad here)."""
+    traj = point_to_point(HOME_Q, HOME_Q + 0.2, XARM6_LIMITS, dt_s=0.01)
+    arm = HOME_Q + np.array([offset, 0, 0, 0, 0, 0])
+    if not refused:
+        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, arm, 0.01)
+        return
+    with pytest.raises(TargetRejected, match=rf"starts 0.0500 rad away from the arm on joint1 \(start "
+                                             rf"{HOME_Q[0]:.5f}, arm {arm[0]:.5f}; tolerance 0.01 rad\)"):
+        prepare_stream(traj, XARM6_LIMITS, 0.004, 1.0, arm, 0.01)
+
+
 def test_a_two_sample_jump_is_refused():
     """The shortest stream (two samples one period apart) still has its step checked: qd says 0, q jumps."""
     q = np.stack([HOME_Q, HOME_Q + np.array([0.1, 0, 0, 0, 0, 0])])

@@ -119,6 +119,19 @@ def test_evaluate_grid_uses_the_configured_radius(factor, inside):
     assert r.paper[0].tp_points == (1 if inside else 0)
 
 
+def test_predicted_symptom_from_any_cluster_like_object():
+    """from_cluster takes class_id and centroid from any object; support defaults to one voxel and unknown
+    (NaN) confidences; the result is immutable."""
+    class Bare:
+        class_id, centroid = 1, (0.1, 0.2, 0.3)
+
+    p = PredictedSymptom.from_cluster(Bare())
+    assert p.class_id == 1 and p.centroid.tolist() == [0.1, 0.2, 0.3] and p.voxel_count == 1
+    assert np.isnan(p.mean_confidence) and np.isnan(p.max_confidence)
+    with pytest.raises(AttributeError):
+        p.class_id = 0  # frozen
+
+
 def test_greedy_would_fail_where_the_assignment_succeeds():
     # cluster A is near both GT points, B only near the first: one-to-one must pair A-g1, B-g0
     gt = gt_of((0, (0.0, 0, 0)), (0, (0.12, 0, 0)))
