@@ -44,6 +44,7 @@ def test_simulated_capture_on_the_bus(bus_config):
                         scaled_camera_info(load_camera_info(RIG_RIGHT), W, H))
     with StereoRenderer(benchmark_tree(1), load_rig_stereo_model(), W, H, RenderOptions(noise_std_dn=0.0)) as renderer, \
             FakeTriggerBoard() as fake:
+        renderer.warm_up()  # as the app does: a cold numba cache must not make the first capture miss its 5 s
         board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, open_settle_s=0.0, value_delay_s=0.01))
         cam = FakeStereoCamera(fake, SimCameraSource(renderer, robot))
         drivers = Node("drivers", bus_config, role="hub").open()   # the hub first: members fail fast without it

@@ -36,7 +36,9 @@ SURFACE_FRACTION = 0.9
 #: radius, 0.10 m, only bounds what counts as a match).
 MATCHED_DISTANCE_M = 0.05
 
-pytestmark = pytest.mark.slow
+# The module's one run also builds the reachability map and, on a cold numba cache, compiles every kernel:
+# over pytest-timeout's 300 s on a 2-core machine with both cores busy (measured). Still a bound, not a wait.
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(1200)]
 
 
 @pytest.fixture(scope="module")
