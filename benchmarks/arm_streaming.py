@@ -1,98 +1,259 @@
-"""Servo-mode streaming jitter of XArmDriver + the real xarm-python-sdk against the fake controller.
+"""Arm streaming timing, quiet and with every core busy: XArmDriver + the real xarm-python-sdk -> fake controller.
 
-`python -m benchmarks arm_streaming [--rates 100,250] [--duration 2.0]`
+`python -m benchmarks arm_streaming [--load N] [--gil-threads M] [--duration 2.0] [--variants ...]`
 
-Per rate: send lateness against the absolute deadlines (p50/p99/max), SDK call round-trip time
-(p50/p99), and whether every sample arrived at the fake (from its command log). Goal: p99 jitter < 2 ms at
-250 Hz. The fake controller runs in the same process (SIMULATED control box on a loopback address; binding
-port 502 needs root), so its socket threads compete with the stream for the GIL: a pessimistic setup
-compared with a real control box on the network. The 1-minute load average is printed with each row:
-on a shared machine other processes' load dominates the tail.
+Variants (each a back-and-forth joint move of about --duration seconds, the field's speed scale 0.5):
+  thread      servo mode 1 at 250 Hz from a thread of the driver's process (the old default)
+  process     servo mode 1 at 250 Hz from the stream process (drivers/xarm_stream_process.py), normal priority
+  process-rt  the same with realtime_priority 50 (SCHED_FIFO where permitted; the note says what it got)
+  online-rt   mode 6 (the controller re-plans to sparse targets) at 25 Hz from the stream process, SCHED_FIFO
+Each runs twice: quiet, then loaded. Loaded = N busy processes started here (`while True: pass`, N = the
+core count by default, ended by their pids afterwards) plus M Python threads in the driver's own process
+that hold its GIL (what camera encoding and the bus handlers do to a stream thread).
+
+The fake controller (SIMULATED control box; binding port 502 needs root) runs in a process of its own at
+SCHED_FIFO 40 where permitted, like a control box on the network that our load does not slow down: the
+driver process's GIL and the busy processes do not delay its replies (the note says what it got). Columns: sent and
+skipped samples (the missed-cycle policy, drivers/stream_schedule.py), arrived (at the fake), wake-up
+lateness against the absolute deadlines (p50/p99/max), the SDK call's round trip (p99), the max tracking
+error (measured - commanded) and the field watchdog's window (field_default.toml: watchdog_cycles periods
+at the field's rate for the mode). Goal at 250 Hz loaded: jitter p99 < 2 ms and max below the watchdog window. The
+1-minute load average is printed with each row: on a shared machine other processes' load shows in the tail.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import multiprocessing as mp
 import os
+import subprocess
+import sys
+import threading
+import time
 
 import numpy as np
 
 from benchmarks.common import print_table
 
-HEADER = ["what", "rate_hz", "samples", "arrived", "jitter_p50_ms", "jitter_p99_ms", "jitter_max_ms",
-          "call_p50_ms", "call_p99_ms", "load_1min", "goal"]
+HEADER = ["variant", "mode", "rate_hz", "load", "sent", "skipped", "arrived", "jitter_p50_ms", "jitter_p99_ms",
+          "jitter_max_ms", "call_p99_ms", "track_max_mrad", "watchdog_ms", "load_1min", "goal"]
+
+VARIANTS = {
+    "thread": dict(control_mode="servo", stream_rate_hz=250.0, stream_process=False, realtime_priority=0),
+    "process": dict(control_mode="servo", stream_rate_hz=250.0, stream_process=True, realtime_priority=0),
+    "process-rt": dict(control_mode="servo", stream_rate_hz=250.0, stream_process=True, realtime_priority=50),
+    "online-rt": dict(control_mode="online", online_rate_hz=25.0, stream_process=True, realtime_priority=50),
+}
 
 
-def streaming_rows(rates_hz: tuple[float, ...] = (250.0,), duration_s: float = 2.0) -> list[list]:
-    """One row per stream rate (see HEADER), or one row saying why the fake could not be started."""
+def _fake_server(conn) -> None:
+    """Child process: a fake controller on a free loopback address; answers 'count' / 'clear' / None (stop)."""
+    from drivers.realtime import apply_realtime_priority
+    from mocks.fake_xarm_controller import FakeControllerBindError, FakeXArmController
+
+    note = apply_realtime_priority(40)  # before its threads start: they inherit it (a control box of its own)
+    try:
+        fake = FakeXArmController.on_free_loopback()
+    except FakeControllerBindError as e:
+        conn.send(("error", str(e)))
+        return
+    conn.send(("ready", (fake.host, note)))
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                break
+            if msg == "clear":
+                fake.clear_logs()
+                conn.send(0)
+            elif msg == "count":
+                conn.send(sum(1 for r in fake.servo_log() if r.accepted)
+                          + sum(1 for c in fake.command_log() if c.name == "MOVE_JOINT"))  # mode 6 targets
+    except EOFError:
+        pass
+    finally:
+        fake.stop()
+
+
+class _FakeProcess:
+    def __init__(self) -> None:
+        ctx = mp.get_context("spawn")
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_fake_server, args=(child,), daemon=True, name="fake-xarm")
+        self.proc.start()
+        kind, value = self.conn.recv() if self.conn.poll(30.0) else ("error", "no answer in 30 s")
+        if kind != "ready":
+            self.close()
+            raise RuntimeError(value)
+        self.host, self.note = value
+
+    def ask(self, msg: str) -> int:
+        self.conn.send(msg)
+        return self.conn.recv()
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.send(None)
+        self.proc.join(5.0)
+        if self.proc.is_alive():
+            self.proc.terminate()
+
+
+@contextlib.contextmanager
+def busy_load(processes: int, gil_threads: int):
+    """N busy processes (ended by their pids on exit) and M GIL-holding threads in this process."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(processes)]
+    stop = threading.Event()
+
+    def hog() -> None:  # pure-Python work: holds the GIL except at the interpreter's switch interval
+        x = 0
+        while not stop.is_set():
+            for i in range(10_000):
+                x += i * i
+
+    threads = [threading.Thread(target=hog, name=f"gil-hog-{i}", daemon=True) for i in range(gil_threads)]
+    for t in threads:
+        t.start()
+    try:
+        time.sleep(0.5)  # let the scheduler see them
+        yield [p.pid for p in procs]
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def field_watchdog_window_s(mode: int) -> float:
+    """The field watchdog's window (s): field_default.toml's watchdog_cycles periods at its rate for the mode."""
+    import tomllib
+
+    from blightscout.config import FIELD_DEFAULT
+    from drivers.xarm_arm import XArmConfig
+
+    with open(FIELD_DEFAULT, "rb") as f:
+        arm = tomllib.load(f).get("arm", {})
+    rate = (arm.get("stream_rate_hz", XArmConfig.stream_rate_hz) if mode == 1
+            else arm.get("online_rate_hz", XArmConfig.online_rate_hz))
+    return int(arm.get("watchdog_cycles", XArmConfig.watchdog_cycles)) / float(rate)
+
+
+def measure(fake: _FakeProcess, variant: str, duration_s: float, speed_scale: float = 0.5) -> dict:
+    """Stream back-and-forth moves for about duration_s with one variant; the numbers of one row."""
     from drivers.joint_motion import point_to_point
     from drivers.xarm_arm import XArmConfig, XArmDriver
-    from mocks.fake_xarm_controller import FakeControllerBindError, FakeXArmController
     from robot_model.xarm6 import XARM6_LIMITS
 
-    rows: list[list] = []
-    for rate in rates_hz:
-        try:
-            fake = FakeXArmController.on_free_loopback()
-        except FakeControllerBindError as e:
-            return [["servo stream vs fake xArm (simulated)", rate, 0, "-", "-", "-", "-", "-", "-", "-",
-                     f"skipped: {e}"]]
-        drv = XArmDriver(XArmConfig(ip=fake.host, stream_rate_hz=rate, watchdog_cycles=50))
-        try:
-            drv.connect()
-            q0 = drv.read_state().q
-            # A back-and-forth joint move of about duration_s at moderate speed.
-            delta = np.array([0.8, 0.3, -0.3, 0.4, 0.3, -0.6])
-            dt = 1.0 / rate
-            jitter, latency, n, arrived = [], [], 0, 0
-            t_total = 0.0
-            sign = 1.0
-            while t_total < duration_s:
-                start = drv.read_state().q
-                goal = q0 + (delta if sign > 0 else 0.0)
-                traj = point_to_point(start, goal, XARM6_LIMITS, dt_s=dt, velocity_scale=0.6)
-                fake.clear_logs()
-                res = drv.execute(traj)
-                if not res.ok:
-                    raise RuntimeError(f"benchmark move failed: {res.fault} {res.message}")
-                jitter.append(res.send_jitter_s)
-                latency.append(res.call_latency_s)
-                n += res.samples_sent
-                arrived += sum(1 for r in fake.servo_log() if r.accepted)
-                t_total += traj.duration_s
-                sign = -sign
-            j = np.concatenate(jitter) * 1e3
-            c = np.concatenate(latency) * 1e3
-            p99 = float(np.percentile(j, 99))
-            goal = ("p99 < 2 ms: met" if p99 < 2.0 else "p99 < 2 ms: MISSED") if rate >= 250 else "-"
-            rows.append(["servo stream vs fake xArm (simulated)", rate, n, arrived,
-                         float(np.percentile(j, 50)), p99, float(j.max()),
-                         float(np.percentile(c, 50)), float(np.percentile(c, 99)), os.getloadavg()[0], goal])
-        finally:
-            drv.disconnect()
-            fake.stop()
-    return rows
+    cfg = XArmConfig(ip=fake.host, watchdog_cycles=250, call_timeout_s=2.0, max_stream_lag_s=3.0,
+                     **VARIANTS[variant])
+    drv = XArmDriver(cfg)
+    drv.connect()
+    try:
+        note = drv._stream_proc.note if drv._stream_proc is not None else "in-process thread"
+        q0 = np.array([0.0, -0.785398, -0.785398, 0.0, 0.0, 1.570796])  # the fake's start pose; every run ends there
+        delta = np.array([0.8, 0.3, -0.3, 0.4, 0.3, -0.6])
+        jitter, latency, sent, skipped, track, t_total, sign, arrived = [], [], 0, 0, 0.0, 0.0, 1.0, 0
+        failed = None
+        while t_total < duration_s:
+            start = drv.commanded_q if drv.commanded_q is not None else drv.read_state().q
+            traj = point_to_point(start, q0 + (delta if sign > 0 else 0.0), XARM6_LIMITS, dt_s=0.004)
+            fake.ask("clear")
+            res = drv.execute(traj, speed_scale=speed_scale)
+            arrived += fake.ask("count")
+            failed = None if res.ok else f"move failed: {res.fault.name if res.fault else '?'}"
+            jitter.append(res.send_jitter_s)
+            latency.append(res.call_latency_s)
+            sent += res.samples_sent
+            skipped += res.samples_skipped
+            track = max(track, res.max_tracking_error_rad)
+            t_total += traj.duration_s / speed_scale
+            sign = -sign
+            if failed:
+                drv.clear_faults()
+                drv.execute(point_to_point(drv.read_state().q, q0, XARM6_LIMITS, dt_s=0.004), speed_scale=speed_scale)
+                break
+        if sign < 0 and not failed:  # back to the start pose (not measured)
+            drv.execute(point_to_point(drv.commanded_q, q0, XARM6_LIMITS, dt_s=0.004), speed_scale=speed_scale)
+        return dict(jitter_ms=np.concatenate(jitter) * 1e3, call_ms=np.concatenate(latency) * 1e3, sent=sent,
+                    skipped=skipped, arrived=arrived, track_mrad=track * 1e3, note=note,
+                    rate=1.0 / cfg.period_s, mode=cfg.mode, failed=failed)
+    finally:
+        drv.disconnect()
+
+
+def _row(variant: str, load: str, m: dict) -> list:
+    j, c = m["jitter_ms"], m["call_ms"]
+    window_ms = field_watchdog_window_s(m["mode"]) * 1e3
+    p99, jmax = float(np.percentile(j, 99)), float(j.max())
+    goal = "-"
+    if m["mode"] == 1 and m["rate"] >= 250:
+        goal = "met" if p99 < 2.0 and jmax < window_ms else "MISSED"
+    if m["failed"]:
+        goal = f"{goal}; {m['failed']}"
+    return [variant, "servo" if m["mode"] == 1 else "online", m["rate"], load, m["sent"], m["skipped"], m["arrived"],
+            float(np.percentile(j, 50)), p99, jmax, float(np.percentile(c, 99)), m["track_mrad"], window_ms,
+            os.getloadavg()[0], goal]
+
+
+def streaming_rows(variants: list[str], duration_s: float, load: int, gil_threads: int) -> tuple[list, list[str]]:
+    """Rows (see HEADER), quiet and loaded per variant, and the scheduling notes of the variants."""
+    try:
+        fake = _FakeProcess()
+    except RuntimeError as e:
+        return [[v, "-", "-", "-", 0, 0, 0, "-", "-", "-", "-", "-", "-", "-", f"skipped: {e}"] for v in variants], []
+    rows, notes = [], []
+    loaded = f"{load} busy procs + {gil_threads} GIL thread{'s' * (gil_threads != 1)}"
+    try:
+        quiet = {v: measure(fake, v, duration_s) for v in variants}
+        with busy_load(load, gil_threads) as pids:
+            busy = {v: measure(fake, v, duration_s) for v in variants}
+        notes.append(f"busy processes (pids {', '.join(map(str, pids))}) ended")
+        notes.append(f"fake controller process: {fake.note or 'normal priority'}")
+        for v in variants:
+            rows.append(_row(v, "quiet", quiet[v]))
+            rows.append(_row(v, loaded, busy[v]))
+            notes.append(f"{v}: {quiet[v]['note']}")
+    finally:
+        fake.close()
+    return rows, notes
 
 
 def metric_rows(rates_hz: tuple[float, ...] = (250.0,), duration_s: float = 2.0) -> list[list]:
-    """The same measurement as rows [metric, value, unit, notes] (the layout of `benchmarks motion`)."""
-    out: list[list] = []
-    for r in streaming_rows(rates_hz, duration_s):
-        rate, n = r[1], r[2]
-        if n == 0:
-            out.append([f"servo stream jitter at {rate:g} Hz", float("nan"), "ms", r[-1]])
-            continue
-        note = f"XArmDriver + SDK -> fake controller (simulated), {n} samples, load {r[9]:.1f}"
-        out.append([f"servo stream jitter at {rate:g} Hz, p50", r[4], "ms", note])
-        out.append([f"servo stream jitter at {rate:g} Hz, p99", r[5], "ms", r[10]])
-        out.append([f"servo-j call round trip at {rate:g} Hz, p99", r[8], "ms", ""])
-    return out
+    """For `benchmarks motion`: the field streamer (process-rt), quiet, as rows [metric, value, unit, notes]."""
+    try:
+        fake = _FakeProcess()
+    except RuntimeError as e:
+        return [["servo stream jitter at 250 Hz", float("nan"), "ms", f"skipped: {e}"]]
+    try:
+        m = measure(fake, "process-rt", duration_s)
+    finally:
+        fake.close()
+    note = f"stream process -> fake controller (simulated), {m['sent']} samples, load {os.getloadavg()[0]:.1f}"
+    return [["servo stream jitter at 250 Hz, p50", float(np.percentile(m["jitter_ms"], 50)), "ms", note],
+            ["servo stream jitter at 250 Hz, p99", float(np.percentile(m["jitter_ms"], 99)), "ms", m["note"]],
+            ["servo-j call round trip at 250 Hz, p99", float(np.percentile(m["call_ms"], 99)), "ms", ""]]
 
 
 def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m benchmarks arm_streaming", description=__doc__.splitlines()[0])
-    ap.add_argument("--rates", default="100,250", help="comma-separated stream rates in Hz (100-250)")
-    ap.add_argument("--duration", type=float, default=2.0, help="seconds streamed per rate")
+    ap.add_argument("--load", type=int, default=os.cpu_count() or 2, help="busy processes in the loaded rows")
+    ap.add_argument("--gil-threads", type=int, default=1, help="GIL-holding threads in the driver's process")
+    ap.add_argument("--duration", type=float, default=2.0, help="seconds streamed per variant and load")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of {', '.join(VARIANTS)}")
     args = ap.parse_args(argv)
-    rates = tuple(float(r) for r in args.rates.split(","))
-    print_table("arm streaming: XArmDriver + xarm-python-sdk -> fake controller", HEADER,
-                streaming_rows(rates, args.duration), packages=["xarm-python-sdk", "ruckig"])
+    variants = [v for v in args.variants.split(",") if v]
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        raise SystemExit(f"arm_streaming: unknown variant(s) {', '.join(unknown)}; choose from {', '.join(VARIANTS)}")
+    rows, notes = streaming_rows(variants, args.duration, args.load, args.gil_threads)
+    print_table("arm streaming: XArmDriver + xarm-python-sdk -> fake controller (simulated, own process)", HEADER,
+                rows, packages=["xarm-python-sdk", "ruckig"])
+    for n in notes:
+        print(n)
