@@ -131,3 +131,18 @@ def run_schedule(offsets_ns: Sequence[int], send: Callable[[int], None], *, peri
         out.last_index = due
         k = due + 1
     return out
+
+
+def run_braking(stop, send: Callable[[int], None], *, period_s: float, max_step: np.ndarray | None,
+                sleep_until: Callable[[int], int] = sleep_until_ns, outcome: ScheduleOutcome) -> None:
+    """Stream a braking trajectory `stop` (drivers.joint_motion.braking: its sample 0 is the commanded state
+    now) from its sample 1 on, starting at once, by the same policy; send(k) gets the index into `stop`.
+    Its sends, lateness and call times are added to `outcome`."""
+    if stop.n_samples < 2:
+        return
+    braked = run_schedule(np.round((stop.t_s[1:] - stop.t_s[0]) * 1e9).astype(np.int64), lambda k: send(k + 1),
+                          period_s=period_s, lead_ns=0, positions=stop.q[1:], max_step=max_step,
+                          sleep_until=sleep_until)
+    outcome.jitter_s.extend(braked.jitter_s)
+    outcome.latency_s.extend(braked.latency_s)
+    outcome.sent += braked.sent

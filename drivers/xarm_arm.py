@@ -38,7 +38,7 @@ from drivers.arm import (ArmConnectionError, ArmFault, ArmFaultError, ArmState, 
 from drivers.arm_checks import WorkspaceCheck, prepare_stream
 from drivers.joint_motion import braking
 from drivers.realtime import apply_realtime_priority
-from drivers.stream_schedule import ScheduleOutcome, run_schedule, sleep_until_ns
+from drivers.stream_schedule import ScheduleOutcome, run_braking, run_schedule, sleep_until_ns
 from drivers.xarm_stream_process import REQUEST_ABORT, REQUEST_HOLD, StreamJob, StreamProcess, StreamProcessError
 from robot_model.trajectory import TimedTrajectory
 from robot_model.xarm6 import (LIMIT_TABLES, XARM6_LIMITS, JointLimits, intersect_limits, limit_table_for_serial,
@@ -831,25 +831,18 @@ class XArmDriver:
                 return
             q, qd, qdd = self._q_cmd.copy(), self._qd_cmd.copy(), self._qdd_cmd.copy()
         stop = braking(q, qd, qdd, self.limits, dt_s=period)
-        if stop.n_samples < 2:
-            return
 
         def send(k: int) -> None:
-            qk = self.limits.clip(stop.q[k + 1])
+            qk = self.limits.clip(stop.q[k])
             code = self._send(qk)
             if code != 0 or self._abort is not None:
-                raise _Abort(self._abort or self._fault_from_code(code, f"braking sample {k + 1}"))
+                raise _Abort(self._abort or self._fault_from_code(code, f"braking sample {k}"))
             with self._lock:
-                self._q_cmd, self._qd_cmd, self._qdd_cmd = qk, stop.qd[k + 1], stop.qdd[k + 1]
+                self._q_cmd, self._qd_cmd, self._qdd_cmd = qk, stop.qd[k], stop.qdd[k]
             self._progress_mono = time.monotonic()
 
-        braked = run_schedule(np.round((stop.t_s[1:] - stop.t_s[0]) * 1e9).astype(np.int64),
-                              send, period_s=period, lead_ns=0, positions=stop.q[1:],
-                              max_step=self._max_step(period),
-                              sleep_until=lambda deadline: sleep_until_ns(deadline, self.cfg.spin_s))
-        out.jitter_s.extend(braked.jitter_s)
-        out.latency_s.extend(braked.latency_s)
-        out.sent += braked.sent
+        run_braking(stop, send, period_s=period, max_step=self._max_step(period), outcome=out,
+                    sleep_until=lambda deadline: sleep_until_ns(deadline, self.cfg.spin_s))
 
     def _watchdog_thread(self, period: float, done: threading.Event) -> None:
         limit = self.cfg.watchdog_cycles * period

@@ -194,7 +194,7 @@ def _run_job(api, job: StreamJob, parent_pid: int, last_index, progress_ns, requ
     "disconnected", "abort", "parent_gone", "exception"), sent, skipped, jitter, latency, last_index, and the
     commanded q/qd/qdd at the end (after a hold: the braking's last sample)."""
     from drivers.joint_motion import braking
-    from drivers.stream_schedule import ScheduleOutcome, run_schedule, sleep_until_ns
+    from drivers.stream_schedule import ScheduleOutcome, run_braking, run_schedule, sleep_until_ns
 
     out = ScheduleOutcome()
     result: dict = {"kind": "done", "message": ""}
@@ -250,18 +250,13 @@ def _run_job(api, job: StreamJob, parent_pid: int, last_index, progress_ns, requ
 
                 def send_brake(k: int) -> None:
                     guard(k)
-                    qk = job.limits.clip(stop.q[k + 1])
+                    qk = job.limits.clip(stop.q[k])
                     check(send_q(qk), k)
-                    cmd["q"], cmd["qd"], cmd["qdd"] = qk, stop.qd[k + 1], stop.qdd[k + 1]
+                    cmd["q"], cmd["qd"], cmd["qdd"] = qk, stop.qd[k], stop.qdd[k]
                     progress_ns.value = time.monotonic_ns()
 
-                if stop.n_samples >= 2:
-                    braked = run_schedule(np.round((stop.t_s[1:] - stop.t_s[0]) * 1e9).astype(np.int64), send_brake,
-                                          period_s=job.period_s, lead_ns=0, positions=stop.q[1:],
-                                          max_step=job.max_step, sleep_until=sleep)
-                    out.jitter_s.extend(braked.jitter_s)
-                    out.latency_s.extend(braked.latency_s)
-                    out.sent += braked.sent
+                run_braking(stop, send_brake, period_s=job.period_s, max_step=job.max_step, sleep_until=sleep,
+                            outcome=out)
     except _End as e:
         result = {"kind": e.kind, "message": "", **e.info}
         if e.kind == "parent_gone":
