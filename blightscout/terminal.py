@@ -70,7 +70,7 @@ class OperatorTerminal:
         root = logging.getLogger()
         self._handler = _EventHandler(self)
         root.addHandler(self._handler)
-        for h in root.handlers:
+        for h in ([] if self.quiet else root.handlers):   # quiet: the console handlers keep printing them
             if h is not self._handler and isinstance(h, logging.StreamHandler) and \
                     getattr(h, "stream", None) in (sys.stderr, sys.stdout, sys.__stderr__, sys.__stdout__):
                 h.addFilter(self._filter)

@@ -64,6 +64,13 @@ def test_the_plain_console_handler_does_not_print_them_twice(capsys):
         root.removeHandler(h)
     err = capsys.readouterr().err
     assert "shown by the display only" not in err and "shown by the handler again" in err
+    root.addHandler(h)
+    try:
+        with OperatorTerminal(5, quiet=True) as quiet:
+            logging.getLogger("drivers").warning("a quiet display leaves it to the handler")
+    finally:
+        root.removeHandler(h)
+    assert "a quiet display leaves it to the handler" in capsys.readouterr().err and len(quiet.events) == 1
 
 
 def test_progress_line_fits_80_columns():
