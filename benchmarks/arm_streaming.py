@@ -4,6 +4,7 @@
 
 Variants (each a back-and-forth joint move of about --duration seconds, the field's speed scale 0.5):
   thread      servo mode 1 at 250 Hz from a thread of the driver's process (the old default)
+  thread-rt   the same thread under SCHED_FIFO 50 (the OS schedules it first; the GIL still makes it wait)
   process     servo mode 1 at 250 Hz from the stream process (drivers/xarm_stream_process.py), normal priority
   process-rt  the same with realtime_priority 50 (SCHED_FIFO where permitted; the note says what it got)
   online-rt   mode 6 (the controller re-plans to sparse targets) at 25 Hz from the stream process, SCHED_FIFO
@@ -40,6 +41,7 @@ HEADER = ["variant", "mode", "rate_hz", "load", "sent", "skipped", "arrived", "j
 
 VARIANTS = {
     "thread": dict(control_mode="servo", stream_rate_hz=250.0, stream_process=False, realtime_priority=0),
+    "thread-rt": dict(control_mode="servo", stream_rate_hz=250.0, stream_process=False, realtime_priority=50),
     "process": dict(control_mode="servo", stream_rate_hz=250.0, stream_process=True, realtime_priority=0),
     "process-rt": dict(control_mode="servo", stream_rate_hz=250.0, stream_process=True, realtime_priority=50),
     "online-rt": dict(control_mode="online", online_rate_hz=25.0, stream_process=True, realtime_priority=50),
@@ -156,7 +158,8 @@ def measure(fake: _FakeProcess, variant: str, duration_s: float, speed_scale: fl
     drv = XArmDriver(cfg)
     drv.connect()
     try:
-        note = drv._stream_proc.note if drv._stream_proc is not None else "in-process thread"
+        note = drv._stream_proc.note if drv._stream_proc is not None else (
+            "in-process thread" + (f", realtime_priority {cfg.realtime_priority}" if cfg.realtime_priority else ""))
         q0 = np.array([0.0, -0.785398, -0.785398, 0.0, 0.0, 1.570796])  # the fake's start pose; every run ends there
         delta = np.array([0.8, 0.3, -0.3, 0.4, 0.3, -0.6])
         jitter, latency, sent, skipped, track, t_total, sign, arrived = [], [], 0, 0, 0.0, 0.0, 1.0, 0
