@@ -375,6 +375,11 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     start_k = restored.viewpoint + 1
     grid = restored.grid if restored.grid is not None else SemanticOccupancyGrid(scene.roi_min, scene.roi_max,
                                                                                  cfg.mapping)
+    if not (np.allclose(grid.roi_min, scene.roi_min, atol=1e-6) and np.allclose(grid.roi_max, scene.roi_max,
+                                                                                   atol=1e-6)):
+        box = [np.round(b, 3).tolist() for b in (grid.roi_min, grid.roi_max, scene.roi_min, scene.roi_max)]
+        raise ConfigError(f"--resume {run_dir}: its map covers the box {box[0]} -> {box[1]} m, the config's scene "
+                          f"{box[2]} -> {box[3]} m; resume with the run's own config.toml")
     feas = MotionFeasibility(RobotFeasibility(robot.robot_model, robot.collision, robot.reachability), robot.motion)
     planner = make_planner(cfg.run.planner, plan_cfg, feas)
     parts = LoopParts(perception=perception, grid=grid, planner=planner, robot_model=robot.robot_model,

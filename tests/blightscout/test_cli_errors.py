@@ -175,3 +175,29 @@ def test_inspect_with_a_wrong_model_leaves_a_run_that_says_failed(files, model):
              "--set", f"perception.yolo.model_path='{model}'")
     _one_error_line(r, EXIT_USAGE, model)
     _failed_run(files, model)
+
+
+@pytest.mark.slow
+def test_resume_with_a_config_whose_tree_box_is_not_the_maps_is_refused(files):
+    """A resume under another scene would integrate a different tree into the saved map."""
+    import numpy as np
+
+    from blightscout.config import load_config
+    from blightscout.run_journal import RunJournal
+    from blightscout.rundir import RunOwner
+    from pipeline.inspection import ViewRecord
+    from pipeline.mapping.config import MapConfig
+    from pipeline.mapping.grid import SemanticOccupancyGrid
+
+    run_dir = files / "run"
+    owner = RunOwner(run_dir).lock()
+    owner.begin(fresh=True, first_viewpoint=0)
+    owner.end("interrupted", "stopped by the operator (Ctrl-C)")
+    owner.release()
+    (run_dir / "config.toml").write_text(load_config(None, {"workspace": {"n_samples": 20000}}).to_toml())
+    grid = SemanticOccupancyGrid([-0.2, -0.2, 0.0], [0.2, 0.2, 0.4], MapConfig(resolution_m=0.05))
+    RunJournal(run_dir).commit(ViewRecord(viewpoint=0, T_map_cam=np.eye(4)), [], grid, 0.0)
+    r = _cli(files, "inspect", "--resume", "run", *_free_hub())
+    _one_error_line(r, EXIT_USAGE, "--resume", "its map covers the box", "config.toml")
+    st = json.loads((run_dir / "run.json").read_text())
+    assert st["state"] == "failed" and st["next_viewpoint"] == 1 and len(st["segments"]) == 2
