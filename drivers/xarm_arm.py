@@ -14,11 +14,14 @@ Facts this driver is built on (shared/reference/DRIVERS.md §1):
 - `report_type='real'` (port 30003, 100 Hz) carries joints, state and mode but not the error/warn codes,
   so the driver polls `get_err_warn_code()` at `error_poll_hz` and treats every nonzero call code as fatal.
 
-The stream runs on a dedicated thread with absolute-time deadlines t0 + t_k (re-anchored when a cycle
-overruns by more than one period, so a late cycle never turns into a burst of targets = a speed spike).
-It sends the planned (commanded) samples, never re-plans from measurements, and checks the call's code,
-the controller mode, state and error on every cycle. A watchdog thread stops the arm (state 4) when the
-stream makes no progress for `watchdog_cycles` periods (a stalled thread or a blocked call).
+The stream runs on a dedicated thread, or (stream_process, the field default) in a process of its own with
+its own SDK connection (drivers/xarm_stream_process.py), optionally under SCHED_FIFO (drivers/realtime.py).
+Both keep absolute deadlines t0 + t_k and the missed-cycle policy of drivers/stream_schedule.py: one sample
+per wake-up, the one due now, stale ones skipped (never a burst), a skip no larger than the scaled speed
+limit allows, no lateness carried forward. It sends the planned (commanded) samples, never re-plans from
+measurements, and checks the call's code, the controller mode, state and error on every cycle. A watchdog
+thread of this process stops the arm (state 4) over this process's connection when the stream makes no
+progress for `watchdog_cycles` periods (a stalled thread or process, or a blocked call).
 """
 from __future__ import annotations
 

@@ -111,3 +111,11 @@ def test_realtime_priority_and_spinning_are_refused_together():
         XArmConfig(realtime_priority=10, spin_s=0.001)
     with pytest.raises(ValueError, match="realtime_priority"):
         XArmConfig(realtime_priority=100)
+
+
+def test_the_field_defaults_stream_from_their_own_process_under_sched_fifo():
+    from blightscout.config import FIELD_DEFAULT, load_config
+
+    arm = load_config(FIELD_DEFAULT).arm
+    assert arm.stream_process is True and arm.realtime_priority > 0 and arm.spin_s == 0
+    assert arm.control_mode == "servo"
