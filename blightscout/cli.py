@@ -305,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
   blightscout experiment
   blightscout experiment --runs 2 --trees 1,2 --views 10
   blightscout experiment --planners semantic --jobs 2 --out runs/semantic-only
+  blightscout experiment --backend ray --address ray-head:6379
 """)
     _config_args(p)
     p.add_argument("--trees", default="1,2,3,4,5",
@@ -315,7 +316,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=30, help="viewpoints per run (default: 30)")
     p.add_argument("--out", default="runs/experiment", metavar="DIR",
                    help="experiment directory; rerunning with the same one resumes (default: runs/experiment)")
-    p.add_argument("--jobs", type=int, default=0, help="parallel processes (default: 0 = one per core)")
+    p.add_argument("--jobs", type=int, default=0,
+                   help="parallel runs: processes, or a local Ray's CPUs (default: 0 = one per core)")
+    p.add_argument("--backend", choices=("process", "ray"), default="process",
+                   help="process: a process pool on this host; ray: Ray tasks, a local Ray or --address "
+                        "(pip install 'blightscout[ray]') (default: process)")
+    p.add_argument("--address", metavar="HOST:PORT",
+                   help="with --backend ray: join this Ray cluster ('auto': the local one) instead of "
+                        "starting a local Ray (default: start one)")
 
     p = _verb(sub, "workspace", "the reachability map: build / info",
               "The reachability map the planners use to skip unreachable viewpoints. `inspect` builds it on "

@@ -1,6 +1,7 @@
 """The paper's experiment in one command: trees x planners x runs, then its table and its two figures.
 
-Each run is a full simulated inspection (`run_inspection`) in its own spawned process (never forked: Zenoh),
+Each run is a full simulated inspection (`run_inspection`) in its own spawned process (never forked: Zenoh;
+`--backend ray`: a Ray task, blightscout/experiment_ray.py) on its own private bus,
 writing `<out>/tree<T>/<planner>/run_<R>/`. A run whose directory already says it finished is not run again,
 so an interrupted experiment resumes where it stopped.
 
@@ -15,8 +16,7 @@ import csv
 import json
 import multiprocessing
 import os
-import socket
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,12 +35,6 @@ class RunSpec:
 
     def directory(self, out: Path) -> Path:
         return out / f"tree{self.tree}" / self.planner / f"run_{self.run:02d}"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _finished(run_dir: Path) -> bool:
@@ -64,9 +58,15 @@ def _one_run(config_path: str | None, overrides: dict, run_dir: str) -> str:
 
 
 def run_experiment(specs: list[RunSpec], out: Path, views: int, config_path: str | None, jobs: int,
-                   extra_overrides: dict | None = None, progress: Callable[[int, int, RunSpec, str], None] | None = None
-                   ) -> list[tuple[RunSpec, str]]:
-    """Run every spec not yet finished (in `jobs` spawned processes); returns (spec, state) for each."""
+                   extra_overrides: dict | None = None, progress: Callable[[int, int, RunSpec, str], None] | None = None,
+                   backend: str = "process", address: str | None = None) -> list[tuple[RunSpec, str]]:
+    """Run every spec not yet finished; returns (spec, state) for each.
+
+    backend: "process" (`jobs` spawned processes on this host) or "ray" (Ray tasks, blightscout/experiment_ray.py:
+    a local Ray with `jobs` CPUs, or the cluster at `address`). Either way each run is isolated: its own private
+    bus (hub port 0: the kernel picks a free port at bind, bus.rendezvous) and its own directory."""
+    if backend not in ("process", "ray"):
+        raise ValueError(f"backend: must be 'process' or 'ray', got {backend!r}")
     out.mkdir(parents=True, exist_ok=True)
     todo = [s for s in specs if not _finished(s.directory(out))]
     done = [(s, "completed (earlier)") for s in specs if s not in todo]
@@ -74,34 +74,52 @@ def run_experiment(specs: list[RunSpec], out: Path, views: int, config_path: str
     if progress:
         for s, st in done:
             progress(len(results), len(specs), s, st)
-    ctx = multiprocessing.get_context("spawn")
-    args = []
+    prepared = []
     for s in todo:
         d = s.directory(out)
         if d.exists():  # an interrupted run: start it again from scratch
             for f in sorted(d.rglob("*"), reverse=True):
                 f.unlink() if f.is_file() else f.rmdir()
         d.mkdir(parents=True, exist_ok=True)
-        ov = {"run": {"planner": s.planner, "viewpoints": views, "seed": s.seed, "name": d.name,
-                      "record": False},
-              "sim": {"tree": s.tree, "seed": s.seed},
-              "drivers": {"arm": "simulated"},
-              "bus": {"hub": f"tcp/127.0.0.1:{_free_port()}"}}
-        if extra_overrides:
-            from blightscout.config_loader import merge
-            ov = merge(ov, extra_overrides)
-        args.append((s, (config_path, ov, str(d))))
+        prepared.append((s, run_overrides(s, views, d.name, extra_overrides), d))
+    if backend == "ray":
+        from blightscout.experiment_ray import run_on_ray
+
+        finished = run_on_ray(prepared, config_path, jobs, address)
+    else:
+        finished = _run_on_pool(prepared, config_path, jobs)
+    for s, state in finished:
+        results.append((s, state))
+        if progress:
+            progress(len(results), len(specs), s, state)
+    return results
+
+
+def run_overrides(spec: RunSpec, views: int, name: str, extra_overrides: dict | None = None) -> dict:
+    """The config overrides of one run: its planner, tree, seed and budget, the simulated arm, no recording,
+    a private bus; then the experiment's own `--set` overrides on top."""
+    ov = {"run": {"planner": spec.planner, "viewpoints": views, "seed": spec.seed, "name": name, "record": False},
+          "sim": {"tree": spec.tree, "seed": spec.seed},
+          "drivers": {"arm": "simulated"},
+          "bus": {"hub": "tcp/127.0.0.1:0"}}
+    if extra_overrides:
+        from blightscout.config_loader import merge
+        ov = merge(ov, extra_overrides)
+    return ov
+
+
+def _run_on_pool(prepared: list[tuple[RunSpec, dict, Path]], config_path: str | None, jobs: int
+                 ) -> Iterator[tuple[RunSpec, str]]:
+    """The process backend: each run in its own spawned process (never forked: Zenoh), in submission order."""
+    ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(processes=max(1, jobs), maxtasksperchild=1) as pool:
-        pending = [(s, pool.apply_async(_one_run, a)) for s, a in args]
+        pending = [(s, pool.apply_async(_one_run, (config_path, ov, str(d)))) for s, ov, d in prepared]
         for s, r in pending:
             try:
                 state = r.get()
             except Exception as e:  # noqa: BLE001 - one failed run must not lose the others
                 state = f"failed: {type(e).__name__}: {e}"
-            results.append((s, state))
-            if progress:
-                progress(len(results), len(specs), s, state)
-    return results
+            yield s, state
 
 
 def read_run_curves(run_dir: Path, views: int, coverage_column: str = "Coverage_Percent"

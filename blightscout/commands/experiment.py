@@ -19,10 +19,21 @@ def run(args: argparse.Namespace) -> int:
         for p in planners:
             for r in range(args.runs):
                 specs.append(RunSpec(tree=t, planner=p, run=r, seed=1000 * t + r if t == 0 else r))
+    if args.address and args.backend != "ray":
+        print("--address: only with --backend ray")
+        return 2
     out = Path(args.out)
     jobs = args.jobs or default_jobs()
+    where = f"{jobs} parallel processes"
+    if args.backend == "ray":
+        from blightscout.experiment_ray import RAY_HINT, ray_available
+
+        if not ray_available():
+            print(RAY_HINT)   # one line, before any run starts
+            return 2
+        where = f"Ray tasks on {args.address}" if args.address else f"Ray tasks on a local Ray with {jobs} CPUs"
     print(f"experiment: {len(specs)} SIMULATED runs ({len(trees)} trees x {len(planners)} planners x {args.runs}), "
-          f"{args.views} viewpoints each, {jobs} parallel processes -> {out}")
+          f"{args.views} viewpoints each, {where} -> {out}")
 
     def progress(done: int, total: int, spec: RunSpec, state: str) -> None:
         print(f"[{done}/{total}] tree {spec.tree} {spec.planner} run {spec.run}: {state}", flush=True)
@@ -33,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
         from blightscout.config_loader import merge
 
         overrides = merge(overrides, parse_override(text))
-    results = run_experiment(specs, out, args.views, args.config, jobs, overrides or None, progress)
+    results = run_experiment(specs, out, args.views, args.config, jobs, overrides or None, progress,
+                             backend=args.backend, address=args.address)
     failed = [(s, st) for s, st in results if st.startswith("failed")]
     table = write_outputs(out, aggregate(out, specs, args.views), args.views, trees, run_detectors(out, specs))
     print(table)
