@@ -128,6 +128,9 @@ class Node:
                 self.error = self.error or str(e)
                 self.ready.set()
                 raise
+            if self.error.startswith("bus:"):       # an earlier failed join that this retry got past
+                self.error = ""
+                self.ready.clear()
             self.session, self.joined_as = joined.session, joined.role
             if joined.hub != self.bus.hub:
                 self.bus = replace(self.bus, hub=joined.hub)

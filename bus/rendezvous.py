@@ -167,11 +167,15 @@ def _open_hub(cfg: BusConfig) -> Joined:
         raise
 
 
+def _no_hub(cfg: BusConfig) -> str:
+    return (f"bus: no hub at {cfg.hub}: nothing listens there (start `blightscout drivers`, or any blightscout "
+            "verb, on that host first)")
+
+
 def _open_member(cfg: BusConfig) -> Joined:
     if is_loopback(cfg.hub) and not _wait_listening(cfg.hub, cfg.connect_timeout_s):
         # refused on loopback for the whole timeout: say so, naming the cause (Zenoh would say "Timeout")
-        raise _NobodyThere(f"bus: no hub at {cfg.hub}: nothing listens there (start `blightscout drivers`, "
-                           "or any blightscout verb, on that host first)")
+        raise _NobodyThere(_no_hub(cfg))
     try:
         return Joined(open_session(cfg, role="member"), "member", cfg.hub)
     except zenoh.ZError as e:
@@ -180,8 +184,7 @@ def _open_member(cfg: BusConfig) -> Joined:
             raise BusStartError(f"bus: cannot join the hub {cfg.hub}: {text}") from None
         answered = _tcp_probe(cfg.hub)
         if answered is False:
-            raise _NobodyThere(f"bus: no hub at {cfg.hub}: nothing listens there (start `blightscout drivers`, "
-                               "or any blightscout verb, on that host first)") from None
+            raise _NobodyThere(_no_hub(cfg)) from None
         why = ("it accepts connections but refused this session: wrong user/password, TLS settings or mode?"
                if answered else f"no session within {cfg.connect_timeout_s:g} s ({text})")
         raise BusStartError(f"bus: cannot join the hub {cfg.hub}: {why}") from None
@@ -227,10 +230,5 @@ def join(cfg: BusConfig, role: Role = "auto") -> Joined:
     raise BusStartError(last)
 
 
-def private_bus(cfg: BusConfig, joined: Joined) -> BusConfig:
-    """`cfg` pointed at the hub `joined` actually uses (for the other nodes of the same run)."""
-    return replace(cfg, hub=joined.hub)
-
-
-__all__ = ["BusStartError", "Joined", "ROLES", "is_loopback", "join", "private_bus", "split_endpoint",
+__all__ = ["BusStartError", "Joined", "ROLES", "is_loopback", "join", "split_endpoint",
            "warn_if_exposed"]

@@ -238,7 +238,8 @@ class ReplayNode(Node):
         deadline = time.monotonic() + self.options.wait_for_subscribers_s
         while time.monotonic() < deadline and not self.stop_event.is_set():
             if all(p.matching_status.matching for p in self._pubs.values()):
-                time.sleep(0.2)   # matching is known before the subscriber's routes are complete
+                time.sleep(0.5)   # matching is known before the subscriber's routes are complete (margin
+                #                   for a loaded host)
                 return
             time.sleep(0.02)
 
