@@ -400,6 +400,8 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
 
             pipeline_node = Node("pipeline", bus, role="member").open()   # no hub: one line at once
             wait_for_drivers(pipeline_node, cfg.run.attach_timeout_s)
+            if progress:
+                print(f"bus: {bus.hub} (robot {bus.robot!r}): attached to the drivers running there", flush=True)
             _warm_kernels(cfg, term, robot, None)   # the drivers (and their camera) run elsewhere
         else:
             # the run's own hub: the configured one when free (viewers find it), else a private port; never
