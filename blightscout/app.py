@@ -336,6 +336,18 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
     return result
 
 
+def check_detector(cfg: AppConfig, detector: Any) -> None:
+    """Refuse, before anything moves, a SIMULATED detector (the oracle) with real cameras: it needs the
+    renderer's instance ids, so it would fail on the first real capture. ConfigError naming the key."""
+    if getattr(detector, "simulated", False) and cfg.drivers.cameras == "harvesters":
+        from blightscout.config_loader import ConfigError
+
+        raise ConfigError(f"{cfg.source}: perception.detector = {cfg.perception.detector!r} is the SIMULATED "
+                          "oracle, which only runs on simulated captures; real cameras need a network "
+                          "(perception.detector = \"model\" and perception.yolo.model_path, or inspect --model "
+                          "FILE.onnx) or \"none\"")
+
+
 def _free_name(run_dir: Path, pattern: str) -> str:
     n = 1
     while (run_dir / pattern.format(n)).exists():
@@ -364,14 +376,15 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
         probe_drivers(bus, cfg.run.attach_timeout_s)   # no hub / no drivers: one line, before anything slow
     scene = build_scene(cfg)
     owner.update(scene=scene.description)
-    robot = build_robot(cfg, cfg.run.speed_scale)
     eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
     stereo_model = stereo_model_for(cfg)
     perc_cfg, plan_cfg = seeded(cfg)
     perception = Perception(perc_cfg, stereo_model)      # a model's contract is checked here, before any motion
+    check_detector(cfg, perception.detector)
     from pipeline.perception.perception import detector_description
 
     owner.update(detector=detector_description(perception.detector))
+    robot = build_robot(cfg, cfg.run.speed_scale)
     start_k = restored.viewpoint + 1
     grid = restored.grid if restored.grid is not None else SemanticOccupancyGrid(scene.roi_min, scene.roi_max,
                                                                                  cfg.mapping)

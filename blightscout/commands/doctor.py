@@ -3,7 +3,7 @@
 Checks: the arm answers on its address (within [arm] connect_timeout_s) with no error, not stopped (state 4),
 in the mode the run will use, and prints its serial number, firmware and the joint-limit table in force; the
 trigger board answers `i` with `ih` and confirms its rate and flash duration (printed, WARN when unconfirmed);
-both cameras are found with the configured serial numbers (serial, model and pixel format printed), the calibration files load and agree, the ROI and
+both cameras are found with the configured serial numbers (serial, model and pixel format printed), the calibration files load and agree, the detector loads (a model: its classes, output shapes and a test inference) and suits the cameras (no SIMULATED oracle with real ones), the ROI and
 ground truth are valid, disk space for recordings, the clock, and the reachability map cache. With the
 embedded simulation default the same checks run against the fake devices (started for the check), so the
 command itself is exercised without hardware.
@@ -150,6 +150,14 @@ def run(args: argparse.Namespace) -> int:
             k = sm.rectified_intrinsics()
             return OK, f"{k.width}x{k.height}, rectified f {k.fx:.1f} px, baseline {sm.baseline_m * 1000:.1f} mm"
 
+        def detector() -> tuple[str, str]:
+            from blightscout.app import check_detector
+            from pipeline.perception.perception import detector_description, make_detector
+
+            det = make_detector(cfg.perception)      # a model: its whole contract (classes, shapes, a test run)
+            check_detector(cfg, det)
+            return OK, detector_description(det)
+
         def scene() -> tuple[str, str]:
             s = build_scene(cfg)
             gt = "no ground truth (coverage only)" if s.ground_truth is None else \
@@ -180,7 +188,8 @@ def run(args: argparse.Namespace) -> int:
                          " — or run `blightscout workspace build` now"
 
         for name, fn in (("arm", arm), ("trigger board", trigger), ("cameras", cameras),
-                         ("calibration", calibration), ("scene", scene), ("disk", disk), ("clock", clock),
+                         ("calibration", calibration), ("detector", detector), ("scene", scene), ("disk", disk),
+                         ("clock", clock),
                          ("workspace", workspace)):
             _check(name, fn, results)
     failed = [r for r in results if r[0] == FAIL]

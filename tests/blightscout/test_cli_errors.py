@@ -161,6 +161,7 @@ def _failed_run(files: Path, *needles: str) -> None:
 def test_inspect_with_a_missing_serial_port_leaves_a_run_that_says_failed(files):
     r = _cli(files, "inspect", *SMALL, *_free_hub(), "--out", "runs", "--set", "drivers.arm='simulated'",
              "--set", "drivers.trigger='serial'", "--set", "drivers.cameras='harvesters'",
+             "--set", "perception.detector='none'",          # real cameras refuse the SIMULATED oracle first
              "--set", "trigger.port='/dev/ttyNOPE'", "--set", "scene.roi_min_m=[-0.6,-1.4,0.1]",
              "--set", "scene.roi_max_m=[0.6,-0.6,2.0]")
     _one_error_line(r, EXIT_FAILED, "/dev/ttyNOPE")
