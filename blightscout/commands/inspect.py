@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 from blightscout.commands.common import config_from_args
@@ -38,6 +39,11 @@ def flag_overrides(args: argparse.Namespace) -> dict:
     return {k: v for k, v in (("run", run), ("sim", sim), ("perception", perception)) if v}
 
 
+def _terminate_as_ctrl_c(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
+    """SIGTERM takes Ctrl-C's path: the arm stops first, the outputs are written, the run can be resumed."""
+    raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
     from blightscout.app import run_inspection
 
@@ -56,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
     det = f"model {cfg.perception.yolo.model_path}" if det in ("model", "yolo") else det
     print(f"blightscout inspect{sim}: {cfg.run.planner} planner, {cfg.run.viewpoints} viewpoints, detector "
           f"{det} -> {run_dir}")
+    signal.signal(signal.SIGTERM, _terminate_as_ctrl_c)   # `kill`, systemd, a closed session: stop like Ctrl-C
     result = run_inspection(cfg, run_dir, resume_from=resume)
     f1 = "" if result.mean_f1 is None else f", mean F1 {result.mean_f1:.3f}"
     print(f"{result.state}: {result.reason}")

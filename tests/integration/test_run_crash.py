@@ -235,7 +235,7 @@ def test_a_resume_interrupted_before_its_first_view_keeps_its_place(tmp_path):
     state = json.loads((run_dir / "checkpoint" / "state.json").read_text())
     committed = state["viewpoint"]
     metrics_before = (run_dir / "metrics.csv").read_bytes()[:state["lengths"]["metrics.csv"]]
-    for _ in range(2):      # twice: a resume interrupted before its first view, then the same again
+    for stop in (signal.SIGINT, signal.SIGTERM):   # twice: Ctrl-C, then `kill` (SIGTERM), each before a view
         p = _start(tmp_path, _resume(tmp_path, run_dir))
         n_segments = len(json.loads((run_dir / "run.json").read_text())["segments"])
         while p.poll() is None:       # Ctrl-C as soon as the new segment is running, before any new view
@@ -243,7 +243,7 @@ def test_a_resume_interrupted_before_its_first_view_keeps_its_place(tmp_path):
             if len(segs) > n_segments:
                 break
             time.sleep(0.01)
-        p.send_signal(signal.SIGINT)
+        p.send_signal(stop)
         out, _ = p.communicate(timeout=120)
         assert p.returncode == 130, out[-3000:]
         st = json.loads((run_dir / "run.json").read_text())
