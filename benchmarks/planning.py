@@ -88,13 +88,13 @@ def main(argv: list[str]) -> None:
     patterns = {"paper 32": RayPatternOptions(),
                 "centred 128 (4x)": RayPatternOptions(pattern="centered", grid_u=16, grid_v=8)}
     rows = []
-    for planner_name in ("volumetric", "semantic"):
+    for planner_name in ("volumetric", "semantic", "informative"):
         for pat_name, pat in patterns.items():
             for filt_name, feas in (("prefilter", robot), ("all", _NoPrefilter(robot))):
                 cfg = PlannerConfig(gain=GainOptions(rays=pat),
                                     selection=SelectionOptions(min_information_gain=0.0, max_feasibility_attempts=50))
                 planner = make_planner(planner_name, cfg, feas)
-                state = PlannerState(T0, HOME_Q)
+                state = PlannerState(T0, HOME_Q, history=[T0])   # informative rates the views taken
                 planner.next_viewpoint(grid, state)            # warm-up (numba, caches)
                 samples = []
                 for _ in range(args.repeat):

@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
   blightscout inspect --resume runs/20260101-120000-inspect
 """)
     _config_args(p)
-    p.add_argument("--planner", choices=["baseline", "volumetric", "semantic"],
+    p.add_argument("--planner", choices=["baseline", "volumetric", "semantic", "informative"],
                    help="viewpoint planner (default: [run] planner, semantic)")
     p.add_argument("--views", type=int, metavar="N",
                    help="view budget, viewpoint 0 is the start pose (default: [run] viewpoints, 30)")

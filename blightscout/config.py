@@ -48,7 +48,8 @@ class RunConfig:
         name: label of the run directory `<output_dir>/<timestamp>-<name>`.
         output_dir: where run directories are created.
         viewpoints: the view budget (the first observation from the start pose counts as viewpoint 0).
-        planner: "baseline", "volumetric" or "semantic".
+        planner: "baseline", "volumetric", "semantic" (the paper's) or "informative" (ours: detection-aware NBV,
+            pipeline/planning/informative.py).
         dry_run: plan and show every viewpoint, move nothing.
         speed_scale: scales the arm's velocity/acceleration/jerk limits, 0 < s <= 1.
         record: write recording.mcap of every topic into the run directory.
@@ -65,7 +66,7 @@ class RunConfig:
     name: str = "inspect"
     output_dir: str = "runs"
     viewpoints: int = 30
-    planner: Literal["baseline", "volumetric", "semantic"] = "semantic"
+    planner: Literal["baseline", "volumetric", "semantic", "informative"] = "semantic"
     dry_run: bool = False
     speed_scale: float = 1.0
     record: bool = True

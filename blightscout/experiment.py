@@ -218,12 +218,12 @@ def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[
         w = csv.writer(f)
         w.writerow(["planner", "runs", "f1_mean", "f1_std", "coverage_mean", "coverage_std",
                     "coverage_paper_metric_mean", "coverage_paper_metric_std", "paper_f1", "paper_coverage", "trees"])
-        for planner in ("baseline", "volumetric", "semantic"):
+        for planner in ("baseline", "volumetric", "semantic", "informative"):
             a = agg.get(planner)
             if a is None:
                 continue
             k = views - 1
-            pf, pc = PAPER_SIM[planner]
+            pf, pc = PAPER_SIM.get(planner, (np.nan, np.nan))   # informative is ours: no paper numbers
             pm = np.nan if a.cov_paper_curve is None else a.cov_paper_curve[k]
             psd = np.nan if a.cov_paper_std is None else a.cov_paper_std[k]
             paper_metric = "n/a" if np.isnan(pm) else f"{pm:.2f} ± {psd:.2f}"
@@ -241,7 +241,7 @@ def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"baseline": "tab:gray", "volumetric": "tab:blue", "semantic": "tab:red"}
+    colors = {"baseline": "tab:gray", "volumetric": "tab:blue", "semantic": "tab:red", "informative": "tab:green"}
     for key, ylabel, fname in (("f1", "mean F1", "experiment_f1.png"), ("cov", "coverage [%]", "experiment_coverage.png")):
         fig, ax = plt.subplots(figsize=(7, 4.5))
         for planner, a in agg.items():

@@ -4,15 +4,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pipeline.planning.planner import PLANNER_NAMES
+
 from blightscout.experiment import RunSpec, aggregate, default_jobs, run_detectors, run_experiment, write_outputs
 
 
 def run(args: argparse.Namespace) -> int:
     trees = [int(t) for t in args.trees.split(",") if t.strip()]
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
-    bad = [p for p in planners if p not in ("baseline", "volumetric", "semantic")]
+    bad = [p for p in planners if p not in PLANNER_NAMES]
     if bad:
-        print(f"--planners: unknown planner(s) {', '.join(bad)} (baseline, volumetric, semantic)")
+        print(f"--planners: unknown planner(s) {', '.join(bad)} ({', '.join(PLANNER_NAMES)})")
         return 2
     specs = []
     for t in trees:

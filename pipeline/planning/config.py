@@ -6,6 +6,7 @@
     [planning.gain.rays]   pipeline.planning.rays.RayPatternOptions
     [planning.selection]   SelectionOptions (min IG, stop rule, iteration and feasibility bounds)
     [planning.baseline]    BaselineOptions
+    [planning.informative] pipeline.planning.detection_model.InformativeOptions (our detection-aware NBV)
 
 Defaults are the paper's experiment values (reference/UPSTREAM.md §2, appendix) except where a field says
 it bounds something the paper left unbounded.
@@ -15,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from pipeline.planning.candidates import CandidateOptions
+from pipeline.planning.detection_model import InformativeOptions
 from pipeline.planning.gain import GainOptions
 
 STOP_RULES = ("popped", "best_gain")
@@ -90,6 +92,7 @@ class PlanningConfig:
     gain: GainOptions = field(default_factory=GainOptions)
     selection: SelectionOptions = field(default_factory=SelectionOptions)
     baseline: BaselineOptions = field(default_factory=BaselineOptions)
+    informative: InformativeOptions = field(default_factory=InformativeOptions)
 
 
 #: The name the planners' code uses.

@@ -14,6 +14,8 @@
   min_information_gain (paper rule) or no candidate is feasible.
 * semantic (§2.5): like volumetric, but the hemisphere targets are occupied voxels with confidence <= tau
   (an empty set does not stop the run) and the gain is the semantic IG with weight beta.
+* informative (ours, pipeline/planning/informative.py): detection-aware NBV, symptom clusters as targets
+  with P(real), utility = unknown space + expected detect/no-detect information + better looks.
 
 Stop rule (§9 item 22): the paper stops when the *popped* (utility-max) candidate has IG < min IG, so one
 high-utility low-gain candidate can end a run early. ``stop_rule = "best_gain"`` (the fix) drops
@@ -49,7 +51,7 @@ from pipeline.planning.config import (  # noqa: F401 - re-exported: the options 
 from pipeline.planning.gain import InformationGain
 from pipeline.planning.geometry import check_pose, make_pose
 
-PLANNER_NAMES = ("baseline", "volumetric", "semantic")
+PLANNER_NAMES = ("baseline", "volumetric", "semantic", "informative")
 
 
 # ---------------------------------------------------------------------------------------------- state/decisions
@@ -428,8 +430,8 @@ class NbvPlanner(_GridMixin):
                     f"({len(order)} scored)")
 
 
-def make_planner(name: str, cfg: PlanningConfig | None, feasibility: Feasibility) -> BaselinePlanner | NbvPlanner:
-    """The planner called `name` ("baseline", "volumetric" or "semantic") with config cfg."""
+def make_planner(name: str, cfg: PlanningConfig | None, feasibility: Feasibility) -> Planner:
+    """The planner called `name` ("baseline", "volumetric", "semantic" or "informative") with config cfg."""
     cfg = cfg or PlanningConfig()
     if not hasattr(feasibility, "check"):
         raise TypeError(f"feasibility: needs a check(T_map_cam, q_current) method, got {type(feasibility).__name__}")
@@ -437,4 +439,8 @@ def make_planner(name: str, cfg: PlanningConfig | None, feasibility: Feasibility
         return BaselinePlanner(cfg, feasibility)
     if name in ("volumetric", "semantic"):
         return NbvPlanner(name, cfg, feasibility)
+    if name == "informative":
+        from pipeline.planning.informative import InformativePlanner   # it builds on this module
+
+        return InformativePlanner(cfg, feasibility)
     raise ValueError(f"planner name: must be one of {PLANNER_NAMES}, got {name!r}")

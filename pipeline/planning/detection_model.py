@@ -1,0 +1,128 @@
+"""The informative planner's detection model and utility math (formulas: pipeline/planning/informative.py).
+
+View quality q(v, c) of a camera pose for a symptom cluster, the expected information of a detect / no-detect
+outcome I(p, q), and the utility of a set of views in which a cluster counts once at its best quality.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import xlogy
+
+
+@dataclass(frozen=True)
+class InformativeOptions:
+    """The informative planner (`[planning.informative]`); see the module docstring for the formulas.
+
+    Fields:
+        detect_max: P(detect | real) of an ideal look (q = 1), in (false_alarm, 1].
+        false_alarm: P(detect | not real), any look, in [0, 1).
+        ideal_distance_m / distance_sigma_m: the distance term's centre and width, metres.
+        incidence_floor: smallest incidence factor (a grazing or back-facing look still sees a little).
+        occluded_factor: quality factor of a look whose ray to the cluster is blocked, in [0, 1].
+        occlusion_tolerance_m: a hit closer to the cluster's centre than this is the cluster itself.
+        w_volumetric, w_information, w_quality: weights of the three utility terms (>= 0).
+        uncertain_min / uncertain_max: clusters with p in this range get views of their own.
+        view_radius_min_m / view_radius_max_m: distance of those views from the cluster's centre, metres.
+        views_per_cluster: views generated around each uncertain cluster.
+        lookahead_top_k: best single views rescored with the lookahead (0 = plain greedy).
+        lookahead_pool: second views considered for each of them.
+        lookahead_discount: weight of the second view's marginal utility.
+    """
+
+    detect_max: float = 0.9
+    false_alarm: float = 0.05
+    ideal_distance_m: float = 0.35
+    distance_sigma_m: float = 0.15
+    incidence_floor: float = 0.2
+    occluded_factor: float = 0.1
+    occlusion_tolerance_m: float = 0.06
+    w_volumetric: float = 1.0
+    w_information: float = 2.0
+    w_quality: float = 1.0
+    uncertain_min: float = 0.05
+    uncertain_max: float = 0.95
+    view_radius_min_m: float = 0.25
+    view_radius_max_m: float = 0.45
+    views_per_cluster: int = 6
+    lookahead_top_k: int = 8
+    lookahead_pool: int = 32
+    lookahead_discount: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.false_alarm < self.detect_max <= 1.0:
+            raise ValueError(f"false_alarm, detect_max: need 0 <= false_alarm < detect_max <= 1, got "
+                             f"{self.false_alarm}, {self.detect_max}")
+        for name in ("distance_sigma_m", "view_radius_min_m"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not self.view_radius_min_m <= self.view_radius_max_m:
+            raise ValueError(f"view_radius_max_m: must be >= view_radius_min_m, got {self.view_radius_max_m}")
+        for name in ("incidence_floor", "occluded_factor", "uncertain_min", "uncertain_max"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name}: must be in [0, 1], got {getattr(self, name)}")
+        for name in ("w_volumetric", "w_information", "w_quality", "lookahead_discount", "occlusion_tolerance_m"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        for name in ("views_per_cluster", "lookahead_top_k", "lookahead_pool"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name}: must be an integer >= 0, got {v!r}")
+
+
+# ---------------------------------------------------------------------------------------------- the math
+def binary_entropy(p: np.ndarray) -> np.ndarray:
+    """H(p) = -p log2 p - (1 - p) log2 (1 - p), bits, elementwise (exactly 0 at p = 0 and 1)."""
+    p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
+    return -(xlogy(p, p) + xlogy(1.0 - p, 1.0 - p)) / math.log(2.0)
+
+
+def detection_information(p_real: np.ndarray, quality: np.ndarray, options: InformativeOptions) -> np.ndarray:
+    """I(p, q): expected information (bits) of one detect / no-detect outcome about a cluster being real,
+    for P(real) p and view quality q (broadcast), under the detection model of the module docstring."""
+    p = np.clip(np.asarray(p_real, dtype=np.float64), 0.0, 1.0)
+    pfa = options.false_alarm
+    pd = pfa + (options.detect_max - pfa) * np.clip(np.asarray(quality, dtype=np.float64), 0.0, 1.0)
+    p_detect = p * pd + (1.0 - p) * pfa
+    return binary_entropy(p_detect) - p * binary_entropy(pd) - (1.0 - p) * binary_entropy(np.full_like(pd, pfa))
+
+
+def view_quality(T_map_cam: np.ndarray, centres: np.ndarray, axis_point: np.ndarray, half_fov_rad: float,
+                 options: InformativeOptions, occluded: np.ndarray | None = None) -> np.ndarray:
+    """q (N, C) of camera poses T_map_cam (N,4,4) for cluster centres (C,3), map frame; the surface normal
+    of a cluster is the horizontal direction from the vertical line through axis_point (3,) to it;
+    occluded (N, C) bool marks blocked looks (None: none). Formula in the module docstring."""
+    T = np.asarray(T_map_cam, dtype=np.float64).reshape(-1, 4, 4)
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 3)
+    to_c = c[None, :, :] - T[:, None, :3, 3]                       # (N, C, 3) camera -> cluster
+    d = np.linalg.norm(to_c, axis=2)
+    u = to_c / np.maximum(d, 1e-9)[..., None]
+    f_dist = np.exp(-((d - options.ideal_distance_m) ** 2) / (2.0 * options.distance_sigma_m ** 2))
+    cos_axis = np.einsum("nck,nk->nc", u, T[:, :3, 2])
+    a = np.arccos(np.clip(cos_axis, -1.0, 1.0))
+    f_axis = np.maximum(0.0, 1.0 - (a / half_fov_rad) ** 2)
+    normal = c - np.asarray(axis_point, dtype=np.float64).reshape(3)
+    normal[:, 2] = 0.0
+    normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-9)[:, None]
+    cos_inc = np.einsum("nck,ck->nc", -u, normal)
+    f_inc = np.maximum(options.incidence_floor, cos_inc)
+    q = f_dist * f_axis * f_inc
+    if occluded is not None:
+        q = np.where(occluded, q * options.occluded_factor, q)
+    return q
+
+
+def set_utility(vol_norm: np.ndarray, quality: np.ndarray, p_real: np.ndarray, q_history: np.ndarray,
+                options: InformativeOptions) -> float | np.ndarray:
+    """U(S) without the motion cost: vol_norm (..., S) normalised volumetric gains of the set's views,
+    quality (..., S, C) their qualities for the C clusters, p_real (C,), q_history (C,) the best quality
+    already seen; a cluster counts once, at its best quality in the set. Leading axes are a batch of sets
+    (a float for one set)."""
+    vol_norm, quality = np.asarray(vol_norm, dtype=np.float64), np.asarray(quality, dtype=np.float64)
+    q_best = quality.max(axis=-2) if quality.shape[-2] else np.zeros(quality.shape[:-2] + p_real.shape)
+    info = detection_information(p_real, q_best, options).sum(axis=-1)
+    better = np.maximum(0.0, q_best - q_history).sum(axis=-1)
+    u = options.w_volumetric * vol_norm.sum(axis=-1) + options.w_information * info + options.w_quality * better
+    return float(u) if np.ndim(u) == 0 else u

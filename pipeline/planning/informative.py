@@ -1,0 +1,231 @@
+"""`informative`: a detection-aware next-best-view planner (ours, not the paper's).
+
+The paper's planners score a view by the unknown space its rays cross (volumetric) plus, for semantic NBV, a
+small term for low-confidence voxels their rays end on. This one treats every symptom cluster of the map
+(6-connected voxels of one symptom class, pipeline.mapping.clusters; never bark) as a target of its own that
+is real with probability p = its mean fused confidence, and asks how much a view would tell about it.
+
+View quality of camera pose v for a cluster centred at c (map frame, metres), in [0, 1]:
+
+    q(v, c) = f_dist * f_axis * f_inc * f_occ
+    f_dist  = exp(-(d - ideal_distance_m)^2 / (2 distance_sigma_m^2)),   d = |c - p_v|
+    f_axis  = max(0, 1 - (a / a_max)^2),  a = angle of c off the optical axis, a_max = half the smaller FOV
+    f_inc   = max(incidence_floor, cos i), i = angle between the ray back to the camera and the surface
+              normal, estimated as the horizontal direction from the ROI's vertical centre line to c (the
+              map keeps no normals; an orchard tree's outer surfaces face outwards)
+    f_occ   = occluded_factor if the map's ray from p_v to c stops at an occupied voxel more than
+              occlusion_tolerance_m before c, else 1
+
+Detection model: P(detect | real) = pfa + (detect_max - pfa) q, P(detect | not real) = pfa (false_alarm).
+The expected information of the detect / no-detect outcome about "the cluster is real" (mutual information,
+bits) is
+
+    I(p, q) = H(p P_d + (1 - p) pfa) - p H(P_d) - (1 - p) H(pfa),   H the binary entropy.
+
+Utility of a set S of views (the chosen one and, for the lookahead, one more); a cluster counts once, at its
+best quality q_c(S) = max over v in S:
+
+    U(S) = w_volumetric * sum_v g_v / g_max + w_information * sum_c I(p_c, q_c(S))
+           + w_quality * sum_c max(0, q_c(S) - q_c(history)) - alpha * |p_now - p_first|
+
+with g_v the volumetric gain (mean unknown samples per ray, pipeline.planning.gain), normalised by the
+step's best g_max so the unknown-space term lies in [0, 1]; q_c(history) the best quality among the views
+already taken (PlannerState.history, so a resumed run knows them). Selection is greedy with a one-step
+lookahead: the lookahead_top_k best single views are rescored by U({v}) + lookahead_discount * max over w
+of [U({v, w}) - U({v})] (w among the top lookahead_pool by single utility; marginal gains of a coverage-
+type set function: submodular greedy, Krause & Guestrin), and tried for feasibility in that order, then
+the rest by single utility.
+
+Candidates: the paper's midplane grid x spherical caps, hemisphere views around k-means centres of the
+frontier voxels (coverage), and views at view_radius_min_m..view_radius_max_m (0.25-0.45 m) around each
+uncertain cluster (p in [uncertain_min, uncertain_max]); the last are tagged "low_confidence".
+Stops when there are neither frontier voxels nor clusters left to look at, or nothing is reachable or
+feasible. Grounding: Zaenker et al. 2023 (arXiv 2303.03048), Burusa et al. 2023 (arXiv 2306.09801),
+semantic mutual-information mapping (SSMI).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from pipeline.planning.candidates import (
+    SOURCE_FRONTIER,
+    SOURCE_LOW_CONFIDENCE,
+    SOURCE_NAMES,
+    CandidateSet,
+    grid_with_caps,
+    hemisphere_views,
+)
+from pipeline.planning.clustering import cluster_targets, sphere_prefilter
+from pipeline.planning.config import PlanningConfig
+from pipeline.planning.detection_model import (
+    InformativeOptions,
+    detection_information,
+    set_utility,
+    view_quality,
+)
+from pipeline.planning.feasibility import Feasibility, reachable_mask, workspace_sphere
+from pipeline.planning.gain import InformationGain
+from pipeline.planning.planner import (
+    CandidateSummary,
+    PlannerState,
+    ScoredCandidate,
+    StopDecision,
+    StopReason,
+    ViewpointDecision,
+    _GridMixin,
+    _reached_pose,
+    _roi,
+    _Timer,
+    _voxel_points,
+)
+
+
+# ---------------------------------------------------------------------------------------------- the planner
+class InformativePlanner(_GridMixin):
+    """Detection-aware NBV (`--planner informative`); see the module docstring."""
+
+    name = "informative"
+
+    def __init__(self, config: PlanningConfig, feasibility: Feasibility) -> None:
+        self.config = config
+        self.options: InformativeOptions = config.informative
+        self.feasibility = feasibility
+        self.gain = InformationGain(config.gain)
+        cam = config.gain.camera
+        self.half_fov_rad = math.radians(min(cam.hfov_deg, cam.vfov_deg)) / 2.0
+        self._grid_layout = None
+        self._R_ref = None
+        self._rng = np.random.default_rng(config.candidates.seed)
+
+    def reset(self) -> None:
+        super().reset()
+        self._rng = np.random.default_rng(self.config.candidates.seed)
+
+    def _occluded(self, grid: Any, T: np.ndarray, centres: np.ndarray, candidate_q: np.ndarray) -> np.ndarray:
+        """(N, C) bool: the map's ray from each camera to each cluster centre stops at an occupied voxel more
+        than occlusion_tolerance_m before it (only pairs with candidate_q > 0 are cast)."""
+        occ = np.zeros(candidate_q.shape, dtype=bool)
+        ni, ci = np.nonzero(candidate_q > 0.0)
+        if len(ni) == 0:
+            return occ
+        origins = T[ni, :3, 3]
+        to_c = centres[ci] - origins
+        dist = np.linalg.norm(to_c, axis=1)
+        res = grid.cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(to_c / dist[:, None]),
+                             float(dist.max()), self.config.gain.ray_step_m)
+        hit_d = np.asarray(res.hit_distance_m, dtype=np.float64)
+        occ[ni, ci] = np.asarray(res.hit, dtype=bool) & (hit_d < dist - self.options.occlusion_tolerance_m)
+        return occ
+
+    def _quality(self, grid: Any, T: np.ndarray, centres: np.ndarray, axis_point: np.ndarray) -> np.ndarray:
+        """q (N, C) with occlusion: the geometric quality first, then the map's rays for the looks that
+        could matter (q > 0)."""
+        q = view_quality(T, centres, axis_point, self.half_fov_rad, self.options)
+        return np.where(self._occluded(grid, T, centres, q), q * self.options.occluded_factor, q)
+
+    def next_viewpoint(self, grid: Any, state: PlannerState) -> ViewpointDecision | StopDecision:
+        timer = _Timer()
+        summary = CandidateSummary()
+        sel, opt, io = self.config.selection, self.config.candidates, self.options
+
+        def stop(reason: str, detail: str) -> StopDecision:
+            summary.timings_s = timer.finish()
+            return StopDecision(reason, detail, summary)
+
+        if sel.max_iterations is not None and state.iteration >= sel.max_iterations:
+            return stop(StopReason.MAX_ITERATIONS, f"informative: {sel.max_iterations} viewpoints planned")
+        t = time.perf_counter()
+        layout = self._layout(grid, state)
+        roi_min, roi_max = _roi(grid)
+        axis_point = 0.5 * (roi_min + roi_max)
+        clusters = list(grid.clusters())
+        centres = np.array([c.centroid for c in clusters], dtype=np.float64).reshape(-1, 3)
+        p_real = np.clip(np.array([c.mean_confidence for c in clusters], dtype=np.float64), 0.0, 1.0)
+        frontier = _voxel_points(grid, grid.frontier_voxels(include_occupied=sel.frontiers_include_occupied))
+        if len(frontier) == 0 and len(clusters) == 0:
+            return stop(StopReason.NO_FRONTIERS, "informative: no frontier voxels and no symptom clusters left")
+        sphere = workspace_sphere(self.feasibility)
+        kept = frontier[sphere_prefilter(frontier, *(sphere if sphere else (None, None)), opt.sphere_margin_m)]
+        summary.n_targets = (len(frontier) + len(clusters), len(kept) + len(clusters))
+        f_centres = cluster_targets(kept, opt.voxels_per_cluster, opt.seed, opt.kmeans_max_iterations,
+                                    opt.kmeans_tolerance_m)
+        uncertain = centres[(p_real >= io.uncertain_min) & (p_real <= io.uncertain_max)]
+        summary.n_clusters = len(f_centres) + len(uncertain)
+        near = replace(opt, view_radius_min_m=io.view_radius_min_m, view_radius_max_m=io.view_radius_max_m,
+                       views_per_cluster=io.views_per_cluster)
+        cands = CandidateSet.concatenate([
+            grid_with_caps(layout.positions, self._R_ref, opt),
+            hemisphere_views(f_centres, self._R_ref, opt, self._rng, SOURCE_FRONTIER),
+            hemisphere_views(uncertain, self._R_ref, near, self._rng, SOURCE_LOW_CONFIDENCE)])
+        summary.generated = cands.counts_by_source()
+        if len(cands) == 0:
+            return stop(StopReason.NO_CANDIDATES, "informative: no candidates generated")
+        cands = cands.subset(np.flatnonzero(reachable_mask(self.feasibility, cands.T_map_cam)))
+        summary.n_reachable = len(cands)
+        t = timer.add("generation", t)
+        if len(cands) == 0:
+            return stop(StopReason.NO_REACHABLE, "informative: none of the candidates is reachable")
+
+        T = cands.T_map_cam
+        vol = self.gain.compute(grid, T).volumetric
+        vol_norm = vol / vol.max() if vol.max() > 0 else np.zeros_like(vol)
+        q = self._quality(grid, T, centres, axis_point)                               # (N, C)
+        hist = np.asarray(state.history, dtype=np.float64).reshape(-1, 4, 4)
+        q_hist = self._quality(grid, hist, centres, axis_point).max(axis=0) if len(hist) and len(centres) \
+            else np.zeros(len(centres))
+        info = detection_information(p_real[None], q, io) if len(centres) else np.zeros((len(T), 0))
+        better = np.maximum(0.0, q - q_hist[None])
+        score = io.w_volumetric * vol_norm + io.w_information * info.sum(1) + io.w_quality * better.sum(1)
+        utility = self.gain.utility(score, T, np.asarray(state.T_map_cam)[:3, 3])
+        order = np.argsort(-utility, kind="stable")
+        summary.best_gain = float(score.max())
+        summary.best_utility = float(utility.max())
+        if io.lookahead_top_k and len(centres):
+            head, pool = order[:io.lookahead_top_k], order[:io.lookahead_pool]
+            ahead = np.empty(len(head))
+            for k, i in enumerate(head):
+                others = pool[pool != i]
+                single = set_utility(vol_norm[[i]], q[[i]], p_real, q_hist, io)
+                pairs = set_utility(np.stack([np.full(len(others), vol_norm[i]), vol_norm[others]], axis=1),
+                                    np.stack([np.broadcast_to(q[i], q[others].shape), q[others]], axis=1),
+                                    p_real, q_hist, io)          # (P,): {i, j} for every j of the pool
+                ahead[k] = utility[i] + io.lookahead_discount * (float(pairs.max()) - single if len(others) else 0.0)
+            order = np.concatenate([head[np.argsort(-ahead, kind="stable")], order[io.lookahead_top_k:]])
+        t = timer.add("gain", t)
+
+        outcome: dict[int, bool] = {}
+
+        def report() -> None:
+            top = np.argsort(-utility, kind="stable")[:sel.report_top_k]
+            summary.top = [ScoredCandidate(T[j].copy(), float(score[j]), float(utility[j]),
+                                           SOURCE_NAMES[int(cands.source[j])], outcome.get(int(j))) for j in top]
+
+        for rank, i in enumerate(order):
+            if sel.max_feasibility_attempts is not None and summary.n_attempted >= sel.max_feasibility_attempts:
+                break
+            summary.n_attempted += 1
+            qj = self.feasibility.check(T[i], state.q_current)
+            outcome[int(i)] = qj is not None
+            if qj is None:
+                summary.n_infeasible += 1
+                continue
+            timer.add("feasibility", t)
+            report()
+            summary.chosen_rank = rank
+            summary.chosen_source = SOURCE_NAMES[int(cands.source[i])]
+            summary.timings_s = timer.finish()
+            return ViewpointDecision(
+                T[i].copy(), np.asarray(qj, dtype=np.float64), float(score[i]), float(utility[i]),
+                f"informative: rank {rank} of {len(order)} (source {summary.chosen_source}, unknown "
+                f"{vol_norm[i]:.2f}, detection information {info[i].sum() if info.size else 0.0:.3f} bits, "
+                f"better looks {better[i].sum() if better.size else 0.0:.2f}, {len(centres)} clusters)",
+                summary, _reached_pose(self.feasibility, qj))
+        timer.add("feasibility", t)
+        report()
+        return stop(StopReason.NO_FEASIBLE, f"informative: no feasible candidate among {summary.n_attempted} "
+                                            f"tried ({len(order)} scored)")
