@@ -59,11 +59,19 @@ def _dataset(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"blightscout sim dataset: {e} (--size is WxH, e.g. 448x336)", file=sys.stderr)
         return 2
-    summary = write_dataset(opts, args.out, print_progress)
+    try:
+        summary = write_dataset(opts, args.out, print_progress)
+    except FileExistsError as e:
+        print(f"blightscout sim dataset: {e}", file=sys.stderr)
+        return 2
     for split, c in summary["splits"].items():
         lines = ", ".join(f"{n} {k}" for k, n in c["label_lines"].items())
-        print(f"SIMULATED {split}: {c['images']} images of {c['trees']} trees (seeds {c['tree_seeds'][0]}-"
-              f"{c['tree_seeds'][-1]}), {c['images_with_symptoms']} with symptoms; label polygons: {lines}"
-              if c["trees"] else f"SIMULATED {split}: no trees")
+        if not c["trees"]:
+            print(f"SIMULATED {split}: no trees")
+            continue
+        first, last = c["tree_seeds"][0], c["tree_seeds"][-1]
+        trees = f"1 tree (seed {first})" if first == last else f"{c['trees']} trees (seeds {first}-{last})"
+        print(f"SIMULATED {split}: {c['images']} images of {trees}, {c['images_with_symptoms']} with symptoms; "
+              f"label polygons: {lines}")
     print(f"data YAML: {args.out}/data.yaml")
     return 0

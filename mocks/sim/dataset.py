@@ -90,6 +90,8 @@ class DatasetOptions:
                              f"{self.min_distance_m}, {self.max_distance_m}")
         if not 0.0 <= self.symptom_view_fraction <= 1.0:
             raise ValueError(f"symptom_view_fraction: must be in [0, 1], got {self.symptom_view_fraction}")
+        if min(self.width, self.height) < 32:
+            raise ValueError(f"processing size: must be at least 32 x 32, got {self.width}x{self.height}")
         if self.width > self.raw_width or self.height > self.raw_height:
             raise ValueError(f"processing size {self.width}x{self.height} exceeds the rendered "
                              f"{self.raw_width}x{self.raw_height}")
@@ -209,6 +211,9 @@ def write_dataset(options: DatasetOptions, out: str | Path,
 
     o = options
     out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        # files of an earlier, larger set would stay beside the new ones and mix into training
+        raise FileExistsError(f"{out}: exists and is not an empty directory; write the dataset to a new one")
     sm = StereoModel(scaled_camera_info(load_camera_info(RIG_LEFT), o.raw_width, o.raw_height),
                      scaled_camera_info(load_camera_info(RIG_RIGHT), o.raw_width, o.raw_height))
     rectifier = Rectifier(sm, o.width, o.height, o.rectify_method)

@@ -80,11 +80,21 @@ def test_same_options_same_files_and_progress_is_shown(tiny, tmp_path, capsys):
     assert _digest(again) == _digest(tiny)
 
 
-def test_reserved_seeds_are_refused_in_one_line(tmp_path, capsys):
-    assert main(["sim", "dataset", "--out", str(tmp_path / "x"), "--seed", "3"]) == 2
+@pytest.mark.parametrize("args, needle", [(["--seed", "3"], "seed: must be >= 100"),
+                                          (["--size", "16x16"], "at least 32 x 32"),
+                                          (["--size", "448"], "--size is WxH")])
+def test_bad_options_are_refused_in_one_line(tmp_path, capsys, args, needle):
+    assert main(["sim", "dataset", "--out", str(tmp_path / "x"), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "seed: must be >= 100" in err[0]
+    assert len(err) == 1 and needle in err[0]
     assert not (tmp_path / "x").exists()
+
+
+def test_a_non_empty_output_directory_is_refused(tiny, capsys):
+    before = _digest(tiny)
+    assert main(["sim", "dataset", "--out", str(tiny), *ARGS]) == 2
+    assert "is not an empty directory" in capsys.readouterr().err
+    assert _digest(tiny) == before
 
 
 def test_polygon_of_a_thin_part_is_its_box():
