@@ -125,8 +125,9 @@ on every row of a simulated run."""
 
 
 def write_symptoms(symptoms: list[Symptom], run_dir: Path, frame_id: str = "map", simulated: bool = False,
-                   frame: TreeFrame | None = None) -> None:
-    """symptoms.csv, symptoms.json (GeoJSON-like FeatureCollection with 3D points) and crops/*.png."""
+                   frame: TreeFrame | None = None, detector: str = "") -> None:
+    """symptoms.csv, symptoms.json (GeoJSON-like FeatureCollection with 3D points; `detector`: which detector
+    found them, omitted when "") and crops/*.png."""
     crops = run_dir / "crops"
     crops.mkdir(exist_ok=True)
     sim = "true" if simulated else "false"
@@ -147,7 +148,8 @@ def write_symptoms(symptoms: list[Symptom], run_dir: Path, frame_id: str = "map"
                         s.voxel_count, s.views, "" if s.best_viewpoint is None else s.best_viewpoint,
                         f"{s.best_score:.3f}", "" if s.matched_marker is None else s.matched_marker, crop,
                         s.class_id, sim])
-    doc = {"type": "FeatureCollection", "simulated": simulated, "frame_id": frame_id, "units": "m",
+    doc = {"type": "FeatureCollection", "simulated": simulated, **({"detector": detector} if detector else {}),
+           "frame_id": frame_id, "units": "m",
            "tree": None if frame is None else {
                "trunk_xy_m": [round(v, 4) for v in frame.trunk_xy], "trunk_source": frame.trunk_source,
                "ground_z_m": frame.ground_z, "viewer_xy_m": list(frame.viewer_xy),

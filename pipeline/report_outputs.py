@@ -46,7 +46,7 @@ def write_run_outputs(run_dir: Path, grid: Any, symptom_views: Any, views: list[
     plots_dir.mkdir(exist_ok=True)
     frame = tree_frame(grid, info.known_trunk_xy)
     symptoms = report.collect_symptoms(grid, symptom_views, eval_opts, ground_truth, frame)
-    report.write_symptoms(symptoms, run_dir, simulated=info.simulated, frame=frame)
+    report.write_symptoms(symptoms, run_dir, simulated=info.simulated, frame=frame, detector=info.detector)
     t = report.tally(symptoms, ground_truth, grid.coverage())
 
     overview: list[tuple[Path, str]] = []

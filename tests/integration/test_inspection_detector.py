@@ -45,6 +45,7 @@ def test_a_network_run_names_its_model_in_every_output(tmp_path):
     status = json.loads((run_dir / "run.json").read_text())
     assert status["detector"].startswith(f"model {model}") and "1->shepherds_crook" in status["detector"]
     assert status["segments"][-1]["detector"] == status["detector"]
+    assert json.loads((run_dir / "symptoms.json").read_text())["detector"] == status["detector"]
     html = (run_dir / "report.html").read_text()
     assert str(model) in html and "simulated (oracle) detector" not in html
     assert "oracle" not in html.split("<body", 1)[-1].lower()
