@@ -61,7 +61,7 @@ def _symptoms_json(run_dir) -> list[dict]:
 
 def _symptoms_csv(run_dir) -> list[dict]:
     with open(run_dir / "symptoms.csv", newline="") as f:
-        return [{"id": int(row["id"]), "class_id": int(row["class_id"]),
+        return [{"id": int(row["number"]), "class_id": int(row["class_id"]),
                  "position": np.array([float(row["x_m"]), float(row["y_m"]), float(row["z_m"])]),
                  "matched_marker": int(row["matched_marker"]) if row["matched_marker"] else None}
                 for row in csv.DictReader(f)]
