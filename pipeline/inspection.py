@@ -583,10 +583,17 @@ class InspectionLoop:
         return LoopOutcome("completed", f"view budget of {opts.viewpoints} reached", self.views, last_eval)
 
 
+#: Capture timeout of a simulated setup: its captures are rendered on this machine's CPU, and with other jobs
+#: on both cores a 720x540 pair missed three 10 s attempts (load average 12 on 2 cores, warm numba cache).
+SIMULATED_CAPTURE_TIMEOUT_S = 60.0
+
+
 def options_from_run(run_cfg: Any, home_joints_rad: Any | None, simulated: bool = False) -> LoopOptions:
-    """LoopOptions from the [run] section; a simulated setup runs on the motion clock (deterministic)."""
+    """LoopOptions from the [run] section; a simulated setup runs on the motion clock (deterministic) and waits
+    SIMULATED_CAPTURE_TIMEOUT_S for a capture (rendering is CPU-bound; a real camera pair takes milliseconds)."""
     return LoopOptions(viewpoints=run_cfg.viewpoints, dry_run=run_cfg.dry_run,
                        capture_retries=run_cfg.capture_retries,
+                       capture_timeout_s=SIMULATED_CAPTURE_TIMEOUT_S if simulated else LoopOptions.capture_timeout_s,
                        home_joints_rad=None if home_joints_rad is None else tuple(float(v) for v in home_joints_rad),
                        clock="motion" if simulated else "wall")
 

@@ -44,28 +44,29 @@ def test_simulated_capture_on_the_bus(bus_config):
                         scaled_camera_info(load_camera_info(RIG_RIGHT), W, H))
     with StereoRenderer(benchmark_tree(1), load_rig_stereo_model(), W, H, RenderOptions(noise_std_dn=0.0)) as renderer, \
             FakeTriggerBoard() as fake:
-        renderer.warm_up()  # as the app does: a cold numba cache must not make the first capture miss its 5 s
+        renderer.warm_up()  # as the app does: the first capture does not wait for numba to compile
         board = SerialTriggerBoard(TriggerBoardConfig(port=fake.port, open_settle_s=0.0, value_delay_s=0.01))
         cam = FakeStereoCamera(fake, SimCameraSource(renderer, robot))
         drivers = Node("drivers", bus_config, role="hub").open()   # the hub first: members fail fast without it
         client = Node("client", bus_config)
         svc = CameraService(board, cam, drivers, joint_state, calibration=model,
-                            options=CameraServiceOptions(capture_timeout_s=5.0, calibration_period_s=0.5))
+                            options=CameraServiceOptions(capture_timeout_s=30.0, calibration_period_s=0.5))
         try:
             stereo, cals = queue.Queue(), queue.Queue()
             subscribe_captures(client, stereo.put)            # pairing + both images
             client.subscribe(topics.CAMERA_LEFT_INFO, cals.put)
             svc.start()
-            deadline = time.monotonic() + 20
+            # generous bounds, not timing goals: the pair is rendered on this (possibly busy) machine's CPU
+            deadline = time.monotonic() + 120
             while True:
                 try:
-                    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="sim"), timeout_s=6.0)
+                    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="sim"), timeout_s=40.0)
                     break
                 except BusTimeout:
                     assert time.monotonic() < deadline, "camera service never answered"
             assert reply.ok, reply.message
             msg = None
-            end = time.monotonic() + 10
+            end = time.monotonic() + 60
             while time.monotonic() < end:
                 try:
                     m = stereo.get(timeout=0.2)
@@ -75,7 +76,7 @@ def test_simulated_capture_on_the_bus(bus_config):
                     msg = m
                     break
             assert msg is not None, "capture not received"
-            cal = cals.get(timeout=5)
+            cal = cals.get(timeout=30)
         finally:
             svc.stop()
             client.close()
