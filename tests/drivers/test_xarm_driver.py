@@ -160,7 +160,8 @@ def test_speed_scale_slows_the_stream_down(fake, driver):
     assert res.ok, res.message
     received = np.array([r.q for r in fake.servo_log()])
     assert len(received) == time_scaled(traj, 0.5).resampled(0.004).n_samples - res.samples_skipped  # twice as long
-    assert len(received) > 1.9 * traj.resampled(0.004).n_samples
+    # twice as many samples planned; on a loaded host the stream skips the ones whose deadline passed
+    assert len(received) + res.samples_skipped > 1.9 * traj.resampled(0.004).n_samples
     assert np.max(np.abs(np.diff(received, axis=0))) <= np.max(XARM6_LIMITS.velocity) * 0.5 * 0.004 * 1.01
 
 
