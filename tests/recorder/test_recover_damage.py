@@ -72,3 +72,27 @@ def test_a_finalized_file_is_used_up_to_its_data_end(tmp_path):
     rep = recover(src, out)
     assert rep.had_footer and rep.bytes_lost == 0 and rep.bytes_used == summary_start
     assert rep.total_messages == N
+
+
+def test_a_malformed_record_is_skipped_and_named(tmp_path):
+    """A metadata record whose inner map length runs past the record: skipped with its offset and opcode, the
+    messages around it kept."""
+    src, out = tmp_path / "in.mcap", tmp_path / "out.mcap"
+    with open(src, "wb") as f:
+        w = Writer(f, chunk_size=300, compression=CompressionType.NONE)
+        w.start(profile="", library="test")
+        sid = w.register_schema(name="raw", encoding="", data=b"")
+        cid = w.register_channel(topic="/t", message_encoding="raw", schema_id=sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=b"before")
+        w.add_metadata("damaged-meta", {"k": "v"})
+        w.add_message(cid, log_time=2, publish_time=2, data=b"after")
+        w.finish()
+    data = bytearray(src.read_bytes())
+    name = data.index(b"damaged-meta")
+    record = name - 4 - 9  # opcode, u64 record length, u32 name length, then the name
+    assert data[record] == 0x0C
+    struct.pack_into("<I", data, name + len(b"damaged-meta"), 10**6)  # the map's byte length: far too long
+    src.write_bytes(bytes(data))
+    rep = recover(src, out)
+    assert f"record (opcode 12) at offset {record} is malformed; skipped" in rep.problems
+    assert _messages(out) == [b"before", b"after"] and rep.metadata_records == 0
