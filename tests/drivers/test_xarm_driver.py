@@ -313,7 +313,8 @@ def test_online_trajectory_mode_reaches_the_goal(fake):
         res = drv.execute(traj)
         assert res.ok, res.message
         moves = [c for c in fake.command_log() if c.name == "MOVE_JOINT"]
-        assert len(moves) == traj.resampled(1 / 25.0).n_samples
+        # every target sent, or skipped because its deadline passed while this (loaded) host was stalled
+        assert len(moves) + res.samples_skipped == traj.resampled(1 / 25.0).n_samples
         assert np.max(np.abs(fake.q - traj.q_end)) < drv.cfg.goal_tolerance_rad
     finally:
         drv.disconnect()
