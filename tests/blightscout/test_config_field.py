@@ -17,9 +17,9 @@ def test_a_field_file_is_read_over_the_field_defaults_not_the_simulation(tmp_pat
     f.write_text(FIELD_MINIMAL)
     field, sim = load_config(f), load_config()
     assert field.base == "field" and sim.base == "sim"
-    # the simulation's 25-cycle watchdog (a fake controller on a busy host) must not leak into a field run:
+    # the simulation's 100-cycle watchdog (a fake controller on a busy host) must not leak into a field run:
     # the field value covers the ~190 ms stalls of a real box (DRIVERS.md) at the field stream rate
-    assert sim.arm.watchdog_cycles == 25
+    assert sim.arm.watchdog_cycles == 100
     assert field.arm.watchdog_cycles == 30 and field.arm.stream_rate_hz == 100.0
     assert field.arm.watchdog_cycles / field.arm.stream_rate_hz > 0.19
     assert field.bus.robot != "sim" and field.trigger.open_settle_s >= 1.0
@@ -68,7 +68,7 @@ def test_config_show_of_the_simulation_default(capsys):
     assert main(["config", "show"]) == 0
     out = capsys.readouterr().out
     assert "base: the sim defaults (sim_default.toml)" in out
-    assert re.search(r"^watchdog_cycles = 25 +# default sim_default.toml$", out, re.M)
+    assert re.search(r"^watchdog_cycles = 100 +# default sim_default.toml$", out, re.M)
 
 
 def test_field_example_names_every_key_a_field_user_must_edit():

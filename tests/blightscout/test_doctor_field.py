@@ -121,4 +121,4 @@ def test_short_inspect_on_the_field_path(tmp_path, capsys, monkeypatch, controll
     assert st["state"] == "completed", st
     assert len([c for c in fake.servo_log() if c.accepted]) > 10  # the arm really moved, through the SDK
     resolved = (run_dir / "config.toml").read_text()
-    assert "watchdog_cycles = 30" in resolved  # the field defaults, not the simulation's 25
+    assert "watchdog_cycles = 30" in resolved  # the field defaults, not the simulation's 100
