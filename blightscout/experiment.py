@@ -227,11 +227,13 @@ def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[
             pm = np.nan if a.cov_paper_curve is None else a.cov_paper_curve[k]
             psd = np.nan if a.cov_paper_std is None else a.cov_paper_std[k]
             paper_metric = "n/a" if np.isnan(pm) else f"{pm:.2f} ± {psd:.2f}"
-            lines.append(f"| {planner} | {a.runs} | {a.f1_curve[k]:.4f} ± {a.f1_std[k]:.4f} | {pf:.4f} | "
-                         f"{a.cov_curve[k]:.2f} ± {a.cov_std[k]:.2f} | {paper_metric} | {pc:.2f} |")
+            paper_f1, paper_cov = ("n/a", "n/a") if np.isnan(pf) else (f"{pf:.4f}", f"{pc:.2f}")
+            lines.append(f"| {planner} | {a.runs} | {a.f1_curve[k]:.4f} ± {a.f1_std[k]:.4f} | {paper_f1} | "
+                         f"{a.cov_curve[k]:.2f} ± {a.cov_std[k]:.2f} | {paper_metric} | {paper_cov} |")
             w.writerow([planner, a.runs, f"{a.f1_curve[k]:.4f}", f"{a.f1_std[k]:.4f}", f"{a.cov_curve[k]:.2f}",
                         f"{a.cov_std[k]:.2f}", "" if np.isnan(pm) else f"{pm:.2f}",
-                        "" if np.isnan(psd) else f"{psd:.2f}", pf, pc, " ".join(map(str, trees))])
+                        "" if np.isnan(psd) else f"{psd:.2f}", "" if np.isnan(pf) else pf,
+                        "" if np.isnan(pc) else pc, " ".join(map(str, trees))])
     table = "\n".join(lines)
     (out / "experiment_table.md").write_text(
         f"# Simulated experiment (trees {', '.join(map(str, trees))}), detector: "

@@ -40,8 +40,8 @@ class InformativeOptions:
     occluded_factor: float = 0.1
     occlusion_tolerance_m: float = 0.06
     w_volumetric: float = 1.0
-    w_information: float = 2.0
-    w_quality: float = 1.0
+    w_information: float = 1.0
+    w_quality: float = 0.5
     uncertain_min: float = 0.05
     uncertain_max: float = 0.95
     view_radius_min_m: float = 0.25
@@ -118,11 +118,14 @@ def set_utility(vol_norm: np.ndarray, quality: np.ndarray, p_real: np.ndarray, q
                 options: InformativeOptions) -> float | np.ndarray:
     """U(S) without the motion cost: vol_norm (..., S) normalised volumetric gains of the set's views,
     quality (..., S, C) their qualities for the C clusters, p_real (C,), q_history (C,) the best quality
-    already seen; a cluster counts once, at its best quality in the set. Leading axes are a batch of sets
-    (a float for one set)."""
+    already seen. A cluster counts once, at its best quality over the set and the history, so a view earns
+    detection information only by a better look than any taken: I(p, max(q_S, q_hist)) - I(p, q_hist) (the
+    fused confidence p is no Bayesian posterior of the looks taken, so without this a cluster that stays
+    uncertain would draw every view). Leading axes are a batch of sets (a float for one set)."""
     vol_norm, quality = np.asarray(vol_norm, dtype=np.float64), np.asarray(quality, dtype=np.float64)
     q_best = quality.max(axis=-2) if quality.shape[-2] else np.zeros(quality.shape[:-2] + p_real.shape)
-    info = detection_information(p_real, q_best, options).sum(axis=-1)
+    info = (detection_information(p_real, np.maximum(q_best, q_history), options)
+            - detection_information(p_real, q_history, options)).sum(axis=-1)
     better = np.maximum(0.0, q_best - q_history).sum(axis=-1)
     u = options.w_volumetric * vol_norm.sum(axis=-1) + options.w_information * info + options.w_quality * better
     return float(u) if np.ndim(u) == 0 else u

@@ -25,11 +25,12 @@ bits) is
 Utility of a set S of views (the chosen one and, for the lookahead, one more); a cluster counts once, at its
 best quality q_c(S) = max over v in S:
 
-    U(S) = w_volumetric * sum_v g_v / g_max + w_information * sum_c I(p_c, q_c(S))
-           + w_quality * sum_c max(0, q_c(S) - q_c(history)) - alpha * |p_now - p_first|
+    U(S) = w_volumetric * sum_v g_v / g_max + w_information * sum_c [I(p_c, max(q_c(S), q_c(H))) - I(p_c, q_c(H))]
+           + w_quality * sum_c max(0, q_c(S) - q_c(H)) - alpha / g_max * |p_now - p_first|
 
 with g_v the volumetric gain (mean unknown samples per ray, pipeline.planning.gain), normalised by the
-step's best g_max so the unknown-space term lies in [0, 1]; q_c(history) the best quality among the views
+step's best g_max so the unknown-space term lies in [0, 1] (and the motion cost alpha per metre with it, so
+unknown space and travel trade off as in volumetric NBV); q_c(H) the best quality among the views
 already taken (PlannerState.history, so a resumed run knows them). Selection is greedy with a one-step
 lookahead: the lookahead_top_k best single views are rescored by U({v}) + lookahead_discount * max over w
 of [U({v, w}) - U({v})] (w among the top lookahead_pool by single utility; marginal gains of a coverage-
@@ -178,10 +179,13 @@ class InformativePlanner(_GridMixin):
         hist = np.asarray(state.history, dtype=np.float64).reshape(-1, 4, 4)
         q_hist = self._quality(grid, hist, centres, axis_point).max(axis=0) if len(hist) and len(centres) \
             else np.zeros(len(centres))
-        info = detection_information(p_real[None], q, io) if len(centres) else np.zeros((len(T), 0))
+        info = detection_information(p_real[None], np.maximum(q, q_hist[None]), io) \
+            - detection_information(p_real[None], q_hist[None], io)          # (N, C): only better looks inform
         better = np.maximum(0.0, q - q_hist[None])
         score = io.w_volumetric * vol_norm + io.w_information * info.sum(1) + io.w_quality * better.sum(1)
-        utility = self.gain.utility(score, T, np.asarray(state.T_map_cam)[:3, 3])
+        # motion cost on the normalised scale: alpha per metre against the raw unknown-space gain, as volumetric
+        dist = np.linalg.norm(T[:, :3, 3] - np.asarray(state.T_map_cam)[None, :3, 3], axis=1)
+        utility = score - self.config.gain.alpha / max(float(vol.max()), 1.0) * dist
         order = np.argsort(-utility, kind="stable")
         summary.best_gain = float(score.max())
         summary.best_utility = float(utility.max())

@@ -84,9 +84,13 @@ def test_set_utility_counts_a_cluster_once_at_its_best_quality():
     twice = set_utility(np.array([0.0, 0.0]), np.vstack([q1, q1]), p, hist, OPT)
     assert twice == pytest.approx(one)                  # the same look again adds nothing
     pair = set_utility(np.array([0.0, 0.0]), np.vstack([q1, q2]), p, hist, OPT)
-    expected = (OPT.w_information * (detection_information(0.5, 0.9, OPT) + detection_information(0.5, 0.6, OPT))
+    # only the improvement over the best look taken informs: cluster 0 from 0.2 to 0.9, cluster 1 from 0 to 0.6
+    expected = (OPT.w_information * (detection_information(0.5, 0.9, OPT) - detection_information(0.5, 0.2, OPT)
+                                     + detection_information(0.5, 0.6, OPT) - detection_information(0.5, 0.0, OPT))
                 + OPT.w_quality * ((0.9 - 0.2) + 0.6))
     assert pair == pytest.approx(float(expected))
+    # a look no better than one already taken tells nothing
+    assert set_utility(np.array([0.0]), np.array([[0.2, 0.0]]), p, hist, OPT) == pytest.approx(0.0)
     # the unknown-space term adds per view; a look no better than the history earns no quality reward
     assert set_utility(np.array([0.5, 0.25]), np.zeros((2, 2)), p, np.ones(2), OPT) == pytest.approx(0.75)
 
