@@ -42,6 +42,17 @@ def simulated_captures(stereo_model, n_views: int):
     return frames, gt_depths
 
 
+def chain_timings(chain: Perception, frames, repeat: int) -> dict[str, list[float]]:
+    """Seconds per stage (STAGES) of `repeat` passes of `chain` over `frames`, after one untimed capture."""
+    chain.process(frames[0])
+    totals: dict[str, list[float]] = {k: [] for k in STAGES}
+    for _ in range(repeat):
+        for f in frames:
+            for k, v in chain.process(f).timings_s.items():
+                totals[k].append(v)
+    return totals
+
+
 def depth_quality(perception: Perception, frames, gt_depths, size) -> tuple[float, float, float]:
     """(% of pixels with true depth in the matcher's working range that get a depth within 2 %,
     median |error| in mm of those measured, % of background pixels (nothing within 1.5 m) given a phantom
@@ -113,12 +124,7 @@ def main(argv: list[str]) -> None:
                          percentile_ms(s, 90)])
         # the whole chain with the ONNX detector instead of the oracle (full-resolution left for the detector)
         chain = Perception(PerceptionConfig(detector="yolo", yolo=YoloSegOptions(model_path=str(path))), sm)
-        chain.process(frames[0])
-        totals = {k: [] for k in STAGES}
-        for _ in range(args.repeat):
-            for f in frames:
-                for k, v in chain.process(f).timings_s.items():
-                    totals[k].append(v)
+        totals = chain_timings(chain, frames, args.repeat)
         for k in STAGES:
             rows.append([f"chain {default.width}x{default.height} SGBM + ONNX YOLO: {k}", f"{macs / 1e9:.2f}",
                          percentile_ms(totals[k], 50), percentile_ms(totals[k], 90)])
