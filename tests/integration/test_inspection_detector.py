@@ -94,3 +94,17 @@ def test_inspect_with_model_runs_the_network_and_says_so(tmp_path):
     (run_dir,) = (tmp_path / "runs").iterdir()
     assert json.loads((run_dir / "run.json").read_text())["detector"].startswith(f"model {model}")
     assert "detector = \"model\"" in (run_dir / "config.toml").read_text()
+
+
+@pytest.mark.slow
+def test_the_shipped_network_finds_symptoms_in_a_simulated_inspection(tmp_path):
+    from pathlib import Path
+
+    model = Path(__file__).resolve().parents[2] / "models" / "symptom_fcn_sim.onnx"
+    cfg = load_config(None, merge(SMALL_WORKSPACE, {
+        "run": {"viewpoints": 5, "record": False}, "sim": {"tree": 3}, "drivers": {"arm": "simulated"},
+        "perception": {"detector": "model", "yolo": {"model_path": str(model)}}}))
+    r = run_inspection(cfg, tmp_path, progress=False, on_fault=None)
+    assert r.state == "completed" and r.views == 5
+    assert r.symptoms > 0 and r.mean_f1 is not None and r.mean_f1 > 0, (r.symptoms, r.mean_f1)
+    assert json.loads((tmp_path / "run.json").read_text())["detector"].startswith(f"model {model}")
