@@ -5,7 +5,7 @@ The scene: SIMULATED benchmark tree 3, the semantic planner, 5 viewpoints, run s
 same scene as test_inspection.py's end-to-end test). Everything is read back from the run's files (symptoms.csv,
 symptoms.json, metrics.csv, map.npz) and compared with the simulated tree itself (its mesh and GT markers).
 
-F1 floor, measured on a 2-core shared Xeon (2026-12-16) for this scene: mean F1 (paper counting) 0.33 / 0.46 /
+F1 floor, measured on a 2-core shared AMD EPYC (2026-12-16) for this scene: mean F1 (paper counting) 0.33 / 0.46 /
 0.53 for run seeds 0 / 1 / 2 (the test runs seed 0). Planted bug "every capture integrated at the home pose":
 0.14 / 0.00. The floor F1_FLOOR = 0.25 leaves 25 % margin below seed 0 and fails that bug.
 """
