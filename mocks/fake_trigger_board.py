@@ -94,6 +94,7 @@ class FakeTriggerBoard:
         self.unplugged = False
         self._awaiting_value: str | None = None
         self._variant = BoardFault.NONE
+        self._cont_lock = threading.Lock()  # guards starting/stopping the continuous-pulse thread
 
     # ---------------------------------------------------------------- lifecycle
     def start(self) -> "FakeTriggerBoard":
@@ -182,13 +183,16 @@ class FakeTriggerBoard:
                 if fd is None:
                     return
                 stamp = self._clock_ns()
+                # Recorded before the write: the host may read the line and a test may look at `sent` before
+                # this thread runs again (a preempted writer once left an ack sent but not yet listed).
+                lines = [(stamp, line.rstrip(b"\r").decode("ascii", errors="replace"))
+                         for line in data.split(b"\n") if line.strip()]
+                self.sent.extend(lines)
                 try:
                     os.write(fd, data)
                 except OSError:
+                    del self.sent[len(self.sent) - len(lines):]
                     return
-                for line in data.split(b"\n"):
-                    if line.strip():
-                        self.sent.append((stamp, line.rstrip(b"\r").decode("ascii", errors="replace")))
 
         if delay_s:
             threading.Thread(target=write, daemon=True).start()
@@ -222,18 +226,21 @@ class FakeTriggerBoard:
                 break
 
     def _start_continuous(self) -> None:
-        if self.continuous:
-            return
-        self._cont_stop.clear()
-        self._cont_thread = threading.Thread(target=self._continuous_loop, name="fake-board-continuous", daemon=True)
-        self._cont_thread.start()
+        # Under the lock: an unplug() on another thread must never see a thread assigned but not started.
+        with self._cont_lock:
+            if self.continuous or self._stop.is_set():
+                return
+            self._cont_stop.clear()
+            self._cont_thread = threading.Thread(target=self._continuous_loop, name="fake-board-continuous",
+                                                 daemon=True)
+            self._cont_thread.start()
 
     def _stop_continuous(self) -> None:
         self._cont_stop.set()
-        t = self._cont_thread
+        with self._cont_lock:
+            t, self._cont_thread = self._cont_thread, None
         if t is not None and t is not threading.current_thread():
             t.join(timeout=2.0)
-        self._cont_thread = None
 
     def _serve(self) -> None:
         buf = b""
