@@ -305,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
   blightscout experiment
   blightscout experiment --runs 2 --trees 1,2 --views 10
   blightscout experiment --planners semantic --jobs 2 --out runs/semantic-only
+  # held-out random trees: seeds 100-109 of tree 0
+  blightscout experiment --trees 0 --first-seed 100 --runs 10
   blightscout experiment --backend ray --address ray-head:6379
 """)
     _config_args(p)
@@ -313,6 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--planners", default="baseline,volumetric,semantic",
                    help="comma-separated planners (default: baseline,volumetric,semantic)")
     p.add_argument("--runs", type=int, default=10, help="runs per tree and planner (default: 10)")
+    p.add_argument("--first-seed", type=int, default=0, metavar="S",
+                   help="run seeds S .. S+runs-1, e.g. random trees no one tuned on (default: 0)")
     p.add_argument("--views", type=int, default=30, help="viewpoints per run (default: 30)")
     p.add_argument("--out", default="runs/experiment", metavar="DIR",
                    help="experiment directory; rerunning with the same one resumes (default: runs/experiment)")

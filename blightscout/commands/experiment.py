@@ -9,6 +9,14 @@ from pipeline.planning.planner import PLANNER_NAMES
 from blightscout.experiment import RunSpec, aggregate, default_jobs, run_detectors, run_experiment, write_outputs
 
 
+def build_specs(trees: list[int], planners: list[str], runs: int, first_seed: int = 0) -> list[RunSpec]:
+    """Every (tree, planner, seed) of the experiment. Run r uses seed r, first_seed <= r < first_seed + runs, and
+    writes run_<r>/, so runs of several seed ranges can share one experiment directory. With tree 0 the seed
+    also draws the random tree."""
+    return [RunSpec(tree=t, planner=p, run=r, seed=r)
+            for t in trees for p in planners for r in range(first_seed, first_seed + runs)]
+
+
 def run(args: argparse.Namespace) -> int:
     trees = [int(t) for t in args.trees.split(",") if t.strip()]
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
@@ -16,15 +24,14 @@ def run(args: argparse.Namespace) -> int:
     if bad:
         print(f"--planners: unknown planner(s) {', '.join(bad)} ({', '.join(PLANNER_NAMES)})")
         return 2
-    specs = []
-    for t in trees:
-        for p in planners:
-            for r in range(args.runs):
-                specs.append(RunSpec(tree=t, planner=p, run=r, seed=1000 * t + r if t == 0 else r))
+    specs = build_specs(trees, planners, args.runs, args.first_seed)
     if args.address and args.backend != "ray":
         print("--address: only with --backend ray")
         return 2
     out = Path(args.out)
+    if args.first_seed < 0:
+        print(f"--first-seed: must be >= 0, got {args.first_seed}")
+        return 2
     jobs = args.jobs or default_jobs()
     where = f"{jobs} parallel processes"
     if args.backend == "ray":

@@ -75,3 +75,16 @@ def test_the_table_names_the_detectors_the_runs_used(tmp_path):
     write_outputs(tmp_path, aggregate(tmp_path, specs, 3), 3, [1], dets)
     title = (tmp_path / "experiment_table.md").read_text().splitlines()[0]
     assert title.endswith("detector: model /m/a.onnx (YOLO-seg end2end)") and "oracle" not in title
+
+
+def test_first_seed_picks_the_seed_range_and_names_run_dirs_by_seed(tmp_path):
+    """Held-out random trees: --first-seed 100 --runs 2 runs seeds 100 and 101 into run_100/ and run_101/, so
+    they can share an experiment directory with seeds 0-9."""
+    from blightscout.cli import build_parser
+    from blightscout.commands.experiment import build_specs
+
+    args = build_parser().parse_args(["experiment", "--trees", "0", "--first-seed", "100", "--runs", "2"])
+    specs = build_specs([0], ["volumetric"], args.runs, args.first_seed)
+    assert [(s.seed, s.run) for s in specs] == [(100, 100), (101, 101)]
+    assert specs[1].directory(tmp_path) == tmp_path / "tree0" / "volumetric" / "run_101"
+    assert [s.seed for s in build_specs([1, 2], ["a"], 2)] == [0, 1, 0, 1]  # default: seeds 0 .. runs-1
