@@ -308,6 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
   # held-out random trees: seeds 100-109 of tree 0
   blightscout experiment --trees 0 --first-seed 100 --runs 10
   blightscout experiment --backend ray --address ray-head:6379
+  # the report of an existing experiment directory again, running nothing
+  blightscout experiment --report-only --out runs/experiment
 """)
     _config_args(p)
     p.add_argument("--trees", default="1,2,3,4,5",
@@ -317,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=int, default=10, help="runs per tree and planner (default: 10)")
     p.add_argument("--first-seed", type=int, default=0, metavar="S",
                    help="run seeds S .. S+runs-1, e.g. random trees no one tuned on (default: 0)")
-    p.add_argument("--views", type=int, default=30, help="viewpoints per run (default: 30)")
+    p.add_argument("--views", type=int, default=None,
+                   help="viewpoints per run (default: 30; with --report-only: the runs' own budget)")
     p.add_argument("--out", default="runs/experiment", metavar="DIR",
                    help="experiment directory; rerunning with the same one resumes (default: runs/experiment)")
     p.add_argument("--jobs", type=int, default=0,
@@ -328,6 +331,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", metavar="HOST:PORT",
                    help="with --backend ray: join this Ray cluster ('auto': the local one) instead of "
                         "starting a local Ray (default: start one)")
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing: write the table, experiment_summary.json and the figures of every run "
+                        "directory under --out (--trees/--planners/--runs are not used) (default: off)")
+    p.add_argument("--reference", metavar="PLANNER",
+                   help="the planner the others are paired against per (tree, seed) (default: the best of "
+                        "baseline/volumetric/semantic by mean F1)")
 
     p = _verb(sub, "workspace", "the reachability map: build / info",
               "The reachability map the planners use to skip unreachable viewpoints. `inspect` builds it on "

@@ -9,6 +9,10 @@ Aggregation follows the paper: per viewpoint, the mean over classes of the per-c
 the coverage (both metrics: ours, known voxel centres in the ROI, and the paper's, known voxels of the
 key-inclusive box over volume / res^3, see pipeline/evaluation/metrics_csv.py); per tree the mean and standard deviation over its runs; then the mean of those over trees.
 A run that ended before the budget (the planner's stop rule) keeps its last values for the later viewpoints.
+Beside that table, the report (`report`, blightscout/experiment_report.py): over all runs mean ± std and a 95 %
+t-interval, each planner paired per (tree, seed) with a reference, per tree, experiment_summary.json and the
+figures. `report` reads only the directory, so `experiment --report-only` redoes it without running anything;
+a run without a complete metrics.csv gets one line naming its directory and the others are reported.
 """
 from __future__ import annotations
 
@@ -16,8 +20,11 @@ import csv
 import json
 import multiprocessing
 import os
+import re
+import tomllib
+from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -155,6 +162,14 @@ def read_run_curves(run_dir: Path, views: int, coverage_column: str = "Coverage_
 
 @dataclass
 class Aggregate:
+    """One planner's curves over viewpoints (index 0 = the first observation).
+
+    The paper's aggregation (its table): per tree the mean and population std over that tree's runs, then the
+    mean of those over trees (f1_curve/f1_std, cov_*, cov_paper_*). The runs themselves, for the statistics
+    over all runs and the pairing per (tree, seed) (blightscout/experiment_report.py): run_keys[i] = (tree,
+    seed) of row i of run_f1 / run_cov / run_cov_paper (shape runs x views; the paper's coverage is NaN for a
+    file without its column)."""
+
     planner: str
     f1_curve: np.ndarray      # mean over trees of per-tree mean, per viewpoint
     f1_std: np.ndarray        # mean over trees of per-tree std
@@ -163,15 +178,22 @@ class Aggregate:
     runs: int
     cov_paper_curve: np.ndarray | None = None  # the paper's coverage metric (metrics.csv Coverage_Paper_Percent)
     cov_paper_std: np.ndarray | None = None
+    run_keys: list[tuple[int, int]] = field(default_factory=list)
+    run_f1: np.ndarray | None = None
+    run_cov: np.ndarray | None = None
+    run_cov_paper: np.ndarray | None = None
 
 
 def aggregate(out: Path, specs: list[RunSpec], views: int) -> dict[str, Aggregate]:
-    by_planner: dict[str, dict[int, list[tuple[np.ndarray, np.ndarray]]]] = {}
+    """Per planner, the curves of the specs' runs that have a metrics.csv (see Aggregate)."""
+    by_planner: dict[str, dict[int, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]] = {}
+    keys: dict[str, dict[int, list[tuple[int, int]]]] = {}
     for s in specs:
         curves = read_run_curves(s.directory(out), views)
         if curves is not None:
             paper = read_run_curves(s.directory(out), views, "Coverage_Paper_Percent")
             by_planner.setdefault(s.planner, {}).setdefault(s.tree, []).append((*curves, paper[1]))
+            keys.setdefault(s.planner, {}).setdefault(s.tree, []).append((s.tree, s.seed))
     result = {}
     for planner, trees in by_planner.items():
         fm, fs, cm, cs, pm, ps = [], [], [], [], [], []
@@ -188,8 +210,12 @@ def aggregate(out: Path, specs: list[RunSpec], views: int) -> dict[str, Aggregat
                 pm.append(np.nanmean(P, 0) if np.isfinite(P).any() else np.full(views, np.nan))
                 ps.append(np.nanstd(P, 0) if np.isfinite(P).any() else np.full(views, np.nan))
             n += len(runs)
+        every = [r for runs in trees.values() for r in runs]
         result[planner] = Aggregate(planner, np.mean(fm, 0), np.mean(fs, 0), np.mean(cm, 0), np.mean(cs, 0), n,
-                                    np.mean(pm, 0), np.mean(ps, 0))
+                                    np.mean(pm, 0), np.mean(ps, 0),
+                                    run_keys=[k for ks in keys[planner].values() for k in ks],
+                                    run_f1=np.stack([r[0] for r in every]), run_cov=np.stack([r[1] for r in every]),
+                                    run_cov_paper=np.stack([r[2] for r in every]))
     return result
 
 
@@ -208,9 +234,18 @@ def run_detectors(out: Path, specs: list[RunSpec]) -> list[str]:
 
 
 def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[int],
-                  detectors: list[str] | None = None) -> str:
-    """experiment_table.md/.csv beside the paper's numbers, and the two figures; returns the table text.
-    `detectors`: which detector(s) the runs used (run_detectors), named in the table's title."""
+                  detectors: list[str] | None = None, reference: str | None = None,
+                  left_out: list[str] | None = None) -> str:
+    """experiment_table.md: the paper's table beside the paper's numbers, then over all runs mean ± std and
+    95 % CI, the paired comparison against `reference` and the per-tree table (blightscout/experiment_report.py);
+    experiment_table.csv (the paper's table), experiment_summary.json (every number of the report) and the
+    figures. Returns the first two tables' text.
+    `detectors`: which detector(s) the runs used (run_detectors), named in the title. `reference`: the planner
+    the others are paired against (default: the best of the paper's three by mean F1). `left_out`: one line per
+    run directory left out of the report (listed in the table file)."""
+    from blightscout.experiment_report import markdown_sections, summarize, write_figures, write_summary_json
+
+    summary = summarize(agg, views, reference)   # first: a wrong reference fails before any file is written
     lines = [f"| planner | runs | F1 @ {views} views | paper F1 | coverage @ {views} views [%] "
              f"| coverage, paper's metric [%] | paper coverage [%] |",
              "|---|---|---|---|---|---|---|"]
@@ -235,31 +270,119 @@ def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[
                         "" if np.isnan(psd) else f"{psd:.2f}", "" if np.isnan(pf) else pf,
                         "" if np.isnan(pc) else pc, " ".join(map(str, trees))])
     table = "\n".join(lines)
+    sections = markdown_sections(summary)
+    left_out = list(left_out or [])
+    counted = sum(a.runs for a in agg.values())
+    runs_line = f"{counted} runs counted" + (f", {len(left_out)} left out:" if left_out else ", none left out.")
     (out / "experiment_table.md").write_text(
         f"# Simulated experiment (trees {', '.join(map(str, trees))}), detector: "
-        f"{'; '.join(detectors) if detectors else 'not recorded'}\n\n{table}\n")
-    import matplotlib
+        f"{'; '.join(detectors) if detectors else 'not recorded'}\n\n{runs_line}\n"
+        + "".join(f"- {ln}\n" for ln in left_out)
+        + f"\n## As the paper aggregates: per-tree mean ± std (population), averaged over trees\n\n{table}\n\n"
+        f"{sections}\n")
+    write_summary_json(out, summary | {"trees": trees, "detectors": detectors or [], "runs_counted": counted,
+                                       "runs_left_out": left_out})
+    write_figures(out, agg, summary)
+    return table + "\n\n" + sections.split("\n## Per tree")[0].rstrip()
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    colors = {"baseline": "tab:gray", "volumetric": "tab:blue", "semantic": "tab:red", "informative": "tab:green"}
-    for key, ylabel, fname in (("f1", "mean F1", "experiment_f1.png"), ("cov", "coverage [%]", "experiment_coverage.png")):
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for planner, a in agg.items():
-            mean = a.f1_curve if key == "f1" else a.cov_curve
-            std = a.f1_std if key == "f1" else a.cov_std
-            x = np.arange(len(mean))
-            ax.plot(x, mean, color=colors.get(planner), label=f"{planner} ({a.runs} runs)")
-            ax.fill_between(x, mean - std, mean + std, color=colors.get(planner), alpha=0.2)
-        ax.set_xlabel("viewpoint")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"{ylabel} over viewpoints (mean ± std, SIMULATED)")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / fname, dpi=110)
-        plt.close(fig)
+def discover_runs(out: Path) -> list[RunSpec]:
+    """The run directories of an experiment directory, <out>/tree<T>/<planner>/run_<R>/, as RunSpecs; the seed
+    is the run's own (its config.toml [run] seed), else the run number (the experiment's rule)."""
+    specs = []
+    for d in sorted(out.glob("tree*/*/run_*")):
+        mt, mr = re.fullmatch(r"tree(\d+)", d.parent.parent.name), re.fullmatch(r"run_(\d+)", d.name)
+        if not (d.is_dir() and mt and mr):
+            continue
+        seed = int(mr.group(1))
+        try:
+            seed = int(tomllib.loads((d / "config.toml").read_text())["run"]["seed"])
+        except (OSError, KeyError, TypeError, ValueError, tomllib.TOMLDecodeError):
+            pass
+        specs.append(RunSpec(int(mt.group(1)), d.parent.name, int(mr.group(1)), seed))
+    return specs
+
+
+def runs_budget(out: Path, specs: list[RunSpec]) -> int | None:
+    """The viewpoint budget most of the runs' run.json name (the larger on a tie); None if none says."""
+    budgets = Counter()
+    for s in specs:
+        try:
+            v = json.loads((s.directory(out) / "run.json").read_text()).get("viewpoints")
+        except (OSError, json.JSONDecodeError):
+            continue
+        if isinstance(v, int) and v > 0:
+            budgets[v] += 1
+    return max(budgets, key=lambda v: (budgets[v], v)) if budgets else None
+
+
+def check_run(run_dir: Path, views: int) -> str | None:
+    """Why a run cannot be counted at `views` viewpoints, or None: no metrics.csv, a row that does not parse (a
+    run killed while writing it), or fewer viewpoints than the budget while run.json does not say the run
+    finished (a planner that stopped early has finished: its last values are carried forward)."""
+    f = run_dir / "metrics.csv"
+    if not f.exists():
+        return "no metrics.csv"
+    last = -1
+    try:
+        with open(f, newline="") as fh:
+            reader = csv.DictReader(fh)
+            for row in reader:
+                if None in row.values() or None in row:   # a short row (killed mid-write) or a long one
+                    given = sum(v is not None for k, v in row.items() if k is not None)
+                    return (f"metrics.csv truncated: line {reader.line_num} has {given} of "
+                            f"{len(reader.fieldnames)} fields")
+                float(row["Coverage_Percent"])
+                if row["F1_Score"] != "":
+                    float(row["F1_Score"])
+                last = max(last, int(row["Viewpoint"]))
+    except (KeyError, ValueError, csv.Error) as e:
+        return f"metrics.csv unreadable: {type(e).__name__}: {e}"
+    if last < 0:
+        return "metrics.csv has no viewpoint"
+    if last + 1 < views and not _finished(run_dir):
+        try:
+            state = json.loads((run_dir / "run.json").read_text()).get("state")
+        except (OSError, json.JSONDecodeError):
+            state = None
+        says = f"run.json says {state!r}" if state else "no readable run.json"
+        return f"metrics.csv truncated: {last + 1} of {views} viewpoints and {says}"
+    return None
+
+
+def report(out: Path, views: int | None = None, specs: list[RunSpec] | None = None, reference: str | None = None,
+           echo: Callable[[str], None] = print) -> str:
+    """Check, aggregate and write the report of an experiment directory (write_outputs); runs nothing.
+
+    specs: the runs to report (default: every run directory found, discover_runs). views: the budget (default:
+    the runs' own, runs_budget). A run that cannot be counted (check_run) gets one line through `echo` naming its
+    directory, and the report covers the others. Raises ExperimentReportError when no run can be counted."""
+    if specs is None:
+        specs = discover_runs(out)
+    if views is None:
+        views = runs_budget(out, specs)
+        if views is None:
+            raise ExperimentReportError(f"{out}: no run.json says the viewpoint budget; give --views")
+    good, left_out = [], []
+    for s in specs:
+        why = check_run(s.directory(out), views)
+        if why is None:
+            good.append(s)
+        else:
+            left_out.append(f"{s.directory(out)}: {why}; left out of the report")
+            echo(left_out[-1])
+    if not good:
+        raise ExperimentReportError(f"{out}: no run with a complete metrics.csv ({len(specs)} run directories)")
+    trees = sorted({s.tree for s in good})
+    table = write_outputs(out, aggregate(out, good, views), views, trees, run_detectors(out, good), reference,
+                          left_out)
+    echo(f"report: {len(good)} runs counted, {len(left_out)} left out, {views} viewpoints -> "
+         f"{out / 'experiment_table.md'}, experiment_summary.json, figures")
     return table
+
+
+class ExperimentReportError(Exception):
+    """An experiment directory with nothing to report (one line, for the CLI)."""
 
 
 def default_jobs() -> int:

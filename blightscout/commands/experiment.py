@@ -1,4 +1,5 @@
-"""`blightscout experiment`: the paper's simulated experiment, its table and its two figures."""
+"""`blightscout experiment`: the paper's simulated experiment and its report (tables beside the paper's, 95 % intervals,
+the pairing per (tree, seed), figures); `--report-only`: the report of an existing experiment directory."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +7,17 @@ from pathlib import Path
 
 from pipeline.planning.planner import PLANNER_NAMES
 
-from blightscout.experiment import RunSpec, aggregate, default_jobs, run_detectors, run_experiment, write_outputs
+from blightscout.experiment import ExperimentReportError, RunSpec, default_jobs, report, run_experiment
+
+
+def _report(out: Path, views: int | None, specs: list[RunSpec] | None, reference: str | None) -> int:
+    """Write the report; 0, or 2 with one line when there is nothing to report or no such reference."""
+    try:
+        print(report(out, views, specs, reference))
+    except ExperimentReportError as e:
+        print(e)
+        return 2
+    return 0
 
 
 def build_specs(trees: list[int], planners: list[str], runs: int, first_seed: int = 0) -> list[RunSpec]:
@@ -18,6 +29,12 @@ def build_specs(trees: list[int], planners: list[str], runs: int, first_seed: in
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.report_only:
+        if not Path(args.out).is_dir():
+            print(f"--out: {args.out} is not a directory (the experiment directory to report)")
+            return 2
+        return _report(Path(args.out), args.views, None, args.reference)
+    args.views = args.views or 30
     trees = [int(t) for t in args.trees.split(",") if t.strip()]
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     bad = [p for p in planners if p not in PLANNER_NAMES]
@@ -56,10 +73,8 @@ def run(args: argparse.Namespace) -> int:
     results = run_experiment(specs, out, args.views, args.config, jobs, overrides or None, progress,
                              backend=args.backend, address=args.address)
     failed = [(s, st) for s, st in results if st.startswith("failed")]
-    table = write_outputs(out, aggregate(out, specs, args.views), args.views, trees, run_detectors(out, specs))
-    print(table)
-    print(f"wrote {out / 'experiment_table.md'}, experiment_f1.png, experiment_coverage.png")
+    rc = _report(out, args.views, specs, args.reference)
     if failed:
         print(f"{len(failed)} run(s) failed; rerun the same command to retry them")
         return 1
-    return 0
+    return rc
