@@ -259,34 +259,41 @@ def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmar
     return _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _axis_init(k, o, d, res, float_border):
-    """DDA set-up along one axis: (step, tMax, tDelta), as computeRayKeys/castRay compute them."""
-    if d > 0.0:
-        step = 1
-    elif d < 0.0:
-        step = -1
-    else:
-        return 0, _BIG, _BIG
+    """DDA set-up along one axis: (step, tMax, tDelta), as computeRayKeys/castRay compute them; along an
+    axis the ray does not move (d == 0, or NaN) (0, DBL_MAX, DBL_MAX).
+
+    Branch-free (random ray signs made the branches of the set-up mispredict; selects and the numpy error
+    model, which leaves x / 0 to IEEE instead of raising, cost less). The same operations in the same
+    order as the branching form, hence the same bits."""
+    pos = d > 0.0
+    neg = d < 0.0
+    step = np.int64(pos) - np.int64(neg)
     border = (k + 0.5) * res
     if float_border:  # computeRayKeys: voxelBorder += (float)(step * res * 0.5)
         border += np.float64(_f32(step * res * 0.5))
     else:  # castRay: voxelBorder += double(step * res * 0.5)
         border += step * res * 0.5
-    return step, (border - o) / d, res / abs(d)
+    moving = pos | neg
+    return step, (border - o) / d if moving else _BIG, res / abs(d) if moving else _BIG
 
 
 @njit(cache=True)
 def _steps_allowed(i0, s, n):
     """Along one axis, from grid index i0 stepping by s: (lo, hi) = the step counts k for which
-    i0 + s k lies in [0, n), as the interval [lo, hi] (hi < lo: never)."""
-    if s == 0:
-        if 0 <= i0 < n:
-            return 0, _NO_LIMIT
-        return 1, 0
-    if s > 0:
-        return max(0, -i0), n - 1 - i0
-    return max(0, i0 - (n - 1)), i0
+    i0 + s k lies in [0, n), as the interval [lo, hi] (hi < lo: never). Selects, no branches (the sign of a
+    ray's step is random from ray to ray)."""
+    lo_pos = max(0, -i0)
+    hi_pos = n - 1 - i0
+    lo_neg = max(0, i0 - (n - 1))
+    hi_neg = i0
+    inside = (0 <= i0) & (i0 < n)
+    lo_0 = 0 if inside else 1
+    hi_0 = _NO_LIMIT if inside else 0
+    lo = lo_pos if s > 0 else (lo_neg if s < 0 else lo_0)
+    hi = hi_pos if s > 0 else (hi_neg if s < 0 else hi_0)
+    return lo, hi
 
 
 @njit(cache=True)
@@ -333,40 +340,44 @@ def _enter_box(ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, nx, ny, nz):
     axis = -1
     t_star = -_BIG
     if lox > 0:
-        tl = _nth_crossing(tx, ddx, lox - 1)
+        tx = _nth_crossing(tx, ddx, lox - 1)  # from here on tx is the lo-th crossing (lo - 1 steps taken)
         axis = 0
-        t_star = tl
+        t_star = tx
     if loy > 0:
-        tl = _nth_crossing(ty, ddy, loy - 1)
-        if tl > t_star or axis < 0:  # equal time: y steps before x, so x's event stays the later one
+        ty = _nth_crossing(ty, ddy, loy - 1)
+        if ty > t_star or axis < 0:  # equal time: y steps before x, so x's event stays the later one
             axis = 1
-            t_star = tl
+            t_star = ty
     if loz > 0:
-        tl = _nth_crossing(tz, ddz, loz - 1)
-        if tl > t_star or axis < 0:
+        tz = _nth_crossing(tz, ddz, loz - 1)
+        if tz > t_star or axis < 0:
             axis = 2
-            t_star = tl
+            t_star = tz
     if axis < 0:  # start voxel inside: not for this function
         return True, ix, iy, iz, tx, ty, tz, 0.0
-    # Steps of every axis before (and including, for the entering axis) the entry event.
+    # Steps of every axis before (and including, for the entering axis) the entry event, counted on from the
+    # lo - 1 steps taken above (those all come before t_star: the same counts as from the start).
     if axis == 0:
-        kx, tx2 = lox, _nth_crossing(tx, ddx, lox)
+        kx, tx2 = lox, tx + ddx
     else:
         kx, tx2 = _count_before(tx, ddx, t_star, True)  # x loses every tie
+        kx += max(lox - 1, 0)
     if axis == 1:
-        ky, ty2 = loy, _nth_crossing(ty, ddy, loy)
+        ky, ty2 = loy, ty + ddy
     else:
         ky, ty2 = _count_before(ty, ddy, t_star, axis == 2)  # y wins ties against x, loses against z
+        ky += max(loy - 1, 0)
     if axis == 2:
-        kz, tz2 = loz, _nth_crossing(tz, ddz, loz)
+        kz, tz2 = loz, tz + ddz
     else:
         kz, tz2 = _count_before(tz, ddz, t_star, False)  # z wins every tie
+        kz += max(loz - 1, 0)
     if kx > hix or ky > hiy or kz > hiz:
         return False, ix, iy, iz, tx, ty, tz, 0.0
     return True, ix + sx * kx, iy + sy * ky, iz + sz * kz, tx2, ty2, tz2, t_star
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ray_setup(ox, oy, oz, dx, dy, dz, res, res_factor, kmin, float_border):
     """Start voxel (grid indices), steps, tMax and tDelta of a DDA from float32 origin o along float32
     direction d (normalised as point3d::normalized, in float). Returns a tuple; ok False for a zero d."""
