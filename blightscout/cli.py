@@ -310,15 +310,20 @@ def build_parser() -> argparse.ArgumentParser:
   blightscout experiment --backend ray --address ray-head:6379
   # the report of an existing experiment directory again, running nothing
   blightscout experiment --report-only --out runs/experiment
+  blightscout experiment --report-only --out runs/exp --trees 0 --first-seed 100
 """)
     _config_args(p)
-    p.add_argument("--trees", default="1,2,3,4,5",
-                   help="comma-separated benchmark trees, 0 = random trees by seed (default: 1,2,3,4,5)")
-    p.add_argument("--planners", default="baseline,volumetric,semantic",
-                   help="comma-separated planners (default: baseline,volumetric,semantic)")
-    p.add_argument("--runs", type=int, default=10, help="runs per tree and planner (default: 10)")
-    p.add_argument("--first-seed", type=int, default=0, metavar="S",
-                   help="run seeds S .. S+runs-1, e.g. random trees no one tuned on (default: 0)")
+    # --trees/--planners/--runs/--first-seed: None = not given (with --report-only: no filter)
+    p.add_argument("--trees", default=None,
+                   help="comma-separated benchmark trees, 0 = random trees by seed (default: 1,2,3,4,5; "
+                        "with --report-only: all found)")
+    p.add_argument("--planners", default=None,
+                   help="comma-separated planners (default: baseline,volumetric,semantic; with --report-only: "
+                        "all found)")
+    p.add_argument("--runs", type=int, default=None, help="runs per tree and planner (default: 10)")
+    p.add_argument("--first-seed", type=int, default=None, metavar="S",
+                   help="run seeds S .. S+runs-1, e.g. random trees no one tuned on; with --report-only: only "
+                        "those seeds, if given (default: 0)")
     p.add_argument("--views", type=int, default=None,
                    help="viewpoints per run (default: 30; with --report-only: the runs' own budget)")
     p.add_argument("--out", default="runs/experiment", metavar="DIR",
@@ -332,8 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --backend ray: join this Ray cluster ('auto': the local one) instead of "
                         "starting a local Ray (default: start one)")
     p.add_argument("--report-only", action="store_true",
-                   help="run nothing: write the table, experiment_summary.json and the figures of every run "
-                        "directory under --out (--trees/--planners/--runs are not used) (default: off)")
+                   help="run nothing: write the table, experiment_summary.json and the figures of the run "
+                        "directories under --out; --trees/--planners/--first-seed/--runs, where given, pick "
+                        "which (default: off)")
     p.add_argument("--reference", metavar="PLANNER",
                    help="the planner the others are paired against per (tree, seed) (default: the best of "
                         "baseline/volumetric/semantic by mean F1)")

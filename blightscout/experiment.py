@@ -359,6 +359,8 @@ def report(out: Path, views: int | None = None, specs: list[RunSpec] | None = No
     directory, and the report covers the others. Raises ExperimentReportError when no run can be counted."""
     if specs is None:
         specs = discover_runs(out)
+    if not specs:
+        raise ExperimentReportError(f"{out}: no run directories to report (tree<T>/<planner>/run_<R>/)")
     if views is None:
         views = runs_budget(out, specs)
         if views is None:

@@ -7,7 +7,11 @@ from pathlib import Path
 
 from pipeline.planning.planner import PLANNER_NAMES
 
-from blightscout.experiment import ExperimentReportError, RunSpec, default_jobs, report, run_experiment
+from blightscout.experiment import ExperimentReportError, RunSpec, default_jobs, discover_runs, report, run_experiment
+
+# the experiment's own defaults; the parser leaves these None so that --report-only can tell "not given"
+RUN_DEFAULTS = {"trees": "1,2,3,4,5", "planners": "baseline,volumetric,semantic", "runs": 10, "first_seed": 0,
+                "views": 30}
 
 
 def _report(out: Path, views: int | None, specs: list[RunSpec] | None, reference: str | None) -> int:
@@ -28,13 +32,32 @@ def build_specs(trees: list[int], planners: list[str], runs: int, first_seed: in
             for t in trees for p in planners for r in range(first_seed, first_seed + runs)]
 
 
+def _report_only(args: argparse.Namespace) -> int:
+    """The report of the run directories under --out, those of --trees/--planners/--first-seed/--runs where
+    given."""
+    out = Path(args.out)
+    if not out.is_dir():
+        print(f"--out: {out} is not a directory (the experiment directory to report)")
+        return 2
+    specs = discover_runs(out)
+    if args.trees is not None:
+        trees = {int(t) for t in args.trees.split(",") if t.strip()}
+        specs = [s for s in specs if s.tree in trees]
+    if args.planners is not None:
+        planners = {p.strip() for p in args.planners.split(",") if p.strip()}
+        specs = [s for s in specs if s.planner in planners]
+    if args.first_seed is not None or args.runs is not None:
+        lo = args.first_seed or 0
+        specs = [s for s in specs if s.seed >= lo and (args.runs is None or s.seed < lo + args.runs)]
+    return _report(out, args.views, specs, args.reference)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.report_only:
-        if not Path(args.out).is_dir():
-            print(f"--out: {args.out} is not a directory (the experiment directory to report)")
-            return 2
-        return _report(Path(args.out), args.views, None, args.reference)
-    args.views = args.views or 30
+        return _report_only(args)
+    for name, value in RUN_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     trees = [int(t) for t in args.trees.split(",") if t.strip()]
     planners = [p.strip() for p in args.planners.split(",") if p.strip()]
     bad = [p for p in planners if p not in PLANNER_NAMES]

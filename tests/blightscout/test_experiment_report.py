@@ -180,3 +180,17 @@ def test_aggregate_keeps_each_run_with_its_tree_and_seed(experiment):
     a = aggregate(experiment, specs, 3)["informative"]
     assert a.run_keys == [(1, 0), (1, 1), (2, 0)] and a.run_f1.shape == (3, 3)
     assert a.run_f1[:, -1].tolist() == pytest.approx([0.58, 0.61, 0.52])
+
+
+def test_report_only_reports_the_trees_planners_and_seeds_given(experiment, capsys):
+    args = ["experiment", "--report-only", "--out", str(experiment)]
+    assert main(args + ["--trees", "2", "--planners", "semantic,volumetric"]) == 0
+    s = json.loads((experiment / "experiment_summary.json").read_text())
+    assert s["trees"] == [2] and set(s["planners"]) == {"volumetric", "semantic"} and s["runs_counted"] == 4
+    assert main(args + ["--first-seed", "1", "--runs", "1"]) == 0     # seed 1 only: informative has one
+    s = json.loads((experiment / "experiment_summary.json").read_text())
+    assert s["runs_counted"] == 5 and s["planners"]["informative"]["runs"] == 1
+    assert s["planners"]["volumetric"]["f1"]["mean"] == pytest.approx((0.60 + 0.70) / 2)
+    capsys.readouterr()
+    assert main(args + ["--trees", "7"]) == 2
+    assert capsys.readouterr().out == f"{experiment}: no run directories to report (tree<T>/<planner>/run_<R>/)\n"
