@@ -27,9 +27,10 @@ def _report(out: Path, views: int | None, specs: list[RunSpec] | None, reference
 def build_specs(trees: list[int], planners: list[str], runs: int, first_seed: int = 0) -> list[RunSpec]:
     """Every (tree, planner, seed) of the experiment. Run r uses seed r, first_seed <= r < first_seed + runs, and
     writes run_<r>/, so runs of several seed ranges can share one experiment directory. With tree 0 the seed
-    also draws the random tree."""
+    also draws the random tree. Seed-major order: an experiment stopped part-way has every tree and planner
+    at the same seeds, so its runs still pair per (tree, seed)."""
     return [RunSpec(tree=t, planner=p, run=r, seed=r)
-            for t in trees for p in planners for r in range(first_seed, first_seed + runs)]
+            for r in range(first_seed, first_seed + runs) for t in trees for p in planners]
 
 
 def _report_only(args: argparse.Namespace) -> int:

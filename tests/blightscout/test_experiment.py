@@ -87,4 +87,5 @@ def test_first_seed_picks_the_seed_range_and_names_run_dirs_by_seed(tmp_path):
     specs = build_specs([0], ["volumetric"], args.runs, args.first_seed)
     assert [(s.seed, s.run) for s in specs] == [(100, 100), (101, 101)]
     assert specs[1].directory(tmp_path) == tmp_path / "tree0" / "volumetric" / "run_101"
-    assert [s.seed for s in build_specs([1, 2], ["a"], 2)] == [0, 1, 0, 1]  # default: seeds 0 .. runs-1
+    # default seeds 0 .. runs-1, seed-major: a part-done experiment has every tree and planner at its seeds
+    assert [(s.seed, s.tree) for s in build_specs([1, 2], ["a"], 2)] == [(0, 1), (0, 2), (1, 1), (1, 2)]
