@@ -111,6 +111,11 @@ def _rotz(angle_rad: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def view_rng(tree_seed: int, view: int) -> np.random.Generator:
+    """The generator of view `view` of tree `tree_seed` (its pose); also training/calibrate_oracle.py's views."""
+    return np.random.default_rng([tree_seed, view, 0xDA7A])
+
+
 def view_pose(tree, rng: np.random.Generator, o: DatasetOptions) -> np.ndarray:
     """T_map_cam (left optical) of one random view of `tree` (module docstring)."""
     from mocks.sim.renderer import look_at
@@ -234,8 +239,7 @@ def write_dataset(options: DatasetOptions, out: str | Path,
                 classes = tree.instance_classes
                 with StereoRenderer(tree, sm, o.raw_width, o.raw_height) as renderer:
                     for view in range(o.views_per_tree):
-                        rng = np.random.default_rng([tree_seed, view, 0xDA7A])
-                        T = view_pose(tree, rng, o)
+                        T = view_pose(tree, view_rng(tree_seed, view), o)
                         cam = renderer.render_camera("left", T, noise_seed=tree_seed * 1000 + view)
                         left = rectifier.rectify_left(cam.rgb)
                         ids_rect = sm.rectify_labels(cam.instance_ids, size)
@@ -267,4 +271,4 @@ def print_progress(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-__all__ = ["DatasetOptions", "RESERVED_SEEDS", "instance_polygons", "label_lines", "view_pose", "write_dataset"]
+__all__ = ["DatasetOptions", "RESERVED_SEEDS", "instance_polygons", "label_lines", "view_pose", "view_rng", "write_dataset"]

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pipeline.perception.cloud import CloudOptions
 from pipeline.perception.onnx_stereo import OnnxStereoOptions
 from pipeline.perception.oracle import OracleOptions
+from pipeline.perception.oracle_profiles import DEFAULT_PROFILE, apply_oracle_profile
 from pipeline.perception.rectify import RECTIFY_METHODS
 from pipeline.perception.sgbm import SgbmOptions
 from pipeline.perception.yolo_seg import YoloSegOptions
@@ -27,6 +28,11 @@ class PerceptionConfig:
     matcher: "sgbm" (OpenCV, default) or "onnx" (FoundationStereo-class model, `onnx_stereo.model_path`).
     detector: "oracle" (SIMULATED captures only), "model" (a trained ONNX YOLO-seg network at
         `yolo.model_path`; "yolo" is the same) or "none".
+    oracle_profile: named parameter set of the SIMULATED oracle's noise model (oracle_profiles.py):
+        "default" (the hand-set `OracleOptions`, used by every experiment table so far) or
+        "network-calibrated" (refitted to the shipped network's P(detect) per distance band and FP rate,
+        docs/results/oracle_calibration_2026-12-16.md). Its values replace the [perception.oracle] fields it
+        lists unless a field was set there to a non-default value.
     """
 
     width: int = 448
@@ -34,6 +40,7 @@ class PerceptionConfig:
     rectify_method: str = "pyramid"
     matcher: str = "sgbm"
     detector: str = "oracle"
+    oracle_profile: str = DEFAULT_PROFILE
     sgbm: SgbmOptions = field(default_factory=SgbmOptions)
     onnx_stereo: OnnxStereoOptions = field(default_factory=OnnxStereoOptions)
     yolo: YoloSegOptions = field(default_factory=YoloSegOptions)
@@ -49,6 +56,7 @@ class PerceptionConfig:
             raise ValueError(f"matcher: must be one of {MATCHERS}, got {self.matcher!r}")
         if self.detector not in DETECTORS:
             raise ValueError(f"detector: must be one of {DETECTORS}, got {self.detector!r}")
+        self.oracle = apply_oracle_profile(self.oracle, self.oracle_profile)
 
     @property
     def size(self) -> tuple[int, int]:

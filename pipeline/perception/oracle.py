@@ -11,7 +11,9 @@ Noise model (per capture, per symptom instance visible in the rectified processi
           size(n)     = n / (n + pixels_half)
           distance(z) = 1 / (1 + exp((z - distance_half_m) / distance_width_m))
           angle(th)   = cos(th) ** angle_exponent
-    P(detected)  = p_detect_max * q ** detect_quality_exponent
+    P(detected)  = p_max(class) * q ** detect_quality_exponent
+          p_max(class) = p_detect_max_by_class[class] when that tuple is given (index = class id: a network
+                         finds cankers far more often than thin crooks), else p_detect_max
     confidence   = clip(conf_min + (conf_max - conf_min) * q + N(0, conf_sigma), conf_min, conf_max)
     P(wrong class) = confusion_max * (1 - q)      (the other symptom class is reported)
     mask = the instance's visible pixels (box = their tight bounding box)
@@ -50,6 +52,7 @@ class OracleOptions:
     angle_exponent: float = 4.0
     unmeasured_depth_m: float = 1.0
     p_detect_max: float = 0.97
+    p_detect_max_by_class: tuple[float, ...] = ()  # empty: p_detect_max for every class
     detect_quality_exponent: float = 0.5
     conf_min: float = 0.3
     conf_max: float = 0.95
@@ -61,6 +64,14 @@ class OracleOptions:
 
     def __post_init__(self) -> None:
         self.symptom_classes = tuple(int(c) for c in self.symptom_classes)
+        self.p_detect_max_by_class = tuple(float(p) for p in self.p_detect_max_by_class)
+        if self.p_detect_max_by_class:
+            if len(self.p_detect_max_by_class) <= max(self.symptom_classes):
+                raise ValueError(f"p_detect_max_by_class: needs one value per class id 0..{max(self.symptom_classes)}"
+                                 f", got {list(self.p_detect_max_by_class)}")
+            if not all(0.0 <= p <= 1.0 for p in self.p_detect_max_by_class):
+                raise ValueError(f"p_detect_max_by_class: each must be in [0, 1], got "
+                                 f"{list(self.p_detect_max_by_class)}")
         if not self.symptom_classes:
             raise ValueError("symptom_classes: must name at least one class id")
         for name in ("pixels_half", "distance_half_m", "distance_width_m", "unmeasured_depth_m",
@@ -119,8 +130,12 @@ class OracleDetector:
         ang = max(math.cos(angle_rad), 0.0) ** o.angle_exponent
         return float(size * dist * ang)
 
-    def detection_probability(self, q: float) -> float:
-        return float(self.options.p_detect_max * q ** self.options.detect_quality_exponent)
+    def detection_probability(self, q: float, class_id: int | None = None) -> float:
+        """P(detected) of an instance of class `class_id` (None: p_detect_max) at quality q (module docstring)."""
+        o = self.options
+        p_max = o.p_detect_max_by_class[class_id] if o.p_detect_max_by_class and class_id is not None \
+            else o.p_detect_max
+        return float(p_max * q ** o.detect_quality_exponent)
 
     def detect(self, image_rgb: np.ndarray, context: DetectionContext | None = None) -> list[Detection]:
         """SIMULATED detections (flag `simulated` = True) in the processing image's pixel coordinates."""
@@ -160,7 +175,7 @@ class OracleDetector:
             cls = classes[int(inst)]
             q = self.quality(n_full, z, angle)
             self.last_observations.append(OracleObservation(int(inst), cls, n_full, z, angle, q))
-            if rng.random() >= self.detection_probability(q):
+            if rng.random() >= self.detection_probability(q, cls):
                 continue
             if len(o.symptom_classes) > 1 and rng.random() < o.confusion_max * (1.0 - q):
                 others = [c for c in o.symptom_classes if c != cls]
