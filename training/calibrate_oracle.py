@@ -23,12 +23,13 @@ per class and together, false positives per image, each model side by side, and 
 distance band), oracle_calibration.json (the same numbers, the options, the fitted parameters) and
 oracle_calibration.png (the curves). Everything is SIMULATED and says so.
 
---fit: least-squares fit of the oracle's noise-model parameters (p_detect_max, pixels_half, distance_half_m,
-distance_width_m, detect_quality_exponent, angle_exponent) to the network's per-band P(detect) (distance
-bands, plus the pixel and off-axis bands at half weight), using the oracle's analytic P(detect) on the same
-instances (its observations: stereo depth, full-resolution pixels, off-axis angle); the false-positive rate is
-set to the network's false positives per image minus the oracle's expected wrong-class detections. The fit is
-deterministic (Nelder-Mead from the default profile); the fitted oracle is evaluated beside the others as
+--fit: least-squares fit of the oracle's noise-model parameters (p_detect_max_by_class, pixels_half,
+distance_half_m, distance_width_m, detect_quality_exponent, angle_exponent) to the network's per-band P(detect)
+(distance bands, overall and per class, plus the pixel and off-axis bands at half weight), using the oracle's
+analytic P(detect) on the same instances (its observations: stereo depth, full-resolution pixels, off-axis
+angle); the false-positive rate is set from the network's false positives per image less the oracle's expected
+wrong-class detections (`fit_oracle`). The fit is deterministic (bounded Nelder-Mead from the default
+profile); the fitted oracle is evaluated beside the others as
 "fitted". Paste the printed values into pipeline/perception/oracle_profiles.py to make them a profile.
 """
 from __future__ import annotations
@@ -37,7 +38,7 @@ import argparse
 import json
 import math
 import sys
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -396,8 +397,9 @@ def markdown(res: dict) -> str:
            f"Network `{o['model']}` (ONNX Runtime, the loop's runner, score threshold {o['score_threshold']}); "
            f"oracle profiles {', '.join(models[1:])} ({o['oracle_draws']} noise draws per view). Held-out random "
            f"trees {', '.join(map(str, o['trees']))}, views {o['first_view']}-{o['first_view'] + o['views'] - 1} "
-           f"each (0.15-0.9 m, the dataset's) plus {o['close_views']} close views (0.1-0.35 m): {res['images']} images, {res['instances']} instance sightings with >= {o['min_px']} visible "
-           f"px. Detected: detections of the instance's class cover >= {o['min_coverage']:g} of its pixels.", "",
+           f"each (0.15-0.9 m, the dataset's) plus {o['close_views']} close views (0.1-0.35 m): "
+           f"{res['images']} images, {res['instances']} instance sightings with >= {o['min_px']} visible px. "
+           f"Detected: detections of the instance's class cover >= {o['min_coverage']:g} of its pixels.", "",
            "## Distance band (renderer's median depth of the instance), all classes: within 0.1 of the network?",
            ""]
     hdr = "| band | instances | " + " | ".join(models) + " | " + " | ".join(f"{m} - network" for m in models[1:])

@@ -271,4 +271,5 @@ def print_progress(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-__all__ = ["DatasetOptions", "RESERVED_SEEDS", "instance_polygons", "label_lines", "view_pose", "view_rng", "write_dataset"]
+__all__ = ["DatasetOptions", "RESERVED_SEEDS", "instance_polygons", "label_lines", "view_pose", "view_rng",
+           "write_dataset"]

@@ -34,7 +34,7 @@ ORACLE_PROFILES: dict[str, dict[str, object]] = {
         "distance_width_m": 0.0404,             # the network's recall falls off sharply beyond ~0.85 m
         "detect_quality_exponent": 0.681,
         "angle_exponent": 2.16,
-        "fp_rate_per_image": 0.92,              # the network's 0.87 false-positive detections per image
+        "fp_rate_per_image": 0.914,             # the network's 0.87 false-positive detections per image
     },
 }
 

@@ -70,7 +70,11 @@ def make_detector(cfg: PerceptionConfig) -> Detector:
     """The configured detector: "oracle" (SIMULATED), "model"/"yolo" (the ONNX model at yolo.model_path, its
     contract checked now, before anything moves) or "none"."""
     if cfg.detector == "oracle":
-        return OracleDetector(cfg.oracle)
+        detector = OracleDetector(cfg.oracle)
+        if cfg.oracle_profile != "default":  # every output names a non-default noise model (run.json, report)
+            detector.description = detector.description.replace("noise model", f"noise model, profile "
+                                                                 f"{cfg.oracle_profile!r}")
+        return detector
     if cfg.detector in ("model", "yolo"):
         return YoloSegDetector(cfg.yolo)
     return _NoDetector()

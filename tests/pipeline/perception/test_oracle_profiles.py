@@ -86,3 +86,11 @@ def test_unknown_profile_is_one_clear_error_line(tmp_path):
     assert "Traceback" not in r.stderr
     for needle in ("oracle_profile", "'calibrated'", "network-calibrated"):
         assert needle in err[0], err[0]
+
+
+def test_outputs_name_a_non_default_profile():
+    from pipeline.perception.perception import detector_description, make_detector
+
+    assert "profile" not in detector_description(make_detector(PerceptionConfig()))
+    text = detector_description(make_detector(PerceptionConfig(oracle_profile="network-calibrated")))
+    assert "SIMULATED" in text and "profile 'network-calibrated'" in text
