@@ -322,6 +322,7 @@ class FakeXArmController:
         self.cfg = config or FakeXArmConfig()
         self._lock = threading.RLock()
         self._plant = _Plant(self.cfg)
+        self._plant_t: float | None = None  # time.monotonic() up to which the plant is integrated
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._listeners: list[socket.socket] = []
@@ -365,6 +366,8 @@ class FakeXArmController:
             self._close_listeners()
             raise
         self._started = True
+        with self._lock:
+            self._plant_t = time.monotonic()
         self._spawn(self._plant_loop, "plant")
         handlers = {CONTROL_PORT: self._serve_control, REPORT_NORMAL_PORT: self._serve_report,
                     REPORT_RICH_PORT: self._serve_report, REPORT_REAL_PORT: self._serve_report}
@@ -565,19 +568,33 @@ class FakeXArmController:
     def _plant_loop(self) -> None:
         dt = 1.0 / self.cfg.plant_rate_hz
         next_t = time.monotonic()
-        last = next_t
         while not self._stop.is_set():
             next_t += dt
             now = time.monotonic()
             if next_t > now:
                 time.sleep(next_t - now)
             else:
-                next_t = now  # fell behind: do not try to catch up in a burst
-            now = time.monotonic()
-            step_dt = min(max(now - last, 1e-4), 5 * dt)
-            last = now
+                next_t = now  # fell behind: the next step integrates the time lost, in sub-steps
             with self._lock:
-                self._plant.step(step_dt, now)
+                self._advance_plant(time.monotonic())
+
+    def _advance_plant(self, now: float) -> None:
+        """Integrate the plant from its last step to `now` (time.monotonic, s) in equal sub-steps of at most
+        1 / plant_rate_hz. Called under self._lock by the plant thread and before every command and report, so
+        the simulated joints move through the time that passed even when this process was descheduled (a
+        real control box runs in real time: a host stall must not make its joints lag the servo targets and
+        raise C24). At most 1 s is integrated at once (a longer stall freezes the simulated time)."""
+        if self._plant_t is None:
+            return  # plant thread not started yet
+        dt = 1.0 / self.cfg.plant_rate_hz
+        elapsed = min(now - self._plant_t, 1.0)
+        if elapsed < 1e-4:
+            return
+        n = max(1, math.ceil(elapsed / dt - 1e-9))
+        h = elapsed / n
+        for i in range(1, n + 1):
+            self._plant.step(h, self._plant_t + i * h)
+        self._plant_t = now
 
     # ------------------------------------------------------------------ sockets
     def _accept_loop(self, listener: socket.socket, port: int, handler) -> None:
@@ -672,6 +689,7 @@ class FakeXArmController:
         params = frame[7:]
         stamp = time.monotonic_ns()
         with self._lock:
+            self._advance_plant(time.monotonic())
             if self._is_hung(time.monotonic()):
                 self._commands.append(CommandRecord(stamp, reg, REGISTER_NAMES.get(reg, f"REG_{reg}"),
                                                     self._decode_params(reg, params), answered=False))
@@ -810,6 +828,7 @@ class FakeXArmController:
     # ------------------------------------------------------------------ reports
     def _report_packet(self, port: int) -> bytes:
         with self._lock:
+            self._advance_plant(time.monotonic())
             p = self._plant
             q = p.q.copy()
             qd = p.qd.copy()

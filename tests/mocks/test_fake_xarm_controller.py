@@ -92,6 +92,30 @@ def test_servo_stream_moves_the_plant_within_its_speed_limit(fake):
         api.disconnect()
 
 
+def test_a_descheduled_plant_thread_does_not_make_the_joints_lag(monkeypatch):
+    """The real box runs in real time; the fake's plant thread may be descheduled on a loaded host. The plant
+    integrates the time that passed before every command and report, so a servo stream within the speed limit
+    is followed even with the plant thread never running (it once raised C24 on a host at load 23)."""
+    monkeypatch.setattr(FakeXArmController, "_plant_loop", lambda self: self._stop.wait())  # never steps
+    try:
+        fake = FakeXArmController.on_free_loopback(config=FakeXArmConfig(report_rich_hz=20.0))
+    except FakeControllerBindError as e:
+        pytest.skip(f"fake xArm controller needs ports 502/30001-30003 on 127.0.0.N: {e}")
+    api = _api(fake.host)
+    try:
+        assert api.motion_enable(True) == 0 and api.set_mode(1) == 0 and api.set_state(0) == 0
+        q = fake.q
+        for _ in range(40):  # 0.4 rad in 0.4 s: 1 rad/s, well inside 3.14 rad/s, far beyond the 0.15 rad lag limit
+            q[0] += 0.01
+            assert api.set_servo_angle_j(q.tolist(), is_radian=True) == 0
+            time.sleep(0.01)
+        assert fake.error_code == 0
+        assert _wait(lambda: abs(fake.q[0] - q[0]) < 1e-6)  # reports advance the plant to the target
+    finally:
+        api.disconnect()
+        fake.stop()
+
+
 def test_servo_target_outside_controller_limits_raises_c23(fake):
     from xarm.wrapper import XArmAPI
     previous = socket.getdefaulttimeout()
