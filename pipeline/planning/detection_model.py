@@ -12,9 +12,16 @@ import numpy as np
 from scipy.special import xlogy
 
 
+INFORMATION_RULES = ("better_look", "relook")
+
+
 @dataclass(frozen=True)
 class InformativeOptions:
-    """The informative planner (`[planning.informative]`); see the module docstring for the formulas.
+    """The informative planner (`[planning.informative]`); see pipeline/planning/informative.py for the formulas.
+
+    Defaults: tuned on random trees (`experiment --trees 0`, seeds 0-5, 30 views) only, see
+    docs/results/tuning_informative_2026-12-17.md; the distance term is centred where the SIMULATED oracle
+    still sees well (its distance factor halves at 0.8 m), not at the 0.25-0.45 m of the views near clusters.
 
     Fields:
         detect_max: P(detect | real) of an ideal look (q = 1), in (false_alarm, 1].
@@ -30,26 +37,40 @@ class InformativeOptions:
         lookahead_top_k: best single views rescored with the lookahead (0 = plain greedy).
         lookahead_pool: second views considered for each of them.
         lookahead_discount: weight of the second view's marginal utility.
+        information: how a view's detection information about a cluster is counted, given the looks taken:
+            "better_look" = I(p, max(q, q_hist)) - I(p, q_hist) (only a better look than any taken informs);
+            "relook" = I(p, q) * relook_decay ** n_good (p, the map's fused confidence, already holds the
+            outcomes of the looks taken; n_good = looks taken with quality >= good_look_quality, so a cluster
+            that stays uncertain after good looks stops drawing views).
+        relook_decay: factor per good look taken ("relook"), in [0, 1].
+        good_look_quality: the quality a look needs to count as good ("relook"), in [0, 1].
+        unknown_reference_gain: the volumetric gain (mean unknown samples per ray) that scores 1 in the
+            unknown-space term; None = the step's best gain (the term then always reaches 1, so the detection
+            terms weigh the same early, when a view still uncovers much, and late, when little is left).
     """
 
     detect_max: float = 0.9
     false_alarm: float = 0.05
-    ideal_distance_m: float = 0.35
-    distance_sigma_m: float = 0.15
+    ideal_distance_m: float = 0.5
+    distance_sigma_m: float = 0.25
     incidence_floor: float = 0.2
     occluded_factor: float = 0.1
     occlusion_tolerance_m: float = 0.06
     w_volumetric: float = 1.0
-    w_information: float = 1.0
-    w_quality: float = 0.5
+    w_information: float = 0.5
+    w_quality: float = 0.0
     uncertain_min: float = 0.05
-    uncertain_max: float = 0.95
+    uncertain_max: float = 0.5
     view_radius_min_m: float = 0.25
     view_radius_max_m: float = 0.45
     views_per_cluster: int = 6
-    lookahead_top_k: int = 8
+    lookahead_top_k: int = 0
     lookahead_pool: int = 32
     lookahead_discount: float = 0.5
+    information: str = "relook"
+    relook_decay: float = 0.5
+    good_look_quality: float = 0.3
+    unknown_reference_gain: float | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.false_alarm < self.detect_max <= 1.0:
@@ -60,7 +81,12 @@ class InformativeOptions:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
         if not self.view_radius_min_m <= self.view_radius_max_m:
             raise ValueError(f"view_radius_max_m: must be >= view_radius_min_m, got {self.view_radius_max_m}")
-        for name in ("incidence_floor", "occluded_factor", "uncertain_min", "uncertain_max"):
+        if self.unknown_reference_gain is not None and not self.unknown_reference_gain > 0.0:
+            raise ValueError(f"unknown_reference_gain: must be None or > 0, got {self.unknown_reference_gain}")
+        if self.information not in INFORMATION_RULES:
+            raise ValueError(f"information: must be one of {INFORMATION_RULES}, got {self.information!r}")
+        for name in ("incidence_floor", "occluded_factor", "uncertain_min", "uncertain_max", "relook_decay",
+                     "good_look_quality"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name}: must be in [0, 1], got {getattr(self, name)}")
         for name in ("w_volumetric", "w_information", "w_quality", "lookahead_discount", "occlusion_tolerance_m"):
@@ -87,6 +113,22 @@ def detection_information(p_real: np.ndarray, quality: np.ndarray, options: Info
     pd = pfa + (options.detect_max - pfa) * np.clip(np.asarray(quality, dtype=np.float64), 0.0, 1.0)
     p_detect = p * pd + (1.0 - p) * pfa
     return binary_entropy(p_detect) - p * binary_entropy(pd) - (1.0 - p) * binary_entropy(np.full_like(pd, pfa))
+
+
+def cluster_information(p_real: np.ndarray, quality: np.ndarray, q_history: np.ndarray,
+                        options: InformativeOptions) -> np.ndarray:
+    """(N, C) detection information (bits) of N candidate views about C clusters: p_real (C,), quality
+    (N, C) of the candidates, q_history (H, C) of the H looks taken; counted by options.information
+    (InformativeOptions)."""
+    q = np.asarray(quality, dtype=np.float64)
+    qh = np.asarray(q_history, dtype=np.float64)
+    qh = qh.reshape(0, q.shape[1]) if qh.size == 0 else qh.reshape(-1, q.shape[1])
+    if options.information == "relook":
+        n_good = (qh >= options.good_look_quality).sum(axis=0)
+        return detection_information(p_real[None], q, options) * (options.relook_decay ** n_good)[None]
+    best = qh.max(axis=0) if len(qh) else np.zeros(q.shape[1])
+    return detection_information(p_real[None], np.maximum(q, best[None]), options) \
+        - detection_information(p_real[None], best[None], options)
 
 
 def view_quality(T_map_cam: np.ndarray, centres: np.ndarray, axis_point: np.ndarray, half_fov_rad: float,

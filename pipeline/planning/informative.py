@@ -22,24 +22,36 @@ bits) is
 
     I(p, q) = H(p P_d + (1 - p) pfa) - p H(P_d) - (1 - p) H(pfa),   H the binary entropy.
 
-Utility of a set S of views (the chosen one and, for the lookahead, one more); a cluster counts once, at its
-best quality q_c(S) = max over v in S:
+Detection information of candidate v about cluster c, given the looks H already taken (PlannerState.history,
+so a resumed run knows them), by InformativeOptions.information:
 
-    U(S) = w_volumetric * sum_v g_v / g_max + w_information * sum_c [I(p_c, max(q_c(S), q_c(H))) - I(p_c, q_c(H))]
-           + w_quality * sum_c max(0, q_c(S) - q_c(H)) - alpha / g_max * |p_now - p_first|
+    "relook":      info(v, c) = I(p_c, q(v, c)) * relook_decay ** n_c,   n_c = looks in H with q >= good_look_quality
+    "better_look": info(v, c) = I(p_c, max(q(v, c), q_c(H))) - I(p_c, q_c(H)),   q_c(H) = best quality in H
 
-with g_v the volumetric gain (mean unknown samples per ray, pipeline.planning.gain), normalised by the
-step's best g_max so the unknown-space term lies in [0, 1] (and the motion cost alpha per metre with it, so
-unknown space and travel trade off as in volumetric NBV); q_c(H) the best quality among the views
-already taken (PlannerState.history, so a resumed run knows them). Selection is greedy with a one-step
-lookahead: the lookahead_top_k best single views are rescored by U({v}) + lookahead_discount * max over w
-of [U({v, w}) - U({v})] (w among the top lookahead_pool by single utility; marginal gains of a coverage-
-type set function: submodular greedy, Krause & Guestrin), and tried for feasibility in that order, then
-the rest by single utility.
+p_c, the map's fused confidence, already holds the outcomes of the looks taken (a false positive seen as
+bark again decays and is erased, a real symptom seen again is boosted), so "relook" counts a look's full
+information and only damps clusters that stay uncertain after good looks. Only uncertain clusters (p in
+[uncertain_min, uncertain_max]) are targets; the others are settled.
+
+Utility of candidate v (greedy; the backbone is volumetric NBV, the detection terms a bonus on it):
+
+    U(v) = w_volumetric * g_v / g_ref + w_information * sum_c info(v, c) + w_quality * sum_c max(0, q(v, c) - q_c(H))
+           - alpha / max(g_ref, 1) * |p_now - p_v|
+
+with g_v the volumetric gain (mean unknown samples per ray, pipeline.planning.gain) and g_ref =
+unknown_reference_gain, or the step's best gain when that is None. With w_information = w_quality = 0 the
+order is volumetric NBV's (IG - alpha * distance, scaled by 1 / g_ref). A fixed g_ref lets the detection
+bonus win only late in a run, when the views left uncover little. Optional one-step lookahead on the
+detection terms (lookahead_top_k > 0): the lookahead_top_k best views are rescored by U(v) +
+lookahead_discount * max over w of [B({v, w}) - B({v})], B the detection bonus of a set in which a cluster
+counts once at its best quality (detection_model.set_utility, "better_look" counting) (w among the top lookahead_pool; marginal gains of a coverage-type set
+function: submodular greedy, Krause & Guestrin); the unknown-space term is left out of it, as the unknown
+space two views see overlaps. Candidates are tried for feasibility in that order.
 
 Candidates: the paper's midplane grid x spherical caps, hemisphere views around k-means centres of the
 frontier voxels (coverage), and views at view_radius_min_m..view_radius_max_m (0.25-0.45 m) around each
-uncertain cluster (p in [uncertain_min, uncertain_max]); the last are tagged "low_confidence".
+uncertain cluster (p in [uncertain_min, uncertain_max]); the last are tagged "low_confidence" and drawn
+from a generator of their own, so the frontier views are volumetric NBV's for the same map.
 Stops when there are neither frontier voxels nor clusters left to look at, or nothing is reachable or
 feasible. Grounding: Zaenker et al. 2023 (arXiv 2303.03048), Burusa et al. 2023 (arXiv 2306.09801),
 semantic mutual-information mapping (SSMI).
@@ -56,7 +68,6 @@ import numpy as np
 from pipeline.planning.candidates import (
     SOURCE_FRONTIER,
     SOURCE_LOW_CONFIDENCE,
-    SOURCE_NAMES,
     CandidateSet,
     grid_with_caps,
     hemisphere_views,
@@ -65,7 +76,7 @@ from pipeline.planning.clustering import cluster_targets, sphere_prefilter
 from pipeline.planning.config import PlanningConfig
 from pipeline.planning.detection_model import (
     InformativeOptions,
-    detection_information,
+    cluster_information,
     set_utility,
     view_quality,
 )
@@ -74,11 +85,10 @@ from pipeline.planning.gain import InformationGain
 from pipeline.planning.planner import (
     CandidateSummary,
     PlannerState,
-    ScoredCandidate,
     StopDecision,
     StopReason,
     ViewpointDecision,
-    _GridMixin,
+    _ScoredPlanner,
     _reached_pose,
     _roi,
     _Timer,
@@ -87,7 +97,7 @@ from pipeline.planning.planner import (
 
 
 # ---------------------------------------------------------------------------------------------- the planner
-class InformativePlanner(_GridMixin):
+class InformativePlanner(_ScoredPlanner):
     """Detection-aware NBV (`--planner informative`); see the module docstring."""
 
     name = "informative"
@@ -102,10 +112,12 @@ class InformativePlanner(_GridMixin):
         self._grid_layout = None
         self._R_ref = None
         self._rng = np.random.default_rng(config.candidates.seed)
+        self._rng_near = np.random.default_rng(config.candidates.seed + 1)
 
     def reset(self) -> None:
         super().reset()
         self._rng = np.random.default_rng(self.config.candidates.seed)
+        self._rng_near = np.random.default_rng(self.config.candidates.seed + 1)
 
     def _occluded(self, grid: Any, T: np.ndarray, centres: np.ndarray, candidate_q: np.ndarray) -> np.ndarray:
         """(N, C) bool: the map's ray from each camera to each cluster centre stops at an occupied voxel more
@@ -155,14 +167,15 @@ class InformativePlanner(_GridMixin):
         summary.n_targets = (len(frontier) + len(clusters), len(kept) + len(clusters))
         f_centres = cluster_targets(kept, opt.voxels_per_cluster, opt.seed, opt.kmeans_max_iterations,
                                     opt.kmeans_tolerance_m)
-        uncertain = centres[(p_real >= io.uncertain_min) & (p_real <= io.uncertain_max)]
+        is_uncertain = (p_real >= io.uncertain_min) & (p_real <= io.uncertain_max)
+        uncertain = centres[is_uncertain]
         summary.n_clusters = len(f_centres) + len(uncertain)
         near = replace(opt, view_radius_min_m=io.view_radius_min_m, view_radius_max_m=io.view_radius_max_m,
                        views_per_cluster=io.views_per_cluster)
         cands = CandidateSet.concatenate([
             grid_with_caps(layout.positions, self._R_ref, opt),
             hemisphere_views(f_centres, self._R_ref, opt, self._rng, SOURCE_FRONTIER),
-            hemisphere_views(uncertain, self._R_ref, near, self._rng, SOURCE_LOW_CONFIDENCE)])
+            hemisphere_views(uncertain, self._R_ref, near, self._rng_near, SOURCE_LOW_CONFIDENCE)])
         summary.generated = cands.counts_by_source()
         if len(cands) == 0:
             return stop(StopReason.NO_CANDIDATES, "informative: no candidates generated")
@@ -174,62 +187,49 @@ class InformativePlanner(_GridMixin):
 
         T = cands.T_map_cam
         vol = self.gain.compute(grid, T).volumetric
-        vol_norm = vol / vol.max() if vol.max() > 0 else np.zeros_like(vol)
+        g_ref = float(vol.max()) if io.unknown_reference_gain is None else io.unknown_reference_gain
+        vol_norm = vol / g_ref if g_ref > 0 else np.zeros_like(vol)
         q = self._quality(grid, T, centres, axis_point)                               # (N, C)
         hist = np.asarray(state.history, dtype=np.float64).reshape(-1, 4, 4)
-        q_hist = self._quality(grid, hist, centres, axis_point).max(axis=0) if len(hist) and len(centres) \
-            else np.zeros(len(centres))
-        info = detection_information(p_real[None], np.maximum(q, q_hist[None]), io) \
-            - detection_information(p_real[None], q_hist[None], io)          # (N, C): only better looks inform
+        q_hist_all = self._quality(grid, hist, centres, axis_point) if len(hist) and len(centres) \
+            else np.zeros((0, len(centres)))
+        q_hist = q_hist_all.max(axis=0) if len(q_hist_all) else np.zeros(len(centres))
+        # (N, C); only the uncertain clusters are targets (the others are settled: looks at them tell little
+        # and each detection adds map noise)
+        info = np.where(is_uncertain[None], cluster_information(p_real, q, q_hist_all, io), 0.0)
         better = np.maximum(0.0, q - q_hist[None])
-        score = io.w_volumetric * vol_norm + io.w_information * info.sum(1) + io.w_quality * better.sum(1)
+        bonus = io.w_information * info.sum(1) + io.w_quality * better.sum(1)
+        score = io.w_volumetric * vol_norm + bonus
         # motion cost on the normalised scale: alpha per metre against the raw unknown-space gain, as volumetric
         dist = np.linalg.norm(T[:, :3, 3] - np.asarray(state.T_map_cam)[None, :3, 3], axis=1)
-        utility = score - self.config.gain.alpha / max(float(vol.max()), 1.0) * dist
+        utility = score - self.config.gain.alpha / max(g_ref, 1.0) * dist
         order = np.argsort(-utility, kind="stable")
         summary.best_gain = float(score.max())
         summary.best_utility = float(utility.max())
         if io.lookahead_top_k and len(centres):
+            # the second look's marginal *detection* utility only: unknown space seen by two views overlaps,
+            # so adding their gains would only push the best unknown-space view down the order
             head, pool = order[:io.lookahead_top_k], order[:io.lookahead_pool]
             ahead = np.empty(len(head))
             for k, i in enumerate(head):
                 others = pool[pool != i]
-                single = set_utility(vol_norm[[i]], q[[i]], p_real, q_hist, io)
-                pairs = set_utility(np.stack([np.full(len(others), vol_norm[i]), vol_norm[others]], axis=1),
+                single = set_utility(np.zeros(1), q[[i]], p_real, q_hist, io)
+                pairs = set_utility(np.zeros((len(others), 2)),
                                     np.stack([np.broadcast_to(q[i], q[others].shape), q[others]], axis=1),
                                     p_real, q_hist, io)          # (P,): {i, j} for every j of the pool
                 ahead[k] = utility[i] + io.lookahead_discount * (float(pairs.max()) - single if len(others) else 0.0)
             order = np.concatenate([head[np.argsort(-ahead, kind="stable")], order[io.lookahead_top_k:]])
         t = timer.add("gain", t)
 
-        outcome: dict[int, bool] = {}
-
-        def report() -> None:
-            top = np.argsort(-utility, kind="stable")[:sel.report_top_k]
-            summary.top = [ScoredCandidate(T[j].copy(), float(score[j]), float(utility[j]),
-                                           SOURCE_NAMES[int(cands.source[j])], outcome.get(int(j))) for j in top]
-
-        for rank, i in enumerate(order):
-            if sel.max_feasibility_attempts is not None and summary.n_attempted >= sel.max_feasibility_attempts:
-                break
-            summary.n_attempted += 1
-            qj = self.feasibility.check(T[i], state.q_current)
-            outcome[int(i)] = qj is not None
-            if qj is None:
-                summary.n_infeasible += 1
-                continue
-            timer.add("feasibility", t)
-            report()
-            summary.chosen_rank = rank
-            summary.chosen_source = SOURCE_NAMES[int(cands.source[i])]
-            summary.timings_s = timer.finish()
-            return ViewpointDecision(
-                T[i].copy(), np.asarray(qj, dtype=np.float64), float(score[i]), float(utility[i]),
-                f"informative: rank {rank} of {len(order)} (source {summary.chosen_source}, unknown "
-                f"{vol_norm[i]:.2f}, detection information {info[i].sum() if info.size else 0.0:.3f} bits, "
-                f"better looks {better[i].sum() if better.size else 0.0:.2f}, {len(centres)} clusters)",
-                summary, _reached_pose(self.feasibility, qj))
-        timer.add("feasibility", t)
-        report()
-        return stop(StopReason.NO_FEASIBLE, f"informative: no feasible candidate among {summary.n_attempted} "
-                                            f"tried ({len(order)} scored)")
+        pick = self._first_feasible(cands, order, score, utility, score, state, summary, timer, t, None)
+        if pick is None:
+            return stop(StopReason.NO_FEASIBLE, f"informative: no feasible candidate among {summary.n_attempted} "
+                                                f"tried ({len(order)} scored)")
+        i = pick.index
+        summary.timings_s = timer.finish()
+        return ViewpointDecision(
+            T[i].copy(), pick.q_goal, float(score[i]), float(utility[i]),
+            f"informative: rank {pick.rank} of {len(order)} (source {summary.chosen_source}, unknown "
+            f"{vol_norm[i]:.2f}, detection information {info[i].sum() if info.size else 0.0:.3f} bits, "
+            f"better looks {better[i].sum() if better.size else 0.0:.2f}, {len(centres)} clusters)",
+            summary, _reached_pose(self.feasibility, pick.q_goal))

@@ -301,7 +301,63 @@ class BaselinePlanner(_GridMixin):
                             summary)
 
 
-class NbvPlanner(_GridMixin):
+@dataclass(frozen=True)
+class _Pick:
+    """The outcome of `_ScoredPlanner._first_feasible`: candidate `index` at `rank` of the order, with its
+    joint goal q_goal; q_goal None = the paper's stop rule fired on that candidate (popped gain too low)."""
+
+    rank: int
+    index: int
+    q_goal: np.ndarray | None
+
+
+class _ScoredPlanner(_GridMixin):
+    """A planner that scores a candidate set and executes the first feasible candidate of an order."""
+
+    config: PlannerConfig
+    feasibility: Feasibility
+
+    def _first_feasible(self, cands: CandidateSet, order: np.ndarray, gains: np.ndarray, utility: np.ndarray,
+                        reported_gain: np.ndarray, state: PlannerState, summary: CandidateSummary, timer: _Timer,
+                        t: float, popped_min_gain: float | None) -> _Pick | None:
+        """Try the candidates `order` (indices into cands, best first) for feasibility from state.q_current,
+        within the step's attempt and time bounds (SelectionOptions). popped_min_gain not None = the paper's
+        stop rule: a popped candidate whose gains[i] is below it ends the search (q_goal None). Fills the
+        summary's attempts, top list (reported_gain as each candidate's gain) and, on success, chosen rank
+        and source; adds the time since t to the timer's "feasibility". None = no feasible candidate."""
+        sel = self.config.selection
+        outcome: dict[int, bool] = {}
+
+        def done(pick: _Pick | None) -> _Pick | None:
+            timer.add("feasibility", t)
+            top = np.argsort(-utility, kind="stable")[:sel.report_top_k]
+            summary.top = [ScoredCandidate(cands.T_map_cam[j].copy(), float(reported_gain[j]), float(utility[j]),
+                                           SOURCE_NAMES[int(cands.source[j])], outcome.get(int(j)))
+                           for j in top]
+            if pick is not None and pick.q_goal is not None:
+                summary.chosen_rank = pick.rank
+                summary.chosen_source = SOURCE_NAMES[int(cands.source[pick.index])]
+            return pick
+
+        deadline = None if sel.max_feasibility_time_s is None else t + sel.max_feasibility_time_s
+        for rank, i in enumerate(order):
+            if popped_min_gain is not None and gains[i] < popped_min_gain:
+                return done(_Pick(rank, int(i), None))
+            if sel.max_feasibility_attempts is not None and summary.n_attempted >= sel.max_feasibility_attempts:
+                break
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+            summary.n_attempted += 1
+            q = self.feasibility.check(cands.T_map_cam[i], state.q_current)
+            outcome[int(i)] = q is not None
+            if q is None:
+                summary.n_infeasible += 1
+                continue
+            return done(_Pick(rank, int(i), np.asarray(q, dtype=np.float64)))
+        return done(None)
+
+
+class NbvPlanner(_ScoredPlanner):
     """Volumetric or semantic next-best-view planner (`kind` = "volumetric" | "semantic")."""
 
     def __init__(self, kind: str, config: PlannerConfig, feasibility: Feasibility) -> None:
@@ -387,47 +443,23 @@ class NbvPlanner(_GridMixin):
             if len(order) == 0:
                 return stop(StopReason.LOW_GAIN, f"{self.kind}: best gain {summary.best_gain:.3f} < "
                                                  f"{sel.min_information_gain}")
-        outcome: dict[int, bool] = {}
-
-        def report() -> None:
-            top = np.argsort(-utility, kind="stable")[:sel.report_top_k]
-            summary.top = [ScoredCandidate(cands.T_map_cam[j].copy(), float(gains[j]), float(utility[j]),
-                                           SOURCE_NAMES[int(cands.source[j])], outcome.get(int(j)))
-                           for j in top]
-
-        deadline = None if sel.max_feasibility_time_s is None else t + sel.max_feasibility_time_s
-        for rank, i in enumerate(order):
-            if sel.stop_rule == "popped" and gains[i] < sel.min_information_gain:
-                timer.add("feasibility", t)
-                report()
-                return stop(StopReason.LOW_GAIN,
-                            f"{self.kind}: popped candidate (rank {rank}) has gain {gains[i]:.3f} < "
-                            f"{sel.min_information_gain} (paper's stop rule)")
-            if sel.max_feasibility_attempts is not None and summary.n_attempted >= sel.max_feasibility_attempts:
-                break
-            if deadline is not None and time.perf_counter() > deadline:
-                break
-            summary.n_attempted += 1
-            q = self.feasibility.check(cands.T_map_cam[i], state.q_current)
-            outcome[int(i)] = q is not None
-            if q is None:
-                summary.n_infeasible += 1
-                continue
-            timer.add("feasibility", t)
-            report()
-            summary.chosen_rank = rank
-            summary.chosen_source = SOURCE_NAMES[int(cands.source[i])]
-            summary.timings_s = timer.finish()
-            return ViewpointDecision(
-                cands.T_map_cam[i].copy(), np.asarray(q, dtype=np.float64), float(gains[i]), float(utility[i]),
-                f"{self.kind}: best-utility feasible candidate (rank {rank} of {len(order)}, "
-                f"source {summary.chosen_source}, gain {gains[i]:.3f})", summary,
-                _reached_pose(self.feasibility, q))
-        timer.add("feasibility", t)
-        report()
-        return stop(StopReason.NO_FEASIBLE,
-                    f"{self.kind}: no feasible candidate among {summary.n_attempted} tried "
-                    f"({len(order)} scored)")
+        pick = self._first_feasible(cands, order, gains, utility, gains, state, summary, timer, t,
+                                    sel.min_information_gain if sel.stop_rule == "popped" else None)
+        if pick is None:
+            return stop(StopReason.NO_FEASIBLE,
+                        f"{self.kind}: no feasible candidate among {summary.n_attempted} tried "
+                        f"({len(order)} scored)")
+        i = pick.index
+        if pick.q_goal is None:
+            return stop(StopReason.LOW_GAIN,
+                        f"{self.kind}: popped candidate (rank {pick.rank}) has gain {gains[i]:.3f} < "
+                        f"{sel.min_information_gain} (paper's stop rule)")
+        summary.timings_s = timer.finish()
+        return ViewpointDecision(
+            cands.T_map_cam[i].copy(), pick.q_goal, float(gains[i]), float(utility[i]),
+            f"{self.kind}: best-utility feasible candidate (rank {pick.rank} of {len(order)}, "
+            f"source {summary.chosen_source}, gain {gains[i]:.3f})", summary,
+            _reached_pose(self.feasibility, pick.q_goal))
 
 
 def make_planner(name: str, cfg: PlanningConfig | None, feasibility: Feasibility) -> Planner:

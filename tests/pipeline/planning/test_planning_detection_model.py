@@ -10,6 +10,7 @@ import pytest
 from pipeline.planning.detection_model import (
     InformativeOptions,
     binary_entropy,
+    cluster_information,
     detection_information,
     set_utility,
     view_quality,
@@ -53,7 +54,7 @@ def test_view_quality_distance_axis_incidence_and_occlusion():
     c = np.array([[0.0, -0.3, 1.0]])                 # a cluster on the tree's -y face (normal -y)
     ideal = _look([0.0, -0.3 - OPT.ideal_distance_m, 1.0], c[0])
     assert view_quality(ideal, c, axis_point, HALF_FOV, OPT)[0, 0] == pytest.approx(1.0)
-    far = _look([0.0, -0.3 - 0.65, 1.0], c[0])       # 0.30 m beyond the ideal distance: 2 sigma
+    far = _look([0.0, -0.3 - OPT.ideal_distance_m - 2 * OPT.distance_sigma_m, 1.0], c[0])   # 2 sigma beyond
     assert view_quality(far, c, axis_point, HALF_FOV, OPT)[0, 0] == pytest.approx(math.exp(-2.0))
     # seen at 60 deg incidence: cos 60 = 0.5 (distance ideal, on the optical axis)
     s = OPT.ideal_distance_m
@@ -108,3 +109,26 @@ def test_a_batch_of_sets_scores_as_each_set_alone():
     p, hist = rng.random(3), rng.random(3) * 0.5
     batch = set_utility(vol, q, p, hist, OPT)
     np.testing.assert_allclose(batch, [set_utility(vol[k], q[k], p, hist, OPT) for k in range(5)])
+
+
+def test_cluster_information_better_look_and_relook_rules():
+    p = np.array([0.5, 0.9])
+    q = np.array([[0.8, 0.8], [0.1, 0.0]])                 # two candidate views, two clusters
+    hist = np.array([[0.6, 0.1], [0.4, 0.2]])              # two looks taken
+    # better_look: only the improvement over the best look taken (0.6 and 0.2) informs
+    better = InformativeOptions(information="better_look")
+    got = cluster_information(p, q, hist, better)
+    best = hist.max(axis=0)
+    np.testing.assert_allclose(got, detection_information(p[None], np.maximum(q, best[None]), better)
+                               - detection_information(p[None], best[None], better))
+    assert got[1, 0] == pytest.approx(0.0)                  # a worse look than one taken tells nothing
+    # relook: the full information of the look, halved per good look taken (cluster 0: two looks >= 0.3)
+    relook = InformativeOptions(information="relook", relook_decay=0.5, good_look_quality=0.3)
+    got = cluster_information(p, q, hist, relook)
+    np.testing.assert_allclose(got, detection_information(p[None], q, relook) * np.array([[0.25, 1.0]]))
+    # no looks taken, no clusters: both rules still answer with the right shapes
+    np.testing.assert_allclose(cluster_information(p, q, np.zeros((0, 2)), relook),
+                               detection_information(p[None], q, relook))
+    assert cluster_information(np.zeros(0), np.zeros((3, 0)), np.zeros((0, 0)), relook).shape == (3, 0)
+    with pytest.raises(ValueError, match="information"):
+        InformativeOptions(information="bayes")

@@ -61,3 +61,20 @@ def test_informative_stops_when_nothing_is_reachable():
     d = make_planner("informative", PlannerConfig(), RuleFeasibility(z_max=-1.0)).next_viewpoint(
         grid, PlannerState(paper_start_pose(), HOME_Q))
     assert isinstance(d, StopDecision) and d.reason == "no_reachable_candidates"
+
+
+def test_without_its_detection_terms_informative_picks_what_volumetric_picks():
+    """The backbone: volumetric's candidates (the same generator stream: the views near clusters draw from
+    their own) and volumetric's utility order, so the detection bonus is all that tells the two apart."""
+    grid, _ = _map_with_an_uncertain_cluster()
+    bare = replace(PlannerConfig(), informative=InformativeOptions(w_information=0.0, w_quality=0.0))
+    vol = make_planner("volumetric", PlannerConfig(), RuleFeasibility())
+    inf = make_planner("informative", bare, RuleFeasibility())
+    T, q = paper_start_pose(), HOME_Q
+    for i in range(3):
+        a = vol.next_viewpoint(grid, PlannerState(T, q, iteration=i))
+        b = inf.next_viewpoint(grid, PlannerState(T, q, iteration=i))
+        assert isinstance(a, ViewpointDecision) and isinstance(b, ViewpointDecision)
+        np.testing.assert_array_equal(a.T_map_cam, b.T_map_cam)
+        assert b.summary.generated["low_confidence"] > 0          # it did generate views of its own
+        T, q = a.T_map_cam, a.q_goal
