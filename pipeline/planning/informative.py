@@ -43,10 +43,10 @@ unknown_reference_gain, or the step's best gain when that is None. With w_inform
 order is volumetric NBV's (IG - alpha * distance, scaled by 1 / g_ref). A fixed g_ref lets the detection
 bonus win only late in a run, when the views left uncover little. Optional one-step lookahead on the
 detection terms (lookahead_top_k > 0): the lookahead_top_k best views are rescored by U(v) +
-lookahead_discount * max over w of [B({v, w}) - B({v})], B the detection bonus of a set in which a cluster
-counts once at its best quality (detection_model.set_utility, "better_look" counting) (w among the top lookahead_pool; marginal gains of a coverage-type set
-function: submodular greedy, Krause & Guestrin); the unknown-space term is left out of it, as the unknown
-space two views see overlaps. Candidates are tried for feasibility in that order.
+lookahead_discount * max over w of [B({v, w}) - B({v})], w among the top lookahead_pool, B the detection
+bonus of a set in which a cluster counts once at its best quality (detection_model.set_utility, "better_look"
+counting; marginal gains of a coverage-type set function: submodular greedy, Krause & Guestrin); the
+unknown-space term is left out of it, as the unknown space two views see overlaps. Candidates are tried for feasibility in that order.
 
 Candidates: the paper's midplane grid x spherical caps, hemisphere views around k-means centres of the
 frontier voxels (coverage), and views at view_radius_min_m..view_radius_max_m (0.25-0.45 m) around each
