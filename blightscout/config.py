@@ -309,7 +309,21 @@ def load_config(path: str | pathlib.Path | None = None, overrides: dict | None =
             sections[name] = dict(table)  # part not built yet: kept verbatim
             continue
         sections[name] = from_dict(cls, table, f"{where}: [{name}]")
-    return AppConfig(sections, source, base)
+    cfg = AppConfig(sections, source, base)
+    _default_sim_detector_model(cfg)
+    return cfg
+
+
+def _default_sim_detector_model(cfg: AppConfig) -> None:
+    """With simulated cameras, detector "model" and no model configured, the shipped network trained on
+    simulated renders (models.SIM_SYMPTOM_DETECTOR) runs; real cameras keep the one-line "no model file" error,
+    because that network has never seen a real image."""
+    perception, drivers = cfg.sections.get("perception"), cfg.sections.get("drivers")
+    if (getattr(drivers, "cameras", None) == "sim" and getattr(perception, "detector", None) in ("model", "yolo")
+            and not perception.yolo.model_path):
+        from models import SIM_SYMPTOM_DETECTOR
+
+        perception.yolo.model_path = str(SIM_SYMPTOM_DETECTOR)
 
 
 __all__ = ["AppConfig", "ConfigError", "DriversConfig", "RunConfig", "SimConfig", "load_config",

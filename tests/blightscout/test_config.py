@@ -84,3 +84,18 @@ def test_nested_dataclass_types():
     with pytest.raises(ConfigError, match=r"t.inner.xyz: expected 3 values"):
         from_dict(Outer, {"inner": {"xyz": [1, 2]}}, "t")
     assert "[inner]" in to_toml(o)
+
+
+def test_a_simulated_run_with_detector_model_gets_the_shipped_network_a_real_camera_does_not():
+    """`inspect --detector model` in simulation runs the network installed with the package; with real cameras
+    no default is taken (that network never saw a real image) and the path stays empty (one-line error later)."""
+    from blightscout.config import load_config
+    from models import SIM_SYMPTOM_DETECTOR
+
+    cfg = load_config(None, {"perception": {"detector": "model"}})
+    assert cfg.perception.yolo.model_path == str(SIM_SYMPTOM_DETECTOR) and SIM_SYMPTOM_DETECTOR.is_file()
+    own = load_config(None, {"perception": {"detector": "model", "yolo": {"model_path": "/m/own.onnx"}}})
+    assert own.perception.yolo.model_path == "/m/own.onnx"  # a configured model is never replaced
+    field = load_config(None, {"drivers": {"cameras": "harvesters"}, "perception": {"detector": "model"}})
+    assert field.perception.yolo.model_path == ""
+    assert load_config(None, {}).perception.yolo.model_path == ""  # the oracle needs none
