@@ -58,12 +58,13 @@ class MapConfig:
         cluster_min_confidence: symptom clusters whose mean voxel confidence is below this are dropped
             (paper 0.0: none).
         parallel_min_items: ray jobs (the ray walks of integrate, cast_rays) run on all numba threads only
-            from this many rays, else on one thread: thread wake-up, and a second core that a busy machine
-            does not give, make small jobs slower in parallel (`python -m benchmarks map --threshold`, 2 cores
-            shared with other work: no gain below ~16k rays, some at the planner's 31,680). 0 = always.
-        parallel_min_points: the same for keying the points of integrate (no gain measured at 0.1-0.3 M
-            points on those 2 shared cores). Work is split into chunks of a fixed size, so results are
-            identical either way and on any thread count.
+            from this many rays, else on one thread: thread wake-up makes small jobs slower in parallel.
+            Chosen on a quiet 2-core AMD EPYC (`python -m benchmarks map --threshold --repeat 7`): 1.06x at
+            1,000 rays, 1.35x at 2,000, 1.8x at the planner's 31,680 (a robot's computer is not shared; on
+            2 cores busy with other work the second core is not there and the gain shrinks to ~1). 0 = always.
+        parallel_min_points: the same for keying the points of integrate (same machine: 1.08x at 6k points,
+            1.2x at 25k, 1.3x at a 448x224 cloud, 1.4x at 1440x1080). Work is split into chunks of a fixed
+            size, so results are identical either way and on any thread count.
     """
 
     resolution_m: float = 0.04
@@ -81,8 +82,8 @@ class MapConfig:
     frontier_include_occupied: bool = True
     cluster_min_voxels: int = 0
     cluster_min_confidence: float = 0.0
-    parallel_min_items: int = 16384
-    parallel_min_points: int = 400_000
+    parallel_min_items: int = 2_000
+    parallel_min_points: int = 25_000
 
     def __post_init__(self) -> None:
         def need(ok: bool, name: str, what: str) -> None:
