@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 
 import cv2
 
 from benchmarks.common import percentile_ms, print_table, time_calls
 from benchmarks.perception import chain_timings, simulated_captures
 from calib.stereo_model import load_rig_stereo_model
+from models import SIM_SYMPTOM_DETECTOR
 from pipeline.perception import Perception, PerceptionConfig, YoloSegDetector, YoloSegOptions
 
-MODEL = Path(__file__).resolve().parents[1] / "models" / "symptom_fcn_sim.onnx"
+MODEL = SIM_SYMPTOM_DETECTOR
 
 
 def main(argv: list[str]) -> None:

@@ -243,7 +243,7 @@ def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[
     `detectors`: which detector(s) the runs used (run_detectors), named in the title. `reference`: the planner
     the others are paired against (default: the best of the paper's three by mean F1). `left_out`: one line per
     run directory left out of the report (listed in the table file)."""
-    from blightscout.experiment_report import markdown_sections, summarize, write_figures, write_summary_json
+    from blightscout.experiment_report import markdown_sections, ordered, summarize, write_figures, write_summary_json
 
     summary = summarize(agg, views, reference)   # first: a wrong reference fails before any file is written
     lines = [f"| planner | runs | F1 @ {views} views | paper F1 | coverage @ {views} views [%] "
@@ -253,10 +253,8 @@ def write_outputs(out: Path, agg: dict[str, Aggregate], views: int, trees: list[
         w = csv.writer(f)
         w.writerow(["planner", "runs", "f1_mean", "f1_std", "coverage_mean", "coverage_std",
                     "coverage_paper_metric_mean", "coverage_paper_metric_std", "paper_f1", "paper_coverage", "trees"])
-        for planner in ("baseline", "volumetric", "semantic", "informative"):
-            a = agg.get(planner)
-            if a is None:
-                continue
+        for planner in ordered(agg):
+            a = agg[planner]
             k = views - 1
             pf, pc = PAPER_SIM.get(planner, (np.nan, np.nan))   # informative is ours: no paper numbers
             pm = np.nan if a.cov_paper_curve is None else a.cov_paper_curve[k]

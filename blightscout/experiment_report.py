@@ -15,11 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.planning.planner import PLANNER_NAMES
+
 from blightscout.experiment import PAPER_SIM, Aggregate, ExperimentReportError
 from blightscout.experiment_stats import CI_METHOD, Interval, Paired, paired_difference, t_interval
 
-PAPER_PLANNERS = ("baseline", "volumetric", "semantic")
-PLANNER_ORDER = (*PAPER_PLANNERS, "informative")
+PAPER_PLANNERS = tuple(PAPER_SIM)   # the planners of the paper's table
+PLANNER_ORDER = PLANNER_NAMES       # the paper's three, then ours
 # (key in the summary, label, Aggregate field of its runs x views matrix, decimals)
 METRICS = (("f1", "F1", "run_f1", 4),
            ("coverage", "coverage [%]", "run_cov", 2),

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from models import SIM_SYMPTOM_DETECTOR
 from pipeline.perception.detection import integer_box
 from pipeline.perception.oracle import OracleDetector, OracleOptions
 from pipeline.perception.oracle_profiles import ORACLE_PROFILES, apply_oracle_profile
@@ -78,7 +79,7 @@ class CalibrationOptions:
     fit: refit the oracle's parameters (module docstring).
     """
 
-    model: str = "models/symptom_fcn_sim.onnx"
+    model: str = str(SIM_SYMPTOM_DETECTOR)
     trees: tuple[int, ...] = HELD_OUT_TREE_SEEDS
     views: int = 40
     first_view: int = 0
@@ -181,8 +182,7 @@ def run_calibration(o: CalibrationOptions, progress=None) -> dict:
     from pipeline.perception.yolo_seg import YoloSegOptions
 
     if not Path(o.model).is_file():
-        raise FileNotFoundError(f"{o.model}: no such detector model (the shipped one is "
-                                "models/symptom_fcn_sim.onnx)")
+        raise FileNotFoundError(f"{o.model}: no such detector model (the shipped one is {SIM_SYMPTOM_DETECTOR})")
     sm = StereoModel(scaled_camera_info(load_camera_info(RIG_LEFT), o.raw_width, o.raw_height),
                      scaled_camera_info(load_camera_info(RIG_RIGHT), o.raw_width, o.raw_height))
     cfg = PerceptionConfig(detector="model", yolo=YoloSegOptions(model_path=o.model,

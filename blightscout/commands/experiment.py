@@ -65,14 +65,14 @@ def run(args: argparse.Namespace) -> int:
     if bad:
         print(f"--planners: unknown planner(s) {', '.join(bad)} ({', '.join(PLANNER_NAMES)})")
         return 2
+    if args.first_seed < 0:
+        print(f"--first-seed: must be >= 0, got {args.first_seed}")
+        return 2
     specs = build_specs(trees, planners, args.runs, args.first_seed)
     if args.address and args.backend != "ray":
         print("--address: only with --backend ray")
         return 2
     out = Path(args.out)
-    if args.first_seed < 0:
-        print(f"--first-seed: must be >= 0, got {args.first_seed}")
-        return 2
     jobs = args.jobs or default_jobs()
     where = f"{jobs} parallel processes"
     if args.backend == "ray":

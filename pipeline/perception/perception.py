@@ -13,6 +13,7 @@ from pipeline.perception.errors import FrameError
 from pipeline.perception.frame import StereoFrame
 from pipeline.perception.onnx_stereo import OnnxStereoMatcher
 from pipeline.perception.oracle import OracleDetector
+from pipeline.perception.oracle_profiles import DEFAULT_PROFILE
 from pipeline.perception.rasterize import rasterize_detections
 from pipeline.perception.rectify import Rectifier
 from pipeline.perception.sgbm import SgbmMatcher
@@ -71,7 +72,7 @@ def make_detector(cfg: PerceptionConfig) -> Detector:
     contract checked now, before anything moves) or "none"."""
     if cfg.detector == "oracle":
         detector = OracleDetector(cfg.oracle)
-        if cfg.oracle_profile != "default":  # every output names a non-default noise model (run.json, report)
+        if cfg.oracle_profile != DEFAULT_PROFILE:  # every output names a non-default noise model (run.json, report)
             detector.description = detector.description.replace("noise model", f"noise model, profile "
                                                                  f"{cfg.oracle_profile!r}")
         return detector

@@ -109,10 +109,7 @@ class InformativePlanner(_ScoredPlanner):
         self.gain = InformationGain(config.gain)
         cam = config.gain.camera
         self.half_fov_rad = math.radians(min(cam.hfov_deg, cam.vfov_deg)) / 2.0
-        self._grid_layout = None
-        self._R_ref = None
-        self._rng = np.random.default_rng(config.candidates.seed)
-        self._rng_near = np.random.default_rng(config.candidates.seed + 1)
+        self.reset()
 
     def reset(self) -> None:
         super().reset()

@@ -368,9 +368,7 @@ class NbvPlanner(_ScoredPlanner):
         self.config = config
         self.feasibility = feasibility
         self.gain = InformationGain(config.gain)
-        self._grid_layout = None
-        self._R_ref = None
-        self._rng = np.random.default_rng(config.candidates.seed)
+        self.reset()
 
     def reset(self) -> None:
         super().reset()

@@ -98,9 +98,7 @@ def test_inspect_with_model_runs_the_network_and_says_so(tmp_path):
 
 @pytest.mark.slow
 def test_the_shipped_network_finds_symptoms_in_a_simulated_inspection(tmp_path):
-    from pathlib import Path
-
-    model = Path(__file__).resolve().parents[2] / "models" / "symptom_fcn_sim.onnx"
+    from models import SIM_SYMPTOM_DETECTOR as model
     cfg = load_config(None, merge(SMALL_WORKSPACE, {
         "run": {"viewpoints": 5, "record": False}, "sim": {"tree": 3}, "drivers": {"arm": "simulated"},
         "perception": {"detector": "model", "yolo": {"model_path": str(model)}}}))

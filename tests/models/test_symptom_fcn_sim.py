@@ -3,17 +3,17 @@ it passes the runner's load-time contract, and on views of a held-out tree it se
 measured to find (the card's held-out numbers come from training/evaluate.py on the whole val split)."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
 from mocks.sim.dataset import DatasetOptions, write_dataset
+from models import SIM_SYMPTOM_DETECTOR
 from pipeline.perception.detection import integer_box
 from pipeline.perception.yolo_seg import YoloSegDetector, YoloSegOptions
 
-MODEL = Path(__file__).resolve().parents[2] / "models" / "symptom_fcn_sim.onnx"
+MODEL = SIM_SYMPTOM_DETECTOR
 HELD_OUT_TREE = 1016     # a val tree of the card's dataset (seed 1000, 16 train trees): never trained on
 
 
