@@ -10,13 +10,16 @@ voxel gets at most one update per frame and occupied wins over free. Log-odds ar
 clamping. Grid arrays are flat C-order (ix, iy, iz) with flat index (ix * ny + iy) * nz + iz and
 ix = key_x - key_min_x.
 
-Speed without changing a bit: a ray from outside the grid jumps straight to its first voxel inside
+Speed without changing a bit: the integration walks its rays four at a time in vector lanes (lanes.py:
+the step-by-step walk, with compares and masks instead of mispredicted branches); castRay and the walk
+from an origin far outside the grid jump a ray from outside straight to its first voxel inside
 (`_enter_box`: the DDA's steps are the time-ordered merge of the three axes' crossings, so the entry voxel
-and the tMax values there follow from per-axis repeated additions alone), then walks with one bounds test
+and the tMax values there follow from per-axis repeated additions alone), then walk with one bounds test
 per step; the step-by-step walks stay as the reference (and the fallback where a skipped voxel could end
-the ray). Points, rays and endpoint walks run in chunks of a fixed size, serially or on all numba threads:
-every chunk's result is independent of the others (free marks are idempotent stores), so maps, ray results
-and statistics are identical whatever the thread count or CPU.
+the ray). Points, endpoints and rays run in chunks of a fixed size, serially or on all numba threads:
+every chunk's result is independent of the others (free marks are idempotent stores; out-of-grid endpoint
+keys are de-duplicated per hash partition), so maps, ray results and statistics are identical whatever
+the thread count or CPU.
 """
 from __future__ import annotations
 
@@ -32,12 +35,19 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 from numba import njit, prange  # noqa: E402
 
+from pipeline.mapping.lanes import LANES, WALK_SF, WALK_SI, walk_group4  # noqa: E402
+
 _BIG = 1.7976931348623157e308  # std::numeric_limits<double>::max()
 _KEY_LIMIT = 32768  # OctoMap's tree_max_val: keys are in [-32768, 32767] after removing the offset
 _NO_LIMIT = 1 << 40  # "never leaves the grid" along an axis the ray does not step
 POINT_CHUNK = 16384  # points keyed per chunk (fixed: the output never depends on the thread count)
 RAY_CHUNK = 512  # rays per parallel chunk
 _DEDUP_SLOTS = 4096  # direct-mapped cache of recent out-of-grid endpoint keys, per chunk
+PART_KEYS = 4096  # out-of-grid endpoint keys per de-duplication partition (unique_out_keys)
+LANE_BLOCK = 256  # rays set up at once for the vector lanes (a multiple of LANES)
+# From an origin farther outside the grid the lanes would step through many voxels before the grid: there the
+# scalar walks jump to the grid instead (`_enter_box`).
+FAR_VOXELS = 16
 
 
 
@@ -188,8 +198,8 @@ def _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape,
 def _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority):
     """Per-voxel aggregation of the keyed points, in point order (the first point wins ties): in-grid
     voxels are marked in `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get the index of
-    their representative point in `rep`; the chunks' out-of-grid keys are gathered and de-duplicated.
-    Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32, n_dropped)."""
+    their representative point in `rep`. Returns (grid_list (G,) flat indices of in-grid endpoint voxels,
+    n_dropped)."""
     n = code.shape[0]
     nchunks = counts.shape[0]
     grid_list = np.empty(min(n, gmark.shape[0]), dtype=np.int64)
@@ -209,29 +219,97 @@ def _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_pr
             r = rep[v]
             if r < 0 or _better(cls[i], conf[i], cls[r], conf[r], detection_priority):
                 rep[v] = i
-    m = 0
     dropped = 0
     for c in range(nchunks):
-        m += counts[c, 0]
         dropped += counts[c, 1]
-    # The chunks' keys, de-duplicated across chunks too (in chunk order): one ray per voxel, as OctoMap.
-    size = 1024
-    while size < 2 * m:
-        size *= 2
-    table = np.full(size, -1, dtype=np.int64)
-    out_keys = np.empty((m, 3), dtype=np.int32)
-    j = 0
+    return grid_list[:g], dropped
+
+
+@njit(cache=True)
+def _partition_keys(out, counts, n, bits, parts, starts):
+    """Gather the chunks' out-of-grid keys (chunk c's are out[c * n // nchunks ...], counts[c, 0] of them)
+    into 2**bits partitions by the top bits of their hash, each in chunk order: partition q is
+    parts[starts[q]:starts[q + 1]]."""
+    nchunks = counts.shape[0]
+    shift = np.uint64(64 - bits)
+    starts[:] = 0
+    for c in range(nchunks):
+        base = c * n // nchunks
+        for k in range(counts[c, 0]):
+            q = 0 if bits == 0 else np.int64((np.uint64(out[base + k]) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+            starts[q + 1] += 1
+    for q in range(1, starts.shape[0]):
+        starts[q] += starts[q - 1]
+    fill = starts[:-1].copy()
     for c in range(nchunks):
         base = c * n // nchunks
         for k in range(counts[c, 0]):
             p = out[base + k]
-            if not _hash_insert(table, p):
-                continue
+            q = 0 if bits == 0 else np.int64((np.uint64(p) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+            parts[fill[q]] = p
+            fill[q] += 1
+
+
+@njit(cache=True)
+def _dedup_partition(parts, lo, hi, uniq):
+    """The first occurrence of each key of parts[lo:hi], in order, into uniq[lo ..]; returns how many."""
+    size = 64
+    while size < 2 * (hi - lo):
+        size *= 2
+    table = np.full(size, -1, dtype=np.int64)
+    u = 0
+    for k in range(lo, hi):
+        if _hash_insert(table, parts[k]):
+            uniq[lo + u] = parts[k]
+            u += 1
+    return u
+
+
+@njit(cache=True)
+def _dedup_serial(parts, starts, uniq, n_uniq):
+    for q in range(n_uniq.shape[0]):
+        n_uniq[q] = _dedup_partition(parts, starts[q], starts[q + 1], uniq)
+
+
+@njit(cache=True, parallel=True)
+def _dedup_parallel(parts, starts, uniq, n_uniq):
+    for q in prange(n_uniq.shape[0]):
+        n_uniq[q] = _dedup_partition(parts, starts[q], starts[q + 1], uniq)
+
+
+@njit(cache=True)
+def _unpack_keys(uniq, starts, n_uniq):
+    """The partitions' unique packed keys, in partition order, as (M, 3) int32 OctoMap keys."""
+    out_keys = np.empty((n_uniq.sum(), 3), dtype=np.int32)
+    j = 0
+    for q in range(n_uniq.shape[0]):
+        for k in range(starts[q], starts[q] + n_uniq[q]):
+            p = uniq[k]
             out_keys[j, 0] = ((p >> 32) & 0xFFFF) - _KEY_LIMIT
             out_keys[j, 1] = ((p >> 16) & 0xFFFF) - _KEY_LIMIT
             out_keys[j, 2] = (p & 0xFFFF) - _KEY_LIMIT
             j += 1
-    return grid_list[:g], out_keys[:j], dropped
+    return out_keys
+
+
+def unique_out_keys(out, counts, n, parallel):
+    """The chunks' out-of-grid endpoint keys, de-duplicated across chunks too: one ray per voxel, as OctoMap.
+
+    One hash table over all keys of a large frame misses the caches on every insert (1.5 M points with random
+    ranges: 0.8 M keys, a 16 MB table); so the keys are split by hash into partitions of about
+    PART_KEYS (tables that stay in L2) and each partition is de-duplicated on its own, on all threads if
+    `parallel`. The result (partition order, then first occurrence) depends only on the keys."""
+    m = int(counts[:, 0].sum())
+    bits = 0
+    while (m >> bits) > PART_KEYS:
+        bits += 1
+    parts = np.empty(m, dtype=np.int64)
+    starts = np.empty((1 << bits) + 1, dtype=np.int64)
+    _partition_keys(out, counts, n, bits, parts, starts)
+    uniq = np.empty(m, dtype=np.int64)
+    n_uniq = np.empty(1 << bits, dtype=np.int64)
+    (_dedup_parallel if parallel and bits > 0 else _dedup_serial)(parts, starts, uniq, n_uniq)
+    return _unpack_keys(uniq, starts, n_uniq)
 
 
 def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmark, detection_priority, parallel):
@@ -256,7 +334,8 @@ def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmar
         _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
     else:
         _key_chunks_serial(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
-    return _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority)
+    grid_list, dropped = _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority)
+    return grid_list, unique_out_keys(out, counts, n, parallel), dropped
 
 
 @njit(cache=True, error_model="numpy")
@@ -559,33 +638,33 @@ def ray_end(kx, ky, kz, ox, oy, oz, res, max_range):
 
 
 @njit(cache=True)
-def _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape, flag, lo, hi):
-    """Ray ends (float32, OctoMap's range cut) of all endpoint voxels; marks in-range occupied endpoints
-    (flag 2) first, so the (possibly parallel) free marking never overwrites them. Out-of-grid endpoints
-    whose ray cannot reach the grid are left out. Returns (ends, n_hits)."""
+def _frame_ends(j0, j1, origin, grid_list, out_keys, gmark, res, max_range, kmin, shape, flag, lo, hi, ends):
+    """Ray ends (float32, OctoMap's range cut) of this frame's endpoint voxels j0 .. j1 - 1 (the in-grid ones,
+    grid_list, then the out-of-grid ones, out_keys), in order into ends[0 ..]; marks in-range occupied
+    in-grid endpoints (flag 2). Out-of-grid endpoints whose ray cannot reach the grid are left out.
+    Returns (n ends, n_hits)."""
     ox = origin[0]
     oy = origin[1]
     oz = origin[2]
     g = grid_list.shape[0]
-    m = out_keys.shape[0]
-    ends = np.empty((g + m, 3), dtype=np.float32)
     ny = shape[1]
     nz = shape[2]
     n_hits = 0
-    for j in range(g):
+    n = 0
+    for j in range(j0, min(j1, g)):
         v = grid_list[j]
         iz = v % nz
         iy = (v // nz) % ny
         ix = v // (ny * nz)
         ex, ey, ez, in_range = ray_end(ix + kmin[0], iy + kmin[1], iz + kmin[2], ox, oy, oz, res, max_range)
-        ends[j, 0] = ex
-        ends[j, 1] = ey
-        ends[j, 2] = ez
+        ends[n, 0] = ex
+        ends[n, 1] = ey
+        ends[n, 2] = ez
+        n += 1
         if in_range and (gmark[v] & 2) != 0:
             flag[v] = 2
             n_hits += 1
-    n = g
-    for j in range(m):
+    for j in range(max(j0, g) - g, j1 - g):
         ex, ey, ez, in_range = ray_end(out_keys[j, 0], out_keys[j, 1], out_keys[j, 2], ox, oy, oz, res,
                                        max_range)
         # Skip rays that cannot come near the grid (the box lo..hi is widened by a voxel: conservative).
@@ -595,38 +674,138 @@ def _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape,
             ends[n, 1] = ey
             ends[n, 2] = ez
             n += 1
-    return ends[:n], n_hits
+    return n, n_hits
+
+
+@njit(cache=True)
+def _mark_range(j0, j1, origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag, free,
+                lo, hi):
+    """Endpoints j0 .. j1 - 1 of the frame: their ray ends, occupied marks (flag 2) and free marks along the
+    rays (free 1). Returns (n rays walked, n_hits)."""
+    ends = np.empty((j1 - j0, 3), dtype=np.float32)
+    n, n_hits = _frame_ends(j0, j1, origin, grid_list, out_keys, gmark, res, max_range, kmin, shape, flag, lo,
+                            hi, ends)
+    _walk_range(0, n, origin, ends, res, res_factor, kmin, shape, free)
+    return n, n_hits
+
+
+@njit(cache=True, parallel=True)
+def _mark_parallel(nchunks, origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag, free,
+                   lo, hi, counts):
+    # Concurrent writers only ever store 1 into `free` (and 2 into `flag`, each in-grid endpoint voxel in one
+    # chunk only): the result is the same in any order.
+    n = grid_list.shape[0] + out_keys.shape[0]
+    for c in prange(nchunks):
+        counts[c, 0], counts[c, 1] = _mark_range(c * n // nchunks, (c + 1) * n // nchunks, origin, grid_list,
+                                                 out_keys, gmark, res, res_factor, max_range, kmin, shape, flag,
+                                                 free, lo, hi)
+
+
+@njit(cache=True)
+def _voxels_outside(i, n):
+    """How many voxels grid index i lies outside [0, n) (0 inside)."""
+    return max(0, -i, i - (n - 1))
+
+
+@njit(cache=True)
+def _walk_setup(j0, j1, origin, ends, res, res_factor, kmin, shape, free, sf, si):
+    """Set up rays [j0, j1) from `origin` in columns 0 .. j1 - j0 - 1 of the lane rows (lanes.py) and mark
+    their start voxels (the first step of `_walk_free_stepwise`); a ray whose start voxel is its end voxel,
+    and the columns up to the next multiple of LANES, are dead lanes. Returns the columns used."""
+    ox = origin[0]
+    oy = origin[1]
+    oz = origin[2]
+    nx = shape[0]
+    ny = shape[1]
+    nz = shape[2]
+    used = -(-(j1 - j0) // LANES) * LANES
+    for c in range(used):
+        j = j0 + c
+        si[14, c] = 0
+        if j >= j1:
+            sf[6, c] = -1.0
+            continue
+        ex = ends[j, 0]
+        ey = ends[j, 1]
+        ez = ends[j, 2]
+        ok, ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, length = _ray_setup(
+            ox, oy, oz, _f32(ex - ox), _f32(ey - oy), _f32(ez - oz), res, res_factor, kmin, True)
+        iex = _key(ex, res_factor) - kmin[0]
+        iey = _key(ey, res_factor) - kmin[1]
+        iez = _key(ez, res_factor) - kmin[2]
+        if not ok or (ix == iex and iy == iey and iz == iez):
+            sf[6, c] = -1.0
+            continue
+        v = (ix * ny + iy) * nz + iz
+        inside = 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz
+        if inside:
+            free[v] = 1
+        sf[0, c] = tx
+        sf[1, c] = ty
+        sf[2, c] = tz
+        sf[3, c] = ddx
+        sf[4, c] = ddy
+        sf[5, c] = ddz
+        sf[6, c] = np.float64(length)
+        si[0, c] = v
+        si[1, c] = ix
+        si[2, c] = iy
+        si[3, c] = iz
+        si[4, c] = sx * ny * nz
+        si[5, c] = sy * nz
+        si[6, c] = sz
+        si[7, c] = sx
+        si[8, c] = sy
+        si[9, c] = sz
+        si[10, c] = iex
+        si[11, c] = iey
+        si[12, c] = iez
+        si[13, c] = -1 if inside else 0
+        si[14, c] = -1
+    return used
 
 
 @njit(cache=True)
 def _walk_range(j0, j1, origin, ends, res, res_factor, kmin, shape, free):
-    for j in range(j0, j1):
-        walk_free(origin[0], origin[1], origin[2], ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin,
-                  shape, free)
-
-
-@njit(cache=True, parallel=True)
-def _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, free):
-    # Concurrent writers only ever store 1 into `free`: the result is the same in any order.
-    n = ends.shape[0]
-    for c in prange(nchunks):
-        _walk_range(c * n // nchunks, (c + 1) * n // nchunks, origin, ends, res, res_factor, kmin, shape, free)
+    """computeRayKeys restricted to the grid for rays [j0, j1) from one origin: four rays at a time in vector
+    lanes (`lanes.walk_group4`, the step-by-step walk from the origin), or, from an origin more than
+    FAR_VOXELS outside the grid, ray by ray with the box-entry jump (`walk_free`). The same voxels either way."""
+    ox = origin[0]
+    oy = origin[1]
+    oz = origin[2]
+    far = max(_voxels_outside(_key(ox, res_factor) - kmin[0], shape[0]),
+              _voxels_outside(_key(oy, res_factor) - kmin[1], shape[1]),
+              _voxels_outside(_key(oz, res_factor) - kmin[2], shape[2])) > FAR_VOXELS
+    if far:
+        for j in range(j0, j1):
+            walk_free(ox, oy, oz, ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin, shape, free)
+        return
+    sf = np.empty((WALK_SF, LANE_BLOCK))
+    si = np.empty((WALK_SI, LANE_BLOCK), dtype=np.int64)
+    scratch = np.zeros(1, dtype=np.uint8)
+    for b0 in range(j0, j1, LANE_BLOCK):
+        used = _walk_setup(b0, min(b0 + LANE_BLOCK, j1), origin, ends, res, res_factor, kmin, shape, free, sf, si)
+        for c in range(0, used, LANES):
+            walk_group4(sf, si, c, shape, free, scratch)
 
 
 def mark_frame(origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag, free, lo, hi,
                parallel):
-    """Mark this frame's in-range occupied endpoints (flag 2) and the free voxels of every ray (free 1).
+    """Mark this frame's in-range occupied endpoints (flag 2) and the free voxels of every ray (free 1), in
+    fixed chunks of RAY_CHUNK endpoints (on all threads if `parallel`).
 
     Returns (n_rays walked, n_hits).
     """
-    ends, n_hits = _frame_ends(origin, grid_list, out_keys, gmark, res, max_range, kmin, shape, flag, lo, hi)
-    n = len(ends)
+    n = grid_list.shape[0] + out_keys.shape[0]
     nchunks = -(-n // RAY_CHUNK)
     if parallel and nchunks > 1:
-        _walk_parallel(nchunks, origin, ends, res, res_factor, kmin, shape, free)
-    else:
-        _walk_range(0, n, origin, ends, res, res_factor, kmin, shape, free)
-    return n, n_hits
+        counts = np.zeros((nchunks, 2), dtype=np.int64)
+        _mark_parallel(nchunks, origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag,
+                       free, lo, hi, counts)
+        n_rays, n_hits = counts.sum(axis=0)
+        return int(n_rays), int(n_hits)
+    return _mark_range(0, n, origin, grid_list, out_keys, gmark, res, res_factor, max_range, kmin, shape, flag,
+                       free, lo, hi)
 
 
 @njit(cache=True)

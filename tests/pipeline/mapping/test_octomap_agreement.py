@@ -294,3 +294,40 @@ def test_one_ray_per_unique_endpoint_voxel_across_chunks():
     st = grid.integrate(pts, np.zeros(len(pts), int), np.full(len(pts), 0.6), np.zeros(len(pts), bool), origin)
     keys = np.floor(grid._res_factor * pts.astype(np.float32).astype(np.float64)).astype(np.int64)
     assert st.endpoint_voxels == len(np.unique(keys, axis=0))
+
+
+def test_vector_lanes_walk_equals_the_step_by_step_walk():
+    """The integration walks four rays at a time in vector lanes (lanes.walk_group4) from origins near the
+    grid, and ray by ray with the box-entry jump from origins farther than FAR_VOXELS: both must mark the
+    voxels of the step-by-step walk of every ray, also for lattice rays (DDA ties), rays that start and end
+    in one voxel, end just before or inside the box, and ray counts that leave dead lanes."""
+    from pipeline.mapping import kernels as k
+    rng = np.random.default_rng(17)
+    grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig())
+    res, rf, kmin, shape = grid.resolution_m, grid._res_factor, grid.key_min, grid._shape_arr
+    lat = np.array([[a, b, c] for a in (-2, -1, 0, 1, 2) for b in (-2, -1, 0, 1, 2) for c in (-2, -1, 0, 1, 2)
+                    if (a, b, c) != (0, 0, 0)], dtype=np.float64)
+    paths = {"lanes": 0, "jump": 0}
+    for trial in range(60):
+        far = trial % 4 == 3
+        margin = 1.5 if far else 0.5
+        o = rng.uniform(ROI_MIN - margin, ROI_MAX + margin)
+        if trial % 3 == 0:
+            o = np.round(o / res) * res
+        o32 = o.astype(np.float32)
+        n = int(rng.integers(1, 700))
+        d = np.where(rng.random((n, 1)) < 0.3, lat[rng.integers(len(lat), size=n)],
+                     rng.uniform(ROI_MIN, ROI_MAX, (n, 3)) - o)
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        r = rng.choice([0.01, 0.05, 0.3, 0.9, 2.5], size=(n, 1)) * rng.uniform(0.5, 1.0, (n, 1))
+        ends = (o + d * r).astype(np.float32)
+        got = np.zeros(grid._n, np.uint8)
+        k._walk_range(0, n, o32, ends, res, rf, kmin, shape, got)
+        want = np.zeros(grid._n, np.uint8)
+        for e in ends:
+            k._walk_free_stepwise(*o32, *e, res, rf, kmin, shape, want)
+        np.testing.assert_array_equal(got, want, err_msg=f"origin {o32}, {n} rays")
+        key = np.floor(o32.astype(np.float64) * rf).astype(np.int64) - kmin
+        outside = np.max(np.maximum(0, np.maximum(-key, key - (shape - 1))))
+        paths["jump" if outside > k.FAR_VOXELS else "lanes"] += int(want.any())
+    assert paths["lanes"] > 20 and paths["jump"] > 3, paths
