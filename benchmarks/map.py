@@ -12,8 +12,10 @@ at 448x224 (the paper's processing resolution) and 1440x1080 (full sensor). Both
 points and origin; OctoMap runs `insertPointCloud(points, origin, 0.9, lazy_eval=True, discretize=True)`
 plus `updateInnerOccupancy()` (the paper's call, the same semantics as the grid). "default" is the grid as
 configured (MapConfig.parallel_min_items/points decide serial or parallel), "1 thread" never goes parallel,
-"all threads" always does. Times are the min and median over --repeat runs (the machine may be shared:
-the min is the least disturbed run); "min CPU ms" is the calling thread's CPU time, given for the
+"all threads" always does. Each repetition times every grid configuration and OctoMap back to back (the
+two sides see the same machine: a shared one drifts), a multi-threaded configuration right after one
+untimed call of it (on a VM an idle second core takes milliseconds to wake, which is not the kernels' time);
+times are the min and median over --repeat repetitions (the min is the least disturbed run); "min CPU ms" is the calling thread's CPU time, given for the
 single-threaded runs (grid "1 thread", OctoMap): on a machine loaded by others it still compares the two
 implementations' work, where wall-clock ratios mostly measure who got the cores. Agreement = share of
 grid voxels whose unknown/free/occupied state equals OctoMap's, and the largest log-odds difference.
@@ -113,20 +115,22 @@ def bench_integration(width: int, height: int, kind: str, repeat: int) -> list[l
     cfg = configs["default"]
     grid = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, cfg)
     grid.integrate(pts, cls, conf, bg, origin)  # JIT warm-up (cache) and the agreement frame
-    timings, cpu = {}, {}
-    for name, c in configs.items():
+    for c in configs.values():
         SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c).integrate(pts, cls, conf, bg, origin)
-        times, cpus = [], []
-        for _ in range(repeat):
+    # Each repetition runs every grid configuration and OctoMap once, back to back: this machine's speed drifts
+    # (a shared VM: the same call varies 2x over seconds), so the two sides are timed in the same moments.
+    timings, cpu = {name: [] for name in configs}, {name: [] for name in configs}
+    octo, octo_cpu = [], []
+    for _ in range(repeat):
+        for name, c in configs.items():
+            if name != "1 thread":  # wake the worker threads (and the idle core under them) untimed first
+                SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c).integrate(pts, cls, conf, bg, origin)
             g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c)
             t0, c0 = time.perf_counter(), time.thread_time()
             g.integrate(pts, cls, conf, bg, origin)
-            times.append(time.perf_counter() - t0)
-            cpus.append(time.thread_time() - c0)
+            timings[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.thread_time() - c0)
             np.testing.assert_array_equal(g.log_odds, grid.log_odds)  # same map whatever the threads
-        timings[name], cpu[name] = times, cpus
-    octo, octo_cpu = [], []
-    for _ in range(repeat):
         t = _octree(cfg)
         t0, c0 = time.perf_counter(), time.thread_time()
         t.insertPointCloud(pts, origin, cfg.max_range_m, True, True)
@@ -194,30 +198,45 @@ def bench_rays(repeat: int) -> list[list[object]]:
         g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c)
         g._log_odds[:], g._observed[:] = grid._log_odds, grid._observed
         grids[name] = g
-    cpu_dda, cpu_smp = [], []  # of the 1-thread runs
-    t_dda = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_dda), repeat, cpu_dda if k == "1 thread" else None)
-             for k, g in grids.items()}
-    t_smp = {k: _time(lambda g=g: g.cast_rays(origins, dirs, mr_smp, step), repeat,
-                      cpu_smp if k == "1 thread" else None) for k, g in grids.items()}
-    dda = grid.cast_rays(origins, dirs, mr_dda)
-    smp = grid.cast_rays(origins, dirs, mr_smp, step)
     idx = np.argwhere(grid.observed)
     centers, values = grid.index_to_center(idx), grid.log_odds[tuple(idx.T)]
-    rows = []
-    native_cast = native_march = None
     try:
         lib = octomap_native.load()
         tree = octomap_native.NativeOcTree(lib, grid.cfg, centers, values)
-        kmax = grid.key_min + np.array(grid.shape) - 1
-        runs = [tree.cast_rays(origins, dirs, mr_dda) for _ in range(repeat)]
-        native_cast, native_cast_cpu = [r[0] for r in runs], [r[1] for r in runs]
-        hit_c = runs[0][2]
-        runs = [tree.march_rays(origins, dirs, step, 22, grid.key_min, kmax) for _ in range(repeat)]
-        native_march, native_march_cpu = [r[0] for r in runs], [r[1] for r in runs]
-        unk_m, hit_m = runs[0][2], runs[0][3]
-        tree.close()
     except octomap_native.NativeUnavailable as e:
         print(f"(C++ baseline skipped: {e})")
+        tree = None
+    kmax = grid.key_min + np.array(grid.shape) - 1
+    for g in grids.values():  # JIT warm-up
+        g.cast_rays(origins, dirs, mr_dda)
+        g.cast_rays(origins, dirs, mr_smp, step)
+    # Each repetition times every grid configuration and the C++ baselines back to back (see bench_integration).
+    t_dda, t_smp = {k: [] for k in grids}, {k: [] for k in grids}
+    cpu_dda, cpu_smp = [], []  # of the 1-thread runs
+    native_cast, native_cast_cpu, native_march, native_march_cpu = [], [], [], []
+    for _ in range(repeat):
+        for k, g in grids.items():
+            for times, cpus, args in ((t_dda, cpu_dda, (mr_dda,)), (t_smp, cpu_smp, (mr_smp, step))):
+                if k != "1 thread":  # wake the worker threads untimed first (see bench_integration)
+                    g.cast_rays(origins, dirs, *args)
+                t0, c0 = time.perf_counter(), time.thread_time()
+                g.cast_rays(origins, dirs, *args)
+                times[k].append(time.perf_counter() - t0)
+                if k == "1 thread":
+                    cpus.append(time.thread_time() - c0)
+        if tree is not None:
+            wall, cpu, hit_c, _ = tree.cast_rays(origins, dirs, mr_dda)
+            native_cast.append(wall)
+            native_cast_cpu.append(cpu)
+            wall, cpu, unk_m, hit_m = tree.march_rays(origins, dirs, step, 22, grid.key_min, kmax)
+            native_march.append(wall)
+            native_march_cpu.append(cpu)
+    if tree is not None:
+        tree.close()
+    dda = grid.cast_rays(origins, dirs, mr_dda)
+    smp = grid.cast_rays(origins, dirs, mr_smp, step)
+    rows = []
+
     def ratios(base, base_cpu, times, name, cpu_list):
         if not base:
             return ["", "-", "-", ""]

@@ -35,7 +35,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 from numba import njit, prange  # noqa: E402
 
-from pipeline.mapping.lanes import LANES, WALK_SF, WALK_SI, walk_group4  # noqa: E402
+from pipeline.mapping.lanes import LANES, WALK_SF, WALK_SI, walk_group4, walk_setup4  # noqa: E402
 
 _BIG = 1.7976931348623157e308  # std::numeric_limits<double>::max()
 _KEY_LIMIT = 32768  # OctoMap's tree_max_val: keys are in [-32768, 32767] after removing the offset
@@ -708,60 +708,23 @@ def _voxels_outside(i, n):
 
 
 @njit(cache=True)
-def _walk_setup(j0, j1, origin, ends, res, res_factor, kmin, shape, free, sf, si):
-    """Set up rays [j0, j1) from `origin` in columns 0 .. j1 - j0 - 1 of the lane rows (lanes.py) and mark
-    their start voxels (the first step of `_walk_free_stepwise`); a ray whose start voxel is its end voxel,
-    and the columns up to the next multiple of LANES, are dead lanes. Returns the columns used."""
-    ox = origin[0]
-    oy = origin[1]
-    oz = origin[2]
-    nx = shape[0]
-    ny = shape[1]
-    nz = shape[2]
-    used = -(-(j1 - j0) // LANES) * LANES
-    for c in range(used):
-        j = j0 + c
+def _walk_setup(j0, j1, ends, frame, frame_keys, free, sf, si):
+    """Set up rays [j0, j1) in columns 0 .. j1 - j0 - 1 of the lane rows (lanes.walk_setup4, four at a time)
+    and mark the shared start voxel if it is in the grid (the first step of `_walk_free_stepwise`); a ray whose
+    start voxel is its end voxel, and the columns up to the next multiple of LANES, are dead lanes. Returns the
+    columns used."""
+    n = j1 - j0
+    used = -(-n // LANES) * LANES
+    for c in range(0, used, LANES):
+        walk_setup4(ends, j0 + c, j1 - 1, frame, frame_keys, sf, si, c)
+    for c in range(n, used):
         si[14, c] = 0
-        if j >= j1:
-            sf[6, c] = -1.0
-            continue
-        ex = ends[j, 0]
-        ey = ends[j, 1]
-        ez = ends[j, 2]
-        ok, ix, iy, iz, sx, sy, sz, tx, ty, tz, ddx, ddy, ddz, length = _ray_setup(
-            ox, oy, oz, _f32(ex - ox), _f32(ey - oy), _f32(ez - oz), res, res_factor, kmin, True)
-        iex = _key(ex, res_factor) - kmin[0]
-        iey = _key(ey, res_factor) - kmin[1]
-        iez = _key(ez, res_factor) - kmin[2]
-        if not ok or (ix == iex and iy == iey and iz == iez):
-            sf[6, c] = -1.0
-            continue
-        v = (ix * ny + iy) * nz + iz
-        inside = 0 <= ix < nx and 0 <= iy < ny and 0 <= iz < nz
-        if inside:
-            free[v] = 1
-        sf[0, c] = tx
-        sf[1, c] = ty
-        sf[2, c] = tz
-        sf[3, c] = ddx
-        sf[4, c] = ddy
-        sf[5, c] = ddz
-        sf[6, c] = np.float64(length)
-        si[0, c] = v
-        si[1, c] = ix
-        si[2, c] = iy
-        si[3, c] = iz
-        si[4, c] = sx * ny * nz
-        si[5, c] = sy * nz
-        si[6, c] = sz
-        si[7, c] = sx
-        si[8, c] = sy
-        si[9, c] = sz
-        si[10, c] = iex
-        si[11, c] = iey
-        si[12, c] = iez
-        si[13, c] = -1 if inside else 0
-        si[14, c] = -1
+        sf[6, c] = -1.0
+    if frame_keys[7] != 0:
+        for c in range(n):
+            if si[14, c] != 0:
+                free[frame_keys[6]] = 1
+                break
     return used
 
 
@@ -780,11 +743,23 @@ def _walk_range(j0, j1, origin, ends, res, res_factor, kmin, shape, free):
         for j in range(j0, j1):
             walk_free(ox, oy, oz, ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin, shape, free)
         return
+    # What all rays share: the origin (float32 values), its key and start voxel.
+    frame = np.array([np.float64(ox), np.float64(oy), np.float64(oz), res, res_factor])
+    frame_keys = np.empty(13, dtype=np.int64)
+    for a in range(3):
+        frame_keys[a] = _key(origin[a], res_factor)
+        frame_keys[3 + a] = frame_keys[a] - kmin[a]
+        frame_keys[8 + a] = kmin[a]
+    ix, iy, iz = frame_keys[3], frame_keys[4], frame_keys[5]
+    frame_keys[6] = (ix * shape[1] + iy) * shape[2] + iz
+    frame_keys[7] = -1 if 0 <= ix < shape[0] and 0 <= iy < shape[1] and 0 <= iz < shape[2] else 0
+    frame_keys[11] = shape[1]
+    frame_keys[12] = shape[2]
     sf = np.empty((WALK_SF, LANE_BLOCK))
     si = np.empty((WALK_SI, LANE_BLOCK), dtype=np.int64)
     scratch = np.zeros(1, dtype=np.uint8)
     for b0 in range(j0, j1, LANE_BLOCK):
-        used = _walk_setup(b0, min(b0 + LANE_BLOCK, j1), origin, ends, res, res_factor, kmin, shape, free, sf, si)
+        used = _walk_setup(b0, min(b0 + LANE_BLOCK, j1), ends, frame, frame_keys, free, sf, si)
         for c in range(0, used, LANES):
             walk_group4(sf, si, c, shape, free, scratch)
 

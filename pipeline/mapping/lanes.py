@@ -70,10 +70,11 @@ class _Lanes:
         """An i1 vector as a 0 / -1 int64 row."""
         return self.b.sext(m, _VI)
 
-    def all3(self, op, a, c, signed=True):
+    def all3(self, op, a, c):
+        """i1 vector: the signed comparison `op` holds on all three axes."""
         b = self.b
-        cmp = b.icmp_signed if signed else b.icmp_unsigned
-        return b.and_(b.and_(cmp(op, a[0], c[0]), cmp(op, a[1], c[1])), cmp(op, a[2], c[2]))
+        return b.and_(b.and_(b.icmp_signed(op, a[0], c[0]), b.icmp_signed(op, a[1], c[1])),
+                      b.icmp_signed(op, a[2], c[2]))
 
     def min3(self, t):
         b = self.b
@@ -147,13 +148,18 @@ def walk_group4(typingctx, sf, si, k, shape, free, scratch):
         k = args[2]
         _, f = L.rows(sfa, 0, WALK_SF, k, _VD)
         _, i = L.rows(sia, 0, WALK_SI, k, _VI)
-        n = [L.splat(b.load(b.gep(sha.data, [ir.Constant(_I64, q)]))) for q in range(3)]
+        # Grid indices are carried biased by -2**63 (x + 2**63 wraps to x ^ 2**63), so that "0 <= i < n", an
+        # unsigned compare AVX2 does not have, is one signed compare of the biased values.
+        bias = ir.Constant(_VI, [-(1 << 63)] * LANES)
+        n = [b.add(L.splat(b.load(b.gep(sha.data, [ir.Constant(_I64, q)]))), bias) for q in range(3)]
         free_base = b.ptrtoint(fra.data, _I64)
         scratch = b.ptrtoint(sca.data, _I64)
-        d, length, vsteps, steps, end = f[3:6], f[6], i[4:7], i[7:10], i[10:13]
-        (tx, ty, tz, ix, iy, iz, v, inside, alive), close = L.loop("walk4", f[0:3] + i[1:4] + [i[0], i[13], i[14]])
+        d, length, vsteps, steps = f[3:6], f[6], i[4:7], i[7:10]
+        end = [b.add(e, bias) for e in i[10:13]]
+        (tx, ty, tz, ix, iy, iz, v, inside, alive), close = L.loop(
+            "walk4", f[0:3] + [b.add(x, bias) for x in i[1:4]] + [i[0], i[13], i[14]])
         t, idx, v = L.dda_step(alive, [tx, ty, tz], d, [ix, iy, iz], steps, v, vsteps)
-        ins = L.wide(L.all3("<", idx, n, signed=False))
+        ins = L.wide(L.all3("<", idx, n))
         stop = b.or_(b.or_(L.wide(L.all3("==", idx, end)), L.wide(b.fcmp_ordered(">", L.min3(t), length))),
                      b.and_(inside, b.xor(ins, L.ones)))
         go = b.and_(alive, b.xor(stop, L.ones))
@@ -161,5 +167,87 @@ def walk_group4(typingctx, sf, si, k, shape, free, scratch):
         for p in L.lane_addresses(mark, free_base, v, scratch):
             b.store(ir.Constant(_I8, 1), p)
         close(t + idx + [v, b.or_(inside, mark), go], L.none_alive(go))
+        return ir.Constant(_I64, 0)
+    return sig, codegen
+
+
+def _vector_intrinsic(builder, name, x):
+    """Call the LLVM intrinsic `name` (llvm.sqrt, llvm.floor, llvm.fabs) on a <4 x double>."""
+    fnty = ir.FunctionType(_VD, [_VD])
+    fn = builder.module.globals.get(name + ".v4f64") or ir.Function(builder.module, fnty, name + ".v4f64")
+    return builder.call(fn, [x])
+
+
+@intrinsic
+def walk_setup4(typingctx, ends, j, last, frame, frame_keys, sf, si, c):
+    """Set up rays j .. j + 3 (rows of `ends`, float32 (n, 3) C-order; rows past `last` repeat it) from one
+    origin into columns c .. c + 3 of the lane rows, as kernels._ray_setup (computeRayKeys' float_border
+    variant) and _walk_setup compute them, in four lanes:
+      d = float(e - o), |d| = sqrt(double(float(float(dx^2 + dy^2) + dz^2))), u = double(float(d / float|d|));
+      per axis step = sign(u), tMax = (border - o) / u and tDelta = res / |u| where it moves (else DBL_MAX),
+      border = (k + 0.5) res + double(float(step res 0.5)); end key floor(res_factor * double(e)) - kmin.
+    A lane is alive iff |d| > 0 and its start voxel is not its end voxel.
+    frame float64: ox oy oz res res_factor (the origin's float32 values); frame_keys int64: origin keys
+    kx ky kz, start indices ix iy iz, start flat index v, inside (0/-1), kmin x y z, ny, nz."""
+    sig = types.int64(ends, types.int64, types.int64, frame, frame_keys, sf, si, types.int64)
+
+    def codegen(context, builder, signature, args):
+        L = _Lanes(builder)
+        b = builder
+        ea, fa, ka, sfa, sia = (context.make_array(signature.args[q])(context, builder, args[q])
+                                for q in (0, 3, 4, 5, 6))
+        j, n_last, c = args[1], args[2], args[7]
+        _f32t = ir.FloatType()
+        vf = ir.VectorType(_f32t, LANES)
+
+        def scalar(arr, q):
+            return b.load(b.gep(arr.data, [ir.Constant(_I64, q)]))
+        fr = [scalar(fa, q) for q in range(5)]
+        kr = [scalar(ka, q) for q in range(13)]
+        e = [ir.Constant(vf, ir.Undefined) for _ in range(3)]
+        for lane in range(LANES):
+            row = b.add(j, ir.Constant(_I64, lane))
+            row = b.select(b.icmp_signed(">", row, n_last), n_last, row)
+            for a in range(3):
+                x = b.load(b.gep(ea.data, [b.add(b.mul(row, ir.Constant(_I64, 3)), ir.Constant(_I64, a))]))
+                e[a] = b.insert_element(e[a], x, ir.Constant(_I32, lane))
+        o32 = [L.splat(b.fptrunc(fr[a], _f32t), vf) for a in range(3)]
+        res, res_factor = fr[3], fr[4]
+        d = [b.fsub(e[a], o32[a]) for a in range(3)]
+        sq = b.fadd(b.fadd(b.fmul(d[0], d[0]), b.fmul(d[1], d[1])), b.fmul(d[2], d[2]))
+        ln = _vector_intrinsic(b, "llvm.sqrt", b.fpext(sq, _VD))
+        fl = b.fptrunc(ln, vf)
+        zero_d = ir.Constant(_VD, [0.0] * LANES)
+        big = ir.Constant(_VD, [1.7976931348623157e308] * LANES)
+        half = ir.Constant(_F64, 0.5)
+        steps, tmax, tdelta, iend = [], [], [], []
+        for a in range(3):
+            u = b.fpext(b.fdiv(d[a], fl), _VD)
+            pos = b.fcmp_ordered(">", u, zero_d)
+            neg = b.fcmp_ordered("<", u, zero_d)
+            step = b.sub(b.zext(pos, _VI), b.zext(neg, _VI))
+            base = b.fmul(b.fadd(b.sitofp(kr[a], _F64), half), res)
+            shift = b.fpext(b.fptrunc(b.fmul(b.fmul(b.sitofp(step, _VD), L.splat(res, _VD)),
+                                             L.splat(half, _VD)), vf), _VD)
+            border = b.fadd(L.splat(base, _VD), shift)
+            moving = b.or_(pos, neg)
+            tmax.append(b.select(moving, b.fdiv(b.fsub(border, L.splat(fr[a], _VD)), u), big))
+            tdelta.append(b.select(moving, b.fdiv(L.splat(res, _VD), _vector_intrinsic(b, "llvm.fabs", u)), big))
+            steps.append(step)
+            key = b.fptosi(_vector_intrinsic(b, "llvm.floor", b.fmul(L.splat(res_factor, _VD), b.fpext(e[a], _VD))),
+                           _VI)
+            iend.append(b.sub(key, L.splat(kr[8 + a])))
+        start = [L.splat(kr[3 + a]) for a in range(3)]
+        go = b.and_(b.fcmp_ordered(">", ln, zero_d), b.not_(L.all3("==", iend, start)))
+        ny_nz = b.mul(kr[11], kr[12])
+        sfaddr, _ = L.rows(sfa, 0, WALK_SF, c, _VD)
+        siaddr, _ = L.rows(sia, 0, WALK_SI, c, _VI)
+        fvals = tmax + tdelta + [b.select(go, b.fpext(fl, _VD), ir.Constant(_VD, [-1.0] * LANES))]
+        ivals = ([L.splat(kr[6])] + start + [b.mul(steps[0], L.splat(ny_nz)), b.mul(steps[1], L.splat(kr[12])),
+                                              steps[2]] + steps + iend + [L.splat(kr[7]), L.wide(go)])
+        for p, x in zip(sfaddr, fvals):
+            b.store(x, p, align=8)
+        for p, x in zip(siaddr, ivals):
+            b.store(x, p, align=8)
         return ir.Constant(_I64, 0)
     return sig, codegen
