@@ -15,8 +15,8 @@ configured (MapConfig.parallel_min_items/points decide serial or parallel), "1 t
 "all threads" always does. Each repetition times every grid configuration and OctoMap back to back (the
 two sides see the same machine: a shared one drifts), a multi-threaded configuration right after one
 untimed call of it (on a VM an idle second core takes milliseconds to wake, which is not the kernels' time);
-times are the min and median over --repeat repetitions (the min is the least disturbed run); "min CPU ms" is the calling thread's CPU time, given for the
-single-threaded runs (grid "1 thread", OctoMap): on a machine loaded by others it still compares the two
+times are the min and median over --repeat repetitions (the min is the least disturbed run); "min CPU ms"
+is the calling thread's CPU time, given for the single-threaded runs (grid "1 thread", OctoMap): on a machine loaded by others it still compares the two
 implementations' work, where wall-clock ratios mostly measure who got the cores. Agreement = share of
 grid voxels whose unknown/free/occupied state equals OctoMap's, and the largest log-odds difference.
 

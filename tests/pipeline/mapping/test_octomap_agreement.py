@@ -297,7 +297,7 @@ def test_one_ray_per_unique_endpoint_voxel_across_chunks():
 
 
 def test_vector_lanes_walk_equals_the_step_by_step_walk():
-    """The integration walks four rays at a time in vector lanes (lanes.walk_group4) from origins near the
+    """The integration walks four rays at a time in vector lanes (kernels.walk_group4) from origins near the
     grid, and ray by ray with the box-entry jump from origins farther than FAR_VOXELS: both must mark the
     voxels of the step-by-step walk of every ray, also for lattice rays (DDA ties), rays that start and end
     in one voxel, end just before or inside the box, and ray counts that leave dead lanes."""
