@@ -16,8 +16,9 @@ configured (MapConfig.parallel_min_items/points decide serial or parallel), "1 t
 two sides see the same machine: a shared one drifts), a multi-threaded configuration right after one
 untimed call of it (on a VM an idle second core takes milliseconds to wake, which is not the kernels' time);
 times are the min and median over --repeat repetitions (the min is the least disturbed run); "min CPU ms"
-is the calling thread's CPU time, given for the single-threaded runs (grid "1 thread", OctoMap): on a machine loaded by others it still compares the two
-implementations' work, where wall-clock ratios mostly measure who got the cores. Agreement = share of
+is the calling thread's CPU time, given for the single-threaded runs (grid "1 thread", OctoMap): on a
+machine loaded by others it still compares the two implementations' work, where wall-clock ratios mostly
+measure who got the cores. Agreement = share of
 grid voxels whose unknown/free/occupied state equals OctoMap's, and the largest log-odds difference.
 
 Ray casting: the planner's batch (990 candidate poses x 32 rays) through a mapped grid, in the exact DDA
