@@ -194,11 +194,16 @@ def test_replay_answers_capture_and_goal_queries_like_the_drivers_node(tmp_path,
                 assert time.time() < deadline, "replay never answered arm/goal"
         assert res.ok and res.goal_id == "g0" and list(res.final_state.position) == [0] * 6
         time.sleep(0.3)
-        replies = [client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id=f"r{i}"), timeout_s=5)
-                   for i in range(4)]
+        # One capture at a time, as the pipeline asks: the image topics keep only the newest message, so
+        # captures requested back to back may legitimately replace each other's images before the subscriber
+        # has read them (the batch version timed out once in a full suite run; not reproduced alone or loaded).
+        replies = []
+        for i in range(4):
+            replies.append(client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id=f"r{i}"), timeout_s=5))
+            if i < 3:
+                _wait(lambda: len(got) == i + 1, what=f"replayed capture c{i}")
         assert [r.capture_id for r in replies[:3]] == ["c0", "c1", "c2"] and all(r.ok for r in replies[:3])
         assert not replies[3].ok and "all 3 recorded captures" in replies[3].message
-        _wait(lambda: len(got) == 3, what="the replayed captures")
         assert [c.capture_id for c in got] == ["c0", "c1", "c2"] and got[1].left.data == _image(1).data
         assert got[2].right.data == _image(102).data
         assert player.done.is_set() and tp.is_alive()        # timed stream over, still serving
