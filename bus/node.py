@@ -38,7 +38,12 @@ log = logging.getLogger(__name__)
 
 
 class BusTimeout(TimeoutError):
-    """No reply to a request within its timeout (is the serving node running?)."""
+    """No reply to a request within its timeout: no serving node, or one that answered too late."""
+
+
+# The error reply Zenoh itself delivers when a query reached a queryable that did not answer within the
+# query's timeout (our handlers' error replies are "ExceptionType: message", never this).
+ZENOH_QUERY_TIMEOUT = "Timeout"
 
 
 class RemoteError(RuntimeError):
@@ -308,7 +313,11 @@ class Node:
         for r in replies:
             if r.ok is not None:
                 return codec.decode(codec.type_name(topic.reply_type), r.ok.payload.to_bytes())
-            raise RemoteError(f"{key}: {r.err.payload.to_string()}")
+            err = r.err.payload.to_string()
+            if err == ZENOH_QUERY_TIMEOUT:  # Zenoh's own error reply: a server got the query, answered too late
+                raise BusTimeout(f"no reply on {key} within {timeout_s:.1f} s (the {topic.node} node is running "
+                                 f"but did not answer in time)")
+            raise RemoteError(f"{key}: {err}")
         raise BusTimeout(f"no reply on {key} within {timeout_s:.1f} s (is the {topic.node} node running?)")
 
 

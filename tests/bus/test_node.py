@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import queue
+import threading
 import time
 
 import numpy as np
@@ -99,3 +100,34 @@ def test_request_without_server_times_out_with_a_clear_message(bus_config):
     with Node("lonely", bus_config, role="hub") as n:
         with pytest.raises(BusTimeout, match="drivers node"):
             n.request(topics.CAMERA_CAPTURE, topics.CAMERA_CAPTURE.message_type(), timeout_s=0.3)
+
+
+def test_a_server_that_answers_too_late_is_a_timeout_not_a_remote_error(bus_config):
+    """Zenoh answers a query that reached a queryable but got no reply in time with an error reply of its
+    own ("Timeout"): the requester must see BusTimeout (retry), not RemoteError (the server refused)."""
+    release = threading.Event()
+
+    class Slow(Node):
+        def setup(self):
+            def handler(goal):
+                release.wait(10)
+                return topics.ARM_GOAL.reply_type(goal_id=goal.goal_id, ok=True)
+            self.serve(topics.ARM_GOAL, handler)
+
+    server = Slow("server", bus_config, role="hub")
+    t = server.run_in_thread()
+    client = Node("client", bus_config)
+    try:
+        deadline = time.time() + 10
+        while True:  # until the query is routable: then the slow handler holds it past the timeout
+            with pytest.raises(BusTimeout) as e:
+                client.request(topics.ARM_GOAL, ArmGoal(goal_id="slow"), timeout_s=0.5)
+            if "did not answer in time" in str(e.value):
+                break
+            assert "is the drivers node running" in str(e.value)
+            assert time.time() < deadline, "the query never became routable"
+    finally:
+        release.set()
+        client.close()
+        server.stop()
+        t.join(timeout=5)

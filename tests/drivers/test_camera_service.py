@@ -122,7 +122,11 @@ def test_capture_request_publishes_one_paired_capture(service):
     assert msg.joint_state.stamp_ns == msg.trigger_stamp_ns
     np.testing.assert_allclose(msg.joint_state.position, arm_joint_state(msg.trigger_stamp_ns).position)
     assert list(msg.joint_state.names)[0] == "joint1"
-    assert abs(msg.left_stamp_ns - pulse.stamp_ns) < MS and abs(msg.trigger_stamp_ns - pulse.stamp_ns) < 5 * MS
+    # The fake camera stamps exposures at the board's pulse exactly; the trigger stamp is the host's estimate of
+    # the pulse (command time + the board's latency): ~1 ms off on a quiet machine, but the fake board's thread
+    # can be descheduled for tens of ms when the cores are busy (15 ms seen). It must stay within the pairing
+    # window that matched the pair to the trigger (the fixture's trigger_late_ns, 250 ms).
+    assert abs(msg.left_stamp_ns - pulse.stamp_ns) < MS and abs(msg.trigger_stamp_ns - pulse.stamp_ns) < 250 * MS
     assert msg.exposure_us == 100.0 and msg.flash_ms == 200.0
     assert msg.simulated and msg.source == "fake:synthetic-pattern+truth"
     raw = _get(got["left"], lambda im: im.timestamp.ToNanoseconds() == msg.trigger_stamp_ns)

@@ -58,24 +58,29 @@ def test_simulated_capture_on_the_bus(bus_config):
             svc.start()
             # generous bounds, not timing goals: the pair is rendered on this (possibly busy) machine's CPU
             deadline = time.monotonic() + 120
-            while True:
+            msg, replies = None, []
+            # Camera images are published "drop under congestion" (bus/node.py): on a machine whose cores are
+            # busy a pair can be lost on the way, and the pipeline then asks again (InspectionLoop.capture).
+            # So does this test: up to three captures, each acknowledged, until one arrives whole.
+            while msg is None and len(replies) < 3:
                 try:
-                    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id="sim"), timeout_s=40.0)
-                    break
+                    reply = client.request(topics.CAMERA_CAPTURE, CaptureRequest(request_id=f"sim{len(replies)}"),
+                                           timeout_s=40.0)
                 except BusTimeout:
                     assert time.monotonic() < deadline, "camera service never answered"
-            assert reply.ok, reply.message
-            msg = None
-            end = time.monotonic() + 60
-            while time.monotonic() < end:
-                try:
-                    m = stereo.get(timeout=0.2)
-                except queue.Empty:
                     continue
-                if m.capture_id == reply.capture_id:
-                    msg = m
-                    break
-            assert msg is not None, "capture not received"
+                assert reply.ok, reply.message
+                replies.append(reply)
+                end = time.monotonic() + 30
+                while time.monotonic() < end:
+                    try:
+                        m = stereo.get(timeout=0.2)
+                    except queue.Empty:
+                        continue
+                    if m.capture_id == reply.capture_id:
+                        msg = m
+                        break
+            assert msg is not None, f"none of {len(replies)} acknowledged captures arrived"
             cal = cals.get(timeout=30)
         finally:
             svc.stop()
