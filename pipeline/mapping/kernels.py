@@ -359,10 +359,16 @@ def _pack(kx, ky, kz):
 
 
 @njit(cache=True)
+def _mix(packed):
+    """Fibonacci hashing of a packed key: the uint64 product, whose high bits callers take as the slot."""
+    return np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)
+
+
+@njit(cache=True)
 def _hash_insert(table, packed):
     """Insert into an open-addressing set (size a power of two, -1 = empty); True if it was new."""
     mask = table.shape[0] - 1
-    slot = np.int64((np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(24)) & mask
+    slot = np.int64(_mix(packed) >> np.uint64(24)) & mask
     while True:
         t = table[slot]
         if t == -1:
@@ -417,7 +423,7 @@ def _key_chunk(i0, i1, pts, conf, free_only, res_factor, kmin, shape, code, out,
         if packed == last:  # neighbouring pixels often share a voxel
             continue
         last = packed
-        slot = np.int64((np.uint64(packed) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(40)) & mask
+        slot = np.int64(_mix(packed) >> np.uint64(40)) & mask
         if table[slot] == packed:
             continue
         table[slot] = packed
@@ -448,7 +454,7 @@ def _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape,
 
 
 @njit(cache=True)
-def _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority):
+def _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority):
     """Per-voxel aggregation of the keyed points, in point order (the first point wins ties): in-grid
     voxels are marked in `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get the index of
     their representative point in `rep`. Returns (grid_list (G,) flat indices of in-grid endpoint voxels,
@@ -479,18 +485,24 @@ def _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_pr
 
 
 @njit(cache=True)
+def _partition_of(packed, bits):
+    """The de-duplication partition (0 .. 2**bits - 1) of a packed key: the top bits of its hash."""
+    if bits == 0:
+        return 0
+    return np.int64(_mix(packed) >> np.uint64(64 - bits))
+
+
+@njit(cache=True)
 def _partition_keys(out, counts, n, bits, parts, starts):
     """Gather the chunks' out-of-grid keys (chunk c's are out[c * n // nchunks ...], counts[c, 0] of them)
     into 2**bits partitions by the top bits of their hash, each in chunk order: partition q is
     parts[starts[q]:starts[q + 1]]."""
     nchunks = counts.shape[0]
-    shift = np.uint64(64 - bits)
     starts[:] = 0
     for c in range(nchunks):
         base = c * n // nchunks
         for k in range(counts[c, 0]):
-            q = 0 if bits == 0 else np.int64((np.uint64(out[base + k]) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
-            starts[q + 1] += 1
+            starts[_partition_of(out[base + k], bits) + 1] += 1
     for q in range(1, starts.shape[0]):
         starts[q] += starts[q - 1]
     fill = starts[:-1].copy()
@@ -498,7 +510,7 @@ def _partition_keys(out, counts, n, bits, parts, starts):
         base = c * n // nchunks
         for k in range(counts[c, 0]):
             p = out[base + k]
-            q = 0 if bits == 0 else np.int64((np.uint64(p) * np.uint64(0x9E3779B97F4A7C15)) >> shift)
+            q = _partition_of(p, bits)
             parts[fill[q]] = p
             fill[q] += 1
 
@@ -587,7 +599,7 @@ def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmar
         _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
     else:
         _key_chunks_serial(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
-    grid_list, dropped = _aggregate(code, out, counts, free_only, cls, conf, rep, gmark, detection_priority)
+    grid_list, dropped = _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority)
     return grid_list, unique_out_keys(out, counts, n, parallel), dropped
 
 
@@ -986,24 +998,19 @@ def _walk_range(j0, j1, origin, ends, res, res_factor, kmin, shape, free):
     """computeRayKeys restricted to the grid for rays [j0, j1) from one origin: four rays at a time in vector
     lanes (`walk_group4`, the step-by-step walk from the origin), or, from an origin more than
     FAR_VOXELS outside the grid, ray by ray with the box-entry jump (`walk_free`). The same voxels either way."""
-    ox = origin[0]
-    oy = origin[1]
-    oz = origin[2]
-    far = max(_voxels_outside(_key(ox, res_factor) - kmin[0], shape[0]),
-              _voxels_outside(_key(oy, res_factor) - kmin[1], shape[1]),
-              _voxels_outside(_key(oz, res_factor) - kmin[2], shape[2])) > FAR_VOXELS
-    if far:
-        for j in range(j0, j1):
-            walk_free(ox, oy, oz, ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin, shape, free)
-        return
     # What all rays share: the origin (float32 values), its key and start voxel.
-    frame = np.array([np.float64(ox), np.float64(oy), np.float64(oz), res, res_factor])
+    frame = np.array([np.float64(origin[0]), np.float64(origin[1]), np.float64(origin[2]), res, res_factor])
     frame_keys = np.empty(13, dtype=np.int64)
     for a in range(3):
         frame_keys[a] = _key(origin[a], res_factor)
         frame_keys[3 + a] = frame_keys[a] - kmin[a]
         frame_keys[8 + a] = kmin[a]
     ix, iy, iz = frame_keys[3], frame_keys[4], frame_keys[5]
+    if max(_voxels_outside(ix, shape[0]), _voxels_outside(iy, shape[1]), _voxels_outside(iz, shape[2])) > FAR_VOXELS:
+        for j in range(j0, j1):
+            walk_free(origin[0], origin[1], origin[2], ends[j, 0], ends[j, 1], ends[j, 2], res, res_factor, kmin,
+                      shape, free)
+        return
     frame_keys[6] = (ix * shape[1] + iy) * shape[2] + iz
     frame_keys[7] = -1 if 0 <= ix < shape[0] and 0 <= iy < shape[1] and 0 <= iz < shape[2] else 0
     frame_keys[11] = shape[1]
