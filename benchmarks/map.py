@@ -18,8 +18,8 @@ untimed call of it (on a VM an idle second core takes milliseconds to wake, whic
 times are the min and median over --repeat repetitions (the min is the least disturbed run); "min CPU ms"
 is the calling thread's CPU time, given for the single-threaded runs (grid "1 thread", OctoMap): on a
 machine loaded by others it still compares the two implementations' work, where wall-clock ratios mostly
-measure who got the cores. Agreement = share of
-grid voxels whose unknown/free/occupied state equals OctoMap's, and the largest log-odds difference.
+measure who got the cores. Agreement = share of grid voxels whose unknown/free/occupied state equals
+OctoMap's, and the largest log-odds difference.
 
 Ray casting: the planner's batch (990 candidate poses x 32 rays) through a mapped grid, in the exact DDA
 mode (OctoMap castRay's semantics) and the paper's sampled mode (22 samples, 0.04 m). The fair baselines
@@ -105,6 +105,16 @@ def _ms(times) -> tuple[str, str]:
     return f"{min(times) * 1e3:.2f}", f"{np.median(times) * 1e3:.2f}"
 
 
+def _time_once(fn, warm: bool = False):
+    """(fn's result, wall seconds, the calling thread's CPU seconds) of one call of fn; `warm`: after one
+    untimed call (wakes numba's worker threads, and on a VM the idle core under them: not the kernels' time)."""
+    if warm:
+        fn()
+    t0, c0 = time.perf_counter(), time.thread_time()
+    result = fn()
+    return result, time.perf_counter() - t0, time.thread_time() - c0
+
+
 def bench_integration(width: int, height: int, kind: str, repeat: int) -> list[list[object]]:
     from pipeline.mapping import SemanticOccupancyGrid
 
@@ -124,20 +134,23 @@ def bench_integration(width: int, height: int, kind: str, repeat: int) -> list[l
     octo, octo_cpu = [], []
     for _ in range(repeat):
         for name, c in configs.items():
-            if name != "1 thread":  # wake the worker threads (and the idle core under them) untimed first
-                SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c).integrate(pts, cls, conf, bg, origin)
-            g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c)
-            t0, c0 = time.perf_counter(), time.thread_time()
-            g.integrate(pts, cls, conf, bg, origin)
-            timings[name].append(time.perf_counter() - t0)
-            cpu[name].append(time.thread_time() - c0)
+            def integrate(c=c):
+                g = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, c)
+                g.integrate(pts, cls, conf, bg, origin)
+                return g
+            g, wall, thread_cpu = _time_once(integrate, warm=name != "1 thread")
+            timings[name].append(wall)
+            cpu[name].append(thread_cpu)
             np.testing.assert_array_equal(g.log_odds, grid.log_odds)  # same map whatever the threads
-        t = _octree(cfg)
-        t0, c0 = time.perf_counter(), time.thread_time()
-        t.insertPointCloud(pts, origin, cfg.max_range_m, True, True)
-        t.updateInnerOccupancy()
-        octo.append(time.perf_counter() - t0)
-        octo_cpu.append(time.thread_time() - c0)
+
+        def octomap_insert():
+            tree = _octree(cfg)
+            tree.insertPointCloud(pts, origin, cfg.max_range_m, True, True)
+            tree.updateInnerOccupancy()
+            return tree
+        t, wall, thread_cpu = _time_once(octomap_insert)
+        octo.append(wall)
+        octo_cpu.append(thread_cpu)
     obs, lo = _octomap_states(t, grid)
     agree = np.mean((obs == grid.observed) & ((obs & (lo >= 0)) == grid.occupied_mask()))
     both = obs & grid.observed
@@ -177,11 +190,10 @@ def _time(fn, repeat: int, cpu: list[float] | None = None) -> list[float]:
     fn()
     out = []
     for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.thread_time()
-        fn()
-        out.append(time.perf_counter() - t0)
+        _, wall, thread_cpu = _time_once(fn)
+        out.append(wall)
         if cpu is not None:
-            cpu.append(time.thread_time() - c0)
+            cpu.append(thread_cpu)
     return out
 
 
@@ -218,13 +230,11 @@ def bench_rays(repeat: int) -> list[list[object]]:
     for _ in range(repeat):
         for k, g in grids.items():
             for times, cpus, args in ((t_dda, cpu_dda, (mr_dda,)), (t_smp, cpu_smp, (mr_smp, step))):
-                if k != "1 thread":  # wake the worker threads untimed first (see bench_integration)
-                    g.cast_rays(origins, dirs, *args)
-                t0, c0 = time.perf_counter(), time.thread_time()
-                g.cast_rays(origins, dirs, *args)
-                times[k].append(time.perf_counter() - t0)
+                _, wall, thread_cpu = _time_once(lambda g=g, args=args: g.cast_rays(origins, dirs, *args),
+                                                 warm=k != "1 thread")
+                times[k].append(wall)
                 if k == "1 thread":
-                    cpus.append(time.thread_time() - c0)
+                    cpus.append(thread_cpu)
         if tree is not None:
             wall, cpu, hit_c, _ = tree.cast_rays(origins, dirs, mr_dda)
             native_cast.append(wall)
