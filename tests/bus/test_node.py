@@ -1,6 +1,7 @@
 """Nodes over real Zenoh sessions on loopback: threads in one process, and two separate processes."""
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
@@ -67,17 +68,31 @@ def test_two_processes_exchange_a_full_image_and_a_joint_state(bus_config):
     assert proc.exitcode == 0, "the node process must exit cleanly on SIGTERM"
 
 
-def test_threads_in_one_process_and_error_replies(bus_config):
-    class Failing(Node):
+@contextlib.contextmanager
+def _arm_goal_server(bus_config, handler):
+    """A node serving arm/goal with `handler`, run in a thread of this process; yields a client node. The
+    server's thread must have ended once the block is left."""
+    class Server(Node):
         def setup(self):
-            def handler(goal):
-                raise ValueError(f"refused {goal.goal_id}")
             self.serve(topics.ARM_GOAL, handler)
 
-    server = Failing("server", bus_config, role="hub")
+    server = Server("server", bus_config, role="hub")
     t = server.run_in_thread()
     client = Node("client", bus_config)
     try:
+        yield client
+    finally:
+        client.close()
+        server.stop()
+        t.join(timeout=5)
+    assert not t.is_alive()
+
+
+def test_threads_in_one_process_and_error_replies(bus_config):
+    def refuse(goal):
+        raise ValueError(f"refused {goal.goal_id}")
+
+    with _arm_goal_server(bus_config, refuse) as client:
         deadline = time.time() + 10
         while True:
             try:
@@ -89,11 +104,6 @@ def test_threads_in_one_process_and_error_replies(bus_config):
                 assert time.time() < deadline
         with pytest.raises(TypeError, match="JointState"):
             client.publisher(topics.ARM_JOINT_STATE).put(ArmGoal())
-    finally:
-        client.close()
-        server.stop()
-        t.join(timeout=5)
-    assert not t.is_alive()
 
 
 def test_request_without_server_times_out_with_a_clear_message(bus_config):
@@ -107,27 +117,19 @@ def test_a_server_that_answers_too_late_is_a_timeout_not_a_remote_error(bus_conf
     own ("Timeout"): the requester must see BusTimeout (retry), not RemoteError (the server refused)."""
     release = threading.Event()
 
-    class Slow(Node):
-        def setup(self):
-            def handler(goal):
-                release.wait(10)
-                return topics.ARM_GOAL.reply_type(goal_id=goal.goal_id, ok=True)
-            self.serve(topics.ARM_GOAL, handler)
+    def answer_late(goal):
+        release.wait(10)
+        return topics.ARM_GOAL.reply_type(goal_id=goal.goal_id, ok=True)
 
-    server = Slow("server", bus_config, role="hub")
-    t = server.run_in_thread()
-    client = Node("client", bus_config)
-    try:
-        deadline = time.time() + 10
-        while True:  # until the query is routable: then the slow handler holds it past the timeout
-            with pytest.raises(BusTimeout) as e:
-                client.request(topics.ARM_GOAL, ArmGoal(goal_id="slow"), timeout_s=0.5)
-            if "did not answer in time" in str(e.value):
-                break
-            assert "is the drivers node running" in str(e.value)
-            assert time.time() < deadline, "the query never became routable"
-    finally:
-        release.set()
-        client.close()
-        server.stop()
-        t.join(timeout=5)
+    with _arm_goal_server(bus_config, answer_late) as client:
+        try:
+            deadline = time.time() + 10
+            while True:  # until the query is routable: then the slow handler holds it past the timeout
+                with pytest.raises(BusTimeout) as e:
+                    client.request(topics.ARM_GOAL, ArmGoal(goal_id="slow"), timeout_s=0.5)
+                if "did not answer in time" in str(e.value):
+                    break
+                assert "is the drivers node running" in str(e.value)
+                assert time.time() < deadline, "the query never became routable"
+        finally:
+            release.set()   # before the server stops: its handler is still waiting
