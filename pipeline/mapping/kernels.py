@@ -41,7 +41,8 @@ from numba.extending import intrinsic  # noqa: E402
 _BIG = 1.7976931348623157e308  # std::numeric_limits<double>::max()
 _KEY_LIMIT = 32768  # OctoMap's tree_max_val: keys are in [-32768, 32767] after removing the offset
 _NO_LIMIT = 1 << 40  # "never leaves the grid" along an axis the ray does not step
-POINT_CHUNK = 16384  # points keyed per chunk (fixed: the output never depends on the thread count)
+POINT_CHUNK = 16384  # points keyed per chunk, at most (fixed: the output never depends on the thread count)
+CHUNK_MULTIPLE = 8  # point chunks per frame: a multiple of this
 RAY_CHUNK = 512  # rays per parallel chunk
 _DEDUP_SLOTS = 4096  # direct-mapped cache of recent out-of-grid endpoint keys, per chunk
 PART_KEYS = 4096  # out-of-grid endpoint keys per de-duplication partition (unique_out_keys)
@@ -454,14 +455,13 @@ def _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape,
 
 
 @njit(cache=True)
-def _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority):
+def _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority, grid_list):
     """Per-voxel aggregation of the keyed points, in point order (the first point wins ties): in-grid
     voxels are marked in `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get the index of
-    their representative point in `rep`. Returns (grid_list (G,) flat indices of in-grid endpoint voxels,
-    n_dropped)."""
+    their representative point in `rep`; their flat indices go to grid_list[:G] (room for
+    min(n, grid voxels)). Returns (G, n_dropped)."""
     n = code.shape[0]
     nchunks = counts.shape[0]
-    grid_list = np.empty(min(n, gmark.shape[0]), dtype=np.int64)
     g = 0
     for i in range(n):
         v = code[i]
@@ -481,7 +481,7 @@ def _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priorit
     dropped = 0
     for c in range(nchunks):
         dropped += counts[c, 1]
-    return grid_list[:g], dropped
+    return g, dropped
 
 
 @njit(cache=True)
@@ -557,6 +557,24 @@ def _unpack_keys(uniq, starts, n_uniq):
     return out_keys
 
 
+def _partitions(counts):
+    """(bits, parts, starts) buffers for the hash partitions of the chunks' out-of-grid keys: 2**bits partitions
+    of about PART_KEYS keys (see unique_out_keys)."""
+    m = int(counts[:, 0].sum())
+    bits = 0
+    while (m >> bits) > PART_KEYS:
+        bits += 1
+    return bits, np.empty(m, dtype=np.int64), np.empty((1 << bits) + 1, dtype=np.int64)
+
+
+def _unique_partitioned(parts, starts, bits, parallel):
+    """The partitions' unique keys (first occurrence in each, partitions in order) as (M, 3) int32 keys."""
+    uniq = np.empty(parts.shape[0], dtype=np.int64)
+    n_uniq = np.empty(1 << bits, dtype=np.int64)
+    (_dedup_parallel if parallel and bits > 0 else _dedup_serial)(parts, starts, uniq, n_uniq)
+    return _unpack_keys(uniq, starts, n_uniq)
+
+
 def unique_out_keys(out, counts, n, parallel):
     """The chunks' out-of-grid endpoint keys, de-duplicated across chunks too: one ray per voxel, as OctoMap.
 
@@ -564,17 +582,22 @@ def unique_out_keys(out, counts, n, parallel):
     ranges: 0.8 M keys, a 16 MB table); so the keys are split by hash into partitions of about
     PART_KEYS (tables that stay in L2) and each partition is de-duplicated on its own, on all threads if
     `parallel`. The result (partition order, then first occurrence) depends only on the keys."""
-    m = int(counts[:, 0].sum())
-    bits = 0
-    while (m >> bits) > PART_KEYS:
-        bits += 1
-    parts = np.empty(m, dtype=np.int64)
-    starts = np.empty((1 << bits) + 1, dtype=np.int64)
+    bits, parts, starts = _partitions(counts)
     _partition_keys(out, counts, n, bits, parts, starts)
-    uniq = np.empty(m, dtype=np.int64)
-    n_uniq = np.empty(1 << bits, dtype=np.int64)
-    (_dedup_parallel if parallel and bits > 0 else _dedup_serial)(parts, starts, uniq, n_uniq)
-    return _unpack_keys(uniq, starts, n_uniq)
+    return _unique_partitioned(parts, starts, bits, parallel)
+
+
+@njit(cache=True, parallel=True)
+def _aggregate_beside_partition(code, counts, free_only, cls, conf, rep, gmark, detection_priority, grid_list, out,
+                                n, bits, parts, starts, result):
+    """`_aggregate` and `_partition_keys` at the same time: two independent serial jobs (the aggregation must
+    follow point order), one per thread. result = (G, n_dropped)."""
+    for job in prange(2):
+        if job == 0:
+            result[0], result[1] = _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority,
+                                              grid_list)
+        else:
+            _partition_keys(out, counts, n, bits, parts, starts)
 
 
 def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmark, detection_priority, parallel):
@@ -585,22 +608,35 @@ def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmar
     `gmark` (bit 1: a free-only point, bit 2: an occupancy point) and get a representative point index in
     `rep`: the highest-confidence detection (class >= 0) over any background point when detection_priority,
     else the highest confidence regardless of class (the paper). Keying runs in fixed chunks of points
-    (POINT_CHUNK, on all threads if `parallel`), so the result never depends on the thread count.
+    (at most POINT_CHUNK, on all threads if `parallel`), so the result never depends on the thread count; with
+    `parallel` the aggregation runs on one thread while another partitions the out-of-grid keys.
 
     Returns (grid_list (G,) flat indices of in-grid endpoint voxels, out_keys (M,3) int32 unique out-of-grid
     endpoint keys, n_dropped).
     """
     n = pts.shape[0]
+    # At most POINT_CHUNK points a chunk; more than one chunk: a multiple of CHUNK_MULTIPLE, so that 2, 4 or 8
+    # threads get equal shares (7 chunks of a 448x224 frame left one of two threads 4 and the other 3).
     nchunks = max(1, -(-n // POINT_CHUNK))
+    if nchunks > 1:
+        nchunks = -(-nchunks // CHUNK_MULTIPLE) * CHUNK_MULTIPLE
     code = np.empty(n, dtype=np.int64)
     out = np.empty(n, dtype=np.int64)
     counts = np.zeros((nchunks, 2), dtype=np.int64)
+    grid_list = np.empty(min(n, gmark.shape[0]), dtype=np.int64)
     if parallel and nchunks > 1:
         _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
+        bits, parts, starts = _partitions(counts)
+        result = np.empty(2, dtype=np.int64)
+        _aggregate_beside_partition(code, counts, free_only, cls, conf, rep, gmark, detection_priority, grid_list,
+                                    out, n, bits, parts, starts, result)
+        g, dropped = result
+        out_keys = _unique_partitioned(parts, starts, bits, True)
     else:
         _key_chunks_serial(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
-    grid_list, dropped = _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority)
-    return grid_list, unique_out_keys(out, counts, n, parallel), dropped
+        g, dropped = _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority, grid_list)
+        out_keys = unique_out_keys(out, counts, n, False)
+    return grid_list[:g], out_keys, int(dropped)
 
 
 @njit(cache=True, error_model="numpy")
