@@ -147,7 +147,7 @@ def test_parallel_kernels_give_identical_maps_and_rays():
     never = 2 ** 62
     serial = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig(parallel_min_items=never, parallel_min_points=never))
     parallel = SemanticOccupancyGrid(ROI_MIN, ROI_MAX, MapConfig(parallel_min_items=0, parallel_min_points=0))
-    for n in (4000, 40000, 4000):  # 40000 points: three keying chunks
+    for n in (4000, 40000, 4000):  # 40000 points: several keying chunks (8: a multiple of CHUNK_MULTIPLE)
         origin = rng.uniform(ROI_MIN - 0.3, ROI_MAX + 0.3)
         pts = _random_cloud(rng, origin, n)
         cls = rng.integers(-1, 2, len(pts))
