@@ -45,7 +45,7 @@ POINT_CHUNK = 16384  # points keyed per chunk, at most (fixed: the output never 
 CHUNK_MULTIPLE = 8  # point chunks per frame: a multiple of this
 RAY_CHUNK = 512  # rays per parallel chunk
 _DEDUP_SLOTS = 4096  # direct-mapped cache of recent out-of-grid endpoint keys, per chunk
-PART_KEYS = 4096  # out-of-grid endpoint keys per de-duplication partition (unique_out_keys)
+PART_KEYS = 4096  # out-of-grid endpoint keys per de-duplication partition (_unique_partitioned)
 LANE_BLOCK = 256  # rays set up at once for the vector lanes (a multiple of LANES)
 # From an origin farther outside the grid the lanes would step through many voxels before the grid: there the
 # scalar walks jump to the grid instead (`_enter_box`).
@@ -559,7 +559,7 @@ def _unpack_keys(uniq, starts, n_uniq):
 
 def _partitions(counts):
     """(bits, parts, starts) buffers for the hash partitions of the chunks' out-of-grid keys: 2**bits partitions
-    of about PART_KEYS keys (see unique_out_keys)."""
+    of about PART_KEYS keys (see _unique_partitioned)."""
     m = int(counts[:, 0].sum())
     bits = 0
     while (m >> bits) > PART_KEYS:
@@ -568,23 +568,17 @@ def _partitions(counts):
 
 
 def _unique_partitioned(parts, starts, bits, parallel):
-    """The partitions' unique keys (first occurrence in each, partitions in order) as (M, 3) int32 keys."""
-    uniq = np.empty(parts.shape[0], dtype=np.int64)
-    n_uniq = np.empty(1 << bits, dtype=np.int64)
-    (_dedup_parallel if parallel and bits > 0 else _dedup_serial)(parts, starts, uniq, n_uniq)
-    return _unpack_keys(uniq, starts, n_uniq)
-
-
-def unique_out_keys(out, counts, n, parallel):
-    """The chunks' out-of-grid endpoint keys, de-duplicated across chunks too: one ray per voxel, as OctoMap.
+    """The out-of-grid endpoint keys of the partitions (`_partition_keys`), de-duplicated across chunks too: one
+    ray per voxel, as OctoMap; (M, 3) int32 keys.
 
     One hash table over all keys of a large frame misses the caches on every insert (1.5 M points with random
     ranges: 0.8 M keys, a 16 MB table); so the keys are split by hash into partitions of about
     PART_KEYS (tables that stay in L2) and each partition is de-duplicated on its own, on all threads if
     `parallel`. The result (partition order, then first occurrence) depends only on the keys."""
-    bits, parts, starts = _partitions(counts)
-    _partition_keys(out, counts, n, bits, parts, starts)
-    return _unique_partitioned(parts, starts, bits, parallel)
+    uniq = np.empty(parts.shape[0], dtype=np.int64)
+    n_uniq = np.empty(1 << bits, dtype=np.int64)
+    (_dedup_parallel if parallel and bits > 0 else _dedup_serial)(parts, starts, uniq, n_uniq)
+    return _unpack_keys(uniq, starts, n_uniq)
 
 
 @njit(cache=True, parallel=True)
@@ -624,19 +618,19 @@ def keys_aggregate(pts, conf, free_only, cls, res_factor, kmin, shape, rep, gmar
     out = np.empty(n, dtype=np.int64)
     counts = np.zeros((nchunks, 2), dtype=np.int64)
     grid_list = np.empty(min(n, gmark.shape[0]), dtype=np.int64)
-    if parallel and nchunks > 1:
-        _key_chunks_parallel(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
-        bits, parts, starts = _partitions(counts)
+    parallel = parallel and nchunks > 1
+    (_key_chunks_parallel if parallel else _key_chunks_serial)(nchunks, pts, conf, free_only, res_factor, kmin,
+                                                                shape, code, out, counts)
+    bits, parts, starts = _partitions(counts)
+    if parallel:
         result = np.empty(2, dtype=np.int64)
         _aggregate_beside_partition(code, counts, free_only, cls, conf, rep, gmark, detection_priority, grid_list,
                                     out, n, bits, parts, starts, result)
         g, dropped = result
-        out_keys = _unique_partitioned(parts, starts, bits, True)
     else:
-        _key_chunks_serial(nchunks, pts, conf, free_only, res_factor, kmin, shape, code, out, counts)
         g, dropped = _aggregate(code, counts, free_only, cls, conf, rep, gmark, detection_priority, grid_list)
-        out_keys = unique_out_keys(out, counts, n, False)
-    return grid_list[:g], out_keys, int(dropped)
+        _partition_keys(out, counts, n, bits, parts, starts)
+    return grid_list[:g], _unique_partitioned(parts, starts, bits, parallel), int(dropped)
 
 
 @njit(cache=True, error_model="numpy")
