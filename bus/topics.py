@@ -47,7 +47,7 @@ ARM_STOP = Topic("drivers", "arm/stop", m.ArmGoal, reply_type=m.ArmGoalResult, d
 ARM_RECOVER = Topic("drivers", "arm/recover", m.ArmGoal, reply_type=m.ArmGoalResult,
                     doc="clear faults and re-enable the arm (after the operator checked it), then hold")
 CAMERA_CAPTURE = Topic("drivers", "camera/capture", m.CaptureRequest, reply_type=m.CaptureReply,
-                       doc="fire one flash trigger; replies with the capture id")
+                       doc="fire one flash trigger; replies with the capture id once its pair is published")
 CAMERA_STEREO = Topic("drivers", "camera/stereo", m.StereoCapture, newest_only=True,
                       doc="the pairing of one flash trigger: capture id, trigger sequence and time, joint state at "
                           "the trigger (pixels on camera/left|right/image_raw; bus/stereo.py assembles the three)")

@@ -65,7 +65,11 @@ class LoopOptions:
         dry_run: capture once, then plan every viewpoint and have the drivers check each trajectory
             (ArmGoal.dry_run) without moving; the map is not updated after the first view.
         capture_retries: extra capture requests when one is missed.
-        capture_timeout_s: how long to wait for a requested capture to arrive.
+        capture_timeout_s: how long to wait for the camera service to acknowledge a capture request (it
+            replies once the pair is published: topics.CAMERA_CAPTURE).
+        capture_delivery_timeout_s: after the acknowledgement, how long to wait for the pair itself before
+            asking again. The pair is already on its way by then (loopback or LAN: milliseconds), and camera
+            images are dropped under congestion by design, so a longer wait can only end in the same retry.
         motion_timeout_margin_s: an arm goal's reply may take the trajectory's duration plus this.
         home_joints_rad: the start pose (the paper's [0,-45,-45,0,0,90] deg); None = start where the arm is.
         unknown_as_obstacle: also treat unknown voxels of the ROI as obstacles for motion.
@@ -77,6 +81,7 @@ class LoopOptions:
     dry_run: bool = False
     capture_retries: int = 2
     capture_timeout_s: float = 10.0
+    capture_delivery_timeout_s: float = 5.0
     motion_timeout_margin_s: float = 10.0
     home_joints_rad: tuple[float, ...] | None = None
     unknown_as_obstacle: bool = False
@@ -323,10 +328,11 @@ class InspectionLoop:
                 last_error = reply.message
                 self.say(f"capture missed (attempt {attempt + 1}): {reply.message}", 3)
                 continue
-            msg = self._captures.wait(reply.capture_id, self.options.capture_timeout_s)
+            msg = self._captures.wait(reply.capture_id, self.options.capture_delivery_timeout_s)
             if msg is not None:
                 return msg
-            last_error = f"capture {reply.capture_id} was acknowledged but never arrived on camera/stereo"
+            last_error = (f"capture {reply.capture_id} was acknowledged but did not arrive on camera/stereo "
+                          f"within {self.options.capture_delivery_timeout_s:g} s (lost on the way)")
             self.say(last_error, 3)
         raise InspectionError(f"no capture after {self.options.capture_retries + 1} attempts: {last_error}")
 
