@@ -39,16 +39,22 @@ def test_a_lost_pair_is_asked_for_again_after_the_delivery_wait(bus_config, tmp_
                 n = len(requests)
             if n == 1:  # acknowledged, but its pair never reaches the subscriber
                 return m.CaptureReply(request_id=req.request_id, ok=True, capture_id="run-000001", trigger_seq=1)
-            pairing, left, right = split_capture(_full("run-000002", 2))
-            pubs[1].put(left)
-            pubs[2].put(right)
-            pubs[0].put(pairing)    # published before the reply, as drivers/camera_service.py does
+            publish(_full("run-000002", 2))  # published before the reply, as drivers/camera_service.py does
             return m.CaptureReply(request_id=req.request_id, ok=True, capture_id="run-000002", trigger_seq=2)
 
+        def publish(capture: m.StereoCapture) -> None:
+            pairing, left, right = split_capture(capture)
+            pubs[1].put(left)
+            pubs[2].put(right)
+            pubs[0].put(pairing)
+
         camera.serve(topics.CAMERA_CAPTURE, on_capture)
-        options = LoopOptions(capture_timeout_s=120.0, capture_delivery_timeout_s=2.0, capture_retries=2)
+        options = LoopOptions(capture_timeout_s=120.0, capture_retries=2)  # the default delivery wait (5 s)
         loop = InspectionLoop(client, parts=None, options=options, run_dir=tmp_path)
-        time.sleep(0.5)  # the subscriptions reach the hub before the first capture
+        deadline = time.monotonic() + 30.0
+        while loop._captures.wait("warm-up", 0.2) is None:  # the loop's subscriptions are live (busy cores)
+            assert time.monotonic() < deadline, "the loop never received a published capture"
+            publish(_full("warm-up", 0))
         t0 = time.monotonic()
         msg = loop.capture()
         waited = time.monotonic() - t0
@@ -58,4 +64,4 @@ def test_a_lost_pair_is_asked_for_again_after_the_delivery_wait(bus_config, tmp_
     assert msg.capture_id == "run-000002" and msg.left.data == _full("x", 2).left.data
     assert len(requests) == 2, requests
     # The old loop waited the whole capture timeout (120 s) for the lost pair; the bound is generous (busy cores).
-    assert 2.0 <= waited < 60.0, waited
+    assert options.capture_delivery_timeout_s <= waited < 60.0, waited
