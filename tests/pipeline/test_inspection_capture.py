@@ -10,6 +10,7 @@ import numpy as np
 
 from bus import messages as m
 from bus import topics
+from bus.convert import image_to_msg
 from bus.node import Node
 from bus.stereo import split_capture
 from pipeline.inspection import InspectionLoop, LoopOptions
@@ -18,9 +19,8 @@ from pipeline.inspection import InspectionLoop, LoopOptions
 def _full(capture_id: str, seq: int) -> m.StereoCapture:
     cap = m.StereoCapture(capture_id=capture_id, trigger_seq=seq, trigger_stamp_ns=1000 + seq)
     for side in ("left", "right"):
-        img = getattr(cap, side)
-        img.width, img.height, img.encoding, img.step = 4, 2, "rgb8", 12
-        img.data = np.full(24, seq, np.uint8).tobytes()
+        image_to_msg(np.full((2, 4, 3), seq, np.uint8), cap.trigger_stamp_ns, f"camera_{side}_optical_frame",
+                     out=getattr(cap, side))
     return cap
 
 
