@@ -14,6 +14,7 @@ An image belongs to the capture whose `trigger_stamp_ns` equals the image timest
 from __future__ import annotations
 
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 
@@ -26,6 +27,12 @@ COMPRESSED_IMAGE_TYPE = m.CompressedImage.DESCRIPTOR.full_name
 IMAGE_TYPES = (RAW_IMAGE_TYPE, COMPRESSED_IMAGE_TYPE)
 IMAGE_TOPICS = (topics.CAMERA_LEFT_IMAGE, topics.CAMERA_RIGHT_IMAGE)
 _CLASSES = {STEREO_TYPE: m.StereoCapture, RAW_IMAGE_TYPE: m.RawImage, COMPRESSED_IMAGE_TYPE: m.CompressedImage}
+
+#: How long a client waits for a capture's pair once the camera service has acknowledged it (it replies once
+#: the pair is published: topics.CAMERA_CAPTURE) before asking again. The pair is already on its way by then
+#: (loopback or LAN: milliseconds), and camera images are dropped under congestion by design, so a longer wait
+#: can only end in the same retry.
+CAPTURE_DELIVERY_TIMEOUT_S = 5.0
 
 
 def has_pixels(cap: m.StereoCapture) -> bool:
@@ -144,3 +151,37 @@ def split_capture(full: m.StereoCapture) -> tuple[m.StereoCapture, m.RawImage, m
         images.append(img)
     pairing.width, pairing.height = images[0].width, images[0].height
     return pairing, images[0], images[1]
+
+
+def undelivered_message(capture_id: str, timeout_s: float) -> str:
+    """The problem of an acknowledged capture whose pair did not arrive within timeout_s (CaptureWaiter.wait)."""
+    return (f"capture {capture_id} was acknowledged but did not arrive on camera/stereo within {timeout_s:g} s "
+            "(lost on the way)")
+
+
+class CaptureWaiter:
+    """The newest complete captures (`on_capture`, fed by `subscribe_captures`), so that a client can wait for the
+    one its camera/capture request was acknowledged with."""
+
+    def __init__(self, keep: int = 4) -> None:
+        self._cond = threading.Condition()
+        self._latest: dict[str, m.StereoCapture] = {}
+        self._keep = keep
+
+    def on_capture(self, msg: m.StereoCapture) -> None:
+        with self._cond:
+            self._latest[msg.capture_id] = msg
+            while len(self._latest) > self._keep:
+                self._latest.pop(next(iter(self._latest)))
+            self._cond.notify_all()
+
+    def wait(self, capture_id: str, timeout_s: float) -> m.StereoCapture | None:
+        """The capture `capture_id` (taken out), or None if it has not arrived within timeout_s."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while capture_id not in self._latest:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(left)
+            return self._latest.pop(capture_id)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from bus import convert, topics
-from bus.stereo import subscribe_captures
+from bus.stereo import CAPTURE_DELIVERY_TIMEOUT_S, CaptureWaiter, subscribe_captures, undelivered_message
 from bus import messages as m
 from bus.node import BusTimeout, Node, RemoteError
 from pipeline.evaluation.matching import EvaluationOptions, EvaluationResult, evaluate_grid
@@ -68,8 +68,7 @@ class LoopOptions:
         capture_timeout_s: how long to wait for the camera service to acknowledge a capture request (it
             replies once the pair is published: topics.CAMERA_CAPTURE).
         capture_delivery_timeout_s: after the acknowledgement, how long to wait for the pair itself before
-            asking again. The pair is already on its way by then (loopback or LAN: milliseconds), and camera
-            images are dropped under congestion by design, so a longer wait can only end in the same retry.
+            asking again (bus.stereo.CAPTURE_DELIVERY_TIMEOUT_S: why it is short).
         motion_timeout_margin_s: an arm goal's reply may take the trajectory's duration plus this.
         home_joints_rad: the start pose (the paper's [0,-45,-45,0,0,90] deg); None = start where the arm is.
         unknown_as_obstacle: also treat unknown voxels of the ROI as obstacles for motion.
@@ -81,7 +80,7 @@ class LoopOptions:
     dry_run: bool = False
     capture_retries: int = 2
     capture_timeout_s: float = 10.0
-    capture_delivery_timeout_s: float = 5.0
+    capture_delivery_timeout_s: float = CAPTURE_DELIVERY_TIMEOUT_S
     motion_timeout_margin_s: float = 10.0
     home_joints_rad: tuple[float, ...] | None = None
     unknown_as_obstacle: bool = False
@@ -136,31 +135,6 @@ class LoopOutcome:
     views: list[ViewRecord]
     last_evaluation: EvaluationResult | None
     fault: m.ArmFault | None = None
-
-
-class _CaptureWaiter:
-    """Complete captures (pairing on camera/stereo + both images), so a request can wait for the one it asked for."""
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._latest: dict[str, m.StereoCapture] = {}
-
-    def on_capture(self, msg: m.StereoCapture) -> None:
-        with self._cond:
-            self._latest[msg.capture_id] = msg
-            while len(self._latest) > 4:
-                self._latest.pop(next(iter(self._latest)))
-            self._cond.notify_all()
-
-    def wait(self, capture_id: str, timeout_s: float) -> m.StereoCapture | None:
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while capture_id not in self._latest:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
-            return self._latest.pop(capture_id)
 
 
 def capture_to_frame(msg: m.StereoCapture, robot_model: Any) -> StereoFrame:
@@ -239,7 +213,7 @@ class InspectionLoop:
         self._joint_lock = threading.Lock()
         self._joints: np.ndarray | None = None
         self._joints_stamp_ns = 0
-        self._captures = _CaptureWaiter()
+        self._captures = CaptureWaiter()
         self.views: list[ViewRecord] = []
         self.symptom_views = SymptomViews()
         self.t0 = time.monotonic()
@@ -331,8 +305,7 @@ class InspectionLoop:
             msg = self._captures.wait(reply.capture_id, self.options.capture_delivery_timeout_s)
             if msg is not None:
                 return msg
-            last_error = (f"capture {reply.capture_id} was acknowledged but did not arrive on camera/stereo "
-                          f"within {self.options.capture_delivery_timeout_s:g} s (lost on the way)")
+            last_error = undelivered_message(reply.capture_id, self.options.capture_delivery_timeout_s)
             self.say(last_error, 3)
         raise InspectionError(f"no capture after {self.options.capture_retries + 1} attempts: {last_error}")
 

@@ -195,24 +195,19 @@ class LiveRig:
 
         from bus import topics
         from bus.node import Node
-        from bus.stereo import subscribe_captures
+        from bus.stereo import CaptureWaiter, subscribe_captures
 
         self.timeout_s, self.settle_s, self.speed_scale = timeout_s, settle_s, speed_scale
         self.node = Node("calib", bus_cfg)
         self._lock = threading.Condition()
         self._q: np.ndarray | None = None
-        self._captures: dict[str, object] = {}
+        self._captures = CaptureWaiter()
         self.node.subscribe(topics.ARM_JOINT_STATE, self._on_joints)
-        subscribe_captures(self.node, self._on_capture)   # pairing + both images (bus/stereo.py)
+        subscribe_captures(self.node, self._captures.on_capture)   # pairing + both images (bus/stereo.py)
 
     def _on_joints(self, msg) -> None:
         with self._lock:
             self._q = np.asarray(msg.position, dtype=float)
-            self._lock.notify_all()
-
-    def _on_capture(self, msg) -> None:
-        with self._lock:
-            self._captures[msg.capture_id] = msg
             self._lock.notify_all()
 
     def joints(self) -> np.ndarray:
@@ -245,12 +240,13 @@ class LiveRig:
 
     def capture(self, name: str, attempts: int = 3):
         """One stereo capture with its joint state. A capture the camera acknowledged but whose (large)
-        message never arrived (a dropped sample, or the subscription not yet routed just after start-up) is
-        requested again, up to ``attempts`` times."""
+        message did not arrive within CAPTURE_DELIVERY_TIMEOUT_S (a dropped sample, or the subscription not yet
+        routed just after start-up) is requested again, up to ``attempts`` times."""
         from bus import messages as m
         from bus import topics
         from bus.convert import joint_positions, msg_to_image
         from bus.node import BusTimeout
+        from bus.stereo import CAPTURE_DELIVERY_TIMEOUT_S, undelivered_message
         from calib.captures import StereoCaptureData
         from calib.errors import CalibrationFailed
 
@@ -265,11 +261,10 @@ class LiveRig:
             if not reply.ok:
                 problem = reply.message
                 continue
-            with self._lock:
-                if not self._lock.wait_for(lambda: reply.capture_id in self._captures, self.timeout_s):
-                    problem = f"capture {reply.capture_id} acknowledged but never arrived on camera/stereo"
-                    continue
-                msg = self._captures.pop(reply.capture_id)
+            msg = self._captures.wait(reply.capture_id, CAPTURE_DELIVERY_TIMEOUT_S)
+            if msg is None:
+                problem = undelivered_message(reply.capture_id, CAPTURE_DELIVERY_TIMEOUT_S)
+                continue
             return StereoCaptureData(name, msg_to_image(msg.left), msg_to_image(msg.right),
                                      joint_positions(msg.joint_state), bool(msg.simulated))
         raise CalibrationFailed("live", "capture", f"{name}: no capture after {attempts} attempts: {problem}")
