@@ -256,6 +256,9 @@ class BaseConfig:
       namespace: the platform's ROS namespace (Clearpath: the robot's serial, `a200_0000`); topics are
         /<namespace>/cmd_vel, /<namespace>/platform/odom/filtered, /<namespace>/platform/emergency_stop.
       cmd_vel_type: "TwistStamped" (Clearpath's Jazzy stack) or "Twist" (Humble).
+      ros_distro: the robot's ROS 2 distribution for the base's topics: "" ([ros2] distro), "jazzy" or "humble"
+        (a Humble robot: Humble's message definitions, and the type hash chunk of every key expression and
+        liveliness token is "TypeHashNotSupported", as rmw_zenoh's humble branch announces; docs/base.md).
       odom_topic: the odometry topic under the namespace (the EKF's output; "platform/odom" is the wheels only).
       max_linear_mps, max_linear_accel_mps2: forward/backward speed and acceleration limits of every command
         (at most the Husky controller's own 1.0 m/s and 1.0 m/s^2).
@@ -275,6 +278,7 @@ class BaseConfig:
     kind: Literal["none", "fake", "husky"] = "none"
     namespace: str = "a200_0000"
     cmd_vel_type: Literal["TwistStamped", "Twist"] = "TwistStamped"
+    ros_distro: Literal["", "jazzy", "humble"] = ""
     odom_topic: str = "platform/odom/filtered"
     max_linear_mps: float = 0.5
     max_linear_accel_mps2: float = 0.5
@@ -296,6 +300,8 @@ class BaseConfig:
                              and all(c.isalnum() or c == "_" for c in part) for part in ns.split("/")):
             raise ValueError(f"namespace: must be a ROS name like a200_0000, got {self.namespace!r}")
         self.namespace = ns
+        if self.ros_distro not in ("", "jazzy", "humble"):
+            raise ValueError(f"ros_distro: one of jazzy, humble (empty: [ros2] distro), got {self.ros_distro!r}")
         for name, cap in (("max_linear_mps", HUSKY_MAX_LINEAR_MPS),
                           ("max_linear_accel_mps2", HUSKY_MAX_LINEAR_ACCEL_MPS2),
                           ("max_angular_rps", HUSKY_MAX_ANGULAR_RPS),

@@ -72,10 +72,11 @@ def twist_fields(type_name: str, v: float, w: float, stamp_ns: int, frame_id: st
     return {"header": {"stamp": ns_to_stamp(stamp_ns), "frame_id": frame_id}, "twist": twist}
 
 
-def ros2_context_opener(ros2: Ros2Config, namespace: str) -> Callable[[], Ros2Context]:
-    """A factory of the driver's ROS 2 context: `ros2` (router, domain, environment) in the base's namespace."""
+def ros2_context_opener(ros2: Ros2Config, namespace: str, distro: str = "") -> Callable[[], Ros2Context]:
+    """A factory of the driver's ROS 2 context: `ros2` (router, domain, environment) in the base's namespace,
+    with the base's ROS 2 distribution ([mobile_base] ros_distro; empty: [ros2] distro)."""
     def open_context() -> Ros2Context:
-        return Ros2Context(dataclasses.replace(ros2, namespace=namespace))
+        return Ros2Context(dataclasses.replace(ros2, namespace=namespace, distro=distro or ros2.distro))
     return open_context
 
 
@@ -90,7 +91,7 @@ class HuskyBase:
                  open_context: Callable[[], Ros2Context] | None = None):
         self.cfg = cfg
         self.ros2 = ros2 or Ros2Config()
-        self._open_context = open_context or ros2_context_opener(self.ros2, cfg.namespace)
+        self._open_context = open_context or ros2_context_opener(self.ros2, cfg.namespace, cfg.ros_distro)
         self._ctx: Ros2Context | None = None
         self._topics: Any = None        # the node while connected (None: not connected)
         self._cmd_pub: Any = None

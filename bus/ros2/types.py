@@ -28,12 +28,22 @@ def typestore(distro: str = "jazzy"):
     return get_typestore(getattr(Stores, f"ROS2_{distro.upper()}"))
 
 
+#: What rmw_zenoh on Humble puts where Jazzy puts the RIHS01 hash (key expressions and liveliness tokens):
+#: Humble has no type hashes, and rmw_zenoh's humble branch keeps the chunk as this constant
+#: (rmw_zenoh_cpp/src/detail/rmw_service_data.cpp, humble branch:
+#: `const char * type_hash_c_str = "TypeHashNotSupported";`).
+HUMBLE_TYPE_HASH = "TypeHashNotSupported"
+
+
 @functools.cache
 def type_hash(ros_type: str, distro: str = "jazzy") -> str:
-    """The RIHS01 hash of a message type, e.g. `RIHS01_df66...` for std_msgs/msg/String."""
+    """The type hash chunk rmw_zenoh announces for a message type: RIHS01 (`RIHS01_df66...` for
+    std_msgs/msg/String) on Jazzy/Kilted, HUMBLE_TYPE_HASH on Humble."""
     store = typestore(distro)
     if ros_type not in store.fielddefs:
         raise ValueError(f"unknown ROS message type {ros_type!r} (not in rosbags' {distro} store)")
+    if distro == "humble":
+        return HUMBLE_TYPE_HASH
     return store.hash_rihs01(ros_type)
 
 

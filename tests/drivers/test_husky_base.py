@@ -59,8 +59,17 @@ def test_drives_through_cmd_vel_and_reads_back_odometry(fake_husky):
 
 
 def test_twist_on_humble_and_a_turn_back(fake_husky):
-    # the process listens for TwistStamped: a Humble (Twist) driver is not heard, its drive stalls
-    with _base(fake_husky, cmd_vel_type="Twist", stall_timeout_s=0.5) as base:
+    # a Humble driver announces cmd_vel as a Humble rmw_zenoh node does: Twist, hash chunk TypeHashNotSupported
+    # (seen by the independent peer); it subscribes to the Jazzy fake's odometry whatever its hash. The process
+    # listens for TwistStamped: the Humble (Twist) driver is not heard, its drive stalls
+    from tests.bus.ros2_peer import Ros2Peer
+    with Ros2Peer([fake_husky.endpoint]) as peer, \
+            _base(fake_husky, cmd_vel_type="Twist", ros_distro="humble", stall_timeout_s=0.5) as base:
+        g = peer.wait_graph(lambda g: any(e.kind == "MP" and e.node == "blightscout_base" for e in g))
+        cmd = next(e for e in g if e.kind == "MP" and e.node == "blightscout_base")
+        assert (cmd.topic, cmd.dds_type, cmd.type_hash) == (f"/{NS}/cmd_vel", "geometry_msgs::msg::dds_::Twist_",
+                                                            "TypeHashNotSupported")
+        assert base._cmd_pub.key_expr == f"0/{NS}/cmd_vel/geometry_msgs::msg::dds_::Twist_/TypeHashNotSupported"
         start = base.pose(timeout_s=5.0)
         res = base.drive_to(start.ahead(0.3), deadline_s=10.0)
         assert not res.ok and res.fault is BaseFault.STALLED
