@@ -171,6 +171,37 @@ class Ros2Peer:
             sub = self.session.declare_subscriber(key, on_sample)
         self._subs.append(sub)
 
+    def serve(self, service: str, dds_type: str, handler, response_type: str) -> list:
+        """A ROS 2 service server as design.md describes one ("Service Servers": a Zenoh queryable on the
+        service's key expression, any type hash; the request's attachment names its sequence number and the
+        client's GID, which the reply carries back): `handler(request, seq, gid, key) -> response message`.
+        Returns the list the requests are appended to as (key, seq, ts, gid, request)."""
+        seen: list = []
+        key = f"{self.domain}/{service.lstrip('/')}/{dds_type}/*"
+        token = (f"@ros2_lv/{self.domain}/{self._zid}/0/{self._next_id}/SS/%/%/ros2_peer/"
+                 f"{service.replace('/', '%')}/{dds_type}/RIHS01_unchecked/::,10:,:,:,,")
+        self._next_id += 1
+        self._tokens.append(self.session.liveliness().declare_token(token))
+        request_type = response_type.replace("_Response", "_Request")
+
+        def on_query(q) -> None:
+            seq, ts, gid = zenoh.ext.z_deserialize(tuple[zenoh.ext.Int64, zenoh.ext.Int64, bytes], q.attachment)
+            req = self.store.deserialize_cdr(q.payload.to_bytes(), request_type)
+            with self.lock:
+                seen.append((str(q.key_expr), int(seq), int(ts), bytes(gid), req))
+            resp = handler(req, int(seq), bytes(gid), str(q.key_expr))
+            att = zenoh.ext.z_serialize((zenoh.ext.Int64(int(seq)), zenoh.ext.Int64(time.time_ns()), bytes(gid)))
+            q.reply(q.key_expr, bytes(self.store.serialize_cdr(resp, response_type)), attachment=att)
+            q.drop()
+
+        self._subs.append(self.session.declare_queryable(key, on_query, complete=True))
+        return seen
+
+    def register_msg(self, name: str, text: str) -> None:
+        """Teach the peer's rosbags store a message type from its .msg text (e.g. an action's generated types)."""
+        from rosbags.typesys import get_types_from_msg
+        self.store.register(get_types_from_msg(text, name))
+
     def messages(self, topic: str) -> list[Received]:
         with self.lock:
             return [r for r in self.received if r.topic == topic]
