@@ -8,7 +8,7 @@ this module only names the sections and composes them:
     [sim]        SimConfig (below)             [arm]        drivers.xarm_arm.XArmConfig
     [mobile_base] drivers.base.BaseConfig (the mobile base: none, the SIMULATED Husky, or a Husky A200)
     [scene]      SceneConfig (below): ROI box and ground truth
-    [workspace]  robot_model.reachability.ReachabilityOptions (the cached reachability map)
+    [workspace]  robot_model.config.ReachabilityOptions (the cached reachability map)
     [trigger]    drivers.trigger_board.TriggerBoardConfig
     [cameras]    drivers.stereo_camera.StereoCameraConfig
     [perception] pipeline.perception.config.PerceptionConfig
@@ -201,7 +201,7 @@ SECTIONS: dict[str, str] = {
     "scene": "blightscout.config:SceneConfig",
     "bus": "bus.session:BusConfig",
     "robot": "robot_model.config:RobotConfig",
-    "workspace": "robot_model.reachability:ReachabilityOptions",
+    "workspace": "robot_model.config:ReachabilityOptions",
     "arm": "drivers.xarm_arm:XArmConfig",
     "mobile_base": "drivers.base:BaseConfig",   # not "base": that top-level key names the defaults (sim/field)
     "trigger": "drivers.trigger_board:TriggerBoardConfig",

@@ -1,4 +1,6 @@
-"""Options dataclasses of the robot model: mounts, workspace box, base geometry, IK, collision, motion.
+"""Options dataclasses of the robot model: mounts, workspace box, base geometry, IK, collision, motion, and the
+reachability map's (`[workspace]`). They import numpy only: reading a configuration does not load the numba
+kernels of the modules that use them.
 
 Field names are the TOML keys of the `[robot]` section (and `[robot.ik]`, `[robot.collision]`,
 `[robot.motion]`). Frames: the map/world frame is the
@@ -170,6 +172,40 @@ class MotionOptions:
 #: Flange -> left optical frame of the paper's camera rig (UPSTREAM.md §5.4, composed from the URDF chain):
 #: identity rotation, translation (-0.0300, -0.0553, 0.1162) m.
 DEFAULT_CAMERA_MOUNT_XYZ_M = (-0.02999871, -0.05530762, 0.11621929)
+
+
+@dataclass
+class ReachabilityOptions:
+    """Options of the reachability map (robot_model.reachability; TOML section `[workspace]`)."""
+
+    #: Voxel edge (m); the paper's code used 0.04.
+    voxel_size_m: float = 0.04
+    #: Number of quantized optical-axis directions (Fibonacci lattice on the sphere), 1..1024.
+    n_directions: int = 64
+    #: Joint configurations sampled for the map; the paper reports ~1e6 (its code used 1e7).
+    n_samples: int = 1_000_000
+    #: Random generator seed (the map is reproducible).
+    random_seed: int = 0
+    #: Configurations per vectorized batch (memory ~ 200 bytes each).
+    batch_size: int = 50_000
+    #: Default query tolerance between the requested and a stored optical axis (deg). Query-time only.
+    tolerance_deg: float = 15.0
+    #: A query also accepts directions stored in voxels up to this many voxels away (per axis). Query-time.
+    neighbor_voxels: int = 1
+
+    def __post_init__(self) -> None:
+        if not self.voxel_size_m > 0:
+            raise ValueError(f"voxel_size_m: must be > 0, got {self.voxel_size_m}")
+        if not 1 <= self.n_directions <= 1024:
+            raise ValueError(f"n_directions: must be in [1, 1024], got {self.n_directions}")
+        if self.n_samples < 1:
+            raise ValueError(f"n_samples: must be >= 1, got {self.n_samples}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size: must be >= 1, got {self.batch_size}")
+        if not 0 <= self.tolerance_deg <= 180:
+            raise ValueError(f"tolerance_deg: must be in [0, 180], got {self.tolerance_deg}")
+        if not 0 <= self.neighbor_voxels <= 3:
+            raise ValueError(f"neighbor_voxels: must be in [0, 3], got {self.neighbor_voxels}")
 
 
 @dataclass

@@ -27,7 +27,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,7 @@ import numpy as np
 from robot_model import xarm6
 from robot_model.collision import CollisionModel
 from robot_model.config import CollisionOptions
+from robot_model.config import ReachabilityOptions
 from robot_model.config import RobotConfig
 from robot_model.fast_fk import frame_poses_batch, joint_origin_matrices
 from robot_model.geometry import ARM_CAPSULES
@@ -45,40 +46,6 @@ FORMAT_VERSION = 1
 
 class ReachabilityFileError(ValueError):
     """A reachability file is missing, unreadable or has the wrong format."""
-
-
-@dataclass
-class ReachabilityOptions:
-    """Options of the reachability map (TOML section `[robot.reachability]`)."""
-
-    #: Voxel edge (m); the paper's code used 0.04.
-    voxel_size_m: float = 0.04
-    #: Number of quantized optical-axis directions (Fibonacci lattice on the sphere), 1..1024.
-    n_directions: int = 64
-    #: Joint configurations sampled for the map; the paper reports ~1e6 (its code used 1e7).
-    n_samples: int = 1_000_000
-    #: Random generator seed (the map is reproducible).
-    random_seed: int = 0
-    #: Configurations per vectorized batch (memory ~ 200 bytes each).
-    batch_size: int = 50_000
-    #: Default query tolerance between the requested and a stored optical axis (deg). Query-time only.
-    tolerance_deg: float = 15.0
-    #: A query also accepts directions stored in voxels up to this many voxels away (per axis). Query-time.
-    neighbor_voxels: int = 1
-
-    def __post_init__(self) -> None:
-        if not self.voxel_size_m > 0:
-            raise ValueError(f"voxel_size_m: must be > 0, got {self.voxel_size_m}")
-        if not 1 <= self.n_directions <= 1024:
-            raise ValueError(f"n_directions: must be in [1, 1024], got {self.n_directions}")
-        if self.n_samples < 1:
-            raise ValueError(f"n_samples: must be >= 1, got {self.n_samples}")
-        if self.batch_size < 1:
-            raise ValueError(f"batch_size: must be >= 1, got {self.batch_size}")
-        if not 0 <= self.tolerance_deg <= 180:
-            raise ValueError(f"tolerance_deg: must be in [0, 180], got {self.tolerance_deg}")
-        if not 0 <= self.neighbor_voxels <= 3:
-            raise ValueError(f"neighbor_voxels: must be in [0, 3], got {self.neighbor_voxels}")
 
 
 def dilate_masks(masks: np.ndarray, r: int) -> np.ndarray:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pipeline.perception.cloud import CloudOptions
+from pipeline.perception.detection import BACKGROUND
 from pipeline.perception.observation import ObservationOptions
 from pipeline.perception.onnx_stereo import OnnxStereoOptions
 from pipeline.perception.oracle import OracleOptions
@@ -15,6 +15,37 @@ from pipeline.perception.yolo_seg import YoloSegOptions
 
 MATCHERS = ("sgbm", "onnx")
 DETECTORS = ("oracle", "model", "yolo", "none")  # "yolo": the older name of "model"
+
+
+@dataclass
+class CloudOptions:
+    """Options of the lifting step (TOML section [perception.cloud]).
+
+    max_range_m: Euclidean range from the left camera beyond which a measured pixel is not an occupied
+        endpoint: it becomes a free-only ray of length max_range_m (the surface is farther).
+    background_class, background_confidence: label of pixels outside every instance mask (the paper: -1, 0.3;
+        keep the confidence <= the detection threshold so background never out-votes a detection, §7.5).
+    stride_px: lift every stride-th pixel in u and v (1 = all).
+    free_rays_for_unmeasured: pixels without disparity (no match, occluded, textureless) become free-only rays
+        of length max_range_m, as the paper's code does; False drops them.
+    drop_unmeasured_detections: an unmeasured pixel inside an instance mask produces nothing (a symptom is
+        seen there, so no free ray may be carved through it).
+    """
+
+    max_range_m: float = 1.2
+    background_class: int = BACKGROUND
+    background_confidence: float = 0.3
+    stride_px: int = 1
+    free_rays_for_unmeasured: bool = True
+    drop_unmeasured_detections: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.max_range_m > 0:
+            raise ValueError(f"max_range_m: must be > 0, got {self.max_range_m}")
+        if not 0.0 <= self.background_confidence <= 1.0:
+            raise ValueError(f"background_confidence: must be in [0, 1], got {self.background_confidence}")
+        if self.stride_px < 1:
+            raise ValueError(f"stride_px: must be >= 1, got {self.stride_px}")
 
 
 @dataclass

@@ -1,13 +1,17 @@
 """CLI smoke tests: every verb has --help, unbuilt verbs say so and fail, config errors are one line."""
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from blightscout.cli import COMMANDS, build_parser, main
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("verb", sorted(COMMANDS))
@@ -34,6 +38,25 @@ def test_config_error_is_one_line(tmp_path, capsys):
 def test_console_entry_point_runs_as_module():
     r = subprocess.run([sys.executable, "-m", "blightscout.cli", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "blightscout" in r.stdout
+
+
+#: libraries only the work of some verbs needs (numba's kernels, the map's scipy, plots, networks, meshes)
+HEAVY = ("numba", "llvmlite", "scipy", "matplotlib", "onnxruntime", "trimesh", "torch")
+
+
+def test_reading_a_configuration_imports_no_kernels_and_no_heavy_library(tmp_path):
+    """What every verb's start-up does (parse the options, read and check the setup: every section's options
+    dataclass) imports none of HEAVY: `config show` and an inspect refused for a bad flag value, in a fresh
+    interpreter (this process has them all loaded)."""
+    code = ("import json, sys\nfrom blightscout.cli import main\n"
+            "codes = [main(['config', 'show']), main(['inspect', '--views', '-1'])]\n"
+            f"print(json.dumps([codes, sorted(m for m in {HEAVY!r} if m in sys.modules)]), file=sys.stderr)\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)),
+                       capture_output=True, text=True, timeout=120)
+    codes, heavy = json.loads(r.stderr.strip().splitlines()[-1])
+    assert codes == [0, 2], r.stdout[-2000:] + r.stderr[-2000:]
+    assert "[run]" in r.stdout and "--views" in r.stderr, r.stdout[-2000:] + r.stderr[-2000:]
+    assert heavy == [], f"reading a configuration imported {heavy}"
 
 
 def _all_parsers(parser, path=()):

@@ -1,8 +1,16 @@
 """Every bad input and failure the CLI meets is one line on stderr, with the documented exit status, and no
-traceback (without -v). Each case runs the real `blightscout` command in its own process."""
+traceback (without -v).
+
+An input refused while it is read (a flag, the setup file, a recording, a model, a run directory) is checked
+through the CLI's main() in this process, its output captured at the file descriptors (`_main`): a process of
+its own adds only the interpreter's start-up there (seconds each on a busy 2-core machine). The cases whose
+behaviour is the process's (the devices' threads and the arm's stop at exit: a serial port, an unreachable
+arm; the traceback of -v) run the real `blightscout` command in its own process (`_cli`)."""
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -44,6 +52,42 @@ def _cli(tmp_path: Path, *argv: str, timeout: float = 180) -> subprocess.Complet
                           capture_output=True, text=True, timeout=timeout)
 
 
+#: an in-process case's bound (the subprocess cases have _cli's timeout)
+in_process = pytest.mark.timeout(180)
+
+
+@contextlib.contextmanager
+def _root_logger_of_its_own():
+    """The root logger without pytest's capture handler while main() runs, so that main's
+    logging.basicConfig puts its warnings on stderr as in the real command (and _one_error_line sees them)."""
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    root.handlers = []
+    try:
+        yield
+    finally:
+        for h in root.handlers:
+            h.close()
+        root.handlers = handlers
+        root.setLevel(level)
+
+
+def _main(capfd: pytest.CaptureFixture, cwd: Path, *argv: str) -> subprocess.CompletedProcess:
+    """`blightscout *argv` through blightscout.cli.main in this process, in cwd: its status (an argparse
+    usage error's too) and everything written to file descriptors 1 and 2 (Python's and C libraries')."""
+    from blightscout.cli import main
+
+    capfd.readouterr()
+    with pytest.MonkeyPatch.context() as mp, _root_logger_of_its_own():
+        mp.chdir(cwd)
+        try:
+            status = main(list(argv))
+        except SystemExit as e:
+            status = e.code if isinstance(e.code, int) else EXIT_USAGE
+    out, err = capfd.readouterr()
+    return subprocess.CompletedProcess(["blightscout", *argv], status, out, err)
+
+
 def _one_error_line(r: subprocess.CompletedProcess, status: int, *needles: str) -> str:
     err = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == status, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
@@ -65,26 +109,31 @@ def files(tmp_path):
     return tmp_path
 
 
-def test_config_given_a_directory(files):
-    _one_error_line(_cli(files, "inspect", "--config", "cfgdir"), EXIT_USAGE, "cfgdir", "is a directory", ".toml")
+@in_process
+def test_config_given_a_directory(files, capfd):
+    _one_error_line(_main(capfd, files, "inspect", "--config", "cfgdir"), EXIT_USAGE, "cfgdir", "is a directory",
+                    ".toml")
 
 
-def test_config_not_valid_toml(files):
-    _one_error_line(_cli(files, "inspect", "--config", "bad.toml"), EXIT_USAGE, "bad.toml", "not valid TOML")
+@in_process
+def test_config_not_valid_toml(files, capfd):
+    _one_error_line(_main(capfd, files, "inspect", "--config", "bad.toml"), EXIT_USAGE, "bad.toml", "not valid TOML")
 
 
-def test_hub_port_out_of_range(files):
-    r = _cli(files, "inspect", "--set", "bus.hub='tcp/127.0.0.1:99999'")
+@in_process
+def test_hub_port_out_of_range(files, capfd):
+    r = _main(capfd, files, "inspect", "--set", "bus.hub='tcp/127.0.0.1:99999'")
     _one_error_line(r, EXIT_USAGE, "[bus]", "99999", "out of range")
 
 
 @warm
-def test_bad_ground_truth_yaml_leaves_no_empty_run_directory(files):
-    r = _cli(files, "inspect", *SMALL, "--out", "runs/day1", "--set", "scene.ground_truth='bad.yaml'")
+@in_process
+def test_bad_ground_truth_yaml_leaves_no_empty_run_directory(files, capfd):
+    r = _main(capfd, files, "inspect", *SMALL, "--out", "runs/day1", "--set", "scene.ground_truth='bad.yaml'")
     _one_error_line(r, EXIT_USAGE, "[scene] ground_truth", "bad.yaml", "not valid YAML")
     assert not (files / "runs").exists()        # nor the parents this run made
     (files / "kept").mkdir()
-    r = _cli(files, "inspect", *SMALL, "--out", "kept", "--set", "scene.ground_truth='bad.yaml'")
+    r = _main(capfd, files, "inspect", *SMALL, "--out", "kept", "--set", "scene.ground_truth='bad.yaml'")
     _one_error_line(r, EXIT_USAGE, "bad.yaml")
     assert (files / "kept").is_dir() and not list((files / "kept").iterdir())   # the user's own: kept
 
@@ -96,43 +145,49 @@ def test_bad_ground_truth_yaml_leaves_no_empty_run_directory(files):
     (["experiment", "--views", "0", "--out", "exp"], "--views: [run]: viewpoints: must be >= 1, got 0"),
     (["config", "show", "--set", "sim.tree=9"], "--set sim.tree: [sim]: tree"),
 ])
-def test_a_bad_flag_value_is_blamed_on_the_flag(files, argv, blamed):
-    line = _one_error_line(_cli(files, *argv), EXIT_USAGE, blamed)
+@in_process
+def test_a_bad_flag_value_is_blamed_on_the_flag(files, argv, blamed, capfd):
+    line = _one_error_line(_main(capfd, files, *argv), EXIT_USAGE, blamed)
     assert "sim_default.toml" not in line
     assert not (files / "runs").exists() and not (files / "exp").exists()     # nothing started
 
 
-def test_a_bad_value_in_the_file_is_reported_when_a_flag_overrides_it(files):
+@in_process
+def test_a_bad_value_in_the_file_is_reported_when_a_flag_overrides_it(files, capfd):
     (files / "views.toml").write_text("[run]\nviewpoints = 'many'\n")
-    r = _cli(files, "inspect", "--config", "views.toml", "--views", "3")
+    r = _main(capfd, files, "inspect", "--config", "views.toml", "--views", "3")
     _one_error_line(r, EXIT_USAGE, "views.toml: [run].viewpoints: expected an integer, got 'many'")
     assert not (files / "runs").exists()
 
 
 @pytest.mark.parametrize("name", ["empty.mcap", "corrupt.mcap", "text.mcap"])
-def test_replay_of_a_file_that_is_not_a_recording(files, name):
-    r = _cli(files, "replay", name, *_free_hub())
+@in_process
+def test_replay_of_a_file_that_is_not_a_recording(files, name, capfd):
+    r = _main(capfd, files, "replay", name, *_free_hub())
     _one_error_line(r, EXIT_USAGE, name, "not a readable", "blightscout recover")
 
 
 @pytest.mark.parametrize("name", ["empty.mcap", "corrupt.mcap", "text.mcap"])
-def test_view_save_of_a_file_that_is_not_a_recording_writes_no_rrd(files, name):
-    r = _cli(files, "view", name, "--save", "out.rrd")
+@in_process
+def test_view_save_of_a_file_that_is_not_a_recording_writes_no_rrd(files, name, capfd):
+    r = _main(capfd, files, "view", name, "--save", "out.rrd")
     _one_error_line(r, EXIT_USAGE, name, "not a readable")
     assert not list(files.glob("*.rrd")) and not list(files.glob(".*.rrd")), "no partial .rrd left behind"
 
 
 @pytest.mark.parametrize("name", ["empty.mcap", "corrupt.mcap"])
-def test_info_of_a_file_that_is_not_a_recording(files, name):
-    r = _cli(files, "info", name)
+@in_process
+def test_info_of_a_file_that_is_not_a_recording(files, name, capfd):
+    r = _main(capfd, files, "info", name)
     assert r.returncode == EXIT_USAGE and r.stdout == "" and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert name in r.stderr and "Traceback" not in r.stderr
 
 
 @pytest.mark.parametrize("target, needle", [("nope", "no such run directory"),
                                             ("cfgdir", "not a blightscout run directory")])
-def test_resume_of_a_directory_that_is_not_a_run(files, target, needle):
-    _one_error_line(_cli(files, "inspect", "--resume", target), EXIT_USAGE, target, needle)
+@in_process
+def test_resume_of_a_directory_that_is_not_a_run(files, target, needle, capfd):
+    _one_error_line(_main(capfd, files, "inspect", "--resume", target), EXIT_USAGE, target, needle)
 
 
 @warm
@@ -208,9 +263,10 @@ def test_inspect_with_a_missing_serial_port_leaves_no_empty_run(files):
 @warm
 @pytest.mark.slow
 @pytest.mark.parametrize("model", ["bad.onnx", "missing.onnx"])
-def test_inspect_with_a_wrong_model_leaves_no_empty_run(files, model):
+@in_process
+def test_inspect_with_a_wrong_model_leaves_no_empty_run(files, model, capfd):
     (files / "bad.onnx").write_bytes(bytes(range(256)) * 20)
-    r = _cli(files, "inspect", *SMALL, *_free_hub(), "--out", "runs", "--set", "perception.detector='yolo'",
+    r = _main(capfd, files, "inspect", *SMALL, *_free_hub(), "--out", "runs", "--set", "perception.detector='yolo'",
              "--set", f"perception.yolo.model_path='{model}'")
     _one_error_line(r, EXIT_USAGE, model)
     assert not (files / "runs").exists()
@@ -218,7 +274,8 @@ def test_inspect_with_a_wrong_model_leaves_no_empty_run(files, model):
 
 @warm
 @pytest.mark.slow
-def test_resume_with_a_config_whose_tree_box_is_not_the_maps_is_refused(files):
+@in_process
+def test_resume_with_a_config_whose_tree_box_is_not_the_maps_is_refused(files, capfd):
     """A resume under another scene would integrate a different tree into the saved map."""
     import numpy as np
 
@@ -237,7 +294,7 @@ def test_resume_with_a_config_whose_tree_box_is_not_the_maps_is_refused(files):
     (run_dir / "config.toml").write_text(load_config(None, {"workspace": {"n_samples": 20000}}).to_toml())
     grid = SemanticOccupancyGrid([-0.2, -0.2, 0.0], [0.2, 0.2, 0.4], MapConfig(resolution_m=0.05))
     RunJournal(run_dir).commit(ViewRecord(viewpoint=0, T_map_cam=np.eye(4)), [], grid, 0.0)
-    r = _cli(files, "inspect", "--resume", "run", *_free_hub())
+    r = _main(capfd, files, "inspect", "--resume", "run", *_free_hub())
     _one_error_line(r, EXIT_USAGE, "--resume", "its map covers the box", "config.toml")
     st = json.loads((run_dir / "run.json").read_text())
     assert st["state"] == "failed" and st["next_viewpoint"] == 1 and len(st["segments"]) == 2
