@@ -53,6 +53,7 @@ class BaseFault(str, enum.Enum):
     NOT_CONNECTED = "NOT_CONNECTED"     # used before connect(), or after disconnect()
     INTERLOCK = "INTERLOCK"             # stopped by the drivers node's interlock (arm not stowed, arm fault)
     STOP_REQUESTED = "STOP_REQUESTED"   # stop() during a drive (a request, not a failure)
+    NAV_FAILED = "NAV_FAILED"           # drive = "nav2": Nav2 rejected or aborted the goal, or did not answer
 
     @property
     def is_request(self) -> bool:
@@ -272,6 +273,14 @@ class BaseConfig:
         long: STALLED.
       stow_q_deg: the arm's stow pose (deg, joints 1-6): the base moves only with the arm here and not moving.
       stow_tolerance_deg: max joint distance from the stow pose that counts as stowed.
+      drive: how drive_to moves the base: "cmd_vel" (the default: our straight-line controller on the
+        platform's cmd_vel) or "nav2" (a goal to Nav2's navigate_to_pose action, where the robot runs Nav2:
+        Nav2 plans and commands the velocity; the driver still stops it, by canceling the goal, on stop(),
+        Ctrl-C, an e-stop, stale odometry, the deadline or Nav2 driving faster than max_linear_mps).
+      nav2_action: the NavigateToPose action's name under the namespace (/<namespace>/navigate_to_pose).
+      nav2_frame: the frame_id of the goals sent to Nav2 (drive_to's goals are odometry poses: "odom").
+      nav2_call_timeout_s: deadline of each send_goal / cancel_goal call, and of the server's appearance at
+        connect().
       controller: see BaseControllerConfig. fake: see FakeBaseConfig.
     """
 
@@ -291,6 +300,10 @@ class BaseConfig:
     stall_timeout_s: float = 1.5
     stow_q_deg: list[float] = field(default_factory=lambda: [0.0, -45.0, -45.0, 0.0, 0.0, 90.0])
     stow_tolerance_deg: float = 2.0
+    drive: Literal["cmd_vel", "nav2"] = "cmd_vel"
+    nav2_action: str = "navigate_to_pose"
+    nav2_frame: str = "odom"
+    nav2_call_timeout_s: float = 5.0
     controller: BaseControllerConfig = field(default_factory=BaseControllerConfig)
     fake: FakeBaseConfig = field(default_factory=FakeBaseConfig)
 
@@ -300,6 +313,11 @@ class BaseConfig:
                              and all(c.isalnum() or c == "_" for c in part) for part in ns.split("/")):
             raise ValueError(f"namespace: must be a ROS name like a200_0000, got {self.namespace!r}")
         self.namespace = ns
+        if self.drive not in ("cmd_vel", "nav2"):
+            raise ValueError(f"drive: \"cmd_vel\" or \"nav2\", got {self.drive!r}")
+        if not self.nav2_action.strip("/") or not self.nav2_frame or not self.nav2_call_timeout_s > 0:
+            raise ValueError("nav2_action, nav2_frame: non-empty names; nav2_call_timeout_s: > 0 "
+                             f"(got {self.nav2_action!r}, {self.nav2_frame!r}, {self.nav2_call_timeout_s})")
         if self.ros_distro not in ("", "jazzy", "humble"):
             raise ValueError(f"ros_distro: one of jazzy, humble (empty: [ros2] distro), got {self.ros_distro!r}")
         for name, cap in (("max_linear_mps", HUSKY_MAX_LINEAR_MPS),

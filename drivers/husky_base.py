@@ -14,10 +14,17 @@ The ROS 2 side is `bus.ros2`: one `Ros2Context` (a Zenoh session joined the way 
 router of [ros2], $ROS_DOMAIN_ID, $ZENOH_CONFIG_OVERRIDE) and one node `/<ns>/blightscout_base`, so `ros2 node
 list` on the robot shows it and `ros2 topic echo /<ns>/cmd_vel` shows what it sends.
 
-Drive-to-pose: drivers/base_controller.py (straight line with heading and cross-track correction, velocity
-ramp within the configured limits; every command checked against the limits before it is sent). Not done:
-Nav2's navigate_to_pose action (bus.ros2 has no action client; the row is driven straight on odometry, see
-docs/base.md).
+Drive-to-pose, `[mobile_base] drive = "cmd_vel"` (the default): drivers/base_controller.py (straight line with
+heading and cross-track correction, velocity ramp within the configured limits; every command checked against
+the limits before it is sent).
+
+`drive = "nav2"`, where the robot runs Nav2: the goal goes to Nav2's `/<ns>/navigate_to_pose` action
+(nav2_msgs/action/NavigateToPose, bus.ros2.actions: send_goal, then get_result, feedback and status) in
+`nav2_frame`; connect() also waits for the action's servers. Each call has a deadline (send_goal and cancel:
+nav2_call_timeout_s; the result: the drive's deadline). The driver keeps its own checks while Nav2 drives and
+cancels the goal (then sends zero velocity) on stop() (the interlock's too), Ctrl-C, an e-stop, stale odometry
+or e-stop state, the deadline, or odometry faster than the configured limits; Nav2's SUCCEEDED is the
+success (Nav2's own goal tolerance), its ABORTED/CANCELED or a rejection is NAV_FAILED.
 
 Thread model: subscription callbacks (Zenoh's thread) update the newest odometry and e-stop state under a
 lock; `drive_to` runs its control loop in the caller's thread on absolute-time deadlines; `stop()` may come
@@ -34,6 +41,8 @@ from collections.abc import Callable
 from typing import Any
 
 from bus.ros2 import DEFAULT_QOS, SENSOR_QOS, Ros2Config, Ros2Context
+from bus.ros2 import actions
+from bus.ros2.services import ServiceError
 from drivers.arm import FaultListeners
 from drivers.base import (BaseConfig, BaseConnectionError, BaseFault, BaseFaultError, BasePose, BaseState,
                           DriveResult, GoalRejected, wrap_angle)
@@ -47,6 +56,10 @@ _STALL_MIN_V, _STALL_MIN_W = 0.05, 0.1          # commanded at least this much c
 _STALL_MOVE_M, _STALL_MOVE_RAD = 0.01, 0.02     # odometry moved less than this: no progress
 _SETTLE_TIMEOUT_S = 1.0                         # after reaching a goal, wait this long at most for rest
 NODE_NAME = "blightscout_base"
+NAV2_ACTION_TYPE = "nav2_msgs/action/NavigateToPose"
+_NAV2_FAULT_GRACE_S = 0.3      # after Nav2 aborts, wait (estop_timeout_s, at most 1 s; else this) for the platform
+                               # fault that may have caused it
+_NAV2_SPEED_MARGIN = 1.1        # odometry over 1.1 x the configured speed limits (+ noise): the goal is canceled
 
 
 def stamp_to_ns(stamp: Any) -> int:
@@ -72,6 +85,15 @@ def twist_fields(type_name: str, v: float, w: float, stamp_ns: int, frame_id: st
     return {"header": {"stamp": ns_to_stamp(stamp_ns), "frame_id": frame_id}, "twist": twist}
 
 
+def nav2_goal_fields(goal: BasePose, frame_id: str, stamp_ns: int) -> dict:
+    """A nav2_msgs/action/NavigateToPose_Goal (a dict for bus.ros2): the planar pose in `frame_id`, the default
+    behavior tree."""
+    return {"pose": {"header": {"stamp": ns_to_stamp(stamp_ns), "frame_id": frame_id},
+                     "pose": {"position": {"x": float(goal.x), "y": float(goal.y)},
+                              "orientation": {"z": math.sin(goal.yaw / 2.0), "w": math.cos(goal.yaw / 2.0)}}},
+            "behavior_tree": ""}
+
+
 def ros2_context_opener(ros2: Ros2Config, namespace: str, distro: str = "") -> Callable[[], Ros2Context]:
     """A factory of the driver's ROS 2 context: `ros2` (router, domain, environment) in the base's namespace,
     with the base's ROS 2 distribution ([mobile_base] ros_distro; empty: [ros2] distro)."""
@@ -95,6 +117,7 @@ class HuskyBase:
         self._ctx: Ros2Context | None = None
         self._topics: Any = None        # the node while connected (None: not connected)
         self._cmd_pub: Any = None
+        self._nav: actions.ActionClient | None = None
         self._lock = threading.Lock()
         self._pose: BasePose | None = None
         self._v = self._w = 0.0
@@ -127,6 +150,8 @@ class HuskyBase:
             self._cmd_pub = node.publisher(self.cfg.cmd_vel_topic, self.cfg.cmd_vel_type_name, DEFAULT_QOS)
             node.subscription(self.cfg.odom_topic_name, "nav_msgs/msg/Odometry", self._on_odom, DEFAULT_QOS)
             node.subscription(self.cfg.estop_topic, "std_msgs/msg/Bool", self._on_estop, SENSOR_QOS)
+            if self.cfg.drive == "nav2":
+                self._nav = actions.ActionClient(node, self.cfg.nav2_action, NAV2_ACTION_TYPE)
             self._ctx, self._topics = ctx, node
             if not self._wait_for(lambda: self._odom_count > 0, self.cfg.connect_timeout_s):
                 raise BaseConnectionError(
@@ -137,8 +162,13 @@ class HuskyBase:
                 raise BaseConnectionError(
                     f"base {self.cfg.namespace}: odometry but no e-stop state on {self.cfg.estop_topic} within "
                     f"{self.cfg.connect_timeout_s:g} s ([mobile_base] estop_timeout_s = 0 if the platform has none)")
+            if self._nav is not None and not self._nav.wait_for_server(self.cfg.nav2_call_timeout_s):
+                raise BaseConnectionError(
+                    f"base {self.cfg.namespace}: no Nav2 action server on /{self.cfg.namespace}/"
+                    f"{self.cfg.nav2_action.strip('/')} within {self.cfg.nav2_call_timeout_s:g} s (Nav2 not "
+                    f"running? [mobile_base] drive = \"cmd_vel\" drives without it)")
         except BaseException:
-            self._ctx = self._topics = self._cmd_pub = None
+            self._ctx = self._topics = self._cmd_pub = self._nav = None
             ctx.close()
             raise
         log.info("base %s connected (odometry on %s, cmd_vel %s, domain %d)", self.cfg.namespace,
@@ -158,7 +188,7 @@ class HuskyBase:
                 log.debug("base: final zero command failed", exc_info=True)
         with self._drive_lock:      # a running drive ends (its zero command) before the session closes
             self._topics = None
-            self._ctx = self._cmd_pub = None
+            self._ctx = self._cmd_pub = self._nav = None
             self._commanded = False
             ctx.close()
 
@@ -287,7 +317,7 @@ class HuskyBase:
             if live is not None:
                 self._latch(*live)
                 raise BaseFaultError(*live)
-            return self._drive(goal, deadline_s)
+            return self._drive_nav2(goal, deadline_s) if self.cfg.drive == "nav2" else self._drive(goal, deadline_s)
         finally:
             self._drive_lock.release()
 
@@ -376,10 +406,108 @@ class HuskyBase:
                         res.fault.value if res.fault else "?", res.message)
         return res
 
+    def _drive_nav2(self, goal: BasePose, deadline_s: float) -> DriveResult:
+        """drive_to through Nav2's navigate_to_pose (module docstring): the goal, then the driver's checks every
+        control period until Nav2's result, a fault, a stop or the deadline; any end but Nav2's own result
+        cancels the goal."""
+        cfg, nav = self.cfg, self._nav
+        assert nav is not None
+        start = self.pose()
+        line = GoalLine.between(start, goal)
+        t0 = time.monotonic()
+        deadline = t0 + deadline_s
+        res = DriveResult(ok=False, start=start)
+        with self._lock:
+            self._stop_request = None
+            self._wake.clear()
+            self._moving = self._tracking = True
+            self._travelled = 0.0
+            self._last_drive_pose = start
+        handle: actions.GoalHandle | None = None
+        ended = False
+        v_cap = cfg.max_linear_mps * _NAV2_SPEED_MARGIN + 0.02
+        w_cap = cfg.max_angular_rps * _NAV2_SPEED_MARGIN + 0.05
+        try:
+            try:
+                handle = nav.send_goal(nav2_goal_fields(goal, cfg.nav2_frame, time.time_ns()),
+                                       min(cfg.nav2_call_timeout_s, deadline_s))
+            except ServiceError as e:
+                res.fault, res.message = BaseFault.NAV_FAILED, f"Nav2 send_goal: {e}"
+            else:
+                if not handle.accepted:
+                    res.fault, res.message = BaseFault.NAV_FAILED, "Nav2 rejected the goal"
+            if res.fault is None and handle is not None:
+                call = nav.request_result(handle, deadline_s + cfg.nav2_call_timeout_s)
+                while True:
+                    live = self.live_fault()
+                    if live is not None:
+                        res.fault, res.message = live
+                        break
+                    if self._stop_request is not None:
+                        res.fault, res.message = self._stop_request, "stopped on request" if \
+                            self._stop_request is BaseFault.STOP_REQUESTED else "stopped by the interlock"
+                        break
+                    st = self.state()
+                    if abs(st.linear_mps) > v_cap or abs(st.angular_rps) > w_cap:
+                        res.fault = BaseFault.NAV_FAILED
+                        res.message = (f"Nav2 drove at {st.linear_mps:.2f} m/s, {st.angular_rps:.2f} rad/s, over the "
+                                       f"limits ({cfg.max_linear_mps:g} m/s, {cfg.max_angular_rps:g} rad/s)")
+                        break
+                    try:
+                        r = call.poll()
+                    except ServiceError as e:
+                        res.fault, res.message = BaseFault.NAV_FAILED, f"Nav2 get_result: {e}"
+                        break
+                    if r is not None:
+                        ended = True
+                        if int(r.status) == actions.STATUS_SUCCEEDED:
+                            res.ok, res.message = True, "reached (Nav2 SUCCEEDED)"
+                        else:
+                            # a platform fault that made Nav2 abort is named as itself: its state (the e-stop
+                            # at 10 Hz) may arrive a moment after Nav2's result
+                            self._wait_for(lambda: self.live_fault() is not None,
+                                           min(cfg.estop_timeout_s, 1.0) or _NAV2_FAULT_GRACE_S)
+                            live = self.live_fault()
+                            res.fault, res.message = live if live is not None else (
+                                BaseFault.NAV_FAILED, f"Nav2 {actions.STATUS_NAMES.get(int(r.status), r.status)}: "
+                                f"{getattr(r.result, 'error_msg', '')}".rstrip(": "))
+                        break
+                    if time.monotonic() > deadline:
+                        res.fault = BaseFault.DEADLINE
+                        left = st.pose.distance_to(goal) if st.pose is not None else math.nan
+                        res.message = f"Nav2 did not reach the goal within {deadline_s:g} s ({left:.3f} m left)"
+                        break
+                    self._wake.wait(cfg.period_s)
+        finally:   # also on Ctrl-C (KeyboardInterrupt in the wait): Nav2 must not drive on without us
+            with self._lock:
+                self._moving = False
+            if handle is not None and handle.accepted and not ended:
+                try:
+                    resp = nav.cancel(handle, cfg.nav2_call_timeout_s)
+                    if int(resp.return_code) not in (actions.CANCEL_ERROR_NONE, actions.CANCEL_ERROR_GOAL_TERMINATED):
+                        log.warning("base: Nav2 refused to cancel the goal (return code %d)", resp.return_code)
+                except Exception:  # noqa: BLE001 - report, then the zero command
+                    log.warning("base: canceling the Nav2 goal failed", exc_info=True)
+            if handle is not None:
+                nav.forget(handle)
+            try:
+                self._send(0.0, 0.0)
+            except Exception:  # noqa: BLE001 - link gone: the platform stops 0.5 s after the last command
+                log.warning("base: zero command after the Nav2 goal failed", exc_info=True)
+        self._wait_for(lambda: abs(self._v) < 0.005 and abs(self._w) < 0.01,
+                       min(_SETTLE_TIMEOUT_S, max(deadline - time.monotonic(), 0.0)) if res.ok else _SETTLE_TIMEOUT_S)
+        if res.fault is not None:
+            self._latch(res.fault, res.message)
+        res = self._finish(res, line, goal, deadline, deadline_s, judge=False)
+        if not res.ok:
+            log.warning("base: Nav2 drive to (%.3f, %.3f, %.3f) ended: %s: %s", goal.x, goal.y, goal.yaw,
+                        res.fault.value if res.fault else "?", res.message)
+        return res
+
     def _finish(self, res: DriveResult, line: GoalLine, goal: BasePose, deadline: float,
-                deadline_s: float) -> DriveResult:
-        """Fill in the final pose, the distance odometry travelled and the errors; a reached goal whose rest
-        pose is outside the tolerances becomes NOT_REACHED."""
+                deadline_s: float, judge: bool = True) -> DriveResult:
+        """Fill in the final pose, the distance odometry travelled and the errors; with `judge`, a reached goal
+        whose rest pose is outside the tolerances becomes NOT_REACHED (Nav2's goals are judged by Nav2)."""
         with self._lock:
             self._tracking = False
             final = self._pose
@@ -391,7 +519,7 @@ class HuskyBase:
             res.cross_error_m = line.cross(final) - line.cross(goal)
             res.yaw_error_rad = wrap_angle(goal.yaw - final.yaw)
             c = self.cfg.controller
-            if res.ok and (abs(res.along_error_m) > c.position_tolerance_m
+            if judge and res.ok and (abs(res.along_error_m) > c.position_tolerance_m
                            or abs(res.yaw_error_rad) > 2 * c.yaw_tolerance_rad):
                 res.ok, res.fault = False, BaseFault.NOT_REACHED
                 res.message = (f"came to rest {res.along_error_m * 100:+.1f} cm along the line and "

@@ -17,6 +17,15 @@ link).
 It is a ROS 2 node over rmw_zenoh (bus.ros2: liveliness tokens, attachments, CDR), `/<namespace>/fake_husky`,
 so the real driver, `ros2 topic echo` and any rmw_zenoh peer see the same graph and bytes as on the robot.
 
+SIMULATED Nav2: the node also serves Nav2's `navigate_to_pose` action (`/<namespace>/navigate_to_pose`,
+nav2_msgs/action/NavigateToPose over bus.ros2.actions), as a robot running Nav2 does. It accepts goals in
+the `odom` frame (it has no map; other frames are rejected), drives the plant to the goal with the project's
+straight-line controller (drivers/base_controller.py, within the driver's default limits) as Nav2's
+controller would through the platform's velocity input, publishes feedback at 10 Hz (current_pose,
+distance_remaining, navigation_time), succeeds once at rest within the tolerances, cancels on request
+(stops, CANCELED), aborts on e-stop or a stall (3 s without progress), and a new goal preempts (aborts) the
+running one. It is no planner: no obstacles, no costmaps, no recoveries.
+
 Run as its own process: `python -m mocks.fake_husky --namespace a200_0000 --listen tcp/127.0.0.1:7450`
 (peer mode, listening there; `--connect tcp/localhost:7447` joins a router instead; prints one
 `SIMULATED Husky A200 ... ready` line); while it runs it serves a SIMULATION-only control query (a plain
@@ -41,8 +50,11 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from drivers.base import (HUSKY_CMD_VEL_TIMEOUT_S, HUSKY_MAX_ANGULAR_ACCEL_RPS2, HUSKY_MAX_ANGULAR_RPS,
-                          HUSKY_MAX_LINEAR_ACCEL_MPS2, HUSKY_MAX_LINEAR_MPS, FakeBaseConfig, wrap_angle)
+                          HUSKY_MAX_LINEAR_ACCEL_MPS2, HUSKY_MAX_LINEAR_MPS, BaseConfig, BasePose, FakeBaseConfig,
+                          wrap_angle)
+from drivers.base_controller import Command, GoalLine, control, limit_command
 from bus.ros2 import DEFAULT_QOS, SENSOR_QOS, Ros2Config, Ros2Context
+from bus.ros2 import actions
 from bus.ros2.node import zenoh_config
 
 log = logging.getLogger(__name__)
@@ -75,6 +87,11 @@ class FakeHuskyState:
     max_cmd_linear_step: float = 0.0
     odom_published: int = 0
     distance_wheels_m: float = 0.0
+    nav_goals: int = 0              # SIMULATED Nav2: goals accepted, and how each ended
+    nav_succeeded: int = 0
+    nav_canceled: int = 0
+    nav_aborted: int = 0
+    nav_active: bool = False
 
 
 def odometry_fields(pose: PlanarPose, v: float, w: float, stamp_ns: int) -> dict:
@@ -112,6 +129,8 @@ class FakeHusky:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.command_log: list[tuple[float, float, float]] = []   # (monotonic s, v, w) of each command received
+        self._nav: _NavGoal | None = None       # the SIMULATED Nav2 goal being driven
+        self._nav_cfg = BaseConfig()
 
     def start(self) -> "FakeHusky":
         ns = self.ns
@@ -120,6 +139,8 @@ class FakeHusky:
         self._pub_wheel_odom = self.node.publisher("platform/odom", "nav_msgs/msg/Odometry", DEFAULT_QOS)
         self._pub_estop = self.node.publisher("platform/emergency_stop", "std_msgs/msg/Bool", SENSOR_QOS)
         self.node.subscription("cmd_vel", self.cmd_vel_type, self._on_cmd, DEFAULT_QOS)
+        self.nav_server = actions.ActionServer(self.node, "navigate_to_pose", NAV2_ACTION_TYPE,
+                                               on_goal=self._on_nav_goal, on_cancel=self._on_nav_cancel)
         self._thread = threading.Thread(target=self._run, name=f"fake-husky-{ns}", daemon=True)
         self._thread.start()
         return self
@@ -129,8 +150,93 @@ class FakeHusky:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
+        if getattr(self, "nav_server", None) is not None:
+            self.nav_server.close()
         if getattr(self, "node", None) is not None:
             self.node.close()
+
+    # ------------------------------------------------------------------ SIMULATED Nav2 (navigate_to_pose)
+    def _on_nav_goal(self, goal_id: bytes, goal: Any) -> bool:
+        frame = goal.pose.header.frame_id
+        if frame not in ("odom", ""):
+            log.info("SIMULATED Nav2: goal in frame %r rejected (only odom: no map here)", frame)
+            return False
+        p = goal.pose.pose
+        target = BasePose(float(p.position.x), float(p.position.y),
+                          math.atan2(2.0 * (p.orientation.w * p.orientation.z + p.orientation.x * p.orientation.y),
+                                     1.0 - 2.0 * (p.orientation.y ** 2 + p.orientation.z ** 2)))
+        with self._lock:
+            if self.st.estop:
+                return False
+            old, o = self._nav, self.st.odom
+            start = BasePose(o.x, o.y, o.yaw)
+            self._nav = _NavGoal(goal_id, target, GoalLine.between(start, target), time.monotonic(),
+                                 progress_ref=start)
+            self.st.nav_goals += 1
+            self.st.nav_active = True
+        if old is not None:
+            self._end_nav(old, actions.STATUS_ABORTED, "SIMULATED Nav2: preempted by a new goal")
+        return True
+
+    def _on_nav_cancel(self, goal_id: bytes) -> bool:
+        with self._lock:
+            if self._nav is None or self._nav.goal_id != goal_id:
+                return False
+            self._nav.cancel = True
+        return True
+
+    def _end_nav(self, nav: "_NavGoal", status: int, message: str) -> None:
+        with self._lock:
+            if self._nav is nav:
+                self._nav = None
+                self.st.nav_active = False
+                self._cmd, self._cmd_mono = (0.0, 0.0), time.monotonic()
+            key = {actions.STATUS_SUCCEEDED: "nav_succeeded", actions.STATUS_CANCELED: "nav_canceled",
+                   actions.STATUS_ABORTED: "nav_aborted"}[status]
+            setattr(self.st, key, getattr(self.st, key) + 1)
+        self.nav_server.finish(nav.goal_id, status, {"error_code": 0, "error_msg": message})
+
+    def _nav_step(self, now: float, k: int) -> None:
+        """One control period of the SIMULATED Nav2 goal: command the plant, feedback, end the goal."""
+        with self._lock:
+            nav = self._nav
+            if nav is None:
+                return
+            o, st = self.st.odom, self.st
+            pose = BasePose(o.x, o.y, o.yaw)
+            estop, resting = st.estop, abs(st.v_wheels) < 0.005 and abs(st.w_wheels) < 0.01
+        if not nav.executing:
+            if nav.goal_id not in self.nav_server.goals:     # accepted, not yet registered by the server
+                return
+            nav.executing = True
+            self.nav_server.set_executing(nav.goal_id)
+        if estop:
+            return self._end_nav(nav, actions.STATUS_ABORTED, "SIMULATED Nav2: e-stop engaged")
+        if nav.cancel:
+            return self._end_nav(nav, actions.STATUS_CANCELED, "SIMULATED Nav2: canceled")
+        cmd = control(pose, nav.target, nav.line, self._nav_cfg)
+        if cmd.phase == "done":
+            cmd = Command(0.0, 0.0, "done")
+            if resting:
+                return self._end_nav(nav, actions.STATUS_SUCCEEDED, "")
+        else:
+            cmd = limit_command(cmd, nav.prev, 1.0 / self.odom_rate_hz, self._nav_cfg)
+        if pose.distance_to(nav.progress_ref) >= 0.01 or abs(wrap_angle(pose.yaw - nav.progress_ref.yaw)) >= 0.02:
+            nav.progress_ref, nav.progress_t = pose, now
+        elif now - nav.progress_t > 3.0 and cmd.phase != "done":
+            return self._end_nav(nav, actions.STATUS_ABORTED, "SIMULATED Nav2: no progress for 3 s")
+        nav.prev = cmd
+        with self._lock:
+            if self._nav is nav:
+                self._cmd, self._cmd_mono = (cmd.v, cmd.w), now
+        if k % max(int(round(self.odom_rate_hz / 10.0)), 1) == 0:
+            t = now - nav.t0
+            self.nav_server.publish_feedback(nav.goal_id, {
+                "current_pose": {"header": {"frame_id": "odom", "stamp": {"sec": time.time_ns() // 10**9}},
+                                 "pose": {"position": {"x": pose.x, "y": pose.y},
+                                          "orientation": {"z": math.sin(pose.yaw / 2), "w": math.cos(pose.yaw / 2)}}},
+                "navigation_time": {"sec": int(t), "nanosec": int((t % 1.0) * 1e9)},
+                "distance_remaining": float(pose.distance_to(nav.target))})
 
     # ------------------------------------------------------------------ faults (SIMULATION only)
     def set_estop(self, engaged: bool) -> None:
@@ -228,6 +334,12 @@ class FakeHusky:
         k = 0
         while not self._stop.is_set():
             now = time.monotonic()
+            try:
+                self._nav_step(now, k)
+            except Exception:  # noqa: BLE001 - the session is closing
+                if self._stop.is_set():
+                    return
+                log.exception("SIMULATED Nav2: step failed")
             self.step(min(now - last, 0.1), now)
             last = now
             try:
@@ -261,6 +373,26 @@ class FakeHusky:
         self._pub_wheel_odom.publish(msg)
         if k % self.estop_every == 0:
             self._pub_estop.publish({"data": estop})
+
+
+NAV2_ACTION_TYPE = "nav2_msgs/action/NavigateToPose"
+
+
+@dataclass(eq=False)
+class _NavGoal:
+    """The SIMULATED Nav2 goal being driven (odom frame)."""
+    goal_id: bytes
+    target: BasePose
+    line: GoalLine
+    t0: float
+    cancel: bool = False
+    executing: bool = False
+    prev: Command = field(default_factory=lambda: Command(0.0, 0.0, "start"))
+    progress_ref: BasePose = field(default_factory=lambda: BasePose(0.0, 0.0, 0.0))
+    progress_t: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.progress_t = self.t0
 
 
 # ---------------------------------------------------------------------------------------------- process

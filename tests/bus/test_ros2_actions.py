@@ -68,11 +68,11 @@ def test_action_round_trip_feedback_result_cancel_reject(pair):
     try:
         assert client.wait_for_server(WAIT_S)
         # the client's entities, as rmw_zenoh names them, in the graph
-        g = a.graph()
-        assert any(f"/SC/%/%r1/nav_client/%r1%navigate_to_pose%_action%send_goal/"
-                   f"nav2_msgs::action::dds_::NavigateToPose_SendGoal_/{client.types.send_goal.type_hash}/" in k
-                   for k in g)
-        assert a.count(names.SUBSCRIPTION, "/r1/navigate_to_pose/_action/status", "action_msgs/msg/GoalStatusArray")
+        sc = (f"/SC/%/%r1/nav_client/%r1%navigate_to_pose%_action%send_goal/"
+              f"nav2_msgs::action::dds_::NavigateToPose_SendGoal_/{client.types.send_goal.type_hash}/")
+        _until(lambda: any(sc in k for k in a.graph()), "the client's send_goal SC token")
+        _until(lambda: a.count(names.SUBSCRIPTION, "/r1/navigate_to_pose/_action/status",
+                               "action_msgs/msg/GoalStatusArray") == 1, "the client's status subscription token")
         h = client.send_goal({"pose": {"header": {"frame_id": "map"}, "pose": {"position": {"x": 1.5}}}}, 5.0)
         assert h.accepted and h.stamp_ns > 0 and h.goal_id in server.goals
         assert server.goals[h.goal_id].goal.pose.pose.position.x == 1.5

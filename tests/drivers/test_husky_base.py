@@ -239,3 +239,57 @@ def test_connect_and_disconnect_alone_command_nothing(fake_husky):
         st = base.state()
         assert st.pose is not None and st.estop is False and base.odom_messages > 0
     assert fake_husky.control()["commands"] == before
+
+
+def _until_fake(fake, cond, timeout_s=10.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        st = fake.control()
+        if cond(st):
+            return st
+        assert time.monotonic() < deadline, f"SIMULATED Husky state never met the condition: {st}"
+        time.sleep(0.05)
+
+
+def test_nav2_goal_reaches_and_every_other_end_cancels_it(fake_husky):
+    """drive = "nav2": the goal goes to the SIMULATED Nav2 navigate_to_pose server of the fake; success is Nav2's
+    SUCCEEDED; stop(), Ctrl-C and the deadline cancel the goal (the fake stops), an e-stop makes Nav2 abort and
+    the driver name it."""
+    import _thread
+    import threading
+
+    with _base(fake_husky, drive="nav2") as base:
+        before = fake_husky.control()
+        start = base.pose(timeout_s=5.0)
+        goal = start.ahead(0.3)
+        res = base.drive_to(goal, deadline_s=30.0)
+        assert res.ok, res.message
+        assert res.commands_sent == 0 and res.final is not None and res.final.distance_to(goal) < 0.03
+        st = fake_husky.control()
+        assert st["nav_succeeded"] == before["nav_succeeded"] + 1 and not st["nav_active"]
+        # stop() from another thread (what the interlock does): canceled, the fake comes to rest
+        threading.Timer(0.6, base.stop).start()
+        res = base.drive_to(base.pose().ahead(2.0), deadline_s=30.0)
+        assert res.fault is BaseFault.STOP_REQUESTED and not res.ok
+        st = _until_fake(fake_husky, lambda s: s["nav_canceled"] == before["nav_canceled"] + 1)
+        assert not st["nav_active"]
+        # the deadline
+        res = base.drive_to(base.pose().ahead(2.0), deadline_s=0.5)
+        assert res.fault is BaseFault.DEADLINE
+        _until_fake(fake_husky, lambda s: s["nav_canceled"] == before["nav_canceled"] + 2)
+        # Ctrl-C in the driving thread
+        threading.Timer(0.6, _thread.interrupt_main).start()
+        with pytest.raises(KeyboardInterrupt):
+            base.drive_to(base.pose().ahead(2.0), deadline_s=30.0)
+        st = _until_fake(fake_husky, lambda s: s["nav_canceled"] == before["nav_canceled"] + 3)
+        assert not st["nav_active"]
+        # an e-stop: Nav2 aborts, the driver reports the e-stop (latched)
+        threading.Timer(0.6, lambda: fake_husky.control(estop=True)).start()
+        res = base.drive_to(base.pose().ahead(2.0), deadline_s=30.0)
+        assert res.fault is BaseFault.EMERGENCY_STOP
+        _until_fake(fake_husky, lambda s: s["nav_aborted"] == before["nav_aborted"] + 1)
+        _clear(fake_husky, base)
+        # a goal in a frame the SIMULATED Nav2 has no transform for is rejected
+        base.cfg.nav2_frame = "map"
+        res = base.drive_to(base.pose().ahead(0.1), deadline_s=5.0)
+        assert res.fault is BaseFault.NAV_FAILED and "rejected" in res.message
