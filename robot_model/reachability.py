@@ -26,6 +26,7 @@ import json
 import math
 import os
 import time
+import uuid
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
@@ -205,7 +206,19 @@ class ReachabilityMap:
         path.parent.mkdir(parents=True, exist_ok=True)
         nz = np.any(self.masks != 0, axis=-1)
         keys = np.argwhere(nz).astype(np.int32)
-        tmp = path.with_name(path.name + ".tmp.npz")
+        # a temp name of this writer's own, renamed at the end: two processes building the same cached map at
+        # once (parallel runs or tests sharing a cache dir) never write into one file, and a reader sees
+        # either no map or a whole one
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp.npz")
+        try:
+            self._write_npz(tmp, keys, nz)
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return path
+
+    def _write_npz(self, tmp: Path, keys: np.ndarray, nz: np.ndarray) -> None:
         np.savez_compressed(
             tmp, format_version=np.int64(FORMAT_VERSION), voxel_size_m=np.float64(self.voxel_size_m),
             grid_min_index=self.grid_min_index, grid_shape=np.array(self.masks.shape[:3], np.int64),
@@ -213,8 +226,6 @@ class ReachabilityMap:
             tolerance_deg=np.float64(self.tolerance_deg), neighbor_voxels=np.int64(self.neighbor_voxels),
             parameters=np.array(json.dumps(self.parameters, sort_keys=True)),
             stats=np.array(json.dumps(self.stats, sort_keys=True)))
-        os.replace(tmp, path)
-        return path
 
     @classmethod
     def load(cls, path) -> "ReachabilityMap":

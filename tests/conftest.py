@@ -3,6 +3,10 @@
 A Zenoh session left open with a Python callback hangs the interpreter at exit (pytest prints "passed" and
 never returns), so every test is checked: a session it opened and did not close is closed here and the test
 fails, naming itself.
+
+Parallel runs (``-n 2``, pytest-xdist): each worker enters a network namespace of its own (tests/netns.py), and
+work that costs minutes is done once for the whole run, not once per worker (tests/run_once.py: the numba
+kernels' warm-up, the integration tests' shared inspection and reachability map).
 """
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ import os
 import random
 import socket
 import time
+from pathlib import Path
 
 import pytest
 
@@ -51,6 +56,16 @@ def _warm_kernels_once() -> None:
     needs (3000 samples) goes to a temp dir of its own, removed afterwards."""
     if _WARMED:
         return
+    from tests.run_once import file_lock
+
+    # one process at a time (parallel workers, or two sessions on one cache): the first compiles into the
+    # cache, the others wait and then load from it (numba's cache writes are atomic renames, but two
+    # processes compiling the same kernels at once is minutes of CPU for nothing)
+    with file_lock(Path(os.environ["NUMBA_CACHE_DIR"]) / "warm_kernels.lock"):
+        _warm_kernels_locked()
+
+
+def _warm_kernels_locked() -> None:
     import shutil
     import tempfile
 
@@ -73,16 +88,35 @@ def _warm_kernels_once() -> None:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _xdist_worker() -> bool:
+    return bool(os.environ.get("PYTEST_XDIST_WORKER"))
+
+
 def pytest_collection_finish(session):
     """When a collected test requests `warm_kernels`, warm them now, before the first test: the one-time
-    compile (minutes on a busy 2-core machine) then counts against no test's timeout."""
-    if session.config.option.collectonly or not any("warm_kernels" in getattr(item, "fixturenames", ())
-                                                       for item in session.items):
+    compile (minutes on a busy 2-core machine) then counts against no test's timeout. A parallel worker
+    warms before its first such test instead (pytest_runtest_protocol): the controller hands out no test
+    before every worker has finished collecting, so a compile here would idle the other worker."""
+    if session.config.option.collectonly or _xdist_worker() or not any(
+            "warm_kernels" in getattr(item, "fixturenames", ()) for item in session.items):
         return
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
         reporter.write_line("warm_kernels: compiling or loading the run's numba kernels once (tests/conftest.py)")
     _warm_kernels_once()
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_protocol(item):
+    """Warm the kernels before the first test that requests `warm_kernels`, outside pytest-timeout's timer
+    (this wrapper is outside its: tryfirst), so neither the compile nor the wait for another worker's
+    compile counts against that test's timeout."""
+    if not _WARMED and "warm_kernels" in getattr(item, "fixturenames", ()):
+        try:
+            _warm_kernels_once()
+        except Exception:  # noqa: BLE001 - the fixture tries again and the test reports the error
+            pass
+    yield
 
 
 @pytest.fixture(scope="session")
@@ -115,6 +149,22 @@ def pytest_configure(config):
     from tests import netns
 
     netns.maybe_reexec(config)
+    if _xdist_worker():  # a parallel worker: a loopback of its own (tests/netns.py)
+        why_not = netns.enter_worker_namespace()
+        workeroutput = getattr(config, "workeroutput", None)
+        if workeroutput is not None:
+            workeroutput["netns_why_not"] = why_not
+
+
+_WORKER_NETNS: dict[str, str | None] = {}
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """(controller of a parallel run) what each worker said about its network namespace."""
+    out = getattr(node, "workeroutput", None) or {}
+    if "netns_why_not" in out:
+        _WORKER_NETNS[node.gateway.id] = out["netns_why_not"]
 
 
 def pytest_terminal_summary(terminalreporter):
@@ -123,6 +173,9 @@ def pytest_terminal_summary(terminalreporter):
     line = netns.summary_line()
     if line:
         terminalreporter.write_line(line, yellow="SKIPPED" in line)
+    line = netns.worker_summary_line(_WORKER_NETNS)
+    if line:
+        terminalreporter.write_line(line, yellow="shared" in line)
 
 
 def pytest_sessionfinish(session, exitstatus):

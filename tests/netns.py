@@ -10,9 +10,18 @@ with the user's own rights, and the namespace has no other interface (the tests 
 :func:`maybe_reexec` (called from tests/conftest.py) replaces a non-root pytest process that cannot bind 502 by
 the same command line inside such a namespace, when ``unshare`` works; otherwise the session goes on and the
 tests that need port 502 skip, with :func:`summary_line` saying why in the pytest summary.
+
+Parallel sessions (pytest-xdist, ``-n 2``): each worker process enters a network namespace of its own
+(:func:`enter_worker_namespace`, from tests/conftest.py's ``pytest_configure``), inside the user namespace above
+or, as root, directly. Two workers then never share a loopback: both may run a fake controller on
+127.0.0.N:502 / 30001-30003 at once, an SDK client left over in one worker never reaches the other's fake, and a
+port found free by one worker (``free_port()``) cannot be taken by the other before it is used. Where a worker
+cannot (no CAP_SYS_ADMIN over its user namespace, e.g. an unprivileged container), it says why
+(:func:`worker_summary_line`) and shares the host's loopback.
 """
 from __future__ import annotations
 
+import ctypes
 import errno
 import fcntl
 import os
@@ -31,6 +40,9 @@ ENV_ALLOW = "BLIGHTSCOUT_TEST_ALLOW_NETNS"
 ENV_WHY_NOT = "BLIGHTSCOUT_TEST_NETNS_WHY_NOT"
 
 UNSHARE = ("unshare", "--user", "--map-root-user", "--net")
+
+#: unshare(2)'s flag for a new network namespace (linux/sched.h); Python 3.11 has no os.unshare.
+CLONE_NEWNET = 0x40000000
 
 
 def can_bind_port_502() -> bool:
@@ -96,6 +108,34 @@ def maybe_reexec(config) -> None:
     env = dict(os.environ, **{ENV_INSIDE: "1", "PYTEST_DEBUG_TEMPROOT": temproot})
     argv = [*UNSHARE, "--", sys.executable, "-m", "pytest", *config.invocation_params.args]
     os.execvpe(argv[0], argv, env)
+
+
+def enter_worker_namespace() -> str | None:
+    """Move this (pytest-xdist worker) process into a new network namespace with its loopback up; None when
+    done, else why not (one line). Called from the main thread before any test: unshare(2) moves the calling
+    thread, and every thread and subprocess a test starts later from it follows (xdist's own I/O thread,
+    started earlier, stays outside: it only uses the pipes to the controller)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.unshare(CLONE_NEWNET) != 0:
+        return f"unshare(CLONE_NEWNET) failed: {os.strerror(ctypes.get_errno())}"
+    try:
+        loopback_up()
+    except OSError as e:
+        return f"bringing lo up in the worker's network namespace failed: {e}"
+    return None
+
+
+def worker_summary_line(why_not: dict[str, str | None]) -> str | None:
+    """One line for the summary of a parallel session: {worker id: None if it ran in a network namespace of its
+    own, else why not}."""
+    if not why_not:
+        return None
+    shared = {w: why for w, why in sorted(why_not.items()) if why}
+    if not shared:
+        return f"xdist: each of the {len(why_not)} workers ran in a network namespace of its own (tests/netns.py)"
+    first = next(iter(shared.values()))
+    return (f"xdist: {', '.join(shared)} shared the host's loopback with the other workers ({first}): "
+            f"fixed ports (the fake xArm controller's 502) may collide")
 
 
 def summary_line() -> str | None:

@@ -1,9 +1,12 @@
-"""Integration tests share one small reachability map, cached in the session's temp dir (not ~/.cache)."""
+"""Integration tests share one small reachability map, cached in the run's temp dir (not ~/.cache), and one
+SIMULATED inspection; both are made once per test run, also when parallel workers share it (tests/run_once.py)."""
 from __future__ import annotations
 
 import os
 
 import pytest
+
+from tests.run_once import once, shared_dir
 
 SMALL_WORKSPACE = {"workspace": {"n_samples": 20000}}
 
@@ -11,7 +14,9 @@ SMALL_WORKSPACE = {"workspace": {"n_samples": 20000}}
 @pytest.fixture(scope="session", autouse=True)
 def _cache_dir(tmp_path_factory):
     old = os.environ.get("BLIGHTSCOUT_CACHE_DIR")
-    os.environ["BLIGHTSCOUT_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
+    # one folder for every worker of the run: the first to need the map builds it, the others load it (the
+    # map is written under a temp name and renamed: robot_model/reachability.py)
+    os.environ["BLIGHTSCOUT_CACHE_DIR"] = str(shared_dir(tmp_path_factory, "cache"))
     yield
     if old is None:
         os.environ.pop("BLIGHTSCOUT_CACHE_DIR", None)
@@ -27,14 +32,15 @@ SHARED_TREE, SHARED_VIEWS, SHARED_SEED = 3, 5, 0
 def tree3_run(_cache_dir, tmp_path_factory):
     """One completed SIMULATED inspection, run once per session and read by every test that only reads a
     run's files (test_inspection's outputs, test_inspection_accuracy, test_recording_tools): tree 3, 5 views,
-    seed 0, simulated arm, recording on. (result, run dir, config). Tests must not write into the run dir."""
+    seed 0, simulated arm, recording on. (result, run dir, config). Tests must not write into the run dir.
+    Parallel workers share the one run (tests/run_once.once): the first to need it runs it, the others wait."""
     from blightscout.app import run_inspection
     from blightscout.config import load_config
     from blightscout.config_loader import merge
 
-    out = tmp_path_factory.mktemp("tree3_run")
     cfg = load_config(None, merge(SMALL_WORKSPACE, {"run": {"viewpoints": SHARED_VIEWS, "seed": SHARED_SEED},
                                                     "sim": {"tree": SHARED_TREE}, "drivers": {"arm": "simulated"}}))
-    r = run_inspection(cfg, out, progress=False, on_fault=None)
+    r, out = once(tmp_path_factory, "tree3_run",
+                  lambda run_dir: run_inspection(cfg, run_dir, progress=False, on_fault=None))
     assert r.state == "completed" and r.views == SHARED_VIEWS, r.reason
     return r, out, cfg
