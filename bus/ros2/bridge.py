@@ -5,7 +5,13 @@ ROS 2 names and types are the export's: /joint_states, /tf, /tf_static and /robo
 local, as robot_state_publisher and static_transform_publisher offer them), /camera/<side>/image_raw,
 /camera/<side>/camera_info, /perception/cloud and /map/cloud (PointCloud2), /map/symptoms (MarkerArray),
 /planning/views (PoseArray); `/camera/<side>/image_raw/compressed` carries the JPEG images of a JPEG
-recording being replayed, or, for raw images, a JPEG of each one while a ROS subscription asks for it.
+recording being replayed, or, for raw images, a JPEG of each one while a ROS subscription asks for it (encoded
+on a thread of its own, newest wins, so a JPEG never holds up image_raw).
+
+Images go from our bus's bytes to their CDR without a protobuf decode (image_wire.py reads the fields, the
+pixels stay a view of the payload; image_cdr.py writes the CDR, copying the pixels once): at 1440x1080 rgb8 the
+generic path (decode, dict, rosbags' serializer) copies 4.7 MB four more times a frame, on the thread and
+under the GIL the drivers beside the bridge share. A payload that reader does not take goes the generic way.
 
 Our bus stays the source of truth: the bridge only reads it (its own Zenoh session on the bus) and writes
 the ROS domain through another session (bus.ros2.node: router, domain, rmw_zenoh's environment), so nothing
@@ -25,7 +31,7 @@ from dataclasses import dataclass
 from bus import codec, topics
 from bus.latched import fetch_latched
 from bus.node import Node
-from bus.ros2 import convert, names
+from bus.ros2 import convert, image_cdr, image_wire, names
 from bus.ros2.names import DEFAULT_QOS, LATCHED_QOS
 from bus.ros2.node import Publisher, Ros2Config, Ros2Context, Ros2Node
 from bus.session import BusConfig
@@ -83,6 +89,7 @@ class Ros2Bridge(Node):
         self._pubs: dict[tuple[str, str], Publisher] = {}
         self._lock = threading.Lock()
         self._last_forward = time.monotonic()
+        self._jpeg = _JpegWorker(self)
         wanted = set(ros2.topics)
         unknown = wanted - set(ros_topics())
         if unknown:
@@ -129,16 +136,38 @@ class Ros2Bridge(Node):
         self._last_forward = time.monotonic()
         ros_topic = convert.ros_topic(key, type_name)
         try:
+            if type_name in (image_wire.RAW_IMAGE, image_wire.COMPRESSED_IMAGE) and \
+                    self._forward_image(ros_topic, type_name, payload):
+                return
             msg = codec.decode(type_name, payload)
             if self._enabled(ros_topic):
                 ros_type, fields = conv(msg)
                 self._publisher(ros_topic, ros_type).publish(fields)
                 self.stats[ros_topic] += 1
-            if type_name == "foxglove.RawImage":
-                self._maybe_compressed(ros_topic + "/compressed", msg)
+            if type_name == image_wire.RAW_IMAGE:
+                self._maybe_compressed(ros_topic + "/compressed", payload)
         except Exception as e:  # noqa: BLE001 - one bad message must not stop the bridge
             self.stats[f"error:{ros_topic}"] += 1
             log.warning("ros2 bridge: %s: %s", ros_topic, e)
+
+    def _forward_image(self, ros_topic: str, type_name: str, payload: bytes) -> bool:
+        """An image from its protobuf bytes straight to its CDR (the pixels copied once); False when the payload
+        is not one image_wire reads (then the generic path decodes it, and names what is wrong)."""
+        try:
+            w = image_wire.parse(type_name, payload)
+        except image_wire.WireError:
+            return False
+        if self._enabled(ros_topic):
+            if type_name == image_wire.RAW_IMAGE:
+                cdr = image_cdr.image(w.sec, w.nanosec, w.frame_id, w.height, w.width, w.encoding, 0, w.step,
+                                      w.data)
+            else:
+                cdr = image_cdr.compressed_image(w.sec, w.nanosec, w.frame_id, w.format, w.data)
+            self._publisher(ros_topic, convert.ROS_TYPES[type_name]).publish_cdr(cdr)
+            self.stats[ros_topic] += 1
+        if type_name == image_wire.RAW_IMAGE:
+            self._maybe_compressed(ros_topic + "/compressed", payload)
+        return True
 
     def wait_idle(self, idle_s: float, timeout_s: float) -> bool:
         """Wait until no bus message arrived for `idle_s` seconds (what was queued is forwarded), at most
@@ -150,18 +179,70 @@ class Ros2Bridge(Node):
             time.sleep(min(idle_s / 5, 0.05))
         return False
 
-    def _maybe_compressed(self, ros_topic: str, msg) -> None:
-        """A JPEG of a raw image, only while someone in the ROS graph subscribes to it (encoding costs)."""
+    def _maybe_compressed(self, ros_topic: str, payload: bytes) -> None:
+        """A JPEG of a raw image (its RawImage bytes), only while someone in the ROS graph subscribes to it
+        (encoding costs): handed to the JPEG thread."""
         if not self._enabled(ros_topic):
             return
         pub = self._publisher(ros_topic, "sensor_msgs/msg/CompressedImage")
         if pub.subscription_count() == 0:
             return
-        ros_type, fields = convert.compressed_from_raw(msg, JPEG_QUALITY)
-        pub.publish(fields)
-        self.stats[ros_topic] += 1
+        self._jpeg.offer(ros_topic, pub, payload)
+
+    def _publish_jpeg(self, ros_topic: str, pub: Publisher, payload: bytes) -> None:
+        try:
+            _ros_type, fields = convert.compressed_from_raw(codec.decode(image_wire.RAW_IMAGE, payload), JPEG_QUALITY)
+            pub.publish(fields)
+            self.stats[ros_topic] += 1
+        except Exception as e:  # noqa: BLE001 - one bad image must not stop the bridge
+            self.stats[f"error:{ros_topic}"] += 1
+            log.warning("ros2 bridge: %s: %s", ros_topic, e)
 
     def teardown(self) -> None:
+        self._jpeg.close()                      # encodes what it holds first (a replay's last frame)
         if self.ctx is not None:
             self.ctx.close()
             self.ctx = None
+
+
+class _JpegWorker:
+    """The bridge's JPEG encoder thread: one pending raw image per compressed topic, the newest (a slow
+    encoder skips frames, it never queues them or delays image_raw). Started on the first image offered."""
+
+    def __init__(self, bridge: Ros2Bridge):
+        self._bridge = bridge
+        self._pending: dict[str, tuple[Publisher, bytes]] = {}
+        self._cv = threading.Condition()
+        self._closing = False
+        self._thread: threading.Thread | None = None
+        self.skipped: Counter = Counter()       # compressed topic -> raw images not encoded (a newer one came)
+
+    def offer(self, ros_topic: str, pub: Publisher, payload: bytes) -> None:
+        with self._cv:
+            if self._closing:
+                return
+            if ros_topic in self._pending:
+                self.skipped[ros_topic] += 1
+            self._pending[ros_topic] = (pub, payload)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="ros2_bridge:jpeg", daemon=True)
+                self._thread.start()
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._pending and not self._closing:
+                    self._cv.wait()
+                if not self._pending:
+                    return
+                ros_topic, (pub, payload) = self._pending.popitem()
+            self._bridge._publish_jpeg(ros_topic, pub, payload)
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Encode what is pending, then stop the thread."""
+        with self._cv:
+            self._closing = True
+            self._cv.notify()
+        if self._thread is not None:
+            self._thread.join(timeout_s)

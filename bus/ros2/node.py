@@ -347,12 +347,16 @@ class Publisher(_Entity):
         """Serialize (CDR) and publish one message of this publisher's type (a rosbags object or a dict)."""
         self.publish_cdr(types.serialize(self.ros_type, msg, self.distro))
 
-    def publish_cdr(self, data: bytes | memoryview) -> None:
-        """Publish an already serialized CDR message."""
+    def publish_cdr(self, data: bytes | bytearray | memoryview) -> None:
+        """Publish an already serialized CDR message (a memoryview of a whole bytes/bytearray, as rosbags'
+        serializer returns, is published from that object: no copy)."""
+        if isinstance(data, memoryview):
+            whole = data.obj if isinstance(data.obj, (bytes, bytearray)) else None
+            data = whole if whole is not None and data.contiguous and data.nbytes == len(whole) else bytes(data)
         with self._lock:
             self._seq += 1
             att = attachment.encode(self._seq, time.time_ns(), self.gid)
-            self._pub.put(bytes(data) if isinstance(data, memoryview) else data, attachment=att)
+            self._pub.put(data, attachment=att)
 
     def close(self) -> None:
         if not self._closed:

@@ -73,6 +73,13 @@ def test_publish_subscribe_with_attachment():
         assert inbox.done.wait(WAIT_S)
         assert inbox.items[-1][0].twist.linear.x == 9.0 and sub.received == 4
         _until(lambda: sub.dropped == 1)
+        # already serialized CDR: a view of part of a buffer is published as those bytes only
+        from bus.ros2 import types
+        cdr = bytes(types.serialize("geometry_msgs/msg/TwistStamped", {"twist": {"linear": {"x": 4.5}}}))
+        inbox.n, inbox.done = 5, threading.Event()
+        pub.publish_cdr(memoryview(bytearray(b"junk" + cdr + b"more"))[4:-4])
+        assert inbox.done.wait(WAIT_S)
+        assert inbox.items[-1][0].twist.linear.x == 4.5 and inbox.items[-1][1].sequence_number == 5
     finally:
         b.close()
         a.close()

@@ -1,0 +1,83 @@
+"""sensor_msgs/msg/Image and sensor_msgs/msg/CompressedImage as CDR, written by hand: the bytes rosbags'
+`serialize_cdr` writes (and rmw_zenoh carries), with the pixel data copied once, straight from the buffer it
+came in (rosbags' generic serializer fills a zeroed buffer field by field, and the bridge's dict path copies
+the pixels three more times on the way there; at 1440x1080 rgb8 that is 4.7 MB a copy).
+
+Layout (XCDR1 little endian, as rmw_zenoh's Fast-CDR and rosbags write it): the encapsulation header
+00 01 00 00, then every field aligned to its own size, counted from the end of that header; strings are a
+uint32 length that includes the terminating NUL, the UTF-8 bytes, the NUL; a uint8[] is a uint32 count and
+the bytes; nothing after the last field. Both messages end with their data, so a message is one short head
+(everything up to the data's count) followed by the data itself.
+
+    std_msgs/Header: int32 stamp.sec, uint32 stamp.nanosec, string frame_id
+    Image:           Header, uint32 height, uint32 width, string encoding, uint8 is_bigendian, uint32 step,
+                     uint8[] data
+    CompressedImage: Header, string format, uint8[] data
+"""
+from __future__ import annotations
+
+import struct
+
+ENCAPSULATION = b"\x00\x01\x00\x00"      # CDR_LE, options 0
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class _Head:
+    """The head of a message: its fields' bytes, aligned as CDR aligns them (offsets after the encapsulation)."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = [ENCAPSULATION]
+        self.pos = 0
+
+    def _pad(self, size: int) -> None:
+        pad = -self.pos % size
+        if pad:
+            self.parts.append(b"\x00" * pad)
+            self.pos += pad
+
+    def raw(self, data: bytes, align: int) -> None:
+        self._pad(align)
+        self.parts.append(data)
+        self.pos += len(data)
+
+    def u32(self, v: int) -> None:
+        self.raw(_U32.pack(v), 4)
+
+    def string(self, s: str) -> None:
+        b = s.encode("utf-8")
+        self.u32(len(b) + 1)
+        self.raw(b + b"\x00", 1)
+
+    def header(self, sec: int, nanosec: int, frame_id: str) -> None:
+        self.raw(_STAMP.pack(sec, nanosec), 4)
+        self.string(frame_id)
+
+    def with_data(self, data) -> bytes:
+        """The whole message: the head, the data's count, the data (one copy of it)."""
+        n = memoryview(data).nbytes
+        self.u32(n)
+        return b"".join((*self.parts, data))
+
+
+def image(sec: int, nanosec: int, frame_id: str, height: int, width: int, encoding: str, is_bigendian: int,
+          step: int, data) -> bytes:
+    """CDR of a sensor_msgs/msg/Image (stamp in s + ns since the UNIX epoch, step in bytes per row); `data`
+    is any bytes-like object (bytes, a memoryview into a received payload, a contiguous array)."""
+    h = _Head()
+    h.header(sec, nanosec, frame_id)
+    h.u32(height)
+    h.u32(width)
+    h.string(encoding)
+    h.raw(bytes((is_bigendian,)), 1)
+    h.u32(step)
+    return h.with_data(data)
+
+
+def compressed_image(sec: int, nanosec: int, frame_id: str, format: str, data) -> bytes:  # noqa: A002 - the ROS field
+    """CDR of a sensor_msgs/msg/CompressedImage (`format` as image_transport writes it, e.g. "rgb8; jpeg
+    compressed bgr8"); `data` any bytes-like object."""
+    h = _Head()
+    h.header(sec, nanosec, frame_id)
+    h.string(format)
+    return h.with_data(data)
