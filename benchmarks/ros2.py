@@ -10,14 +10,18 @@ bus.ros2's callback subscription), so the rows compare the transports, not reade
 a run has: camera images may be dropped under congestion (our publisher, and the bridge's newest-wins read of
 our bus), joint states are reliable.
 
-Per stream and face: messages delivered of those sent, delivered msgs/s (first send to last delivery), latency
-(receive time minus the message's own stamp, set when it was sent: one clock, one host) p50/p99, and the
-throughput as a ratio of our bus's with no bridge running, measured first in the same run (then the bridge
-starts and the same streams go again: our bus with the ROS 2 face on, and ROS 2 through it). Streams: 1440x1080 rgb8 images back to back (the
-most either face can carry), images at a camera rate, joint states at the arm's stream rate (100 Hz: loss is
-counted by sequence number), and joint states back to back.
+Per stream and face: messages delivered of those sent, delivered msgs/s (first send to last delivery; the
+median of the repetitions), latency (receive time minus the message's own stamp, set when it was sent: one
+clock, one host) p50/p99, and two throughput ratios, each the median of per-repetition ratios: against our bus
+in the same repetition with the bridge on (what a ROS 2 subscriber gets beside one of ours: the face), and
+against our bus alone (what turning the face on costs). Each repetition runs the streams on our bus alone, then
+starts a new bridge and runs them again, so both sides of a ratio ran within a minute of each other on a
+machine whose load drifts. Streams: 1440x1080 rgb8 images back to back (the most either face can carry),
+images at a camera rate, joint states at the arm's stream rate (100 Hz: loss is counted by sequence number),
+and joint states back to back.
 
     python -m benchmarks ros2 [--frames 120] [--seconds 5] [--image-hz 10] [--joint-hz 100] [--joints 5000]
+                              [--reps 3]
 
 Goal (issue 34): ROS 2 >= 0.9x our bus's image throughput; joint states at the stream rate with no loss.
 """
@@ -29,6 +33,7 @@ import os
 import socket
 import time
 from collections import defaultdict
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -80,7 +85,7 @@ def _receiver(face: str, hub: str, ros_ep: str, conn) -> None:
         node.subscribe_raw(topics.CAMERA_LEFT_IMAGE.key(ROBOT), on_bus, newest_only=False)   # keeps every frame
         node.subscribe_raw(topics.ARM_JOINT_STATE.key(ROBOT), on_bus)
     else:
-        ctx = Ros2Context(Ros2Config(router="", connect=[ros_ep], router_check_attempts=-1, domain_id=DOMAIN))
+        ctx = Ros2Context(Ros2Config(router="", listen=[ros_ep], router_check_attempts=-1, domain_id=DOMAIN))
         rn = ctx.node("bench_rx")
         rn.subscription("/camera/left/image_raw", "sensor_msgs/msg/Image",
                         lambda m, info: note("image", stamp(m.header), info.sequence_number))
@@ -121,7 +126,8 @@ class Bench:
         self.node = Node("bench-drivers", bus, role="hub").open()
         self.image_pub = self.node.publisher(topics.CAMERA_LEFT_IMAGE)
         self.joint_pub = self.node.publisher(topics.ARM_JOINT_STATE)
-        self._bus, self._ros_cfg = bus, Ros2Config(router="", listen=[self.ros_ep], router_check_attempts=-1,
+        # the ROS receiver listens, each repetition's bridge connects to it
+        self._bus, self._ros_cfg = bus, Ros2Config(router="", connect=[self.ros_ep], router_check_attempts=-1,
                                                    domain_id=DOMAIN, topics=ROS_TOPICS)
         self.bridge = self.bridge_thread = None
         mp = multiprocessing.get_context("spawn")
@@ -146,6 +152,14 @@ class Bench:
         self.bridge_thread = self.bridge.run_in_thread()
         if not self.bridge.ready.wait(30) or self.bridge.error:
             raise RuntimeError(f"the ROS 2 bridge did not start: {self.bridge.error}")
+
+    def stop_bridge(self) -> dict:
+        """Both of the bridge's sessions closed: our bus is alone again. Returns its error counts."""
+        errors = {k: v for k, v in self.bridge.stats.items() if k.startswith("error:")}
+        self.bridge.stop()
+        self.bridge_thread.join(10)
+        self.bridge = self.bridge_thread = None
+        return errors
 
     def send_image(self) -> None:
         from bus.convert import image_to_msg
@@ -203,8 +217,7 @@ class Bench:
             if proc.is_alive():
                 proc.terminate()
         if self.bridge is not None:
-            self.bridge.stop()
-            self.bridge_thread.join(10)
+            self.stop_bridge()
         self.node.close()
 
 
@@ -227,22 +240,64 @@ def _paced(b: Bench, send, hz: float, seconds: float) -> tuple[int, int]:
     return t0, n
 
 
-def _row(stream: str, face: str, recs: list, sent: int, t0_ns: int, bus_rate: float | None):
+@dataclass
+class Leg:
+    """One stream on one face in one repetition: what was delivered of what was sent, and how fast."""
+    sent: int
+    delivered: int
+    rate: float                  # messages delivered per second, from the first send to the last delivery
+    latency_ms: list[float]      # receive time minus the message's stamp, one clock
+    missing: int | None = None   # sequence numbers not delivered (streams that carry them), None otherwise
+    reordered: bool = False
+
+
+def leg(recs: list[tuple[int, int, int]], sent: int, t0_ns: int) -> Leg:
+    """A Leg from a receiver's records (receive ns, stamp ns, sequence number or 0) of a stream started at t0_ns."""
     recs = sorted(recs)
-    n = len(recs)
-    if n == 0:
-        return [stream, face, f"0/{sent}", "0", "-", "-", "0.00" if bus_rate else "1.00", ""], 0.0
-    rate = n / max((recs[-1][0] - t0_ns) / 1e9, 1e-9)
-    lat = np.array([(r - s) / 1e6 for r, s, _ in recs])
+    if not recs:
+        return Leg(sent, 0, 0.0, [])
+    rate = len(recs) / max((recs[-1][0] - t0_ns) / 1e9, 1e-9)
     seqs = [q for _, _, q in recs]
-    gaps = ""
+    missing, reordered = None, False
     if seqs[0]:
         ordered = sorted(seqs)
         missing = (ordered[-1] - ordered[0] + 1) - len(set(ordered))
-        gaps = f"{missing} missing" + (", reordered" if seqs != ordered else "")
-    ratio = f"{rate / bus_rate:.2f}" if bus_rate else "1.00"
-    return [stream, face, f"{n}/{sent}", f"{rate:.1f}", f"{np.percentile(lat, 50):.2f}",
-            f"{np.percentile(lat, 99):.2f}", ratio, gaps], rate
+        reordered = seqs != ordered
+    return Leg(sent, len(recs), rate, [(r - st) / 1e6 for r, st, _ in recs], missing, reordered)
+
+
+ALONE, BESIDE, ROS = "our bus, no bridge", "our bus, bridge on", "ROS 2 via bridge"
+FACES = (ALONE, BESIDE, ROS)
+
+
+def ratio(legs: dict[str, list[Leg]], face: str, versus: str) -> float | None:
+    """The median over repetitions of face's rate / versus's rate in the same repetition (None: no data)."""
+    r = [a.rate / b.rate for a, b in zip(legs.get(face, []), legs.get(versus, [])) if b.rate > 0]
+    return float(np.median(r)) if r else None
+
+
+def table_rows(results: dict[str, dict[str, list[Leg]]]) -> list[list[str]]:
+    """One row per stream and face: delivered of sent over all repetitions, the median rate, latency
+    percentiles over all messages, the throughput ratios (medians of per-repetition ratios) against our bus in
+    the same repetition with the bridge on and against our bus alone, and sequence gaps."""
+    rows = []
+    for stream, legs in results.items():
+        for face in FACES:
+            runs = legs.get(face, [])
+            if not runs:
+                continue
+            lat = [x for r in runs for x in r.latency_ms]
+            p50, p99 = (f"{np.percentile(lat, q):.2f}" for q in (50, 99)) if lat else ("-", "-")
+            beside = ratio(legs, face, BESIDE) if face != ALONE else None
+            alone = ratio(legs, face, ALONE)
+            seq = ""
+            if any(r.missing is not None for r in runs):
+                seq = f"{sum(r.missing or 0 for r in runs)} missing" + (", reordered" if any(r.reordered for r in runs)
+                                                                       else "")
+            rows.append([stream, face, f"{sum(r.delivered for r in runs)}/{sum(r.sent for r in runs)}",
+                         f"{np.median([r.rate for r in runs]):.1f}", p50, p99,
+                         "-" if beside is None else f"{beside:.2f}", "-" if alone is None else f"{alone:.2f}", seq])
+    return rows
 
 
 def main(argv: list[str]) -> None:
@@ -253,41 +308,53 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--image-hz", type=float, default=10.0, help="the paced image stream's rate")
     ap.add_argument("--joint-hz", type=float, default=100.0, help="the joint-state stream rate (the arm's: 100)")
     ap.add_argument("--joints", type=int, default=5000, help="joint states sent back to back")
+    ap.add_argument("--reps", type=int, default=3, help="repetitions (each: our bus alone, then with a new bridge)")
     a = ap.parse_args(argv)
+    burst = f"{W}x{H} rgb8 image, back to back"
+    cases = (
+        (burst, "image", lambda b: _burst(b, b.send_image, a.frames)[0], a.frames),
+        (f"{W}x{H} rgb8 image, {a.image_hz:g} Hz", "image",
+         lambda b: _paced(b, b.send_image, a.image_hz, a.seconds)[0], int(round(a.image_hz * a.seconds))),
+        (f"JointState, {a.joint_hz:g} Hz", "joint", lambda b: _paced(b, b.send_joint, a.joint_hz, a.seconds)[0],
+         int(round(a.joint_hz * a.seconds))),
+        ("JointState, back to back", "joint", lambda b: _burst(b, b.send_joint, a.joints)[0], a.joints),
+    )
+    results: dict[str, dict[str, list[Leg]]] = {label: defaultdict(list) for label, *_ in cases}
+    loads, errors = [], {}
     b = Bench()
-    rows = []
     try:
-        cases = (
-            (f"{W}x{H} rgb8 image, back to back", "image", lambda: _burst(b, b.send_image, a.frames)[0], a.frames),
-            (f"{W}x{H} rgb8 image, {a.image_hz:g} Hz", "image",
-             lambda: _paced(b, b.send_image, a.image_hz, a.seconds)[0], int(round(a.image_hz * a.seconds))),
-            (f"JointState, {a.joint_hz:g} Hz", "joint", lambda: _paced(b, b.send_joint, a.joint_hz, a.seconds)[0],
-             int(round(a.joint_hz * a.seconds))),
-            ("JointState, back to back", "joint", lambda: _burst(b, b.send_joint, a.joints)[0], a.joints),
-        )
-        alone: dict[str, tuple[list, float]] = {}
-        b.warm_up(("bus",))                      # first our bus alone: the baseline
-        for label, kind, run, sent in cases:
-            t0 = run()
-            got = b.take(keys=(f"bus/{kind}",))
-            alone[label] = (_row(label, "our bus, no bridge", got.get(f"bus/{kind}", []), sent, t0, None))
-        b.start_bridge()                         # then with the ROS 2 face on, the same streams again
-        b.warm_up(("bus", "ros2"))
-        for label, kind, run, sent in cases:
-            t0 = run()
-            got = b.take(keys=(f"bus/{kind}", f"ros2/{kind}"))
-            base_row, base_rate = alone[label]
-            bus_row, _ = _row(label, "our bus, bridge on", got.get(f"bus/{kind}", []), sent, t0, base_rate)
-            ros_row, _ = _row(label, "ROS 2 via bridge", got.get(f"ros2/{kind}", []), sent, t0, base_rate)
-            rows += [base_row, bus_row, ros_row]
-        drops = {k: v for k, v in b.bridge.stats.items() if k.startswith("error:")}
+        for _rep in range(a.reps):
+            loads.append(os.getloadavg()[0])
+            b.warm_up(("bus",))                      # our bus alone: the baseline, in this repetition
+            for label, kind, run, sent in cases:
+                t0 = run(b)
+                got = b.take(keys=(f"bus/{kind}",))
+                results[label][ALONE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
+            b.start_bridge()                         # then with the ROS 2 face on, the same streams again
+            b.warm_up(("bus", "ros2"))
+            for label, kind, run, sent in cases:
+                t0 = run(b)
+                got = b.take(keys=(f"bus/{kind}", f"ros2/{kind}"))
+                results[label][BESIDE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
+                results[label][ROS].append(leg(got.get(f"ros2/{kind}", []), sent, t0))
+            for k, v in b.stop_bridge().items():
+                errors[k] = errors.get(k, 0) + v
     finally:
         b.close()
-    load = os.getloadavg()
-    print_table(f"ros2: the same stream on our bus and on ROS 2 (rmw_zenoh, through the bridge), two processes "
-                f"on loopback; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}",
-                ["stream", "face", "delivered", "msgs/s", "latency p50 ms", "latency p99 ms",
-                 "throughput ratio vs our bus alone", "sequence"],
-                rows, packages=["eclipse-zenoh", "protobuf", "rosbags"])
-    if drops:
-        print(f"bridge errors: {drops}")
+    loads.append(os.getloadavg()[0])
+    print_table(f"ros2: the same stream on our bus and on ROS 2 (rmw_zenoh, through the bridge), two receiver "
+                f"processes on loopback, {a.reps} repetitions; load average {min(loads):.1f}-{max(loads):.1f}",
+                ["stream", "face", "delivered", "msgs/s (median)", "latency p50 ms", "latency p99 ms",
+                 "ratio vs our bus, bridge on", "ratio vs our bus alone", "sequence"],
+                table_rows(results), packages=["eclipse-zenoh", "protobuf", "rosbags"])
+    per_rep = {f: " ".join(f"{r.rate:.1f}" for r in results[burst][f]) for f in FACES}
+    print("back-to-back images per repetition (msgs/s): " + "; ".join(f"{f}: {v}" for f, v in per_rep.items()))
+    beside, alone = ratio(results[burst], ROS, BESIDE), ratio(results[burst], ROS, ALONE)
+    joints = results[f"JointState, {a.joint_hz:g} Hz"][ROS]
+    lossless = all(r.delivered == r.sent and not r.missing for r in joints)
+    print(f"goal (issue 34): ROS 2 images >= 0.9x our bus: {beside or 0:.2f}x our bus beside the bridge "
+          f"({'met' if (beside or 0) >= 0.9 else 'NOT met'}), {alone or 0:.2f}x our bus alone "
+          f"({'met' if (alone or 0) >= 0.9 else 'NOT met'}); joint states at {a.joint_hz:g} Hz with no loss: "
+          f"{'met' if lossless else 'NOT met'}")
+    if errors:
+        print(f"bridge errors: {errors}")

@@ -1,0 +1,31 @@
+"""benchmarks/ros2.py's arithmetic (no sessions, no timing): rates from first send to last delivery, sequence
+gaps, and throughput ratios as medians of per-repetition ratios against the right face."""
+from __future__ import annotations
+
+from benchmarks.ros2 import ALONE, BESIDE, ROS, Leg, leg, ratio, table_rows
+
+S = 1_000_000_000
+
+
+def test_leg_rate_latency_and_gaps():
+    t0 = 10 * S
+    recs = [(t0 + 2 * S, t0, 3), (t0 + S // 2, t0, 1), (t0 + S, t0, 2), (t0 + 2 * S, t0 + S, 5)]
+    g = leg(recs, 6, t0)
+    assert (g.sent, g.delivered, g.rate) == (6, 4, 2.0)          # 4 delivered in the 2 s since the first send
+    assert sorted(g.latency_ms) == [500.0, 1000.0, 1000.0, 2000.0]
+    assert g.missing == 1 and not g.reordered                   # 4 absent; records are put in receive order
+    assert leg([], 5, t0) == Leg(5, 0, 0.0, [])
+    assert leg([(t0 + S, t0, 0)], 1, t0).missing is None        # no sequence numbers: no gap count
+
+
+def test_ratios_pair_each_repetition_with_its_own_baseline():
+    def runs(*rates):
+        return [Leg(10, 10, r, [1.0]) for r in rates]
+    legs = {ALONE: runs(100, 50, 80), BESIDE: runs(60, 30, 40), ROS: runs(57, 30, 20)}
+    assert ratio(legs, ROS, BESIDE) == 0.95                      # median of 0.95, 1.0, 0.5
+    assert ratio(legs, ROS, ALONE) == 0.57                       # median of 0.57, 0.6, 0.25
+    assert ratio({ALONE: runs(0)}, ROS, ALONE) is None
+    rows = table_rows({"images": legs})
+    assert [r[1] for r in rows] == [ALONE, BESIDE, ROS]
+    assert rows[2][2:4] == ["30/30", "30.0"] and rows[2][6:8] == ["0.95", "0.57"]
+    assert rows[0][6:8] == ["-", "1.00"] and rows[1][6] == "1.00"
