@@ -11,7 +11,9 @@ each view's compute (perception + mapping + instances + evaluation + planning).
 Runs (`--harness A-B`): in-process runs on random trees A..B (`harness`): the same perception, map, instance
 layer and planner code and config as `blightscout inspect`, without the bus and the simulated arm (no motion,
 feasibility by IK only), so a run cannot fail on a capture; they write what `--dirs` reads. One table per
-planner, then each planner paired per seed against volumetric.
+planner, then each planner paired per seed against volumetric. A seed whose result exists is skipped (a
+killed run resumes where it stopped); `--config FILE` runs a blightscout TOML over the simulated defaults
+(planner weights to tune); `--dump` also keeps each run's views for `python -m benchmarks instances_replay`.
 
 Compute (`--views N`): N SIMULATED captures of random tree `--seed` (camera 0.4-0.8 m from its symptoms),
 per view: perception + map integration (what every view costs without instances) against placing the
@@ -19,6 +21,7 @@ detections in 3D and updating the layer, side by side in one process (goal: the 
 
     python -m benchmarks instances --dirs runs/inst_oracle,runs/inst_model [--views 12 --seed 300]
     python -m benchmarks instances --harness 600-604 --detector model --planner informative --out DIR --views 0
+    python -m benchmarks instances --harness 0-5 --config weights.toml --dump --out DIR --views 0
 """
 from __future__ import annotations
 
@@ -190,12 +193,27 @@ def compute(n_views: int, seed: int) -> None:
                  "added %", "instances"], table)
 
 
-def harness(seeds: list[int], detector: str, views: int, planner_name: str, out: Path) -> None:
+def _labels(res) -> list[int | None]:
+    """Per observation of a perception result, the renderer's instance id of its detection (the oracle's
+    `Detection.instance_id`; None for the oracle's false-positive blobs and for the network), matched by box."""
+    from pipeline.perception.detection import integer_box
+
+    h, w = res.disparity_px.shape
+    by_box = {tuple(float(v) for v in integer_box(np.asarray(d.box_xyxy, dtype=np.float64), w, h)): d.instance_id
+              for d in res.detections}
+    return [by_box.get(tuple(o.box_xyxy)) if o.box_xyxy is not None else None for o in res.observations]
+
+
+def harness(seeds: list[int], detector: str, views: int, planner_name: str, out: Path,
+            dump: bool = False, config: str | None = None) -> None:
     """In-process runs (no bus, no simulated arm motion): per seed, random tree `seed`, `views` views chosen by
     `planner_name` from the start pose, each rendered (SIMULATED), perceived (SGBM and the oracle or the
     shipped network), integrated into the map and folded into the instance layer; feasibility is the robot
     model's IK (no collision check, no reachability pre-filter). Writes
-    `<out>/tree0/<planner>/run_<seed>/instances_eval.json` and `timing.csv`, which `quality` reads."""
+    `<out>/tree0/<planner>/run_<seed>/instances_eval.json` and `timing.csv`, which `quality` reads; a seed whose
+    instances_eval.json exists is skipped (a killed run resumes). With `dump`, also `views.pkl`: per view the
+    observations, the camera and the ground truth, and the final grid, for replaying the instance layer
+    offline (`replay`)."""
     from blightscout.app import stereo_model_for
     from blightscout.config import load_config
     from mocks.sim.benchmark_trees import random_tree
@@ -212,7 +230,7 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
     from robot_model.kinematics import RobotModel
     from robot_model.xarm6 import HOME_Q
 
-    app_cfg = load_config(None, {})                    # the simulated run's defaults: 720 x 540 renders
+    app_cfg = load_config(config, {})                  # the simulated run's defaults (720 x 540 renders) or a file
     sm = stereo_model_for(app_cfg)
     pc = app_cfg.perception
     cfg = replace(pc, detector=detector, yolo=replace(pc.yolo, model_path=pc.yolo.model_path or str(SIM_SYMPTOM_DETECTOR)))
@@ -220,6 +238,9 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
     model = RobotModel()
     opts = app_cfg.evaluation if isinstance(app_cfg.evaluation, EvaluationOptions) else EvaluationOptions()
     for seed in seeds:
+        run_dir = out / "tree0" / planner_name / f"run_{seed}"
+        if (run_dir / "instances_eval.json").exists():
+            continue
         tree = random_tree(seed)
         lo, hi = np.asarray(tree.roi_min), np.asarray(tree.roi_max)
         grid = SemanticOccupancyGrid(lo, hi, app_cfg.mapping)
@@ -227,7 +248,7 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
         planner = make_planner(planner_name, app_cfg.planning, RobotFeasibility(model))
         q = np.asarray(HOME_Q, dtype=np.float64)
         T = model.fk_camera(q)
-        hist, timing = [], []
+        hist, timing, dumped = [], [], []
         t_run = time.perf_counter()
         with StereoRenderer(tree, sm, app_cfg.sim.width, app_cfg.sim.height) as r:
             for k in range(views):
@@ -241,6 +262,8 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
                 t2 = time.perf_counter()
                 layer.update(k, res.observations, view_camera(res), grid)
                 t3 = time.perf_counter()
+                if dump:
+                    dumped.append((k, list(res.observations), view_camera(res), _labels(res)))
                 hist.append(T)
                 d = None
                 if k + 1 < views:
@@ -255,10 +278,15 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
         roi = (grid.roi_min, grid.roi_max)
         s = instance_summary(layer, tree.ground_truth, opts, predicted_symptoms(grid, opts), roi)
         s["simulated"], s["views"], s["detector"] = True, len(timing), detector
-        d = out / "tree0" / planner_name / f"run_{seed}"
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "instances_eval.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
-        with open(d / "timing.csv", "w", newline="") as fh:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if dump:
+            import pickle
+
+            with open(run_dir / "views.pkl", "wb") as fh:
+                pickle.dump({"seed": seed, "views": dumped, "ground_truth": tree.ground_truth, "grid": grid,
+                             "detector": detector, "layer": layer.to_dict()}, fh)
+        (run_dir / "instances_eval.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
+        with open(run_dir / "timing.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["viewpoint", "perception_s", "mapping_s", "instances_s", "evaluation_s", "planning_s",
                         "detections"])
@@ -279,10 +307,13 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--harness-views", type=int, default=30, help="--harness views per run")
     ap.add_argument("--planner", default="volumetric", help="--harness planner")
     ap.add_argument("--out", default="runs/instances_harness", help="--harness output directory")
+    ap.add_argument("--config", default=None, help="--harness: a blightscout TOML over the simulated defaults")
+    ap.add_argument("--dump", action="store_true", help="--harness: also write views.pkl per run (replay)")
     a = ap.parse_args(argv)
     if a.harness:
         lo, _, hi = a.harness.partition("-")
-        harness(list(range(int(lo), int(hi or lo) + 1)), a.detector, a.harness_views, a.planner, Path(a.out))
+        harness(list(range(int(lo), int(hi or lo) + 1)), a.detector, a.harness_views, a.planner, Path(a.out),
+                a.dump, a.config)
     for d in [x for x in a.dirs.split(",") if x]:
         quality(Path(d))
     if a.views > 0:
