@@ -2,7 +2,8 @@
 
 - ``symptoms.csv`` / ``symptoms.json``: the row map (pipeline/row/rowmap.py), one row per symptom, row frame
   (m): tree_id, position along the row, height, side (row side / far side, seen from the lane), bearing
-  around the trunk, distance from the trunk, class, confidence, views, which stops saw it;
+  around the trunk, distance from the trunk, class, confidence, views, which stops saw it, how its tree was
+  decided (assigned_by: "wood" along its branch, or "nearest trunk"), its position's 1-sigma per axis;
 - ``trees.csv``: one row per tree: symptoms by class, views, seconds (stow, drive, localize, arm motion,
   compute, robot time), odometry and (SIMULATED) re-localization error, SIMULATED F1 of the row map;
 - ``changes.csv`` (with an earlier visit): pipeline/row/compare.py;
@@ -28,7 +29,8 @@ from pipeline.row.stops import RowPlan
 
 SYMPTOM_COLUMNS = ["tree_id", "number", "class_name", "along_row_m", "height_m", "side", "bearing_deg",
                    "distance_from_trunk_m", "x_m", "y_m", "z_m", "mean_confidence", "views", "stop", "number_in_tree",
-                   "seen_from", "gt_marker", "class_id", "simulated"]
+                   "seen_from", "gt_marker", "class_id", "simulated", "assigned_by", "sigma_x_m", "sigma_y_m",
+                   "sigma_z_m"]
 TREE_COLUMNS = ["tree_id", "x_m", "sim", "state", "views", "symptoms", "shepherds_crooks", "cankers",
                 "leader_cankers", "robot_s", "stow_s", "drive_s", "localize_s", "arm_motion_s", "compute_s", "wall_s",
                 "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
@@ -64,14 +66,24 @@ def build_row_map(row_dir: Path, plan: RowPlan, records: list[dict], markers: li
             per.setdefault(r["tree_id"], {})[r["event"]] = r
             if r["event"] == "stop":
                 per[r["tree_id"]].pop("tree", None)
+    from pipeline.mapping.grid import SemanticOccupancyGrid
+    from pipeline.row.wood import RowWood
+
     found: list[RowSymptom] = []
+    wood = None
     for t in plan.trees:
         rec = per.get(t.tree_id, {})
         csv_path = row_dir / "trees" / t.tree_id / "symptoms.csv"
         if rec.get("tree", {}).get("state") in ("completed", "stopped") and csv_path.exists():
-            found += read_tree_symptoms(csv_path, t.tree_id, Pose2.from_list(rec["stop"]["localized_row"]))
+            pose = Pose2.from_list(rec["stop"]["localized_row"])
+            found += read_tree_symptoms(csv_path, t.tree_id, pose)
+            map_path = csv_path.parent / "map.npz"
+            if map_path.exists():
+                grid = SemanticOccupancyGrid.load_npz(map_path)
+                wood = wood or RowWood(resolution_m=float(grid.resolution_m))
+                wood.add_map(grid, pose)
     trunks = {t.tree_id: t.trunk_row_xy for t in plan.trees}
-    row_map = assign_to_trees(merge_across_stops(found), trunks)
+    row_map = assign_to_trees(merge_across_stops(found), trunks, wood)
     if markers:
         row_map = label_with_gt(row_map, markers, radius_m)
     return row_map, per
@@ -104,14 +116,17 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
                 w.writerow([tid, n, s.class_name, f"{s.position_m[0]:.3f}", f"{loc['height_m']:.2f}", loc["side"],
                             f"{loc['bearing_deg']:.0f}", f"{loc['distance_m']:.2f}",
                             *(f"{v:.4f}" for v in s.position_m), f"{s.mean_confidence:.3f}", s.views, s.stop,
-                            s.number, ";".join(s.seen_from), s.gt, s.class_id, sim])
+                            s.number, ";".join(s.seen_from), s.gt, s.class_id, sim, s.assigned_by,
+                            *(f"{v:.4f}" for v in s.sigma_m)])
                 feats.append({"type": "Feature", "id": f"{tid}-{n}",
                               "geometry": {"type": "Point", "coordinates": [round(v, 4) for v in s.position_m]},
                               "properties": {"tree_id": tid, "number": n, "class_name": s.class_name,
                                              "class_id": s.class_id, "along_row_m": round(s.position_m[0], 3),
                                              "height_m": round(loc["height_m"], 3), "side": loc["side"],
                                              "bearing_deg": round(loc["bearing_deg"]), "views": s.views,
-                                             "seen_from": list(s.seen_from), "simulated": simulated}})
+                                             "seen_from": list(s.seen_from), "assigned_by": s.assigned_by,
+                                             "sigma_m": [round(v, 4) for v in s.sigma_m],
+                                             "simulated": simulated}})
         (out / "symptoms.json").write_text(json.dumps(
             {"type": "FeatureCollection", "frame_id": "row", "units": "m", "simulated": simulated,
              "row": {"name": plan.name, "side": plan.side,

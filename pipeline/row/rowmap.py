@@ -1,9 +1,15 @@
 """One map of the row in the row frame: every tree's symptoms (found in that tree's own footprint-frame map)
-moved into the row frame through the base's pose at its stop, merged across stops (a symptom seen from two
-stops is one symptom), and each assigned to the tree whose trunk is nearest (in the ground plane).
+moved into the row frame through the base's pose at its stop, merged across stops with the instance layer's
+association (pipeline/mapping/instances.py: a symptom seen from two stops is one symptom), and each assigned
+to the tree whose wood it is on (pipeline/row/wood.py: the leader its branch connects to; the nearest trunk
+only where the map cannot tell).
 
 Positions are metres in the row frame (pipeline/row/frame.py); class ids as the map's (0 shepherd's crook,
-1 canker). Evaluation against a simulated row's ground truth uses the strict one-to-one matching of
+1 canker). Each symptom carries a position uncertainty (row frame, 1-sigma per axis, m): its place in its
+tree's map (`SYMPTOM_SIGMA_M`, a 4 cm voxel cluster's centroid) combined with the stop's re-localization
+uncertainty (`RELOCALIZATION_SIGMA_M` per axis and `RELOCALIZATION_YAW_SIGMA_RAD` times the lever arm from
+the base), the covariance the merge gates with and the comparison of visits (pipeline/row/compare.py) uses.
+Evaluation against a simulated row's ground truth uses the strict one-to-one matching of
 pipeline/evaluation/matching.py (within `radius_m`), per tree.
 """
 from __future__ import annotations
@@ -19,6 +25,12 @@ from pipeline.evaluation.matching import PredictedSymptom, match_clusters
 from pipeline.row.frame import Pose2
 
 CLASS_NAMES = {0: "shepherds_crook", 1: "canker"}
+#: 1-sigma of a symptom's centroid in its tree's map (m, per axis): a cluster of 4 cm voxels
+SYMPTOM_SIGMA_M = 0.015
+#: 1-sigma of a stop's re-localization (m per axis in the plane; rad of heading): the SIMULATED trunk-marker
+#: sighting measured <= 1.4 cm at 5 % drift (benchmarks row); a real marker detector would report its own
+RELOCALIZATION_SIGMA_M = 0.01
+RELOCALIZATION_YAW_SIGMA_RAD = 0.005
 
 
 @dataclass(frozen=True)
@@ -27,7 +39,9 @@ class RowSymptom:
 
     position_m: (x, y, z) in the row frame; stop: the tree id of the stop whose inspection found it;
     number: its number in that tree's own symptoms.csv; tree_id: the tree it is assigned to ("" before
-    assignment); gt: the SIMULATED ground-truth marker it matches ("tree_id/marker id", "" none or real)."""
+    assignment); gt: the SIMULATED ground-truth marker it matches ("tree_id/marker id", "" none or real);
+    seen_from: the stops whose maps found it; sigma_m: its position's 1-sigma per row axis (m); assigned_by:
+    how its tree was decided ("wood", "nearest trunk"; "" before assignment)."""
 
     class_id: int
     position_m: tuple[float, float, float]
@@ -38,6 +52,12 @@ class RowSymptom:
     tree_id: str = ""
     gt: str = ""
     seen_from: tuple[str, ...] = field(default_factory=tuple)
+    sigma_m: tuple[float, float, float] = (SYMPTOM_SIGMA_M,) * 3
+    assigned_by: str = ""
+
+    @property
+    def cov_m2(self) -> np.ndarray:
+        return np.diag(np.square(np.asarray(self.sigma_m, dtype=np.float64)))
 
     @property
     def class_name(self) -> str:
@@ -60,44 +80,70 @@ class RowMarker:
 
 def read_tree_symptoms(csv_path: Path, stop: str, base_row: Pose2) -> list[RowSymptom]:
     """A tree run's symptoms.csv (positions in its base-footprint frame) in the row frame, with the base's
-    pose `base_row` (row<-footprint) at that stop."""
+    pose `base_row` (row<-footprint) at that stop; each with its uncertainty (`row_sigma`)."""
     out = []
     with open(csv_path, newline="") as f:
         for r in csv.DictReader(f):
             p = base_row.apply(np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])]))
             out.append(RowSymptom(int(r["class_id"]), tuple(float(v) for v in p), float(r["mean_confidence"] or 0),
-                                  int(r["views"] or 0), stop, int(r["number"]), seen_from=(stop,)))
+                                  int(r["views"] or 0), stop, int(r["number"]), seen_from=(stop,),
+                                  sigma_m=row_sigma(p, base_row)))
     return out
 
 
-def merge_across_stops(symptoms: list[RowSymptom], radius_m: float = 0.06) -> list[RowSymptom]:
-    """One symptom per place: symptoms of one class found from *different* stops within `radius_m` of each
-    other are one symptom (the one seen in more views is kept, at the view-weighted mean position; `seen_from`
-    lists the stops). Symptoms of one stop are never merged with each other (that tree's map separated them)."""
-    order = sorted(range(len(symptoms)), key=lambda i: (-symptoms[i].views, -symptoms[i].mean_confidence, i))
-    kept: list[dict] = []
-    for i in order:
-        s = symptoms[i]
-        p = np.asarray(s.position_m)
-        best, best_d = None, radius_m
-        for k in kept:
-            if k["s"].class_id != s.class_id or s.stop in k["stops"]:
-                continue
-            d = float(np.linalg.norm(k["p"] - p))
-            if d <= best_d:
-                best, best_d = k, d
-        if best is None:
-            kept.append({"s": s, "p": p.copy(), "w": max(s.views, 1), "stops": {s.stop}})
-        else:
-            w = max(s.views, 1)
-            best["p"] = (best["p"] * best["w"] + p * w) / (best["w"] + w)
-            best["w"] += w
-            best["stops"].add(s.stop)
+def row_covariance(p_row, base_row: Pose2, symptom_sigma_m: float = SYMPTOM_SIGMA_M,
+                   reloc_sigma_m: float = RELOCALIZATION_SIGMA_M,
+                   reloc_yaw_sigma_rad: float = RELOCALIZATION_YAW_SIGMA_RAD) -> np.ndarray:
+    """The 3x3 covariance (m^2, row frame) of a symptom at `p_row` found from the stop `base_row`: its place
+    in the tree's map (isotropic), plus the stop's position error in the plane, plus its heading error moving
+    the point perpendicular to the lever arm from the base (first order)."""
+    lever = np.asarray(p_row, dtype=np.float64)[:2] - (base_row.x, base_row.y)
+    perp = np.array([-lever[1], lever[0], 0.0])
+    S = np.eye(3) * symptom_sigma_m ** 2
+    S[:2, :2] += np.eye(2) * reloc_sigma_m ** 2
+    return S + reloc_yaw_sigma_rad ** 2 * np.outer(perp, perp)
+
+
+def row_sigma(p_row, base_row: Pose2) -> tuple[float, float, float]:
+    """The per-axis 1-sigma (m) of row_covariance."""
+    return tuple(float(v) for v in np.sqrt(np.diag(row_covariance(p_row, base_row))))
+
+
+def merge_across_stops(symptoms: list[RowSymptom], options=None) -> list[RowSymptom]:
+    """One symptom per place, by the instance layer's association (pipeline/mapping/instances.py
+    InstanceMap): each stop's symptoms are one "view" of the row's instance layer, in the order the stops
+    first appear; a symptom joins an instance of an earlier stop when it passes the layer's gates (Euclidean
+    gate_distance_m, chi-square on the two covariances, class cost; one-to-one per stop, Hungarian) and
+    instances of different stops are merged by the layer's merge rule. Symptoms of one stop are never merged
+    with each other (that tree's map separated them: fragment merging is off). The merged symptom has the
+    layer's fused position, covariance and most likely class; the rest (confidence, views, number) of its
+    sighting seen in most views; `seen_from` lists the stops, that one first.
+    `options`: InstanceOptions (default: the layer's, with fragment merging off)."""
+    from pipeline.mapping.instances import InstanceMap, InstanceOptions, Observation
+
+    opt = options or InstanceOptions(fragment_merge_m=1e-6)
+    layer = InstanceMap(opt)
+    stops: list[str] = []
+    for s in symptoms:
+        if s.stop not in stops:
+            stops.append(s.stop)
+    source: dict[int, RowSymptom] = {}
+    for k, stop in enumerate(stops):
+        obs = []
+        for s in symptoms:
+            if s.stop == stop:
+                o = Observation(s.class_id, min(max(s.mean_confidence, 1e-3), 1.0 - 1e-3),
+                                np.asarray(s.position_m, dtype=np.float64), s.cov_m2)
+                source[id(o)] = s
+                obs.append(o)
+        layer.update(k, obs)
     out = []
-    for k in kept:
-        s = k["s"]
-        out.append(replace(s, position_m=tuple(float(v) for v in k["p"]),
-                           seen_from=tuple(sorted(k["stops"], key=lambda t: (t != s.stop, t)))))
+    for inst in layer.instances:
+        members = [source[id(x.observation)] for x in inst.sightings]
+        best = min(members, key=lambda m: (-m.views, -m.mean_confidence, stops.index(m.stop), m.number))
+        seen = sorted({m.stop for m in members}, key=lambda t: (t != best.stop, stops.index(t)))
+        out.append(replace(best, class_id=int(inst.class_id), position_m=tuple(float(v) for v in inst.position_m),
+                           sigma_m=tuple(float(v) for v in np.sqrt(np.diag(inst.cov_m2))), seen_from=tuple(seen)))
     return sorted(out, key=lambda s: (s.position_m[0], s.class_id, s.position_m[2]))
 
 
@@ -108,9 +154,15 @@ def nearest_tree(xy, trunks: dict[str, tuple[float, float]]) -> str:
     return ids[int(np.argmin(np.hypot(t[:, 0] - xy[0], t[:, 1] - xy[1])))]
 
 
-def assign_to_trees(symptoms: list[RowSymptom], trunks: dict[str, tuple[float, float]]) -> list[RowSymptom]:
-    """Each symptom given the tree whose trunk is nearest (nearest_tree)."""
-    return [replace(s, tree_id=nearest_tree(s.position_m[:2], trunks)) for s in symptoms]
+def assign_to_trees(symptoms: list[RowSymptom], trunks: dict[str, tuple[float, float]],
+                    wood=None) -> list[RowSymptom]:
+    """Each symptom given its tree: by the row's wood (`wood`, pipeline/row/wood.py RowWood: the leader its
+    branch connects to) where given and it can tell, else the tree whose trunk is nearest (nearest_tree)."""
+    if wood is None or not symptoms:
+        return [replace(s, tree_id=nearest_tree(s.position_m[:2], trunks), assigned_by="nearest trunk")
+                for s in symptoms]
+    got = wood.assign(np.array([s.position_m for s in symptoms]), trunks)
+    return [replace(s, tree_id=a.tree_id, assigned_by=a.by) for s, a in zip(symptoms, got)]
 
 
 def label_with_gt(symptoms: list[RowSymptom], markers: list[RowMarker], radius_m: float) -> list[RowSymptom]:
@@ -172,5 +224,5 @@ def score_tree(tree_id: str, symptoms: list[RowSymptom], markers: list[RowMarker
     return TreeScore(tree_id, per, mean, wrong, near)
 
 
-__all__ = ["CLASS_NAMES", "RowMarker", "RowSymptom", "TreeScore", "assign_to_trees", "label_with_gt",
-           "merge_across_stops", "nearest_tree", "read_tree_symptoms", "score_tree"]
+__all__ = ["CLASS_NAMES", "RELOCALIZATION_SIGMA_M", "RELOCALIZATION_YAW_SIGMA_RAD", "SYMPTOM_SIGMA_M", "RowMarker", "RowSymptom", "TreeScore", "assign_to_trees", "label_with_gt",
+           "merge_across_stops", "nearest_tree", "read_tree_symptoms", "row_covariance", "row_sigma", "score_tree"]

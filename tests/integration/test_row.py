@@ -181,9 +181,11 @@ def test_outputs_agree_with_each_other_and_with_the_trees(visits):
         # the tree's own map holds at least what the row assigned it from that stop (merging only removes)
         own = _rows(first / "trees" / tid / "symptoms.csv")
         assert sum(s["stop"] == tid for s in sym) <= len(own)
-    for s in sym:   # each symptom on the tree whose trunk is nearest, row frame
+    for s in sym:   # each symptom on its tree by the wood (pipeline/row/wood.py), else on the nearest trunk's
         x, y = float(s["x_m"]), float(s["y_m"])
-        assert s["tree_id"] == min(trunks, key=lambda t: math.hypot(x - trunks[t], y))
+        assert s["assigned_by"] in ("wood", "nearest trunk") and s["tree_id"] in trunks
+        if s["assigned_by"] == "nearest trunk":
+            assert s["tree_id"] == min(trunks, key=lambda t: math.hypot(x - trunks[t], y))
         assert s["simulated"] == "true" and float(s["along_row_m"]) == pytest.approx(x, abs=1e-3)
     # odometry drifted 5 % over the drive to tree 2; the trunk marker put it back within 2 cm (SIMULATED truth)
     t2 = trees["T02"]

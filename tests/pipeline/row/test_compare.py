@@ -44,3 +44,22 @@ def test_read_row_symptoms(tmp_path):
                  "T2,1,1.0,0.1,1.2,0.5,3,T1,4,T1;T2,T2/7,1\n")
     (s,) = read_row_symptoms(f)
     assert s.tree_id == "T2" and s.stop == "T1" and s.seen_from == ("T1", "T2") and s.gt == "T2/7" and s.class_id == 1
+
+
+def test_the_gate_follows_the_symptoms_uncertainty():
+    # 6 cm apart: inside radius_m, but 4 sigma with 1 cm per axis each side; within the gate at 2 cm
+    tight = [RowSymptom(0, (1.0, 0, 1), 0.7, 3, "T1", 1, "T1", sigma_m=(0.01,) * 3)]
+    moved = [RowSymptom(0, (1.06, 0, 1), 0.7, 3, "T1", 1, "T1", sigma_m=(0.01,) * 3)]
+    assert sorted(c.status for c in compare_visits(tight, moved)) == ["gone", "new"]
+    assert [c.status for c in compare_visits(tight, moved, extra_sigma_m=0.02)] == ["persisting"]
+    loose = [RowSymptom(0, (1.06, 0, 1), 0.7, 3, "T1", 1, "T1", sigma_m=(0.025,) * 3)]
+    assert [c.status for c in compare_visits(tight, loose)] == ["persisting"]
+
+
+def test_the_assignment_is_globally_optimal_not_greedy():
+    # the whole visit 4 cm off: nearest-first would pair now[0] with before[1] (1 cm) and leave now[1] 9 cm from
+    # before[0], beyond radius_m: one persisting, a false new and a false gone; the optimum pairs both at 4 cm
+    before = [sym(0, (0.00, 0, 1), n=1), sym(0, (0.05, 0, 1), n=2)]
+    now = [sym(0, (0.04, 0, 1), n=1), sym(0, (0.09, 0, 1), n=2)]
+    pers = [c for c in compare_visits(before, now, radius_m=0.06, extra_sigma_m=0.02) if c.status == "persisting"]
+    assert sorted((c.before.number, c.now.number) for c in pers) == [(1, 1), (2, 2)]

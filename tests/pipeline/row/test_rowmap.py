@@ -1,4 +1,5 @@
-"""The row map: merging across stops, assignment to the nearest trunk, the per-tree score."""
+"""The row map: merging across stops (the instance layer's association), assignment to the nearest trunk
+(the fallback), the per-tree score. Assignment by the wood: tests/pipeline/row/test_wood.py."""
 import csv
 
 import numpy as np
@@ -21,19 +22,33 @@ def test_a_symptom_seen_from_two_stops_is_one():
     merged = merge_across_stops([a, b])
     assert len(merged) == 1
     m = merged[0]
-    assert m.stop == "T2" and set(m.seen_from) == {"T1", "T2"}
-    assert m.position_m[0] == pytest.approx((0.46 * 2 + 0.48 * 4) / 6)
+    assert m.stop == "T2" and m.seen_from == ("T2", "T1")
+    # the instance layer's information-weighted mean (equal covariances: the plain mean), its covariance halved
+    assert m.position_m[0] == pytest.approx(0.47)
+    assert m.sigma_m[0] == pytest.approx(a.sigma_m[0] / np.sqrt(2))
 
 
-def test_two_symptoms_of_one_stop_stay_two_and_classes_never_merge():
+def test_two_symptoms_of_one_stop_stay_two_and_another_class_joins_only_very_close():
     a = s(0, 0.40, 0.1, 1.2, "T1", number=1)
     b = s(0, 0.42, 0.1, 1.2, "T1", number=2)         # that tree's map separated them
-    c = s(1, 0.41, 0.1, 1.2, "T2")                    # another class at the same place
+    c = s(1, 0.47, 0.1, 1.2, "T2")                    # another class 5 cm away: beyond cross_class_gate_m
     assert len(merge_across_stops([a, b, c])) == 3
+    # another class 1 cm away from another stop: one symptom (the detector confused the class in one map)
+    d = s(1, 0.41, 0.1, 1.2, "T2", views=1)
+    got = merge_across_stops([a, d])
+    assert len(got) == 1 and set(got[0].seen_from) == {"T1", "T2"}
 
 
 def test_far_apart_symptoms_of_two_stops_stay_apart():
     assert len(merge_across_stops([s(0, 0.40, 0.1, 1.2, "T1"), s(0, 0.50, 0.1, 1.2, "T2")])) == 2
+
+
+def test_two_stops_seeing_two_close_symptoms_pair_them_one_to_one():
+    # two crooks 5 cm apart, each seen from both stops with a 1 cm offset: two symptoms, not one or three
+    got = merge_across_stops([s(0, 0.40, 0.1, 1.2, "T1"), s(0, 0.45, 0.1, 1.2, "T1", number=2),
+                              s(0, 0.41, 0.1, 1.2, "T2"), s(0, 0.46, 0.1, 1.2, "T2", number=2)])
+    assert len(got) == 2 and all(set(g.seen_from) == {"T1", "T2"} for g in got)
+    assert sorted(round(g.position_m[0], 3) for g in got) == [0.405, 0.455]
 
 
 def test_assignment_to_the_nearest_trunk():

@@ -1,0 +1,74 @@
+"""Assignment by the row's wood (pipeline/row/wood.py) on synthetic rows whose branches reach over the
+midpoint to the neighbour: each symptom goes to the tree its branch connects to, and a symptom seen from two
+stops is one symptom of that tree (no double count, no wrong tree)."""
+import numpy as np
+import pytest
+
+from pipeline.row.frame import Pose2
+from pipeline.row.rowmap import (RowMarker, RowSymptom, assign_to_trees, label_with_gt, merge_across_stops,
+                                 nearest_tree, score_tree)
+from pipeline.row.wood import RowWood
+
+TRUNKS = {"T1": (0.0, 0.0), "T2": (0.8, 0.0)}
+# T2's scaffold reaches 0.6 m back over T1's side of the midpoint (x = 0.4); T1's reaches 0.5 m toward T2,
+# passing 0.3 m from T2's
+T2_TIP = (0.2, 0.15, 1.2)
+T1_TIP = (0.5, -0.2, 0.9)
+
+
+def segment(a, b, step=0.01):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    n = int(np.ceil(np.linalg.norm(b - a) / step)) + 1
+    return a + np.linspace(0, 1, n)[:, None] * (b - a)
+
+
+@pytest.fixture(scope="module")
+def wood():
+    w = RowWood(resolution_m=0.04)
+    for x in (0.0, 0.8):
+        w.add_points(segment((x, 0, 0.0), (x, 0, 1.8)))        # the leader (below 0.1 m: ground, left out)
+    w.add_points(segment((0.8, 0, 1.0), T2_TIP))
+    w.add_points(segment((0.0, 0, 0.8), T1_TIP))
+    w.add_points(segment((0.8, 0, 0.6), (1.2, 0.1, 0.65)))     # another T2 scaffold, away from T1
+    return w
+
+
+def test_a_branch_past_the_midpoint_keeps_its_tree(wood):
+    assert nearest_tree(T2_TIP[:2], TRUNKS) == "T1" and nearest_tree(T1_TIP[:2], TRUNKS) == "T2"
+    got = wood.assign(np.array([T2_TIP, T1_TIP, (1.15, 0.1, 0.66)]), TRUNKS)
+    assert [a.tree_id for a in got] == ["T2", "T1", "T2"] and all(a.by == "wood" for a in got)
+    # the path along T2's scaffold from its leader: about the scaffold's length
+    assert got[0].path_m == pytest.approx(np.linalg.norm(np.subtract(T2_TIP, (0.8, 0, 1.0))), abs=0.1)
+
+
+def test_a_symptom_off_the_mapped_wood_falls_back_to_the_nearest_trunk(wood):
+    (a,) = wood.assign(np.array([(0.3, 0.5, 1.5)]), TRUNKS)
+    assert (a.tree_id, a.by, a.path_m) == ("T1", "nearest trunk", None)
+
+
+def test_wood_from_a_tree_map_in_its_stop_frame():
+    class Grid:   # the one method RowWood reads of a SemanticOccupancyGrid
+        def occupied_voxel_centers(self):
+            return segment((0.0, -1.0, 0.2), (0.0, -1.0, 1.5))
+
+    w = RowWood()
+    w.add_map(Grid(), Pose2(0.8, 1.0, 0.0))                  # the stop 1 m in front of the trunk at x = 0.8
+    (a,) = w.assign(np.array([(0.8, 0.02, 1.0)]), TRUNKS)
+    assert a.tree_id == "T2" and a.by == "wood"
+
+
+def test_a_symptom_on_the_neighbours_branch_seen_from_two_stops_is_one_symptom_of_that_tree(wood):
+    def sym(p, stop, n):
+        return RowSymptom(1, tuple(p), 0.8, 3, stop, n, seen_from=(stop,))
+
+    # T2's tip canker seen from T1's stop (near it) and from T2's, 1.5 cm apart; T1's tip canker from T1's only
+    found = [sym(T2_TIP, "T1", 1), sym(np.add(T2_TIP, (0.015, 0, 0)), "T2", 1), sym(T1_TIP, "T1", 2)]
+    markers = [RowMarker("T2", 4, 1, T2_TIP), RowMarker("T1", 2, 1, T1_TIP)]
+    rows = label_with_gt(assign_to_trees(merge_across_stops(found), TRUNKS, wood), markers, 0.1)
+    assert len(rows) == 2
+    for tid in TRUNKS:
+        sc = score_tree(tid, rows, markers, 0.1)
+        assert (sc.wrong_tree, sc.double_counted, sc.mean_f1) == (0, 0, 1.0)
+    # by the nearest trunk both would have gone to the wrong tree
+    naive = label_with_gt(assign_to_trees(merge_across_stops(found), TRUNKS), markers, 0.1)
+    assert sum(score_tree(t, naive, markers, 0.1).wrong_tree for t in TRUNKS) == 2
