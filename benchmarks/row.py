@@ -2,16 +2,25 @@
 re-localization error under odometry drift, robot time per tree and trees per hour, double counting and wrong
 trees, and revisit matching across two visits.
 
-``python -m benchmarks row [--trees 5] [--views 6] [--width 320 --height 240] [--drift 0.05] [--no-alone]``
+``python -m benchmarks row [--trees 5] [--views 6] [--width 320 --height 240] [--drift 0.05] [--no-alone]
+[--out DIR] [--rescore DIR] [--reloc-errors 0 1 2 3 5] [--draws 20]``
 
 1. visit 1: `blightscout row` (blightscout/row.py) on the default SIMULATED row (benchmark trees 1-5, then
    random trees; spacing 0.8-1.2 m, neighbours overlapping), the SIMULATED Husky with `--drift` odometry scale
    error, the SIMULATED arm (motion time = the planned trajectories' durations, Ruckig at the xArm's limits);
 2. each tree alone: `blightscout inspect` of that simulated tree with a fixed, perfect base (the paper's set-up),
-   same views, planner and seed; its symptoms are scored exactly like the row's (strict one-to-one F1 within
-   [evaluation] radius_m against the tree's own markers, pipeline/row/rowmap.py score_tree);
+   same views, planner and seed; the per-tree F1 loss (alone - row) is paired: both runs scored against the
+   tree's own markers with the strict one-to-one matching within [evaluation] radius_m, and its 95 % interval
+   a paired bootstrap over the tree's markers and false detections (pipeline/row/evaluation.py); the worst and
+   the mean over the trees with their intervals (trees fixed);
 3. visit 2: the same row again with another drift (`--drift2`) and marker-noise seed, compared with visit 1
-   (changes.csv); a symptom pair is matched correctly when both sides carry the same SIMULATED marker.
+   (pipeline/row/compare.py); revisit matching scored against the SIMULATED markers (each labelled symptom's
+   new / gone / persisting status and partner; precision/recall per status), as run and with `--reloc-errors`
+   cm of re-localization error per stop added to visit 2 (`--draws` draws each), the gate at the symptoms'
+   own uncertainty and widened by the added error.
+
+`--rescore DIR` runs nothing: it rewrites the row outputs of the visits an earlier `--out DIR` kept with this
+checkout's row map and prints the tables again (trees per hour and wall time need the run itself).
 
 Robot time per tree = stow + drive + localize + the inspection's phases (capture, perception, mapping,
 evaluation, planning: measured compute on this machine; motion: planned arm time). Trees per hour =
@@ -53,10 +62,9 @@ def _visit(args, out: Path, name: str, seed: int, drift: float, compare: Path | 
     return d, res, run, time.monotonic() - t0
 
 
-def _alone(args, out: Path, tree, k: int, run) -> float | None:
-    """F1 of the tree inspected alone with a perfect base, scored like the row's."""
+def _alone(args, out: Path, tree, k: int, run) -> Path | None:
+    """The tree inspected alone with a perfect base (same views, planner, seed); its run directory."""
     from blightscout.app import run_inspection
-    from pipeline.row.rowmap import RowMarker, assign_to_trees, read_tree_symptoms, score_tree
 
     kind, _, arg = tree.sim.partition(":")
     sim = {"tree": int(arg)} if kind == "benchmark" else {"tree": 0, "seed": int(arg)}
@@ -64,13 +72,83 @@ def _alone(args, out: Path, tree, k: int, run) -> float | None:
     d = out / f"alone-{tree.tree_id}"
     d.mkdir(parents=True)
     res = run_inspection(cfg, d, progress=False)
-    if res.state not in ("completed", "stopped"):
-        return None
-    stop = run.stop_of(k)
-    found = assign_to_trees(read_tree_symptoms(d / "symptoms.csv", tree.tree_id, stop), {tree.tree_id: tree.trunk_row_xy})
-    t = run.sim_row.trees[k]
-    markers = [RowMarker(tree.tree_id, int(m), int(c), tuple(float(v) for v in p)) for m, c, p in t.markers_row]
-    return score_tree(tree.tree_id, found, markers, cfg.evaluation.radius_m).mean_f1
+    return d if res.state in ("completed", "stopped") else None
+
+
+def _markers(run) -> list:
+    from pipeline.row.rowmap import RowMarker
+
+    return [RowMarker(t.tree_id, int(m), int(c), tuple(float(v) for v in p))
+            for t in run.sim_row.trees for m, c, p in t.markers_row]
+
+
+def _loss(args, out: Path, run, d1: Path):
+    """The paired per-tree F1 loss (pipeline/row/evaluation.py) of visit 1 vs the trees alone."""
+    from pipeline.row.compare import read_row_symptoms
+    from pipeline.row.evaluation import loss_summary, tree_units
+    from pipeline.row.rowmap import read_tree_symptoms
+
+    markers = _markers(run)
+    row = read_row_symptoms(d1 / "symptoms.csv")
+    units = {}
+    for k, t in enumerate(run.plan.trees):
+        a = out / f"alone-{t.tree_id}" / "symptoms.csv"
+        if not a.exists():
+            continue
+        alone = read_tree_symptoms(a, t.tree_id, run.stop_of(k))
+        units[t.tree_id] = tree_units([s for s in row if s.tree_id == t.tree_id], alone,
+                                      [m for m in markers if m.tree_id == t.tree_id], args.radius)
+    return loss_summary(units) if units else None
+
+
+def _revisit(args, d1: Path, d2: Path) -> list[list[str]]:
+    """Revisit matching vs SIMULATED truth at several re-localization errors added to visit 2 (per stop,
+    pipeline/row/evaluation.py perturb_stops), the gate at the symptoms' own uncertainty and widened to the
+    added error."""
+    import numpy as np
+
+    from blightscout.row import RowJournal
+    from pipeline.row.compare import compare_visits, read_row_symptoms
+    from pipeline.row.evaluation import perturb_stops, score_changes
+    from pipeline.row.rowmap import RELOCALIZATION_YAW_SIGMA_RAD
+
+    s1, s2 = read_row_symptoms(d1 / "symptoms.csv"), read_row_symptoms(d2 / "symptoms.csv")
+    stops = {r["tree_id"]: tuple(r["localized_row"][:2]) for r in RowJournal(d2).records() if r.get("event") == "stop"}
+    rows = []
+    for e_cm in args.reloc_errors:
+        e = e_cm / 100.0
+        for gate in ("own", "widened"):
+            if e == 0 and gate == "widened":
+                continue
+            extra = 0.0 if gate == "own" else e / np.sqrt(2)
+            draws = 1 if e == 0 else args.draws
+            rng = np.random.default_rng(7)
+            share, pr = [], {k: [[], []] for k in ("new", "gone", "persisting")}
+            for _ in range(draws):
+                now = s2 if e == 0 else perturb_stops(s2, stops, e, rng, RELOCALIZATION_YAW_SIGMA_RAD)
+                sc = score_changes(compare_visits(s1, now, args.radius, extra_sigma_m=extra), s1, now)
+                share.append(sc.share_correct)
+                for k in pr:
+                    pr[k][0].append(sc.precision(k))
+                    pr[k][1].append(sc.recall(k))
+
+            def m(v):
+                v = [x for x in v if x is not None]
+                return f"{np.mean(v):.2f}" if v else ""
+
+            rows.append([f"{e_cm:g}", "symptoms' own" if gate == "own" else f"+{extra * 100:.1f} cm/axis",
+                         str(draws), f"{100 * np.mean(share):.1f}", f"{100 * np.min(share):.1f}",
+                         *(f"{m(pr[k][0])}/{m(pr[k][1])}" for k in ("persisting", "new", "gone"))])
+    return rows, sc.labelled
+
+
+def _rescore_outputs(run, d: Path, compare: Path | None, args) -> None:
+    """Rewrite a kept visit's row outputs with this checkout's row map (its journal and trees are kept)."""
+    from blightscout.row import RowJournal
+    from pipeline.row.outputs import write_row_outputs
+
+    write_row_outputs(d, run.plan, RowJournal(d).records(), _markers(run), compare, simulated=True,
+                      state="completed", reason="rescored", radius_m=args.radius)
 
 
 def main(argv: list[str]) -> None:
@@ -85,74 +163,83 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--drift2", type=float, default=0.03, help="odometry scale error of visit 2 (default 3 %%)")
     ap.add_argument("--no-alone", action="store_true", help="skip the trees alone (no F1 loss figure)")
     ap.add_argument("--out", help="keep the runs here (default: a temporary directory)")
+    ap.add_argument("--rescore", metavar="OUT", help="do not run: score the runs an earlier --out kept (visit1, "
+                    "alone-*, visit2) with this checkout's row map, comparison and scoring")
+    ap.add_argument("--reloc-errors", type=float, nargs="+", default=[0, 1, 2, 3, 5], metavar="CM",
+                    help="re-localization errors (cm, rms in the plane, per stop) added to visit 2 for the "
+                         "revisit-matching table (default: 0 1 2 3 5)")
+    ap.add_argument("--draws", type=int, default=20, help="random draws per added error (default 20)")
     args = ap.parse_args(argv)
+    from blightscout.config import load_config
+
+    args.radius = load_config(None, {}).evaluation.radius_m
 
     tmp = None
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="bench-row-")
-        out = Path(tmp.name)
-    d1, r1, run1, wall1 = _visit(args, out, "visit1", 0, args.drift, None)
-    trees = {r["tree_id"]: r for r in csv.DictReader((d1 / "trees.csv").open())}
-    alone: dict[str, float | None] = {}
-    if not args.no_alone:
-        for k, t in enumerate(run1.plan.trees):
-            alone[t.tree_id] = _alone(args, out, t, k, run1)
-    d2, r2, run2, wall2 = _visit(args, out, "visit2", 1, args.drift2, d1)
+    wall1 = wall2 = None
+    if args.rescore:
+        from blightscout.row import RowRun, default_plan
 
-    rows, losses = [], []
+        out = Path(args.rescore)
+        d1, d2 = out / "visit1", out / "visit2"
+        run1 = RowRun(_cfg(args), d1, default_plan(args.trees, 0), args.views)
+        run1.build_sim_row()
+        _rescore_outputs(run1, d1, None, args)
+        _rescore_outputs(run1, d2, d1, args)
+        r1 = None
+    else:
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+        else:
+            tmp = tempfile.TemporaryDirectory(prefix="bench-row-")
+            out = Path(tmp.name)
+        d1, r1, run1, wall1 = _visit(args, out, "visit1", 0, args.drift, None)
+        if not args.no_alone:
+            for k, t in enumerate(run1.plan.trees):
+                _alone(args, out, t, k, run1)
+        d2, r2, run2, wall2 = _visit(args, out, "visit2", 1, args.drift2, d1)
+    trees = {r["tree_id"]: r for r in csv.DictReader((d1 / "trees.csv").open())}
+    loss = None if args.no_alone else _loss(args, out, run1, d1)
+
+    rows = []
     for t in run1.plan.trees:
         r = trees[t.tree_id]
-        f1 = float(r["f1"]) if r["f1"] else None
-        a = alone.get(t.tree_id)
-        loss = None if f1 is None or a is None else a - f1
-        if loss is not None:
-            losses.append(loss)
-        rows.append([t.tree_id, t.sim, f"{t.x_m:.2f}", r["views"], "" if f1 is None else f"{f1:.3f}",
-                     "" if a is None else f"{a:.3f}", "" if loss is None else f"{loss:+.3f}", r["wrong_tree"],
+        lt = loss.per_tree.get(t.tree_id) if loss else None
+        rows.append([t.tree_id, t.sim, f"{t.x_m:.2f}", r["views"], "" if lt is None else f"{lt[0]:.3f}",
+                     "" if lt is None else f"{lt[1]:.3f}",
+                     "" if lt is None else f"{lt[2]:+.3f} [{lt[3][0]:+.2f}, {lt[3][1]:+.2f}]", r["wrong_tree"],
                      r["double_counted"], f"{float(r['odom_error_m']) * 100:.1f}",
                      f"{float(r['relocalization_error_m']) * 100:.2f}", r["robot_s"], r["arm_motion_s"],
                      r["drive_s"], r["compute_s"]])
     print_table(f"SIMULATED row: {args.trees} trees x {args.views} views, {args.planner} planner, "
                 f"{args.width}x{args.height}, odometry drift {args.drift * 100:.0f} %",
-                ["tree", "sim", "x m", "views", "F1 row", "F1 alone", "loss", "wrong tree", "double", "odom err cm",
-                 "reloc err cm", "robot s", "arm s", "drive s", "compute s"], rows)
-    # revisit matching: pairs whose SIMULATED markers agree
-    ch = list(csv.DictReader((d2 / "changes.csv").open()))
-    s1 = {r["gt_marker"]: r for r in csv.DictReader((d1 / "symptoms.csv").open()) if r["gt_marker"]}
-    s2 = {r["gt_marker"]: r for r in csv.DictReader((d2 / "symptoms.csv").open()) if r["gt_marker"]}
-    both = set(s1) & set(s2)
-
-    def key(rows_, x, y, z):
-        for g, r in rows_.items():
-            if (r["x_m"], r["y_m"], r["z_m"]) == (x, y, z):
-                return g
-        return None
-
-    right = wrong = 0
-    for c in ch:
-        if c["status"] != "persisting":
-            continue
-        g2 = key(s2, f"{float(c['x_m']):.4f}", f"{float(c['y_m']):.4f}", f"{float(c['z_m']):.4f}")
-        g1 = key(s1, f"{float(c['earlier_x_m']):.4f}", f"{float(c['earlier_y_m']):.4f}", f"{float(c['earlier_z_m']):.4f}")
-        if g1 and g2:
-            right += g1 == g2
-            wrong += g1 != g2
-    total = len(both) + wrong
+                ["tree", "sim", "x m", "views", "F1 row", "F1 alone", "loss [95 % CI]", "wrong tree", "double",
+                 "odom err cm", "reloc err cm", "robot s", "arm s", "drive s", "compute s"], rows)
+    rev, labelled = _revisit(args, d1, d2)
+    print()
+    print_table(f"revisit matching vs SIMULATED truth ({labelled} labelled symptoms in the two visits; visit 2 "
+                f"with {args.drift2 * 100:.0f} % drift, its own re-localization plus the added error per stop)",
+                ["added reloc err cm", "gate", "draws", "status right %", "worst draw %", "persisting P/R",
+                 "new P/R", "gone P/R"], rev)
     reloc = [float(r["relocalization_error_m"]) for r in trees.values() if r["relocalization_error_m"]]
     print()
-    print(f"trees per hour {r1.trees_per_hour:.0f}" if r1.trees_per_hour else "trees per hour n/a")
-    print(f"worst per-tree F1 loss vs the tree alone {max(losses):+.3f}" if losses else
-          "worst per-tree F1 loss vs the tree alone n/a (--no-alone)")
+    if r1 is not None:
+        print(f"trees per hour {r1.trees_per_hour:.0f}" if r1.trees_per_hour else "trees per hour n/a")
+    if loss:
+        print(f"worst per-tree F1 loss vs the tree alone {loss.worst:+.3f} ({loss.worst_tree}; 95 % CI of the worst "
+              f"[{loss.worst_ci[0]:+.3f}, {loss.worst_ci[1]:+.3f}]), mean {loss.mean:+.3f} "
+              f"[{loss.mean_ci[0]:+.3f}, {loss.mean_ci[1]:+.3f}] (paired bootstrap over each tree's markers and "
+              "false detections, trees fixed)")
+    else:
+        print("worst per-tree F1 loss vs the tree alone n/a (--no-alone)")
     print(f"re-localization error max {max(reloc) * 100:.2f} cm, mean {sum(reloc) / len(reloc) * 100:.2f} cm "
           f"(odometry scale error {args.drift * 100:.0f} %)" if reloc else "re-localization error n/a")
     print(f"symptoms assigned to the wrong tree {sum(int(r['wrong_tree'] or 0) for r in trees.values())}, "
           f"markers double counted {sum(int(r['double_counted'] or 0) for r in trees.values())}")
-    print(f"revisit matching correct {right}/{total} = {100.0 * right / total:.0f} % "
-          f"(visit 2 with {args.drift2 * 100:.0f} % drift; {wrong} wrong pairs)" if total else "revisit matching n/a")
-    print(f"wall time: visit 1 {wall1:.0f} s, visit 2 {wall2:.0f} s; runs in {out}")
+    print(f"revisit matching correct {rev[0][3]} % (labelled symptoms whose new/gone/persisting status and "
+          f"partner are right; visit 2 as run)")
+    if wall1 is not None:
+        print(f"wall time: visit 1 {wall1:.0f} s, visit 2 {wall2:.0f} s; runs in {out}")
     if tmp is not None:
         tmp.cleanup()
 
