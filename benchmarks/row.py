@@ -208,12 +208,12 @@ def main(argv: list[str]) -> None:
         rows.append([t.tree_id, t.sim, f"{t.x_m:.2f}", r["views"], "" if lt is None else f"{lt[0]:.3f}",
                      "" if lt is None else f"{lt[1]:.3f}",
                      "" if lt is None else f"{lt[2]:+.3f} [{lt[3][0]:+.2f}, {lt[3][1]:+.2f}]", r["wrong_tree"],
-                     r["double_counted"], f"{float(r['odom_error_m']) * 100:.1f}",
+                     f"{r['double_counted']}/{r.get('double_in_tree_map', '')}", f"{float(r['odom_error_m']) * 100:.1f}",
                      f"{float(r['relocalization_error_m']) * 100:.2f}", r["robot_s"], r["arm_motion_s"],
                      r["drive_s"], r["compute_s"]])
     print_table(f"SIMULATED row: {args.trees} trees x {args.views} views, {args.planner} planner, "
                 f"{args.width}x{args.height}, odometry drift {args.drift * 100:.0f} %",
-                ["tree", "sim", "x m", "views", "F1 row", "F1 alone", "loss [95 % CI]", "wrong tree", "double",
+                ["tree", "sim", "x m", "views", "F1 row", "F1 alone", "loss [95 % CI]", "wrong tree", "double stops/map",
                  "odom err cm", "reloc err cm", "robot s", "arm s", "drive s", "compute s"], rows)
     rev, labelled = _revisit(args, d1, d2)
     print()
@@ -235,7 +235,8 @@ def main(argv: list[str]) -> None:
     print(f"re-localization error max {max(reloc) * 100:.2f} cm, mean {sum(reloc) / len(reloc) * 100:.2f} cm "
           f"(odometry scale error {args.drift * 100:.0f} %)" if reloc else "re-localization error n/a")
     print(f"symptoms assigned to the wrong tree {sum(int(r['wrong_tree'] or 0) for r in trees.values())}, "
-          f"markers double counted {sum(int(r['double_counted'] or 0) for r in trees.values())}")
+          f"markers double counted across stops {sum(int(r['double_counted'] or 0) for r in trees.values())} "
+          f"(and split within one tree's map {sum(int(r.get('double_in_tree_map') or 0) for r in trees.values())})")
     print(f"revisit matching correct {rev[0][3]} % (labelled symptoms whose new/gone/persisting status and "
           f"partner are right; visit 2 as run)")
     if wall1 is not None:

@@ -5,7 +5,8 @@
   around the trunk, distance from the trunk, class, confidence, views, which stops saw it, how its tree was
   decided (assigned_by: "wood" along its branch, or "nearest trunk"), its position's 1-sigma per axis;
 - ``trees.csv``: one row per tree: symptoms by class, views, seconds (stow, drive, localize, arm motion,
-  compute, robot time), odometry and (SIMULATED) re-localization error, SIMULATED F1 of the row map;
+  compute, robot time), odometry and (SIMULATED) re-localization error, SIMULATED F1 of the row map, its
+  symptoms of other trees, markers counted twice across stops and split within one tree map;
 - ``changes.csv`` (with an earlier visit): pipeline/row/compare.py;
 - ``report.html``: pipeline/row/report.py.
 
@@ -34,7 +35,7 @@ SYMPTOM_COLUMNS = ["tree_id", "number", "class_name", "along_row_m", "height_m",
 TREE_COLUMNS = ["tree_id", "x_m", "sim", "state", "views", "symptoms", "shepherds_crooks", "cankers",
                 "leader_cankers", "robot_s", "stow_s", "drive_s", "localize_s", "arm_motion_s", "compute_s", "wall_s",
                 "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
-                "double_counted", "tree_map_f1", "report"]
+                "double_counted", "double_in_tree_map", "tree_map_f1", "report"]
 LEADER_RADIUS_M = 0.06   # a symptom this close to the trunk's axis is "on the leader"
 
 
@@ -161,6 +162,7 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
                    "f1_canker": "" if score is None or 1 not in score.f1_by_class else f"{score.f1_by_class[1]:.3f}",
                    "wrong_tree": "" if score is None else score.wrong_tree,
                    "double_counted": "" if score is None else score.double_counted,
+                   "double_in_tree_map": "" if score is None else score.double_in_tree_map,
                    "tree_map_f1": _f(tr.get("tree_map_f1"), 3),
                    "report": rep if (row_dir / rep).exists() else ""}
             tree_rows.append(row)

@@ -190,14 +190,18 @@ def label_with_gt(symptoms: list[RowSymptom], markers: list[RowMarker], radius_m
 @dataclass(frozen=True)
 class TreeScore:
     """SIMULATED evaluation of one tree of the row map: strict (one-to-one) F1 per class and their mean, the
-    symptoms assigned to the tree that belong to another tree (wrong tree) and markers of the tree matched by
-    more than one symptom of the row map (double counted)."""
+    symptoms assigned to the tree that belong to another tree (wrong tree), markers of the tree counted more
+    than once by the row (double counted: a second same-class symptom within radius_m found from another
+    stop's map, i.e. one the merge across stops should have joined) and extra same-class symptoms within
+    radius_m found in the same tree map (double_in_tree_map: that tree's map split the symptom; the tree
+    inspected alone would show the same)."""
 
     tree_id: str
     f1_by_class: dict[int, float]
     mean_f1: float
     wrong_tree: int
     double_counted: int
+    double_in_tree_map: int = 0
 
 
 def score_tree(tree_id: str, symptoms: list[RowSymptom], markers: list[RowMarker], radius_m: float) -> TreeScore:
@@ -216,12 +220,13 @@ def score_tree(tree_id: str, symptoms: list[RowSymptom], markers: list[RowMarker
            or any(s.class_id == c for s in mine)}
     mean = float(np.mean(list(per.values()))) if per else 1.0
     wrong = sum(1 for s in mine if s.gt and not s.gt.startswith(tree_id + "/"))
-    near = 0
+    near = same_map = 0
     for m in gt_markers:
-        n = sum(1 for s in symptoms if s.class_id == m.class_id
-                and math.dist(s.position_m, m.position_m) <= radius_m)
-        near += max(n - 1, 0)
-    return TreeScore(tree_id, per, mean, wrong, near)
+        close = [s for s in symptoms if s.class_id == m.class_id and math.dist(s.position_m, m.position_m) <= radius_m]
+        stops = {s.stop for s in close}
+        near += max(len(stops) - 1, 0)
+        same_map += len(close) - len(stops)
+    return TreeScore(tree_id, per, mean, wrong, near, same_map)
 
 
 __all__ = ["CLASS_NAMES", "RELOCALIZATION_SIGMA_M", "RELOCALIZATION_YAW_SIGMA_RAD", "SYMPTOM_SIGMA_M", "RowMarker", "RowSymptom", "TreeScore", "assign_to_trees", "label_with_gt",

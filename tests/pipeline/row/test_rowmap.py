@@ -88,3 +88,10 @@ def test_read_tree_symptoms_moves_the_footprint_frame_into_the_row(tmp_path):
     base = Pose2(2.0, 1.0, 0.0)
     got = read_tree_symptoms(f, "T3", base)
     assert np.allclose(got[0].position_m, (2.1, 0.0, 1.2)) and got[0].stop == "T3" and got[0].views == 4
+
+
+def test_a_symptom_split_in_one_tree_map_is_not_a_double_count_across_stops():
+    markers = [RowMarker("T1", 1, 1, (0.0, 0.02, 0.8))]
+    found = [s(1, 0.0, 0.02, 0.81, "T1"), s(1, 0.0, 0.08, 0.8, "T1", number=2)]   # one map, two clusters
+    t1 = score_tree("T1", assign_to_trees(found, {"T1": (0.0, 0.0)}), markers, 0.1)
+    assert (t1.double_counted, t1.double_in_tree_map) == (0, 1)
