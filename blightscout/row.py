@@ -34,7 +34,6 @@ import contextlib
 import dataclasses
 import json
 import logging
-import math
 import os
 import threading
 import time
@@ -46,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from blightscout.config import AppConfig
-from pipeline.row.frame import Pose2, localize_from_landmark, odom_correction, stop_pose
+from pipeline.row.frame import Pose2, localize_from_landmark, map_odom, odom_correction, stop_pose
 from pipeline.row.stops import RowPlan, TreeStop
 
 log = logging.getLogger(__name__)
@@ -149,25 +148,6 @@ def _tree_config(cfg: AppConfig, views: int, hub: str, tree_id: str) -> AppConfi
     # --ros2: the row's own bridge mirrors every tree's topics from the row's bus, one ROS node for the whole row
     sections["ros2"] = dataclasses.replace(cfg.ros2, enabled=False)
     return AppConfig(sections, cfg.source, cfg.base)
-
-
-#: --ros2: the base's odometry pose as odom -> base_link on drivers/tf (so /tf), as the Husky's own driver names
-#: it (REP-105); a tree of its own beside map -> base_footprint (each tree's stop frame), at this rate
-BASE_TF_RATE_HZ = 10.0
-ODOM_FRAME, BASE_LINK = "odom", "base_link"
-
-
-def base_odom_transforms(x: float, y: float, yaw: float, stamp_ns: int) -> Any:
-    """FrameTransforms of one planar odometry pose: odom -> base_link, translation (x, y, 0) m in the odom frame,
-    rotation yaw (rad, CCW about z)."""
-    from bus import messages as m
-
-    msg = m.FrameTransforms()
-    tf = msg.transforms.add(parent_frame_id=ODOM_FRAME, child_frame_id=BASE_LINK)
-    tf.timestamp.FromNanoseconds(int(stamp_ns))
-    tf.translation.x, tf.translation.y, tf.translation.z = float(x), float(y), 0.0
-    tf.rotation.z, tf.rotation.w = math.sin(yaw / 2.0), math.cos(yaw / 2.0)
-    return msg
 
 
 def _box_in(T: Pose2, lo, hi) -> tuple[np.ndarray, np.ndarray]:
@@ -353,28 +333,19 @@ class RowRun:
 
     def _start_ros2(self, drivers: Any, node: Any, stack: contextlib.ExitStack) -> None:
         """--ros2: the inspect path's ROS 2 face (blightscout/ros2_face.py) on the row's bus for the whole row (the
-        same topics as `inspect --ros2`, every tree's included), plus the base's odometry pose as odom ->
-        base_link on drivers/tf at BASE_TF_RATE_HZ (the bridge forwards it to /tf)."""
+        same topics as `inspect --ros2`, every tree's included). The drivers node's tf (forwarded to /tf) is one
+        tree with the base: map -> odom (set_map_odom: the current stop's re-localization, `_set_map`) -> base_link
+        (odometry) -> base_footprint -> the arm -> the cameras (drivers/node.py)."""
         from blightscout import ros2_face
-        from bus import topics
 
         bridge, bthread = ros2_face.start(self.cfg, drivers.bus, ros2_face.urdf_text(self.cfg), announce=self.progress)
         stack.callback(ros2_face.stop, bridge, bthread)
-        pub = node.publisher(topics.TF)
-        done = threading.Event()
 
-        def loop() -> None:
-            while not done.wait(1.0 / BASE_TF_RATE_HZ):
-                try:
-                    p = drivers.base.state().pose
-                    if p is not None:
-                        pub.put(base_odom_transforms(p.x, p.y, p.yaw, p.stamp_ns or time.time_ns()))
-                except Exception:  # noqa: BLE001 - a missed transform is not worth stopping the row for
-                    log.debug("base tf: no odometry", exc_info=True)
-
-        thread = threading.Thread(target=loop, name="row-base-tf", daemon=True)
-        thread.start()
-        stack.callback(lambda: (done.set(), thread.join(5)))
+    def _set_map(self, stop_row: Pose2) -> None:
+        """The map frame of the tf tree is the inspection's (the stop's footprint, `stop_row` = row<-footprint, as
+        re-localized): map<-odom from the current correction row<-odom, to the drivers node's tf."""
+        mo = map_odom(stop_row, self.row_odom)
+        self.drivers.set_map_odom(mo.x, mo.y, mo.yaw)
 
     def _view_line(self, tree: TreeStop, rec: Any) -> None:
         """One compact line per committed view of a tree's inspection: `    T01 view 2/4: 6.3 s, 3 detections`
@@ -397,6 +368,7 @@ class RowRun:
             belief = Pose2.from_list(stops[-1]["localized_row"])
             truth = Pose2.from_list(stops[-1].get("sim_true_row") or stops[-1]["localized_row"])
         self.row_odom = odom_correction(belief, odom)
+        self._set_map(belief)
         self.sim_row_odom = None
         if self.cfg.mobile_base.kind == "fake":
             st = self.drivers.base_device.fake.control()
@@ -482,6 +454,7 @@ class RowRun:
             else:
                 localized, how = predicted, "odometry only (no marker detector on this setup yet)"
             self.row_odom = odom_correction(localized, odom)
+            self._set_map(localized)
             seconds["localize_s"] = time.monotonic() - t_loc
             stop_rec = dict(event="stop", tree_id=tree.tree_id, index=k, goal_row=goal_row.as_list(),
                             odom=odom.as_list(), predicted_row=predicted.as_list(), localized_row=localized.as_list(),

@@ -424,13 +424,14 @@ class HuskyBase:
             self._travelled = 0.0
             self._last_drive_pose = start
         handle: actions.GoalHandle | None = None
+        goal_id = actions.new_goal_id()
         ended = False
         v_cap = cfg.max_linear_mps * _NAV2_SPEED_MARGIN + 0.02
         w_cap = cfg.max_angular_rps * _NAV2_SPEED_MARGIN + 0.05
         try:
             try:
                 handle = nav.send_goal(nav2_goal_fields(goal, cfg.nav2_frame, time.time_ns()),
-                                       min(cfg.nav2_call_timeout_s, deadline_s))
+                                       min(cfg.nav2_call_timeout_s, deadline_s), goal_id=goal_id)
             except ServiceError as e:
                 res.fault, res.message = BaseFault.NAV_FAILED, f"Nav2 send_goal: {e}"
             else:
@@ -481,6 +482,8 @@ class HuskyBase:
         finally:   # also on Ctrl-C (KeyboardInterrupt in the wait): Nav2 must not drive on without us
             with self._lock:
                 self._moving = False
+            if handle is None and res.fault is None:   # interrupted (Ctrl-C) while Nav2 was deciding on the goal
+                handle = actions.GoalHandle(goal_id=goal_id, accepted=True, stamp_ns=0)
             if handle is not None and handle.accepted and not ended:
                 try:
                     resp = nav.cancel(handle, cfg.nav2_call_timeout_s)

@@ -12,12 +12,21 @@ With a mobile base (`base`, a drivers.base.Base), the arm and the base pass thro
 rest, and a fault of either (an e-stop, stale odometry) stops both. `self.base` is then the interlocked base:
 whatever drives it through this node (a row loop) passes the same gate as the arm's goals.
 
+The tf tree with a base is one tree, as RViz wants it (REP 105): `map -> odom -> base_link -> base_footprint ->
+link_base -> link1 ... link6 -> camera_left_optical_frame -> camera_right_optical_frame`. `odom -> base_link`
+is the base's odometry pose, `map -> odom` the correction `set_map_odom` sets (the row sets it at each
+re-localization: blightscout/row.py; until then the map frame is the footprint where the base stood when the
+node started), both on `tf` at the tf rate; `base_link -> base_footprint` (identity: the footprint is the
+base's own frame on the ground, the robot description's root) is static. Without a base the map frame is the
+fixed footprint (`map -> base_footprint`, static), as in the paper.
+
 Shutdown order (stop event, SIGINT/SIGTERM in a node process): motion first (the base, then the arm is
 stopped), then triggering stops, then every device is disconnected.
 """
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from typing import Any
@@ -55,6 +64,7 @@ class DriversNode(Node):
         self.base: Any = None                     # the interlocked base, once set up
         self.base_config = base_config or BaseConfig()
         self.interlock: Interlock | None = None
+        self.map_odom: tuple[float, float, float] | None = None   # planar map<-odom (x m, y m, yaw rad)
         self.arm, self.board, self.camera = arm, board, camera
         self.stereo_model = stereo_model
         self.description = description
@@ -120,9 +130,28 @@ class DriversNode(Node):
         return _frame_transforms(((links[i], links[i + 1], np.linalg.inv(poses[i]) @ poses[i + 1])
                                   for i in range(len(links) - 1)), stamp_ns)
 
+    def set_map_odom(self, x: float, y: float, yaw: float) -> None:
+        """map<-odom (planar: metres, radians), published as map -> odom from now on (module docstring)."""
+        self.map_odom = (float(x), float(y), float(yaw))
+
+    def base_transforms(self, stamp_ns: int | None = None) -> m.FrameTransforms | None:
+        """map -> odom and odom -> base_link from the base's newest odometry pose (None: no base, or no odometry
+        yet), stamped with the odometry's stamp (or `stamp_ns`). The first call without a correction fixes map
+        at the base's pose then (map<-odom = that pose's inverse)."""
+        st = self.base_device.state() if self.base_device is not None else None
+        p = st.pose if st is not None else None
+        if p is None:
+            return None
+        if self.map_odom is None:
+            c, s = math.cos(p.yaw), math.sin(p.yaw)
+            self.map_odom = (-(c * p.x + s * p.y), -(-s * p.x + c * p.y), -p.yaw)
+        stamp = int(stamp_ns if stamp_ns is not None else (p.stamp_ns or time.time_ns()))
+        return _frame_transforms((("map", ODOM_FRAME, planar_matrix(*self.map_odom)),
+                                  (ODOM_FRAME, BASE_LINK, planar_matrix(p.x, p.y, p.yaw))), stamp)
+
     def static_transforms(self, stamp_ns: int) -> m.FrameTransforms:
-        """The fixed part of the tree: map -> base_footprint (the same frame), base_footprint -> link_base (the
-        mount), link6 -> left optical frame (hand-eye) and left -> right optical frame: the stereo calibration's
+        """The fixed part of the tree: map -> base_footprint (the same frame; with a base: base_link ->
+        base_footprint, the base's own frame, see base_transforms), base_footprint -> link_base (the mount), link6 -> left optical frame (hand-eye) and left -> right optical frame: the stereo calibration's
         extrinsics when the node has a calibrated stereo model, else the robot description's nominal baseline."""
         rm = self.robot_model
         q0 = np.zeros(len(xarm6.JOINT_NAMES))
@@ -131,7 +160,7 @@ class DriversNode(Node):
         T_left_right = getattr(self.stereo_model, "T_left_right", None)
         if T_left_right is None:
             T_left_right = np.linalg.inv(T_left) @ rm.fk_camera_right(q0)
-        chain = (("map", ROOT_LINK, np.eye(4)),
+        chain = (("map" if self.base_device is None else BASE_LINK, ROOT_LINK, np.eye(4)),
                  (ROOT_LINK, ARM_BASE_LINK, rm.frame_pose(q0, ARM_BASE_LINK)),
                  (xarm6.FLANGE_LINK, CAMERA_LEFT_FRAME, np.linalg.inv(T_flange) @ T_left),
                  (CAMERA_LEFT_FRAME, CAMERA_RIGHT_FRAME, np.asarray(T_left_right, dtype=float)))
@@ -147,6 +176,9 @@ class DriversNode(Node):
                     next_static = time.monotonic() + self.tf_static_period_s
                 st = self.arm.read_state()
                 self._tf_pub.put(self.transforms(np.asarray(st.q, dtype=float), st.stamp_ns or time.time_ns()))
+                base_tf = self.base_transforms()
+                if base_tf is not None:
+                    self._tf_pub.put(base_tf)
             except Exception:  # noqa: BLE001 - a missed transform is not worth stopping the node for
                 log.debug("tf: no arm state", exc_info=True)
             if self.stop_event.wait(period):
@@ -185,6 +217,18 @@ class DriversNode(Node):
                 dev.disconnect()
             except Exception:  # noqa: BLE001
                 log.exception("disconnecting %r", dev)
+
+
+ODOM_FRAME, BASE_LINK = "odom", "base_link"   # REP 105 names (Clearpath's odometry: odom -> base_link)
+
+
+def planar_matrix(x: float, y: float, yaw: float) -> np.ndarray:
+    """The 4x4 transform of a planar pose: translation (x, y, 0) m, rotation yaw rad about z."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[0, 3], T[1, 3] = x, y
+    return T
 
 
 def _frame_transforms(chain, stamp_ns: int) -> m.FrameTransforms:

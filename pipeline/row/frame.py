@@ -92,4 +92,12 @@ def odom_correction(base_row: Pose2, base_odom: Pose2) -> Pose2:
     return base_row @ base_odom.inverse()
 
 
-__all__ = ["Pose2", "localize_from_landmark", "odom_correction", "stop_pose", "wrap"]
+def map_odom(stop_row: Pose2, row_odom: Pose2) -> Pose2:
+    """map<-odom for the tf tree, where map is a tree's inspection frame, the footprint of its stop as
+    re-localized (`stop_row` = row<-footprint), and `row_odom` = row<-odom the current odometry correction:
+    map<-odom = (row<-map)^-1 @ row<-odom. At the stop, map<-odom @ odom<-base = identity: the base is at the
+    origin of the inspection's map, as the inspection assumed."""
+    return stop_row.inverse() @ row_odom
+
+
+__all__ = ["Pose2", "localize_from_landmark", "map_odom", "odom_correction", "stop_pose", "wrap"]

@@ -107,7 +107,8 @@ def visits(tmp_path_factory, warm_kernels):   # warm_kernels: the row subprocess
 
 def test_a_ros2_row_is_one_ros2_node_with_the_base_on_tf(visits):
     """--ros2: the whole row is one ROS 2 node publishing inspect's topics, gone when the row ends; /tf carries
-    the base's odometry (odom -> base_link) at each stop the row journal committed."""
+    the base's odometry (odom -> base_link) at each stop the row journal committed, and map -> odom (the
+    re-localization's correction) that puts the base at the origin of each stop's map (the inspection's frame)."""
     graph = visits["ros2_graph"]
     assert len([e for e in graph if e.kind == "NN" and e.node == "blightscout"]) == 1
     pubs = {e.topic: e for e in graph if e.kind == "MP" and e.node == "blightscout"}
@@ -123,6 +124,14 @@ def test_a_ros2_row_is_one_ros2_node_with_the_base_on_tf(visits):
     for r in (r for r in stops if r["event"] == "stop"):   # the base stood there for the whole inspection
         x, y = r["odom"][:2]
         assert min(math.hypot(bx - x, by - y) for bx, by in base) < 0.01, (r["tree_id"], r["odom"])
+    from pipeline.row.frame import Pose2
+    maps = [Pose2(t.transform.translation.x, t.transform.translation.y,
+                  2.0 * math.atan2(t.transform.rotation.z, t.transform.rotation.w))
+            for msg in visits["tf"] for t in msg.transforms if t.header.frame_id == "map" and t.child_frame_id == "odom"]
+    assert maps, "no map -> odom on /tf"
+    for r in (r for r in stops if r["event"] == "stop"):   # map<-odom @ odom<-base_link = the stop's origin
+        at = [mo @ Pose2.from_list(r["odom"]) for mo in maps]
+        assert min(math.hypot(p.x, p.y) + abs(p.yaw) for p in at) < 0.01, (r["tree_id"], r["odom"])
 
 
 def test_the_row_says_what_it_is_doing(visits):
