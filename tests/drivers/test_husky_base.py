@@ -151,6 +151,8 @@ def test_connect_fails_in_one_line_without_a_platform(fake_husky):
 TWIST_STAMPED_HASH = "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64"
 ODOMETRY_HASH = "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0"
 BOOL_HASH = "RIHS01_feb91e995ff9ebd09c0cb3d2aed18b11077585839fb5db80193b62d74528f6c9"
+GOAL_STATUS_ARRAY_HASH = "RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e"
+CANCEL_GOAL_HASH = "RIHS01_573d8b0a534451d7bc2ac8c5ffde8ac14b8593b7001175d0cd6516dcbeb8689a"
 
 
 def test_an_independent_rmw_zenoh_peer_sees_the_graph_and_drives_the_fake(fake_husky):
@@ -178,7 +180,16 @@ def test_an_independent_rmw_zenoh_peer_sees_the_graph_and_drives_the_fake(fake_h
                             and has(g, "MP", "fake_husky", f"{ns}/platform/emergency_stop",
                                     "std_msgs::msg::dds_::Bool_", BOOL_HASH)
                             and has(g, "MS", "fake_husky", f"{ns}/cmd_vel",
-                                    "geometry_msgs::msg::dds_::TwistStamped_", TWIST_STAMPED_HASH))
+                                    "geometry_msgs::msg::dds_::TwistStamped_", TWIST_STAMPED_HASH)
+                            # the SIMULATED Nav2 action server, named as rmw_zenoh names an action's parts
+                            and has(g, "MP", "fake_husky", f"{ns}/navigate_to_pose/_action/status",
+                                    "action_msgs::msg::dds_::GoalStatusArray_", GOAL_STATUS_ARRAY_HASH))
+        for srv, dds in (("send_goal", "nav2_msgs::action::dds_::NavigateToPose_SendGoal_"),
+                         ("get_result", "nav2_msgs::action::dds_::NavigateToPose_GetResult_"),
+                         ("cancel_goal", "action_msgs::srv::dds_::CancelGoal_")):
+            assert any(e.kind == "SS" and e.node == "fake_husky" and e.topic == f"{ns}/navigate_to_pose/_action/{srv}"
+                       and e.dds_type == dds and e.type_hash.startswith("RIHS01_") for e in g), srv
+        assert any(e.type_hash == CANCEL_GOAL_HASH for e in g if e.dds_type == "action_msgs::srv::dds_::CancelGoal_")
         assert any(e.kind == "NN" and e.node == "blightscout_base" and e.namespace == ns for e in g)
         # the driver's commands, as an rmw_zenoh subscription receives them
         cmd_pub = next(e for e in g if e.kind == "MP" and e.node == "blightscout_base")
