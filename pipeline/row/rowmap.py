@@ -191,10 +191,10 @@ def label_with_gt(symptoms: list[RowSymptom], markers: list[RowMarker], radius_m
 class TreeScore:
     """SIMULATED evaluation of one tree of the row map: strict (one-to-one) F1 per class and their mean, the
     symptoms assigned to the tree that belong to another tree (wrong tree), markers of the tree counted more
-    than once by the row (double counted: a second same-class symptom within radius_m found from another
-    stop's map, i.e. one the merge across stops should have joined) and extra same-class symptoms within
-    radius_m found in the same tree map (double_in_tree_map: that tree's map split the symptom; the tree
-    inspected alone would show the same)."""
+    than once by the row (double counted: same-class symptoms within radius_m of the marker whose `seen_from`
+    stops never meet, i.e. ones the merge across stops should have joined) and the rest of the extra same-class
+    symptoms within radius_m (double_in_tree_map: a tree map split the symptom, found by a common stop; the
+    tree inspected alone shows the same)."""
 
     tree_id: str
     f1_by_class: dict[int, float]
@@ -202,6 +202,23 @@ class TreeScore:
     wrong_tree: int
     double_counted: int
     double_in_tree_map: int = 0
+
+
+def _stop_groups(symptoms: list[RowSymptom]) -> int:
+    """How many groups `symptoms` form when two that share a stop in `seen_from` (one tree map found both: that
+    map split a symptom) are one group: more than one group means stops whose maps never met were not merged."""
+    parent = list(range(len(symptoms)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i in range(len(symptoms)):
+        for j in range(i + 1, len(symptoms)):
+            if set(symptoms[i].seen_from or (symptoms[i].stop,)) & set(symptoms[j].seen_from or (symptoms[j].stop,)):
+                parent[root(j)] = root(i)
+    return len({root(i) for i in range(len(symptoms))})
 
 
 def score_tree(tree_id: str, symptoms: list[RowSymptom], markers: list[RowMarker], radius_m: float) -> TreeScore:
@@ -223,9 +240,9 @@ def score_tree(tree_id: str, symptoms: list[RowSymptom], markers: list[RowMarker
     near = same_map = 0
     for m in gt_markers:
         close = [s for s in symptoms if s.class_id == m.class_id and math.dist(s.position_m, m.position_m) <= radius_m]
-        stops = {s.stop for s in close}
-        near += max(len(stops) - 1, 0)
-        same_map += len(close) - len(stops)
+        groups = _stop_groups(close)
+        near += max(groups - 1, 0)
+        same_map += len(close) - groups
     return TreeScore(tree_id, per, mean, wrong, near, same_map)
 
 

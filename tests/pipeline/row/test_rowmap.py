@@ -95,3 +95,7 @@ def test_a_symptom_split_in_one_tree_map_is_not_a_double_count_across_stops():
     found = [s(1, 0.0, 0.02, 0.81, "T1"), s(1, 0.0, 0.08, 0.8, "T1", number=2)]   # one map, two clusters
     t1 = score_tree("T1", assign_to_trees(found, {"T1": (0.0, 0.0)}), markers, 0.1)
     assert (t1.double_counted, t1.double_in_tree_map) == (0, 1)
+    # one of the two also seen from T2's stop (merged there): still T1's map's split, not a double across stops
+    found[1] = RowSymptom(1, (0.0, 0.08, 0.8), 0.8, 3, "T2", 1, seen_from=("T2", "T1"))
+    t1 = score_tree("T1", assign_to_trees(found, {"T1": (0.0, 0.0)}), markers, 0.1)
+    assert (t1.double_counted, t1.double_in_tree_map) == (0, 1)
