@@ -419,7 +419,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wheel-slip", type=float, default=0.0)
     ap.add_argument("--odom-noise-m", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--exit-with-parent", action="store_true",
+                    help="stop when the process that started this one is gone (FakeHuskyProcess: a killed run "
+                         "leaves no SIMULATED Husky behind)")
     args = ap.parse_args(argv)
+    parent = os.getppid()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         cfg = FakeBaseConfig(odom_scale_error=args.odom_scale_error, odom_yaw_drift_rad_per_m=args.odom_yaw_drift,
@@ -453,7 +457,9 @@ def main(argv: list[str] | None = None) -> int:
           f"cmd_vel {args.cmd_vel_type}): ready", flush=True)
     try:
         while not stop.wait(0.2):
-            pass
+            if args.exit_with_parent and os.getppid() != parent:
+                print(f"SIMULATED Husky A200 /{husky.ns}: the process that started it is gone", flush=True)
+                break
     finally:
         husky.close()
         queryable.undeclare()
@@ -480,7 +486,8 @@ class FakeHuskyProcess:
         cmd = [sys.executable, "-m", "mocks.fake_husky", "--namespace", self.namespace, "--listen", self.endpoint,
                "--domain-id", str(self.domain_id), "--cmd-vel-type", self.cmd_vel_type,
                "--odom-scale-error", repr(c.odom_scale_error), "--odom-yaw-drift", repr(c.odom_yaw_drift_rad_per_m),
-               "--wheel-slip", repr(c.wheel_slip), "--odom-noise-m", repr(c.odom_noise_m), "--seed", str(c.seed)]
+               "--wheel-slip", repr(c.wheel_slip), "--odom-noise-m", repr(c.odom_noise_m), "--seed", str(c.seed),
+               "--exit-with-parent"]
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
