@@ -525,7 +525,7 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
     if error is not None:
         from blightscout.errors import error_line
 
-        outcome = LoopOutcome("failed", error_line(error)[0], loop.views, None)
+        outcome = LoopOutcome("failed", error_line(error)[0], loop.views, None, stopped_by="failed")
     planned = []
     if cfg.run.dry_run and loop is not None:
         from blightscout.terminal import planned_views, planned_views_table, write_planned_views
@@ -595,7 +595,7 @@ def _drive_loop(loop: Any, pipeline_node: Node, metrics: Any, run_dir: Path,
         if isinstance(error, InspectionError):
             error = None     # the stop cut a capture, a motion or a plan short: that is the interruption
         outcome = LoopOutcome("interrupted", reason + (f"; {stop_note}" if stop_note else ""), loop.views,
-                              outcome.last_evaluation if outcome else None)
+                              outcome.last_evaluation if outcome else None, stopped_by="interrupted")
     return outcome, error
 
 
@@ -777,5 +777,5 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
                                for r in (loop.faults if loop else [])]
     owner.end(state, reason, next_viewpoint=next_k, coverage=grid.coverage(), mean_f1=f1, symptoms=len(symptoms),
               fault=None if outcome is None or outcome.fault is None else outcome.fault.name, faults=faults,
-              plots_skipped=list(budget.skipped))
+              plots_skipped=list(budget.skipped), stopped_by=outcome.stopped_by if outcome is not None else "failed")
     return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms), faults)

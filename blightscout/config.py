@@ -79,6 +79,14 @@ class RunConfig:
             written first); plots that would not fit are left out, listed in run.json ("plots_skipped") and in
             the report, and drawn by `blightscout inspect --resume RUN_DIR`. The default keeps the whole exit
             within 10 s on a busy 2-core machine (benchmarks/stop.py). A second Ctrl-C skips them at once.
+        time_budget_s: a time budget per inspection (per tree in a row), s on the run's clock (metrics.csv Time:
+            arm motion executed in simulation, wall-clock on hardware): the loop stops before a view whose
+            motion would end past it; 0 = none (the view budget alone bounds the run).
+        stop_gain_ratio: the information stop: end the inspection when the planner's expected information gain
+            of its best next view stays below this fraction of the inspection's peak for stop_patience planning
+            steps in a row (pipeline/planning/early_stop.py); in [0, 1), 0 = off. Planners without a gain
+            (baseline) never stop on it.
+        stop_patience: planning steps in a row below stop_gain_ratio x peak before the information stop (>= 1).
     """
     name: str = "inspect"
     output_dir: str = "runs"
@@ -97,8 +105,14 @@ class RunConfig:
     drivers: Literal["start", "attach"] = "start"
     attach_timeout_s: float = 5.0
     interrupt_outputs_budget_s: float = 5.0
+    time_budget_s: float = 0.0
+    stop_gain_ratio: float = 0.0
+    stop_patience: int = 2
 
     def __post_init__(self) -> None:
+        from pipeline.planning.early_stop import EarlyStop
+
+        EarlyStop(self.time_budget_s, self.stop_gain_ratio, self.stop_patience)   # ValueError naming the key
         if self.interrupt_outputs_budget_s < 0:
             raise ValueError(f"interrupt_outputs_budget_s: must be >= 0, got {self.interrupt_outputs_budget_s}")
         if self.attach_timeout_s <= 0:

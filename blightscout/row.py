@@ -541,9 +541,11 @@ class RowRun:
         seconds["wall_s"] = seconds.get("wall_s", 0.0) + time.monotonic() - t0
         views = int(status.get("next_viewpoint", 0))
         self.journal.append(event="tree", tree_id=tree.tree_id, state=status.get("state"), reason=status.get("reason"),
-                            views=views, symptoms=status.get("symptoms"), tree_map_f1=status.get("mean_f1"),
-                            seconds=seconds)
-        self.say(f"  {tree.tree_id}: {views} views, {status.get('symptoms', 0)} symptoms, {robot_s:.0f} s robot time"
+                            stopped_by=status.get("stopped_by") or "", views=views, symptoms=status.get("symptoms"),
+                            tree_map_f1=status.get("mean_f1"), seconds=seconds)
+        why = {"information": " (more views added little)", "time_budget": " (time budget)"}.get(
+            status.get("stopped_by") or "", "")
+        self.say(f"  {tree.tree_id}: {views} views{why}, {status.get('symptoms', 0)} symptoms, {robot_s:.0f} s robot time"
                  + ("" if status.get("mean_f1") is None else f", tree map F1 {status['mean_f1']:.2f} (SIMULATED)")
                  + f" -> {tree_dir / 'report.html'}")
         return "completed", ""

@@ -100,7 +100,7 @@ class RunJournal:
                 "n_detections": int(rec.n_detections), "detections": list(getattr(rec, "detections", [])),
                 "coverage": float(rec.coverage), "mean_f1": rec.mean_f1, "mean_f1_strict": rec.mean_f1_strict,
                 "timings_s": {p: float(v) for p, v in rec.timings_s.items()}, "planner_reason": rec.planner_reason,
-                "observations": obs_rows, "view_images": image_rows}
+                "best_gain": getattr(rec, "best_gain", None), "observations": obs_rows, "view_images": image_rows}
         with open(self.run_dir / "views.jsonl", "a", encoding="utf-8") as f:
             f.write(json.dumps(line) + "\n")
         map_name = f"map-{k:04d}.npz"
@@ -182,7 +182,8 @@ class RunJournal:
                 viewpoint=int(d["viewpoint"]), capture_id=d["capture_id"], T_map_cam=_array(d["T_map_cam"]),
                 q=_array(d["q_rad"]), n_detections=int(d["n_detections"]), coverage=float(d["coverage"]),
                 mean_f1=d["mean_f1"], mean_f1_strict=d["mean_f1_strict"], timings_s=dict(d["timings_s"]),
-                planner_reason=d["planner_reason"], detections=list(d.get("detections", []))))
+                planner_reason=d["planner_reason"], detections=list(d.get("detections", [])),
+                best_gain=d.get("best_gain")))
             for o in d["observations"]:
                 obs.append(_observation(SymptomObservation, o, self.run_dir))
             for v in d.get("view_images", []):

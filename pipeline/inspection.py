@@ -18,7 +18,8 @@ Per viewpoint k (k = 0 is the start pose):
     motion      send the trajectory; a fault holds the arm and ends the loop resumably
 Every phase's seconds per viewpoint go to timing.csv (like the reference planners' per-phase CSV).
 
-Stopping: the view budget, the planner's stop rule, a fault, or `request_stop()` (Ctrl-C: the caller first
+Stopping: the view budget, the time budget or the information stop (pipeline/planning/early_stop.py, checked
+after each planning step, before the arm moves), the planner's stop rule, a fault, or `request_stop()` (Ctrl-C: the caller first
 sends arm/stop, then asks the loop to end; outputs are still written). Every wait of the loop (a capture
 request and its pair, a motion's reply, the settling, the joint state) and the planner's feasibility checks
 wake on it: the loop ends with LoopStopped within about 0.1 s unless a computation (perception, a planner's
@@ -50,6 +51,7 @@ from pipeline.mapping.instances import InstanceMap, ViewCamera
 from pipeline.mapping.messages import map_cloud_message, summary_message, symptom_scene, voxel_list_message
 from pipeline.perception.frame import StereoFrame
 from pipeline.perception.perception import Perception, PerceptionResult, detector_description
+from pipeline.planning.early_stop import EarlyStop
 from pipeline.planning.messages import decision_to_msg, planned_views_msg
 from pipeline.planning.planner import PlannerState, StopDecision, ViewpointDecision
 from pipeline.report.symptom_views import SymptomViews
@@ -98,6 +100,8 @@ class LoopOptions:
         clock: the run's clock (metrics.csv Time): "wall" = wall-clock seconds since the first evaluation;
             "motion" = seconds of arm motion executed since then (the sum of the trajectories' durations),
             which is what a simulated run uses: the same config and seed then give the same metrics.csv.
+        early_stop: the time budget (on this clock) and the information stop ([run] time_budget_s,
+            stop_gain_ratio, stop_patience; pipeline/planning/early_stop.py).
     """
     viewpoints: int = 30
     dry_run: bool = False
@@ -110,6 +114,7 @@ class LoopOptions:
     home_joints_rad: tuple[float, ...] | None = None
     unknown_as_obstacle: bool = False
     clock: str = "wall"
+    early_stop: EarlyStop = field(default_factory=EarlyStop)
 
     def __post_init__(self) -> None:
         if self.clock not in ("wall", "motion"):
@@ -154,6 +159,7 @@ class ViewRecord:
     mean_f1_strict: float | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
     planner_reason: str = ""
+    best_gain: float | None = None   # the planner's best candidate gain at this step (the information stop's input)
     detections: list[dict] = field(default_factory=list)   # class_id, class_name, score, box_xyxy (rectified px)
     # the view planned from here (a dry run's table): camera pose, joints, gain, motion and its check
     next_T_map_cam: np.ndarray | None = None
@@ -166,12 +172,14 @@ class ViewRecord:
 
 @dataclass
 class LoopOutcome:
-    """How the loop ended: `state` is "completed", "stopped" (planner stop rule), "interrupted", "fault"."""
+    """How the loop ended: `state` is "completed", "stopped" (a budget, the information stop or the planner's
+    stop rule), "interrupted", "fault"; `stopped_by` one of pipeline.planning.early_stop.STOPPED_BY."""
     state: str
     reason: str
     views: list[ViewRecord]
     last_evaluation: EvaluationResult | None
     fault: m.ArmFault | None = None
+    stopped_by: str = ""
 
 
 def capture_to_frame(msg: m.StereoCapture, robot_model: Any) -> StereoFrame:
@@ -438,7 +446,7 @@ class InspectionLoop:
             self.say(f"arm/stop after the perception fault got no answer: {e}", 3)
         reason = f"perception failed at viewpoint {viewpoint}: {error}"
         self.say(f"{reason}; {held}", 4)
-        return LoopOutcome("fault", reason, self.views, last_eval)
+        return LoopOutcome("fault", reason, self.views, last_eval, stopped_by="fault")
 
     def _start_pose(self) -> np.ndarray | None:
         """The camera at the run's start pose (home joints), also on a resumed run; else the first view."""
@@ -533,13 +541,14 @@ class InspectionLoop:
                 r = self.move_to_joints(np.asarray(opts.home_joints_rad), "home")
                 if not r.ok:
                     return LoopOutcome("fault", f"could not reach the start pose: {r.message}", self.views, None,
-                                       r.fault if r.HasField("fault") else None)
+                                       r.fault if r.HasField("fault") else None, stopped_by="fault")
             q_planned: np.ndarray | None = None
             T_planned: np.ndarray | None = None
             k = self.start_viewpoint
             while k < opts.viewpoints:
                 if self._stop.is_set():
-                    return LoopOutcome("interrupted", "stopped on request", self.views, last_eval)
+                    return LoopOutcome("interrupted", "stopped on request", self.views, last_eval,
+                                       stopped_by="interrupted")
                 rec = ViewRecord(viewpoint=k)
                 t = rec.timings_s
                 # capture + perception + mapping (dry runs only observe once)
@@ -601,10 +610,17 @@ class InspectionLoop:
                     decision = self.parts.planner.next_viewpoint(self.parts.grid, state)
                     t["planning"] = time.perf_counter() - t0
                     self._publish_plan(k + 1, decision)
+                    best = float(decision.summary.best_gain)
+                    rec.best_gain = best if np.isfinite(best) else None
+                    low = None if isinstance(decision, StopDecision) or opts.dry_run else \
+                        opts.early_stop.information_low([v.best_gain for v in self.views] + [rec.best_gain])
                     if isinstance(decision, StopDecision):
                         rec.planner_reason = f"stop: {decision.reason}"
                         outcome = LoopOutcome("stopped", f"planner stopped: {decision.reason} ({decision.detail})",
-                                              self.views, last_eval)
+                                              self.views, last_eval, stopped_by="planner")
+                    elif low is not None:
+                        rec.planner_reason = "stop: information"
+                        outcome = LoopOutcome("stopped", low, self.views, last_eval, stopped_by="information")
                     else:
                         rec.planner_reason = decision.reason
                         rec.next_T_map_cam, rec.next_q = decision.T_map_cam, np.asarray(decision.q_goal)
@@ -613,10 +629,15 @@ class InspectionLoop:
                         traj = self.feasibility.take_trajectory(decision.q_goal) if self.feasibility else None
                         if traj is None:
                             traj = self._plan_or_none(q_now, decision.q_goal)
+                        over = None if traj is None or opts.dry_run else \
+                            opts.early_stop.time_exceeded(self.elapsed_s(), float(traj.duration_s))
                         if traj is None:
                             rec.next_check = "no collision-free motion"
                             outcome = LoopOutcome("stopped", "no collision-free motion to the chosen view",
-                                                  self.views, last_eval)
+                                                  self.views, last_eval, stopped_by="no_motion")
+                        elif over is not None:
+                            rec.planner_reason, rec.next_check = "stop: time budget", over
+                            outcome = LoopOutcome("stopped", over, self.views, last_eval, stopped_by="time_budget")
                         else:
                             if opts.dry_run and k > self.start_viewpoint:
                                 # the arm is still at the first view: later dry-run trajectories start from
@@ -639,7 +660,8 @@ class InspectionLoop:
                                 self.faults.append(r)
                                 self.say(f"arm fault on the way to viewpoint {k + 1}: {r.message}; {arm_after(r)}", 4)
                                 if not self._recover(r):
-                                    outcome = LoopOutcome("fault", r.message, self.views, last_eval, fault)
+                                    outcome = LoopOutcome("fault", r.message, self.views, last_eval, fault,
+                                                          stopped_by="fault")
                             q_planned, T_planned = np.asarray(decision.q_goal), decision.T_map_cam
                 rec.timings_s = {p: t.get(p, 0.0) for p in PHASES}
                 with self._commit_lock:
@@ -656,7 +678,8 @@ class InspectionLoop:
                 if outcome is not None:
                     return outcome
                 k += 1
-        return LoopOutcome("completed", f"view budget of {opts.viewpoints} reached", self.views, last_eval)
+        return LoopOutcome("completed", f"view budget of {opts.viewpoints} reached", self.views, last_eval,
+                           stopped_by="view_budget")
 
 
 #: Capture timeout of a simulated setup: its captures are rendered on this machine's CPU, and with other jobs
@@ -675,7 +698,8 @@ def options_from_run(run_cfg: Any, home_joints_rad: Any | None, simulated: bool 
                        capture_reply_margin_s=run_cfg.capture_reply_margin_s,
                        capture_delivery_timeout_s=run_cfg.capture_delivery_timeout_s,
                        home_joints_rad=None if home_joints_rad is None else tuple(float(v) for v in home_joints_rad),
-                       clock="motion" if simulated else "wall")
+                       clock="motion" if simulated else "wall",
+                       early_stop=EarlyStop(run_cfg.time_budget_s, run_cfg.stop_gain_ratio, run_cfg.stop_patience))
 
 
 __all__ = ["InspectionLoop", "LoopOptions", "LoopParts", "LoopOutcome", "LoopStopped", "ViewRecord",

@@ -19,6 +19,8 @@ EXAMPLES = """\
   # a SIMULATED row of 5 trees, 4 views per tree (a few minutes)
   blightscout row
   blightscout row --trees 8 --views 10
+  # at most 30 views or 45 s of arm time per tree, and stop a tree once more views add little
+  blightscout row --views 30 --time-budget 45 --stop-gain 0.35
   # the grower's stops file (TOML or CSV: tree ids, positions or spacing, side)
   blightscout row --stops row12.toml
   # after Ctrl-C, a fault or kill -9: continue at the tree and view where it stopped
@@ -36,6 +38,13 @@ def add_parser(sub, verb, config_args) -> None:
     config_args(p)
     p.add_argument("--trees", type=int, metavar="N", help="trees in the SIMULATED row (default: 5)")
     p.add_argument("--views", type=int, metavar="N", help="view budget per tree (default: 4)")
+    p.add_argument("--time-budget", type=float, metavar="S",
+                   help="time budget per tree: s on each tree's run clock (SIMULATED: arm motion; real: wall), "
+                        "no view is started that would end past it ([run] time_budget_s; default: 0 = none)")
+    p.add_argument("--stop-gain", type=float, metavar="R",
+                   help="stop a tree when the planner's best next view is expected to add less than R x the "
+                        "tree's peak gain for [run] stop_patience (2) steps in a row ([run] stop_gain_ratio; "
+                        "default: 0 = off)")
     p.add_argument("--stops", metavar="FILE", help="the row's stops file, .toml or .csv (pipeline/row/stops.py); "
                    "default: the SIMULATED row of --trees trees")
     p.add_argument("--planner", choices=["baseline", "volumetric", "semantic", "informative"],
@@ -96,6 +105,10 @@ def run(args: argparse.Namespace) -> int:
         run_over["planner"] = args.planner
     if args.no_record:
         run_over["record"] = False
+    if args.time_budget is not None:
+        run_over["time_budget_s"] = args.time_budget
+    if args.stop_gain is not None:
+        run_over["stop_gain_ratio"] = args.stop_gain
     if seed:
         run_over["seed"] = seed
     # the row's defaults (the SIMULATED Husky with 5 % odometry scale error) sit under the user's file and --set
@@ -144,7 +157,10 @@ def run(args: argparse.Namespace) -> int:
         (row_dir / "row_args.json").write_text(json.dumps({"views": views, "seed": seed,
                                                            "compare": str(compare) if compare else None}))
     sim = " (SIMULATED row, base, arm and detector)" if cfg.drivers.simulated else ""
-    print(f"blightscout row{sim}: {len(plan.trees)} trees, {views} views per tree, {cfg.run.planner} planner, "
+    budget = (f" or {cfg.run.time_budget_s:g} s" if cfg.run.time_budget_s else "") + (
+        f", information stop at {cfg.run.stop_gain_ratio:g} x peak gain for {cfg.run.stop_patience} steps"
+        if cfg.run.stop_gain_ratio else "")
+    print(f"blightscout row{sim}: {len(plan.trees)} trees, {views} views{budget} per tree, {cfg.run.planner} planner, "
           f"base {cfg.mobile_base.kind} -> {row_dir}", flush=True)
     signal.signal(signal.SIGTERM, _terminate_as_ctrl_c)
     from blightscout.app import ask_operator_to_resume

@@ -4,7 +4,9 @@
   (m): tree_id, position along the row, height, side (row side / far side, seen from the lane), bearing
   around the trunk, distance from the trunk, class, confidence, views, which stops saw it, how its tree was
   decided (assigned_by: "wood" along its branch, or "nearest trunk"), its position's 1-sigma per axis;
-- ``trees.csv``: one row per tree: symptoms by class, views, seconds (stow, drive, localize, arm motion,
+- ``trees.csv``: one row per tree: symptoms by class, views and why its inspection ended (stopped_by:
+  view_budget, time_budget, information, planner, ... pipeline/planning/early_stop.py STOPPED_BY; stop_reason in
+  words), seconds (stow, drive, localize, arm motion,
   compute, robot time), odometry and (SIMULATED) re-localization error, SIMULATED F1 of the row map, its
   symptoms of other trees, markers counted twice across stops and split within one tree map;
 - ``changes.csv`` (with an earlier visit): pipeline/row/compare.py;
@@ -32,7 +34,8 @@ SYMPTOM_COLUMNS = ["tree_id", "number", "class_name", "along_row_m", "height_m",
                    "distance_from_trunk_m", "x_m", "y_m", "z_m", "mean_confidence", "views", "stop", "number_in_tree",
                    "seen_from", "gt_marker", "class_id", "simulated", "assigned_by", "sigma_x_m", "sigma_y_m",
                    "sigma_z_m"]
-TREE_COLUMNS = ["tree_id", "x_m", "sim", "state", "views", "symptoms", "shepherds_crooks", "cankers",
+TREE_COLUMNS = ["tree_id", "x_m", "sim", "state", "views", "stopped_by", "stop_reason", "symptoms", "shepherds_crooks",
+                "cankers",
                 "leader_cankers", "robot_s", "stow_s", "drive_s", "localize_s", "arm_motion_s", "compute_s", "wall_s",
                 "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
                 "double_counted", "double_in_tree_map", "tree_map_f1", "report"]
@@ -150,6 +153,7 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
             rep = f"trees/{t.tree_id}/report.html"
             row = {"tree_id": t.tree_id, "x_m": f"{t.x_m:.3f}", "sim": t.sim,
                    "state": tr.get("state") or ("at stop" if stop else "not reached"), "views": tr.get("views", 0),
+                   "stopped_by": tr.get("stopped_by") or "", "stop_reason": tr.get("reason") or "",
                    "symptoms": len(mine), "shepherds_crooks": sum(s.class_id == 0 for s in mine),
                    "cankers": sum(s.class_id == 1 for s in mine), "leader_cankers": leader,
                    "robot_s": _f(sec.get("robot_s")), "stow_s": _f(sec.get("stow_s")), "drive_s": _f(sec.get("drive_s")),

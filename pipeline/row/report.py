@@ -17,6 +17,25 @@ CLASS_COLOURS = {0: "#6a1b9a", 1: "#d84315"}
 CHANGE_COLOURS = {"new": "#c62828", "gone": "#757575", "persisting": "#1565c0"}
 
 
+#: trees.csv stopped_by in the grower's words
+STOPPED_WORDS = {"view_budget": "view budget", "time_budget": "time budget", "information": "views added little",
+                 "planner": "planner's stop rule", "no_motion": "no motion to the next view", "fault": "fault",
+                 "interrupted": "interrupted", "failed": "failed"}
+
+
+def _split(r: dict) -> str:
+    """The tree's robot time split: arm motion (stow + views), base motion (drive), compute (localize + the
+    inspection's compute phases), s."""
+    def f(*keys: str) -> float | None:
+        vals = [r.get(k) for k in keys]
+        if all(v in (None, "") for v in vals):
+            return None
+        return sum(float(v) for v in vals if v not in (None, ""))
+
+    parts = [f("stow_s", "arm_motion_s"), f("drive_s"), f("localize_s", "compute_s")]
+    return "" if all(p is None for p in parts) else " / ".join("" if p is None else f"{p:.1f}" for p in parts)
+
+
 def severity(row: dict) -> str:
     n, cankers = int(row["symptoms"]), int(row["cankers"])
     if n == 0:
@@ -143,9 +162,9 @@ def write_row_report(path: Path, plan, tree_rows: list[dict], numbered, changes,
              f"<title>blightscout row: {e(plan.name)}</title>",
              "<style>body{font-family:system-ui,sans-serif;margin:1.5em;max-width:1100px}"
              "svg.view{width:100%;height:auto;border:1px solid #ddd;margin:.3em 0 1em}"
-             "table{border-collapse:collapse;font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px}"
+             "table{border-collapse:collapse;font-size:13px}.wide{overflow-x:auto}td,th{border:1px solid #ccc;padding:3px 6px}"
              ".sev{display:inline-block;width:.9em;height:.9em;border-radius:50%;vertical-align:middle}"
-             "@media print{body{margin:0;max-width:none}a{color:inherit;text-decoration:none}"
+             "@media print{body{margin:0;max-width:none}a{color:inherit;text-decoration:none}.wide{overflow:visible}"
              "svg.view{break-inside:avoid}}@page{size:A4 landscape;margin:12mm}</style></head><body>",
              f"<h1>Row: {e(plan.name)}</h1>", f"<p id='headline'><b>{e(head)}</b></p>",
              "<ul id='summary'>" + "".join(f"<li>{e(w)}</li>" for w in words) + "</ul>",
@@ -157,8 +176,9 @@ def write_row_report(path: Path, plan, tree_rows: list[dict], numbered, changes,
                 "earlier visit" if changes is not None else "") + "</p>",
              "<h2>The row from the side</h2>", _svg_view(plan, tree_rows, numbered, changes, "side"),
              "<h2>The row from above</h2>", _svg_view(plan, tree_rows, numbered, changes, "top"),
-             "<h2>Trees</h2><table id='trees'><tr><th>tree</th><th>along the row (m)</th><th>severity</th>"
-             "<th>shepherd’s crooks</th><th>cankers</th><th>on the leader</th><th>views</th><th>robot time (s)</th>"
+             "<h2>Trees</h2><div class='wide'><table id='trees'><tr><th>tree</th><th>along the row (m)</th><th>severity</th>"
+             "<th>shepherd’s crooks</th><th>cankers</th><th>on the leader</th><th>views</th><th>stopped by</th>"
+             "<th>robot time (s)</th><th>arm / base / compute (s)</th>"
              "<th>odometry off (cm)</th>" + ("<th>F1 (SIMULATED)</th>" if markers else "") + "<th>page</th></tr>"]
     for r in tree_rows:
         ok = r["state"] in ("completed", "stopped")
@@ -169,9 +189,11 @@ def write_row_report(path: Path, plan, tree_rows: list[dict], numbered, changes,
         parts.append(f"<tr data-tree='{e(r['tree_id'])}'><td>{e(r['tree_id'])}</td><td>{e(r['x_m'])}</td>"
                      f"<td><span class='sev' style='background:{col}'></span> {e(sev)}</td>"
                      f"<td>{r['shepherds_crooks']}</td><td>{r['cankers']}</td><td>{r['leader_cankers']}</td>"
-                     f"<td>{r['views']}</td><td>{e(r['robot_s'])}</td><td>{odo}</td>"
+                     f"<td>{r['views']}</td><td title='{e(r.get('stop_reason', ''))}'>"
+                     f"{e(STOPPED_WORDS.get(r.get('stopped_by', ''), r.get('stopped_by', '')))}</td>"
+                     f"<td>{e(r['robot_s'])}</td><td>{e(_split(r))}</td><td>{odo}</td>"
                      + (f"<td>{e(str(r['f1']))}</td>" if markers else "") + f"<td>{link}</td></tr>")
-    parts.append("</table>")
+    parts.append("</table></div>")
     if changes is not None:
         counts = {k: sum(1 for c in changes if c.status == k) for k in ("new", "gone", "persisting")}
         parts.append(f"<h2>Since the earlier visit</h2><p id='changes-summary'>compared with {e(str(compare))}: "

@@ -181,6 +181,7 @@ def test_outputs_agree_with_each_other_and_with_the_trees(visits):
     trees = {r["tree_id"]: r for r in _rows(first / "trees.csv")}
     sym = _rows(first / "symptoms.csv")
     assert set(trees) == {"T01", "T02"} and all(r["state"] == "completed" and r["views"] == "2" for r in trees.values())
+    assert all(r["stopped_by"] == "view_budget" and "view budget of 2" in r["stop_reason"] for r in trees.values())
     for tid, r in trees.items():
         mine = [s for s in sym if s["tree_id"] == tid]
         assert int(r["symptoms"]) == len(mine)
