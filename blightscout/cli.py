@@ -330,6 +330,8 @@ def build_parser() -> argparse.ArgumentParser:
   blightscout experiment --backend ray --address ray-head:6379
   # the report of an existing experiment directory again, running nothing
   blightscout experiment --report-only --out runs/experiment
+  # rows instead of single trees: 3 seeds x a row of 5 trees, with the information stop
+  blightscout experiment --row 5 --runs 3 --set run.stop_gain_ratio=0.35
   blightscout experiment --report-only --out runs/exp --trees 0 --first-seed 100
 """)
     _config_args(p)
@@ -360,6 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run nothing: write the table, experiment_summary.json and the figures of the run "
                         "directories under --out; --trees/--planners/--first-seed/--runs, where given, pick "
                         "which (default: off)")
+    p.add_argument("--row", type=int, nargs="?", const=5, default=None, metavar="N",
+                   help="each run is a SIMULATED row of N trees (`blightscout row`; N defaults to 5), --views "
+                        "views per tree; --trees is not used; the report adds trees per hour, views per tree and "
+                        "the row map's per-tree F1 (row_summary.md) (default: single-tree runs)")
     p.add_argument("--reference", metavar="PLANNER",
                    help="the planner the others are paired against per (tree, seed) (default: the best of "
                         "baseline/volumetric/semantic by mean F1)")

@@ -26,6 +26,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,10 +54,11 @@ def _finished(run_dir: Path) -> bool:
         return False
 
 
-def run_experiment(specs: list[RunSpec], out: Path, views: int, config_path: str | None, jobs: int,
+def run_experiment(specs: list[Any], out: Path, views: int, config_path: str | None, jobs: int,
                    extra_overrides: dict | None = None, progress: Callable[[int, int, RunSpec, str], None] | None = None,
                    backend: str = "process", address: str | None = None) -> list[tuple[RunSpec, str]]:
-    """Run every spec not yet finished; returns (spec, state) for each.
+    """Run every spec not yet finished; returns (spec, state) for each. A spec is a RunSpec (one tree) or a
+    blightscout/experiment_rows.py RowSpec (a whole SIMULATED row, `views` views per tree).
 
     backend: "process" (`jobs` spawned processes on this host) or "ray" (Ray tasks, blightscout/experiment_ray.py:
     a local Ray with `jobs` CPUs, or the cluster at `address`). Either way each run is isolated: its own private
@@ -77,7 +79,12 @@ def run_experiment(specs: list[RunSpec], out: Path, views: int, config_path: str
             for f in sorted(d.rglob("*"), reverse=True):
                 f.unlink() if f.is_file() else f.rmdir()
         d.mkdir(parents=True, exist_ok=True)
-        prepared.append((s, run_overrides(s, views, d.name, extra_overrides), d))
+        if hasattr(s, "trees"):     # a row run (blightscout/experiment_rows.py RowSpec)
+            from blightscout.experiment_rows import row_overrides
+
+            prepared.append((s, row_overrides(s, views, d.name, extra_overrides), d))
+        else:
+            prepared.append((s, run_overrides(s, views, d.name, extra_overrides), d))
     if backend == "ray":
         from blightscout.experiment_ray import run_on_ray
 
@@ -89,6 +96,11 @@ def run_experiment(specs: list[RunSpec], out: Path, views: int, config_path: str
         if progress:
             progress(len(results), len(specs), s, state)
     return results
+
+
+def row_args(spec: Any) -> dict | None:
+    """The worker's `row` argument of a spec: {"trees", "seed"} for a row run (RowSpec), None for one tree."""
+    return {"trees": spec.trees, "seed": spec.seed} if hasattr(spec, "trees") else None
 
 
 def run_overrides(spec: RunSpec, views: int, name: str, extra_overrides: dict | None = None) -> dict:
@@ -109,7 +121,7 @@ def _run_on_pool(prepared: list[tuple[RunSpec, dict, Path]], config_path: str | 
     """The process backend: each run in its own spawned process (never forked: Zenoh), in submission order."""
     ctx = multiprocessing.get_context("spawn")
     with ctx.Pool(processes=max(1, jobs), maxtasksperchild=1) as pool:
-        pending = [(s, pool.apply_async(run_one, (config_path, ov, str(d)))) for s, ov, d in prepared]
+        pending = [(s, pool.apply_async(run_one, (config_path, ov, str(d), row_args(s)))) for s, ov, d in prepared]
         for s, r in pending:
             try:
                 state = r.get()

@@ -42,14 +42,18 @@ def import_ray() -> Any:
     return ray
 
 
-def run_packed(config_path: str | None, overrides: dict, run_name: str) -> tuple[str, bytes]:
-    """Ray task body: one inspection into a temporary `run_name` directory; (final state, the directory as
-    an uncompressed tar archive whose top entry is `run_name`)."""
+def run_packed(config_path: str | None, overrides: dict, run_name: str, row: dict | None = None
+               ) -> tuple[str, bytes]:
+    """Ray task body: one inspection (with `row`: one SIMULATED row, experiment_worker.run_one) into a temporary
+    `run_name` directory; (final state, the directory as an uncompressed tar archive whose top entry is
+    `run_name`)."""
     with tempfile.TemporaryDirectory(prefix="blightscout-ray-") as tmp:
         run_dir = Path(tmp) / run_name
         run_dir.mkdir()
-        state = run_one(config_path, overrides, str(run_dir))
+        state = run_one(config_path, overrides, str(run_dir), row)
         (run_dir / "run.lock").unlink(missing_ok=True)   # the run's own lock, meaningless elsewhere
+        for lock in run_dir.glob("trees/*/run.lock"):       # a row's trees' own locks
+            lock.unlink()
         buf = io.BytesIO()
         with tarfile.open(fileobj=buf, mode="w") as tar:
             tar.add(run_dir, arcname=run_name)
@@ -87,7 +91,9 @@ def run_on_ray(todo: list[tuple[Any, dict, Path]], config_path: str | None, jobs
     try:
         task = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(run_packed)
         config = str(Path(config_path).resolve()) if config_path else None
-        pending = {task.remote(config, ov, d.name): (spec, d) for spec, ov, d in todo}
+        from blightscout.experiment import row_args
+
+        pending = {task.remote(config, ov, d.name, row_args(spec)): (spec, d) for spec, ov, d in todo}
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             spec, d = pending.pop(ready[0])

@@ -37,6 +37,19 @@ def build_specs(trees: list[int], planners: list[str], runs: int, first_seed: in
             for r in range(first_seed, first_seed + runs) for t in trees for p in planners]
 
 
+def _report_rows(out: Path, views: int | None, specs: list, reference: str | None) -> int:
+    """The report of row runs: the experiment's table over their trees (each tree one run of "tree k"), then
+    the rows' own table (blightscout/experiment_rows.py row_summary)."""
+    from blightscout.experiment_rows import row_summary, tree_specs, write_row_summary
+
+    rc = _report(out, views, tree_specs(out, specs), reference)
+    summary = row_summary(out, specs)
+    if summary:
+        print(write_row_summary(out, summary))
+        print(f"rows: {out / 'row_summary.md'}, row_summary.json")
+    return rc
+
+
 def _report_only(args: argparse.Namespace) -> int:
     """The report of the run directories under --out, those of --trees/--planners/--first-seed/--runs where
     given."""
@@ -44,6 +57,14 @@ def _report_only(args: argparse.Namespace) -> int:
     if not out.is_dir():
         print(f"--out: {out} is not a directory (the experiment directory to report)")
         return 2
+    from blightscout.experiment_rows import discover_row_runs
+
+    rows = discover_row_runs(out)
+    if rows and (args.row is not None or not discover_runs(out)):
+        rows = [s for s in rows if args.row is None or s.trees == args.row]
+        if args.planners is not None:
+            rows = [s for s in rows if s.planner in {p.strip() for p in args.planners.split(",")}]
+        return _report_rows(out, args.views, rows, args.reference)
     specs = discover_runs(out)
     if args.trees is not None:
         trees = {int(t) for t in args.trees.split(",") if t.strip()}
@@ -77,7 +98,16 @@ def run(args: argparse.Namespace) -> int:
     overrides: dict = {}
     for _flag, table in sets:
         overrides = merge(overrides, table)
-    specs = build_specs(trees, planners, args.runs, args.first_seed)
+    if args.row is not None:
+        from blightscout.experiment_rows import build_row_specs
+
+        try:
+            specs = build_row_specs(args.row, planners, args.runs, args.first_seed)
+        except ValueError as e:
+            print(e)
+            return 2
+    else:
+        specs = build_specs(trees, planners, args.runs, args.first_seed)
     if args.address and args.backend != "ray":
         print("--address: only with --backend ray")
         return 2
@@ -91,16 +121,22 @@ def run(args: argparse.Namespace) -> int:
             print(RAY_HINT)   # one line, before any run starts
             return 2
         where = f"Ray tasks on {args.address}" if args.address else f"Ray tasks on a local Ray with {jobs} CPUs"
-    print(f"experiment: {len(specs)} SIMULATED runs ({len(trees)} trees x {len(planners)} planners x {args.runs}), "
-          f"{args.views} viewpoints each, {where} -> {out}")
+    if args.row is not None:
+        print(f"experiment: {len(specs)} SIMULATED rows of {args.row} trees ({len(planners)} planners x {args.runs}), "
+              f"at most {args.views} viewpoints per tree, {where} -> {out}")
+    else:
+        print(f"experiment: {len(specs)} SIMULATED runs ({len(trees)} trees x {len(planners)} planners x "
+              f"{args.runs}), {args.views} viewpoints each, {where} -> {out}")
 
-    def progress(done: int, total: int, spec: RunSpec, state: str) -> None:
-        print(f"[{done}/{total}] tree {spec.tree} {spec.planner} run {spec.run}: {state}", flush=True)
+    def progress(done: int, total: int, spec, state: str) -> None:
+        what = f"row of {spec.trees} trees" if args.row is not None else f"tree {spec.tree}"
+        print(f"[{done}/{total}] {what} {spec.planner} run {spec.run}: {state}", flush=True)
 
     results = run_experiment(specs, out, args.views, args.config, jobs, overrides or None, progress,
                              backend=args.backend, address=args.address)
     failed = [(s, st) for s, st in results if st.startswith("failed")]
-    rc = _report(out, args.views, specs, args.reference)
+    rc = _report_rows(out, args.views, specs, args.reference) if args.row is not None else \
+        _report(out, args.views, specs, args.reference)
     if failed:
         print(f"{len(failed)} run(s) failed; rerun the same command to retry them")
         return 1
