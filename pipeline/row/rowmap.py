@@ -128,7 +128,17 @@ def merge_across_stops(symptoms: list[RowSymptom], options=None) -> list[RowSymp
         if s.stop not in stops:
             stops.append(s.stop)
     source: dict[int, RowSymptom] = {}
+    # instances beyond reach of every later stop's symptoms are final: taken out of the layer (its association
+    # and merging are quadratic in the instances it holds; a row holds hundreds of trees)
+    pos = {stop: np.array([s.position_m for s in symptoms if s.stop == stop])[:, :2] for stop in stops}
+    reach = opt.gate_distance_m + opt.merge_distance_m
+    done = []
     for k, stop in enumerate(stops):
+        rest = np.vstack([pos[t] for t in stops[k:]])
+        lo, hi = rest.min(0) - reach, rest.max(0) + reach
+        near = [bool(np.all(i.position_m[:2] >= lo) and np.all(i.position_m[:2] <= hi)) for i in layer.instances]
+        done += [i for i, n in zip(layer.instances, near) if not n]
+        layer.instances = [i for i, n in zip(layer.instances, near) if n]
         obs = []
         for s in symptoms:
             if s.stop == stop:
@@ -138,7 +148,7 @@ def merge_across_stops(symptoms: list[RowSymptom], options=None) -> list[RowSymp
                 obs.append(o)
         layer.update(k, obs)
     out = []
-    for inst in layer.instances:
+    for inst in done + layer.instances:
         members = [source[id(x.observation)] for x in inst.sightings]
         best = min(members, key=lambda m: (-m.views, -m.mean_confidence, stops.index(m.stop), m.number))
         seen = sorted({m.stop for m in members}, key=lambda t: (t != best.stop, stops.index(t)))

@@ -99,3 +99,15 @@ def test_a_symptom_split_in_one_tree_map_is_not_a_double_count_across_stops():
     found[1] = RowSymptom(1, (0.0, 0.08, 0.8), 0.8, 3, "T2", 1, seen_from=("T2", "T1"))
     t1 = score_tree("T1", assign_to_trees(found, {"T1": (0.0, 0.0)}), markers, 0.1)
     assert (t1.double_counted, t1.double_in_tree_map) == (0, 1)
+
+
+def test_a_long_row_merges_like_the_stops_one_by_one():
+    # 30 stops 1 m apart, each seeing its own 4 symptoms and the next stop's first one again (1 cm off):
+    # instances out of every later stop's reach leave the layer, and nothing is lost or merged twice
+    found = []
+    for k in range(30):
+        found += [s(k % 2, k + 0.1 * j, 0.0, 1.0, f"T{k:02d}", number=j) for j in range(4)]
+        if k:
+            found.append(s((k - 1) % 2, k - 1 + 0.3 + 0.01, 0.0, 1.0, f"T{k:02d}", number=9))
+    got = merge_across_stops(found)
+    assert len(got) == 30 * 4 and sum(len(g.seen_from) == 2 for g in got) == 29
