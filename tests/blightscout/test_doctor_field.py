@@ -154,12 +154,19 @@ def test_doctor_warns_when_the_board_does_not_confirm_its_settings(tmp_path, cap
     assert trig.startswith("WARN ") and "UNCONFIRMED" in trig and "'ih'" in trig
 
 
+@pytest.fixture(scope="module")
+def inspect_cache(tmp_path_factory):
+    """One BLIGHTSCOUT_CACHE_DIR for both series' short inspect: the first builds the reachability map (20000
+    samples), the second reads it (the map's cache is keyed by its parameters and is not what is tested here)."""
+    return tmp_path_factory.mktemp("field_inspect_cache")
+
+
 @pytest.mark.slow
 @SERIES
-def test_short_inspect_on_the_field_path(tmp_path, capsys, monkeypatch, controller, serial):
+def test_short_inspect_on_the_field_path(tmp_path, capsys, monkeypatch, controller, serial, inspect_cache):
     from tests.conftest import free_port
 
-    monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setenv("BLIGHTSCOUT_CACHE_DIR", str(inspect_cache))
     fake = controller(serial_number=serial)
     cfg = field_file(tmp_path, fake.host, extra=f'\n[bus]\nhub = "tcp/127.0.0.1:{free_port()}"\n')
     rc = main(["inspect", "--config", cfg, "--views", "2", "--out", str(tmp_path / "runs"), "--speed-scale", "1.0"])

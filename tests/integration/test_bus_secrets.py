@@ -15,8 +15,9 @@ def test_no_file_a_run_writes_contains_the_bus_password(tmp_path, caplog):
     users = tmp_path / "users.txt"       # the hub's dictionary: the operator's file, not the run's
     users.write_text(f"blight:{SECRET}\n")
     run_dir = tmp_path / "run"
+    # 2 views of 160x120 images: what is checked is where the password goes, not the pictures
     cfg = load_config(None, merge(SMALL_WORKSPACE, {
-        "run": {"viewpoints": 2}, "drivers": {"arm": "simulated"},
+        "run": {"viewpoints": 2}, "drivers": {"arm": "simulated"}, "sim": {"width": 160, "height": 120},
         "bus": {"auth": {"user": "blight", "password": SECRET, "dictionary_file": str(users)}}}))
     with caplog.at_level(logging.DEBUG):
         r = run_inspection(cfg, run_dir, progress=False, on_fault=None)
