@@ -19,8 +19,10 @@ trees, and revisit matching across two visits.
    cm of re-localization error per stop added to visit 2 (`--draws` draws each), the gate at the symptoms'
    own uncertainty and widened by the added error.
 
-`--rescore DIR` runs nothing: it rewrites the row outputs of the visits an earlier `--out DIR` kept with this
-checkout's row map and prints the tables again (trees per hour and wall time need the run itself).
+`--rescore DIR [DIR ...]` runs nothing: it rewrites the row outputs of the visits earlier `--out DIR` runs kept
+with this checkout's row map and prints the tables again (trees per hour and wall time need the run itself);
+with several directories (rows of other `--row-seed`s) the F1 loss is over all their trees ("T01@k": tree T01 of
+the k-th directory), the tables show the first. `--no-revisit` skips visit 2.
 
 Robot time per tree = stow + drive + localize + the inspection's phases (capture, perception, mapping,
 evaluation, planning: measured compute on this machine; motion: planned arm time). Trees per hour =
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -53,7 +56,7 @@ def _visit(args, out: Path, name: str, seed: int, drift: float, compare: Path | 
     from blightscout.row import RowRun, default_plan
 
     cfg = _cfg(args, mobile_base={"fake": {"odom_scale_error": drift, "seed": seed}})
-    plan = default_plan(args.trees, 0)
+    plan = default_plan(args.trees, args.row_seed)
     d = out / name
     d.mkdir(parents=True)
     t0 = time.monotonic()
@@ -82,22 +85,25 @@ def _markers(run) -> list:
             for t in run.sim_row.trees for m, c, p in t.markers_row]
 
 
-def _loss(args, out: Path, run, d1: Path):
-    """The paired per-tree F1 loss (pipeline/row/evaluation.py) of visit 1 vs the trees alone."""
+def _loss(args, kept: list):
+    """The paired per-tree F1 loss (pipeline/row/evaluation.py) of visit 1 vs the trees alone, over every kept
+    run directory (one row each; with several, a tree of run k is "T01@k")."""
     from pipeline.row.compare import read_row_symptoms
     from pipeline.row.evaluation import loss_summary, tree_units
     from pipeline.row.rowmap import read_tree_symptoms
 
-    markers = _markers(run)
-    row = read_row_symptoms(d1 / "symptoms.csv")
     units = {}
-    for k, t in enumerate(run.plan.trees):
-        a = out / f"alone-{t.tree_id}" / "symptoms.csv"
-        if not a.exists():
-            continue
-        alone = read_tree_symptoms(a, t.tree_id, run.stop_of(k))
-        units[t.tree_id] = tree_units([s for s in row if s.tree_id == t.tree_id], alone,
-                                      [m for m in markers if m.tree_id == t.tree_id], args.radius)
+    for j, (out, run) in enumerate(kept):
+        markers = _markers(run)
+        row = read_row_symptoms(out / "visit1" / "symptoms.csv")
+        for k, t in enumerate(run.plan.trees):
+            a = out / f"alone-{t.tree_id}" / "symptoms.csv"
+            if not a.exists():
+                continue
+            alone = read_tree_symptoms(a, t.tree_id, run.stop_of(k))
+            key = t.tree_id if len(kept) == 1 else f"{t.tree_id}@{j}"
+            units[key] = tree_units([s for s in row if s.tree_id == t.tree_id], alone,
+                                    [m for m in markers if m.tree_id == t.tree_id], args.radius)
     return loss_summary(units) if units else None
 
 
@@ -163,8 +169,12 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--drift2", type=float, default=0.03, help="odometry scale error of visit 2 (default 3 %%)")
     ap.add_argument("--no-alone", action="store_true", help="skip the trees alone (no F1 loss figure)")
     ap.add_argument("--out", help="keep the runs here (default: a temporary directory)")
-    ap.add_argument("--rescore", metavar="OUT", help="do not run: score the runs an earlier --out kept (visit1, "
-                    "alone-*, visit2) with this checkout's row map, comparison and scoring")
+    ap.add_argument("--rescore", metavar="OUT", nargs="+", help="do not run: score the runs earlier --out "
+                    "directories kept (visit1, alone-*, visit2) with this checkout's row map, comparison and scoring; "
+                    "the loss over all of them (the tables show the first)")
+    ap.add_argument("--row-seed", type=int, default=0, help="seed of the SIMULATED row's spacing (default_plan) "
+                    "and of the visits' noise (visit 1: 2 x seed, visit 2: 2 x seed + 1); default 0")
+    ap.add_argument("--no-revisit", action="store_true", help="skip visit 2 (no revisit table)")
     ap.add_argument("--reloc-errors", type=float, nargs="+", default=[0, 1, 2, 3, 5], metavar="CM",
                     help="re-localization errors (cm, rms in the plane, per stop) added to visit 2 for the "
                          "revisit-matching table (default: 0 1 2 3 5)")
@@ -176,16 +186,23 @@ def main(argv: list[str]) -> None:
 
     tmp = None
     wall1 = wall2 = None
+    r1 = None
     if args.rescore:
         from blightscout.row import RowRun, default_plan
 
-        out = Path(args.rescore)
+        kept = []
+        for o in args.rescore:
+            o = Path(o)
+            meta = json.loads((o / "bench.json").read_text()) if (o / "bench.json").exists() else {}
+            args.row_seed = int(meta.get("row_seed", 0))
+            run = RowRun(_cfg(args), o / "visit1", default_plan(args.trees, args.row_seed), args.views)
+            run.build_sim_row()
+            _rescore_outputs(run, o / "visit1", None, args)
+            if (o / "visit2" / "row.jsonl").exists():
+                _rescore_outputs(run, o / "visit2", o / "visit1", args)
+            kept.append((o, run))
+        out, run1 = kept[0]
         d1, d2 = out / "visit1", out / "visit2"
-        run1 = RowRun(_cfg(args), d1, default_plan(args.trees, 0), args.views)
-        run1.build_sim_row()
-        _rescore_outputs(run1, d1, None, args)
-        _rescore_outputs(run1, d2, d1, args)
-        r1 = None
     else:
         if args.out:
             out = Path(args.out)
@@ -193,18 +210,23 @@ def main(argv: list[str]) -> None:
         else:
             tmp = tempfile.TemporaryDirectory(prefix="bench-row-")
             out = Path(tmp.name)
-        d1, r1, run1, wall1 = _visit(args, out, "visit1", 0, args.drift, None)
+        (out / "bench.json").write_text(json.dumps({"row_seed": args.row_seed, "trees": args.trees,
+                                                    "views": args.views}))
+        d1, r1, run1, wall1 = _visit(args, out, "visit1", 2 * args.row_seed, args.drift, None)
         if not args.no_alone:
             for k, t in enumerate(run1.plan.trees):
                 _alone(args, out, t, k, run1)
-        d2, r2, run2, wall2 = _visit(args, out, "visit2", 1, args.drift2, d1)
+        d2 = None
+        if not args.no_revisit:
+            d2, r2, run2, wall2 = _visit(args, out, "visit2", 2 * args.row_seed + 1, args.drift2, d1)
+        kept = [(out, run1)]
     trees = {r["tree_id"]: r for r in csv.DictReader((d1 / "trees.csv").open())}
-    loss = None if args.no_alone else _loss(args, out, run1, d1)
+    loss = None if args.no_alone else _loss(args, kept)
 
     rows = []
     for t in run1.plan.trees:
         r = trees[t.tree_id]
-        lt = loss.per_tree.get(t.tree_id) if loss else None
+        lt = loss.per_tree.get(t.tree_id if len(kept) == 1 else f"{t.tree_id}@0") if loss else None
         rows.append([t.tree_id, t.sim, f"{t.x_m:.2f}", r["views"], "" if lt is None else f"{lt[0]:.3f}",
                      "" if lt is None else f"{lt[1]:.3f}",
                      "" if lt is None else f"{lt[2]:+.3f} [{lt[3][0]:+.2f}, {lt[3][1]:+.2f}]", r["wrong_tree"],
@@ -215,12 +237,15 @@ def main(argv: list[str]) -> None:
                 f"{args.width}x{args.height}, odometry drift {args.drift * 100:.0f} %",
                 ["tree", "sim", "x m", "views", "F1 row", "F1 alone", "loss [95 % CI]", "wrong tree", "double stops/map",
                  "odom err cm", "reloc err cm", "robot s", "arm s", "drive s", "compute s"], rows)
-    rev, labelled = _revisit(args, d1, d2)
-    print()
-    print_table(f"revisit matching vs SIMULATED truth ({labelled} labelled symptoms in the two visits; visit 2 "
-                f"with {args.drift2 * 100:.0f} % drift, its own re-localization plus the added error per stop)",
-                ["added reloc err cm", "gate", "draws", "status right %", "worst draw %", "persisting P/R",
-                 "new P/R", "gone P/R"], rev)
+    rev = None
+    if d2 is not None and (d2 / "changes.csv").exists():
+        rev, labelled = _revisit(args, d1, d2)
+        print()
+    if rev:
+        print_table(f"revisit matching vs SIMULATED truth ({labelled} labelled symptoms in the two visits; visit 2 "
+                    f"with {args.drift2 * 100:.0f} % drift, its own re-localization plus the added error per stop)",
+                    ["added reloc err cm", "gate", "draws", "status right %", "worst draw %", "persisting P/R",
+                     "new P/R", "gone P/R"], rev)
     reloc = [float(r["relocalization_error_m"]) for r in trees.values() if r["relocalization_error_m"]]
     print()
     if r1 is not None:
@@ -238,9 +263,10 @@ def main(argv: list[str]) -> None:
           f"markers double counted across stops {sum(int(r['double_counted'] or 0) for r in trees.values())} "
           f"(and split within one tree's map {sum(int(r.get('double_in_tree_map') or 0) for r in trees.values())})")
     print(f"revisit matching correct {rev[0][3]} % (labelled symptoms whose new/gone/persisting status and "
-          f"partner are right; visit 2 as run)")
+          f"partner are right; visit 2 as run)" if rev else "revisit matching n/a (--no-revisit)")
     if wall1 is not None:
-        print(f"wall time: visit 1 {wall1:.0f} s, visit 2 {wall2:.0f} s; runs in {out}")
+        print(f"wall time: visit 1 {wall1:.0f} s" + ("" if wall2 is None else f", visit 2 {wall2:.0f} s")
+              + f"; runs in {out}")
     if tmp is not None:
         tmp.cleanup()
 
