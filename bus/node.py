@@ -258,9 +258,11 @@ class Node:
                            newest_only=topic.newest_only if newest_only is None else newest_only)
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes, str, int], None],
-                      newest_only: bool = False, capacity: int = 4096) -> None:
-        """Call `callback(key, payload_bytes, type_name, receive_ns)` for every sample on `key_expr`."""
-        handler = zenoh.handlers.RingChannel(1) if newest_only else zenoh.handlers.FifoChannel(capacity)
+                      newest_only: bool = False, capacity: int = 4096, newest: int = 1) -> None:
+        """Call `callback(key, payload_bytes, type_name, receive_ns)` for every sample on `key_expr`: in order
+        (a FIFO of `capacity` samples; a full one makes the publisher wait or drop), or with `newest_only` the
+        newest `newest` samples (older ones are dropped while the callback is busy)."""
+        handler = zenoh.handlers.RingChannel(newest) if newest_only else zenoh.handlers.FifoChannel(capacity)
         sub = self._need_session().declare_subscriber(key_expr, handler)
         self._entities.append(sub)
 

@@ -15,8 +15,8 @@ under the GIL the drivers beside the bridge share. A payload that reader does no
 
 Our bus stays the source of truth: the bridge only reads it (its own Zenoh session on the bus) and writes
 the ROS domain through another session (bus.ros2.node: router, domain, rmw_zenoh's environment), so nothing
-of ROS enters our bus and none of our protobuf topics enter the ROS graph. Images are newest-wins (a slow
-ROS side never backs up our bus); everything else is FIFO and bounded (drops are counted in `stats`). A
+of ROS enters our bus and none of our protobuf topics enter the ROS graph. Images are newest-wins (the newest
+NEWEST_IMAGES wait; a slow ROS side never backs up our bus); everything else is FIFO and bounded (drops are counted in `stats`). A
 bridge that starts after the drivers asks the latched topics' publishers (bus/latched.py) for what they
 published before it (static transforms, calibration), as the recorder does.
 """
@@ -39,6 +39,10 @@ from bus.session import BusConfig
 log = logging.getLogger(__name__)
 
 JPEG_QUALITY = 90
+# camera streams: the newest few frames wait for the bridge, older ones drop (3 hold 14 MB at 1440x1080 rgb8). A
+# 1-frame slot dropped a frame whenever the bridge's thread was descheduled as the next one came: back to back at
+# load ~35, ROS 2 got 0.88-0.90x of our bus's rate beside it with 1, 0.91-0.97x with 3 (alternating, one run)
+NEWEST_IMAGES = 3
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,8 @@ class Ros2Bridge(Node):
             for ros_topic, ros_type in wanted:
                 self._publisher(ros_topic, ros_type)       # declared now: `ros2 topic list` shows it at once
             if wanted:
-                self.subscribe_raw(r.topic.key(self.robot), self._forward, newest_only=r.topic.newest_only)
+                self.subscribe_raw(r.topic.key(self.robot), self._forward, newest_only=r.topic.newest_only,
+                                   newest=NEWEST_IMAGES)
         # state published before the bridge started (static transforms, calibration): ask its publishers
         for key, payload, type_name in fetch_latched(self.session, self.robot):
             self._forward(key, payload, type_name, 0)

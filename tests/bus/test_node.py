@@ -194,3 +194,33 @@ def test_a_server_that_answers_too_late_is_a_timeout_not_a_remote_error(bus_conf
                 assert time.time() < deadline, "the query never became routable"
         finally:
             release.set()   # before the server stops: its handler is still waiting
+
+
+def test_a_newest_only_subscription_keeps_the_newest_n_while_its_callback_is_busy(bus_config):
+    """newest_only with newest=3: while the callback holds the first sample, later ones replace the oldest of
+    three waiting (what the ROS 2 bridge's camera subscriptions use)."""
+    busy, got, fifo = threading.Event(), [], queue.Queue()
+
+    def slow(key, payload, type_name, stamp):  # noqa: ARG001
+        got.append(int(payload))
+        busy.wait(10)
+
+    with Node("ring_sub", bus_config, role="hub") as sub, Node("ring_pub", bus_config) as pub:
+        sub.subscribe_raw("test/ring", slow, newest_only=True, newest=3)
+        sub.subscribe_raw("test/ring", lambda k, p, t, s: fifo.put(int(p)))     # every sample, in order
+        out = pub.raw_publisher("test/ring", "test.Int")
+        deadline = time.monotonic() + 10
+        while not got:                                   # until the ring subscription is matched
+            assert time.monotonic() < deadline, "no sample arrived"
+            out.put_bytes(b"0", "test.Int")
+            time.sleep(0.05)
+        for i in range(1, 12):
+            out.put_bytes(str(i).encode(), "test.Int")
+        while _wait(fifo) != 11:                         # the session has handed 11 to both subscriptions
+            pass
+        busy.set()
+        deadline = time.monotonic() + 10
+        while len(got) < 4 or got[-1] != 11:
+            assert time.monotonic() < deadline, got
+            time.sleep(0.02)
+        assert got == [0, 9, 10, 11]
