@@ -114,7 +114,7 @@ def _receiver(face: str, hub: str, ros_ep: str, conn) -> None:
 class Bench:
     """The sender's side: our bus hub with the publishers, the bridge, and the receiver process."""
 
-    def __init__(self) -> None:
+    def __init__(self, bridge_process: bool = False) -> None:
         from bus import topics
         from bus.node import Node
         from bus.ros2 import Ros2Config
@@ -129,7 +129,8 @@ class Bench:
         # the ROS receiver listens, each repetition's bridge connects to it
         self._bus, self._ros_cfg = bus, Ros2Config(router="", connect=[self.ros_ep], router_check_attempts=-1,
                                                    domain_id=DOMAIN, topics=ROS_TOPICS)
-        self.bridge = self.bridge_thread = None
+        self.bridge = self.bridge_thread = self.bridge_proc = None
+        self.bridge_process = bridge_process
         mp = multiprocessing.get_context("spawn")
         self.conns, self.procs = [], []
         for face in ("bus", "ros2"):
@@ -146,15 +147,28 @@ class Bench:
         self.seq = 0
 
     def start_bridge(self) -> None:
-        """The ROS 2 face, as `--ros2` starts it beside the drivers (in their process)."""
+        """The ROS 2 face, as `--ros2` starts it beside the drivers (in their process), or (--bridge-process,
+        not how blightscout runs it) in a process of its own; warm_up then waits for it end to end."""
         from bus.ros2.bridge import Ros2Bridge
+        if self.bridge_process:
+            from bus.node import spawn_process
+            self.bridge_proc = spawn_process("bus.ros2.bridge:Ros2Bridge", self._bus, self._ros_cfg)
+            return
         self.bridge = Ros2Bridge(self._bus, self._ros_cfg)
         self.bridge_thread = self.bridge.run_in_thread()
         if not self.bridge.ready.wait(30) or self.bridge.error:
             raise RuntimeError(f"the ROS 2 bridge did not start: {self.bridge.error}")
 
     def stop_bridge(self) -> dict:
-        """Both of the bridge's sessions closed: our bus is alone again. Returns its error counts."""
+        """Both of the bridge's sessions closed: our bus is alone again. Returns its error counts (a bridge
+        process's: none known)."""
+        if self.bridge_proc is not None:
+            self.bridge_proc.terminate()          # SIGTERM: the node's stop event, a clean close
+            self.bridge_proc.join(20)
+            if self.bridge_proc.is_alive():
+                self.bridge_proc.kill()
+            self.bridge_proc = None
+            return {}
         errors = {k: v for k, v in self.bridge.stats.items() if k.startswith("error:")}
         self.bridge.stop()
         self.bridge_thread.join(10)
@@ -216,7 +230,7 @@ class Bench:
             proc.join(20)
             if proc.is_alive():
                 proc.terminate()
-        if self.bridge is not None:
+        if self.bridge is not None or self.bridge_proc is not None:
             self.stop_bridge()
         self.node.close()
 
@@ -309,6 +323,9 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--joint-hz", type=float, default=100.0, help="the joint-state stream rate (the arm's: 100)")
     ap.add_argument("--joints", type=int, default=5000, help="joint states sent back to back")
     ap.add_argument("--reps", type=int, default=3, help="repetitions (each: our bus alone, then with a new bridge)")
+    ap.add_argument("--bridge-process", action="store_true",
+                    help="run the bridge in a process of its own (blightscout runs it as a thread of the drivers' "
+                         "process: this shows what moving it would buy)")
     a = ap.parse_args(argv)
     burst = f"{W}x{H} rgb8 image, back to back"
     cases = (
@@ -321,7 +338,7 @@ def main(argv: list[str]) -> None:
     )
     results: dict[str, dict[str, list[Leg]]] = {label: defaultdict(list) for label, *_ in cases}
     loads, errors = [], {}
-    b = Bench()
+    b = Bench(bridge_process=a.bridge_process)
     try:
         for _rep in range(a.reps):
             loads.append(os.getloadavg()[0])
@@ -342,8 +359,9 @@ def main(argv: list[str]) -> None:
     finally:
         b.close()
     loads.append(os.getloadavg()[0])
-    print_table(f"ros2: the same stream on our bus and on ROS 2 (rmw_zenoh, through the bridge), two receiver "
-                f"processes on loopback, {a.reps} repetitions; load average {min(loads):.1f}-{max(loads):.1f}",
+    where = "in a process of its own" if a.bridge_process else "a thread of the sender's process"
+    print_table(f"ros2: the same stream on our bus and on ROS 2 (rmw_zenoh, through the bridge: {where}), two "
+                f"receiver processes on loopback, {a.reps} repetitions; load average {min(loads):.1f}-{max(loads):.1f}",
                 ["stream", "face", "delivered", "msgs/s (median)", "latency p50 ms", "latency p99 ms",
                  "ratio vs our bus, bridge on", "ratio vs our bus alone", "sequence"],
                 table_rows(results), packages=["eclipse-zenoh", "protobuf", "rosbags"])
