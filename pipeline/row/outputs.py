@@ -6,9 +6,9 @@
   decided (assigned_by: "wood" along its branch, or "nearest trunk"), its position's 1-sigma per axis;
 - ``trees.csv``: one row per tree: symptoms by class, views and why its inspection ended (stopped_by:
   view_budget, time_budget, information, planner, ... pipeline/planning/early_stop.py STOPPED_BY; stop_reason in
-  words), seconds (stow, drive, localize, arm motion,
-  compute, robot time), odometry and (SIMULATED) re-localization error, SIMULATED F1 of the row map, its
-  symptoms of other trees, markers counted twice across stops and split within one tree map;
+  words), seconds (stow, drive, localize, arm motion, compute, robot time), odometry and (SIMULATED)
+  re-localization error, SIMULATED F1 of the row map, its symptoms of other trees, markers counted twice across
+  stops and split within one tree map;
 - ``changes.csv`` (with an earlier visit): pipeline/row/compare.py;
 - ``report.html``: pipeline/row/report.py.
 
@@ -35,9 +35,8 @@ SYMPTOM_COLUMNS = ["tree_id", "number", "class_name", "along_row_m", "height_m",
                    "seen_from", "gt_marker", "class_id", "simulated", "assigned_by", "sigma_x_m", "sigma_y_m",
                    "sigma_z_m"]
 TREE_COLUMNS = ["tree_id", "x_m", "sim", "state", "views", "stopped_by", "stop_reason", "symptoms", "shepherds_crooks",
-                "cankers",
-                "leader_cankers", "robot_s", "stow_s", "drive_s", "localize_s", "arm_motion_s", "compute_s", "wall_s",
-                "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
+                "cankers", "leader_cankers", "robot_s", "stow_s", "drive_s", "localize_s", "arm_motion_s", "compute_s",
+                "wall_s", "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
                 "double_counted", "double_in_tree_map", "tree_map_f1", "report"]
 LEADER_RADIUS_M = 0.06   # a symptom this close to the trunk's axis is "on the leader"
 
