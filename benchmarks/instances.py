@@ -19,9 +19,18 @@ Compute (`--views N`): N SIMULATED captures of random tree `--seed` (camera 0.4-
 per view: perception + map integration (what every view costs without instances) against placing the
 detections in 3D and updating the layer, side by side in one process (goal: the layer adds <= 20 %).
 
+Recall funnel (`--harness` writes `funnel.json` per run, `--dirs ... --funnel` tabulates): per GT symptom and
+view, its visible pixels in the SIMULATED render, range and obliquity (angle between its facing and the
+direction to the camera), whether a detection of its class holds its projected centre (detected 2D) and
+whether an observation of its class was placed within 0.10 m (placed 3D); per run whether a reported
+instance is within 0.10 m; and every instance's class, P(exists) and position (to sweep the reporting
+confidence afterwards). `--set section.key=value` (as blightscout's) changes the harness's config.
+
     python -m benchmarks instances --dirs runs/inst_oracle,runs/inst_model [--views 12 --seed 300]
     python -m benchmarks instances --harness 600-604 --detector model --planner informative --out DIR --views 0
     python -m benchmarks instances --harness 0-5 --config weights.toml --dump --out DIR --views 0
+    python -m benchmarks instances --harness 700-703 --detector model --set perception.yolo.tiles=1 --out DIR \
+        --views 0 && python -m benchmarks instances --dirs DIR --funnel --views 0
 """
 from __future__ import annotations
 
@@ -204,8 +213,67 @@ def _labels(res) -> list[int | None]:
     return [by_box.get(tuple(o.box_xyxy)) if o.box_xyxy is not None else None for o in res.observations]
 
 
+def _funnel_view(tree, f, res, camera, ann: dict, margin_px: float = 8.0) -> None:
+    """One view's 2D facts per GT symptom, added to `ann` {symptom id: record}: visible pixels of its id in the
+    SIMULATED render (raw left image), range (m) and obliquity (deg between its facing and the direction to the
+    camera), whether a detection of its class has a box (grown by margin_px) holding its projected centre, and
+    whether an observation of its class was placed within 0.10 m of it (map frame)."""
+    ids = np.asarray(f.instance_ids_left)
+    counts = np.bincount(ids[ids >= 0].ravel()) if (ids >= 0).any() else np.zeros(0, np.int64)
+    cam_pos = np.asarray(res.T_map_rect, dtype=np.float64)[:3, 3]
+    for s in tree.instances:
+        rec = ann.setdefault(int(s.id), {"class_id": int(s.class_id), "views": []})
+        px = int(counts[s.id]) if s.id < len(counts) else 0
+        if px < 20:
+            continue
+        p = np.asarray(s.position, dtype=np.float64)
+        to_cam = cam_pos - p
+        rng = float(np.linalg.norm(to_cam))
+        obl = float(np.degrees(np.arccos(np.clip(np.dot(to_cam / max(rng, 1e-9), s.facing), -1.0, 1.0))))
+        uv, z = camera.project(p[None])
+        u, v = float(uv[0, 0]), float(uv[0, 1])
+        det2d = any(d.class_id == s.class_id and d.box_xyxy[0] - margin_px <= u <= d.box_xyxy[2] + margin_px
+                    and d.box_xyxy[1] - margin_px <= v <= d.box_xyxy[3] + margin_px for d in res.detections)
+        other = any(d.class_id != s.class_id and d.box_xyxy[0] - margin_px <= u <= d.box_xyxy[2] + margin_px
+                    and d.box_xyxy[1] - margin_px <= v <= d.box_xyxy[3] + margin_px for d in res.detections)
+        placed = any(o.class_id == s.class_id and np.linalg.norm(np.asarray(o.position_m) - p) <= 0.10
+                     for o in res.observations)
+        rec["views"].append({"px": px, "range_m": round(rng, 3), "oblique_deg": round(obl, 1), "det2d": det2d,
+                             "other_class_2d": other, "placed": placed})
+
+
+def funnel_summary(runs: list[dict]) -> None:
+    """Where recall is lost, from the runs' funnel.json: per class the GT symptoms ever visible (>= 20 px in
+    some view), detected in 2D in some view, placed in 3D in some view, and reported (a same-class reported
+    instance within t = 0.10 m); and the 2D detection rate of visible sightings by range and obliquity."""
+    rows = []
+    for c, name in ((0, "shepherds_crook"), (1, "canker")):
+        recs = [r for run in runs for r in run["symptoms"].values() if r["class_id"] == c]
+        vis = [r for r in recs if r["views"]]
+        d2 = [r for r in vis if any(v["det2d"] for v in r["views"])]
+        pl = [r for r in vis if any(v["placed"] for v in r["views"])]
+        rep = [r for r in recs if r.get("reported")]
+        rows.append([name, len(recs), len(vis), len(d2), len(pl), len(rep)])
+    print_table(f"recall funnel over {len(runs)} runs (GT symptoms)", ["class", "all", "visible", "detected 2D",
+                                                                        "placed 3D", "reported"], rows)
+    rows = []
+    for c, name in ((0, "shepherds_crook"), (1, "canker")):
+        sights = [v for run in runs for r in run["symptoms"].values() if r["class_id"] == c for v in r["views"]]
+        for lo, hi in ((0.0, 0.4), (0.4, 0.6), (0.6, 0.85), (0.85, 9.0)):
+            for alo, ahi in ((0, 30), (30, 60), (60, 181)):
+                sel = [v for v in sights if lo <= v["range_m"] < hi and alo <= v["oblique_deg"] < ahi]
+                if sel:
+                    rows.append([name, f"{lo:.2f}-{hi:.2f}", f"{alo}-{ahi if ahi < 181 else 180}", len(sel),
+                                 f"{np.mean([v['det2d'] for v in sel]):.2f}", f"{np.mean([v['placed'] for v in sel]):.2f}",
+                                 f"{np.mean([v['other_class_2d'] and not v['det2d'] for v in sel]):.2f}",
+                                 int(np.median([v["px"] for v in sel]))])
+    print_table("sightings (>= 20 visible px) by range and obliquity", [
+        "class", "range m", "oblique deg", "sightings", "detected 2D", "placed 3D", "other class only",
+        "median px"], rows)
+
+
 def harness(seeds: list[int], detector: str, views: int, planner_name: str, out: Path,
-            dump: bool = False, config: str | None = None) -> None:
+            dump: bool = False, config: str | None = None, overrides: list[str] | None = None) -> None:
     """In-process runs (no bus, no simulated arm motion): per seed, random tree `seed`, `views` views chosen by
     `planner_name` from the start pose, each rendered (SIMULATED), perceived (SGBM and the oracle or the
     shipped network), integrated into the map and folded into the instance layer; feasibility is the robot
@@ -230,7 +298,9 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
     from robot_model.kinematics import RobotModel
     from robot_model.xarm6 import HOME_Q
 
-    app_cfg = load_config(config, {})                  # the simulated run's defaults (720 x 540 renders) or a file
+    from blightscout.config import set_layer
+
+    app_cfg = load_config(config, [set_layer(x) for x in overrides or []])   # the simulated run's defaults (720 x 540 renders), a file, --set
     sm = stereo_model_for(app_cfg)
     pc = app_cfg.perception
     cfg = replace(pc, detector=detector, yolo=replace(pc.yolo, model_path=pc.yolo.model_path or str(SIM_SYMPTOM_DETECTOR)))
@@ -248,7 +318,7 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
         planner = make_planner(planner_name, app_cfg.planning, RobotFeasibility(model))
         q = np.asarray(HOME_Q, dtype=np.float64)
         T = model.fk_camera(q)
-        hist, timing, dumped = [], [], []
+        hist, timing, dumped, ann = [], [], [], {}
         t_run = time.perf_counter()
         with StereoRenderer(tree, sm, app_cfg.sim.width, app_cfg.sim.height) as r:
             for k in range(views):
@@ -264,6 +334,7 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
                 t3 = time.perf_counter()
                 if dump:
                     dumped.append((k, list(res.observations), view_camera(res), _labels(res)))
+                _funnel_view(tree, f, res, view_camera(res), ann)
                 hist.append(T)
                 d = None
                 if k + 1 < views:
@@ -286,6 +357,15 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
                 pickle.dump({"seed": seed, "views": dumped, "ground_truth": tree.ground_truth, "grid": grid,
                              "detector": detector, "layer": layer.to_dict()}, fh)
         (run_dir / "instances_eval.json").write_text(json.dumps(s, indent=1, sort_keys=True) + "\n")
+        rep = layer.reported(opts.instance_min_confidence)
+        for g in tree.instances:
+            ann.setdefault(int(g.id), {"class_id": int(g.class_id), "views": []})["reported"] = any(
+                i.class_id == g.class_id and np.linalg.norm(np.asarray(i.position_m) - g.position) <= 0.10 for i in rep)
+        layer_rows = [[int(i.class_id), float(i.existence), len(i.sightings), *map(float, i.position_m)]
+                      for i in layer.instances]
+        (run_dir / "funnel.json").write_text(json.dumps({"seed": seed, "overrides": list(overrides or []),
+                                                         "instances": layer_rows,
+                                                         "symptoms": {str(k): v for k, v in ann.items()}}) + "\n")
         with open(run_dir / "timing.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["viewpoint", "perception_s", "mapping_s", "instances_s", "evaluation_s", "planning_s",
@@ -309,13 +389,18 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--out", default="runs/instances_harness", help="--harness output directory")
     ap.add_argument("--config", default=None, help="--harness: a blightscout TOML over the simulated defaults")
     ap.add_argument("--dump", action="store_true", help="--harness: also write views.pkl per run (replay)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="--harness config override, as blightscout's --set (repeatable)")
+    ap.add_argument("--funnel", action="store_true", help="with --dirs: the recall funnel from the runs' funnel.json")
     a = ap.parse_args(argv)
     if a.harness:
         lo, _, hi = a.harness.partition("-")
         harness(list(range(int(lo), int(hi or lo) + 1)), a.detector, a.harness_views, a.planner, Path(a.out),
-                a.dump, a.config)
+                a.dump, a.config, a.set)
     for d in [x for x in a.dirs.split(",") if x]:
         quality(Path(d))
+        if a.funnel:
+            funnel_summary([json.loads(f.read_text()) for f in sorted(Path(d).glob("tree*/*/run_*/funnel.json"))])
     if a.views > 0:
         compute(a.views, a.seed)
 

@@ -21,6 +21,13 @@ image (disparity d in px, focal length f in px, baseline B in m):
    each combined in quadrature with extent_sigma_m (the symptom's size: a fragment's centre is not the
    symptom's centre) : S_cam = diag(sigma_xy^2 + e^2, sigma_xy^2 + e^2, sigma_z^2 + e^2).
 A detection with fewer than `min_pixels` measured pixels gives no observation (no depth to place it at).
+
+Thin masks (a crook's hook seen at 0.6 m or more is 2-4 px wide): the matcher leaves most of their pixels
+unmeasured (a block wider than the shoot) or measures only a few bled ones, so step 1 is preceded by a fill:
+while fewer than max(min_pixels, min_measured_fraction * mask pixels) of the mask's pixels are measured, the
+mask is dilated by one pixel (3 x 3), at most `fill_px` times. The matcher's foreground fattening gives the
+pixels just around a thin shoot the shoot's own disparity, so the window of step 2 still finds its surface;
+the fill only ever adds pixels next to the mask.
 """
 from __future__ import annotations
 
@@ -44,10 +51,16 @@ class ObservationOptions:
     sigma_disparity_px: float = 0.5
     sigma_pixel_px: float = 3.0
     extent_sigma_m: float = 0.015
+    fill_px: int = 3
+    min_measured_fraction: float = 0.25
 
     def __post_init__(self) -> None:
         if self.erode_px < 0 or self.min_pixels < 1:
             raise ValueError(f"erode_px >= 0 and min_pixels >= 1, got {self.erode_px}, {self.min_pixels}")
+        if not isinstance(self.fill_px, int) or self.fill_px < 0:
+            raise ValueError(f"fill_px: must be an integer >= 0, got {self.fill_px!r}")
+        if not 0.0 <= self.min_measured_fraction <= 1.0:
+            raise ValueError(f"min_measured_fraction: must be in [0, 1], got {self.min_measured_fraction!r}")
         for name in ("surface_halfdepth_m", "min_window_px", "sigma_disparity_px", "sigma_pixel_px",
                      "extent_sigma_m"):
             if not getattr(self, name) > 0:
@@ -70,6 +83,21 @@ def surface_disparity(d: np.ndarray, fB: float, options: ObservationOptions) -> 
     return float(np.median(d[inliers])), inliers
 
 
+def fill_thin_mask(mask: np.ndarray, valid: np.ndarray, options: ObservationOptions) -> np.ndarray:
+    """The mask dilated (3 x 3, inside its box) until at least max(min_pixels, min_measured_fraction * its
+    pixels) of it are measured (`valid`), at most fill_px times (module docstring: thin masks)."""
+    need = max(options.min_pixels, options.min_measured_fraction * np.count_nonzero(mask))
+    if not mask.any() or np.count_nonzero(mask & valid) >= need:
+        return mask
+    grown = mask.astype(np.uint8)
+    kernel = np.ones((3, 3), np.uint8)
+    for _ in range(options.fill_px):
+        grown = cv2.dilate(grown, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        if np.count_nonzero(grown.astype(bool) & valid) >= need:
+            break
+    return grown.astype(bool)
+
+
 def place_detection(det: Detection, disparity_px: np.ndarray, intrinsics, baseline_m: float,
                     T_map_rect: np.ndarray, options: ObservationOptions | None = None) -> Observation | None:
     """The 3D observation of one detection (module docstring), or None when its mask has too few measured
@@ -86,8 +114,9 @@ def place_detection(det: Detection, disparity_px: np.ndarray, intrinsics, baseli
         mask = np.ones((y2 - y1, x2 - x1), dtype=bool)
     disp = disparity_px[y1:y2, x1:x2]
     valid = np.isfinite(disp) & (disp > 0)
-    use = mask & valid
-    if opt.erode_px > 0:
+    filled = fill_thin_mask(mask, valid, opt)
+    use = filled & valid
+    if opt.erode_px > 0 and filled is mask:        # a filled (thin) mask has no interior to erode to
         er = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8), iterations=opt.erode_px,
                        borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
         if np.count_nonzero(er & valid) >= opt.min_pixels:
@@ -124,4 +153,4 @@ def place_detections(detections: list[Detection], disparity_px: np.ndarray, intr
     return out
 
 
-__all__ = ["ObservationOptions", "place_detection", "place_detections", "surface_disparity"]
+__all__ = ["ObservationOptions", "fill_thin_mask", "place_detection", "place_detections", "surface_disparity"]

@@ -55,6 +55,12 @@ class YoloSegOptions:
     intra_op_threads: ONNX Runtime threads.
     full_resolution: run on the full-resolution rectified left image (True, as the paper) or on the
         processing-resolution one (False, cheaper letterboxing; the model input is usually smaller anyway).
+    class_score_thresholds, class_mask_thresholds: per map class (index 0 shepherd's crook, 1 canker) the
+        score / mask threshold that replaces score_threshold / mask_threshold for that class. Empty = the
+        model's own calibration when its metadata carries one (keys `class_score_thresholds` /
+        `class_mask_thresholds`, a JSON list in the same order, crook then canker: the shipped simulation network's, chosen
+        on tuning trees, MODEL_CARD.md), else the single value for every class. A network under-confident on
+        one class (the shipped one on thin crooks) keeps its other class's precision this way.
     """
 
     model_path: str = ""
@@ -71,6 +77,10 @@ class YoloSegOptions:
     pad_value: int = 114
     intra_op_threads: int = 2
     full_resolution: bool = True
+    class_score_thresholds: tuple[float, ...] = ()
+    class_mask_thresholds: tuple[float, ...] = ()
+    tiles: int = 1
+    tile_overlap: float = 0.15
 
     def __post_init__(self) -> None:
         for name in ("score_threshold", "nms_iou", "duplicate_iou", "mask_threshold"):
@@ -89,9 +99,29 @@ class YoloSegOptions:
                 raise ValueError(f"{name}: must be a multiple of 32 >= 32, got {v}")
         if not 0 <= self.pad_value <= 255:
             raise ValueError(f"pad_value: must be in [0, 255], got {self.pad_value}")
+        if not isinstance(self.tiles, int) or not 1 <= self.tiles <= 4:
+            raise ValueError(f"tiles: must be an integer in [1, 4], got {self.tiles!r}")
+        if not 0.0 <= self.tile_overlap < 1.0:
+            raise ValueError(f"tile_overlap: must be in [0, 1), got {self.tile_overlap!r}")
         if self.intra_op_threads < 1:
             raise ValueError(f"intra_op_threads: must be >= 1, got {self.intra_op_threads}")
         self.class_names = tuple(self.class_names)
+        for name in ("class_score_thresholds", "class_mask_thresholds"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if v and (len(v) != 2 or not all(0.0 < x < 1.0 for x in v)):
+                raise ValueError(f"{name}: must be empty or two values in (0, 1) (shepherds_crook, canker), "
+                                 f"got {list(v)}")
+            setattr(self, name, v)
+
+    def score_threshold_of(self, class_id: int) -> float:
+        """The score threshold of map class `class_id` (class_score_thresholds, else score_threshold)."""
+        t = self.class_score_thresholds
+        return t[class_id] if 0 <= class_id < len(t) else self.score_threshold
+
+    def mask_threshold_of(self, class_id: int) -> float:
+        """The mask threshold of map class `class_id` (class_mask_thresholds, else mask_threshold)."""
+        t = self.class_mask_thresholds
+        return t[class_id] if 0 <= class_id < len(t) else self.mask_threshold
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -167,16 +197,19 @@ def decode_v8(output0: np.ndarray, nm: int, score_threshold: float, nms_iou: flo
 
 
 def masks_in_boxes(coeffs: np.ndarray, protos: np.ndarray, boxes_img: np.ndarray, lb: LetterboxTransform,
-                   input_width: int, width: int, height: int, mask_threshold: float) -> list[np.ndarray]:
+                   input_width: int, width: int, height: int, mask_threshold: float | np.ndarray
+                   ) -> list[np.ndarray]:
     """Boolean masks cropped to each image box (integer_box of boxes_img, shape (y2-y1, x2-x1)):
     logit = coeffs . protos, sampled bilinearly at each image pixel centre mapped into prototype coordinates
-    (image -> letterbox: x*scale + pad; letterbox -> prototype: / stride), logit > logit(mask_threshold)."""
+    (image -> letterbox: x*scale + pad; letterbox -> prototype: / stride), logit > logit(mask_threshold)
+    (one threshold, or one per box)."""
     nm, ph, pw = protos.shape[-3:]
     stride = input_width / pw
     logits = (coeffs.astype(np.float32) @ protos.reshape(nm, ph * pw).astype(np.float32)).reshape(-1, ph, pw)
-    cut = math.log(mask_threshold / (1.0 - mask_threshold))
+    thr = np.broadcast_to(np.asarray(mask_threshold, dtype=np.float64), (len(boxes_img),))
     out = []
     for k, box in enumerate(boxes_img):
+        cut = math.log(thr[k] / (1.0 - thr[k]))
         x1, y1, x2, y2 = integer_box(box, width, height)
         if x2 <= x1 or y2 <= y1:
             out.append(np.zeros((max(y2 - y1, 0), max(x2 - x1, 0)), bool))
@@ -187,6 +220,41 @@ def masks_in_boxes(coeffs: np.ndarray, protos: np.ndarray, boxes_img: np.ndarray
         sampled = cv2.remap(logits[k], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         out.append(sampled > cut)
     return out
+
+
+def describe_thresholds(o: YoloSegOptions) -> str:
+    """The score and mask thresholds in effect, per class when they differ by class."""
+    if not (o.class_score_thresholds or o.class_mask_thresholds):
+        return f"score >= {o.score_threshold:g}, mask > {o.mask_threshold:g}"
+    return ", ".join(f"{DEFAULT_CLASS_NAMES.get(c, c)} score >= {o.score_threshold_of(c):g} mask > "
+                     f"{o.mask_threshold_of(c):g}" for c in (0, 1))
+
+
+def _with_model_thresholds(options: YoloSegOptions, metadata: dict[str, str], where: str) -> YoloSegOptions:
+    """`options` with the per-class thresholds of the model's metadata filled in where the configuration left
+    them empty (YoloSegOptions). A malformed metadata entry is a ModelContractError naming the model."""
+    import dataclasses
+    import json
+
+    changes = {}
+    for key in ("class_score_thresholds", "class_mask_thresholds"):
+        if getattr(options, key) or key not in metadata:
+            continue
+        try:
+            changes[key] = tuple(float(x) for x in json.loads(metadata[key]))
+            dataclasses.replace(options, **{key: changes[key]})
+        except (ValueError, TypeError) as exc:
+            raise ModelContractError(f"{where}: metadata {key} = {metadata[key]!r}: {exc}") from None
+    return dataclasses.replace(options, **changes) if changes else options
+
+
+def tile_grid(width: int, height: int, n: int, overlap: float) -> list[tuple[int, int, int, int]]:
+    """n x n crops (x0, y0, x1, y1) of a width x height image, each (1 + overlap) / n of it per side (integer
+    px), evenly spaced from one border to the other, so together they cover it."""
+    tw, th = min(width, math.ceil(width * (1.0 + overlap) / n)), min(height, math.ceil(height * (1.0 + overlap) / n))
+    xs = np.linspace(0, width - tw, n).round().astype(int) if n > 1 else np.zeros(1, int)
+    ys = np.linspace(0, height - th, n).round().astype(int) if n > 1 else np.zeros(1, int)
+    return [(int(x), int(y), int(x) + tw, int(y) + th) for y in ys for x in xs]
 
 
 class DetectorInferenceError(PerceptionError):
@@ -239,6 +307,7 @@ class YoloSegDetector:
         self.input_width = iw if iw else options.input_width
         self.metadata = dict(self._session.get_modelmeta().custom_metadata_map)
         self.class_map = resolve_class_map(self.metadata, options.class_names, where)
+        self.options = options = _with_model_thresholds(options, self.metadata, where)
         self.layout = options.layout
         if self.layout == "auto" and "end2end" in self.metadata:
             self.layout = "end2end" if self.metadata["end2end"].strip().lower() == "true" else "v8"
@@ -256,7 +325,8 @@ class YoloSegDetector:
                            f"output0 {list(np.shape(out0))}, output1 {list(np.shape(protos))}")
         self._unknown_warned = False
         self.description = (f"model {options.model_path} (YOLO-seg {self.layout}, ONNX Runtime, "
-                            f"{self.input_width} x {self.input_height} input; classes {describe_class_map(self.class_map)})")
+                            f"{self.input_width} x {self.input_height} input; classes {describe_class_map(self.class_map)}; "
+                            f"{describe_thresholds(options)})")
 
     def _check_shapes(self, det: list, proto: list, got: str) -> None:
         """Check output shapes (None = not known yet) against the contract; resolve layout "auto" once the
@@ -290,7 +360,23 @@ class YoloSegDetector:
 
     def detect(self, image_rgb: np.ndarray, context: DetectionContext | None = None) -> list[Detection]:
         """Instances in an RGB uint8 image, in its pixel coordinates, by descending score; class ids are the
-        map's (0 crook, 1 canker). Raises DetectorInferenceError when the model fails on this image."""
+        map's (0 crook, 1 canker). Raises DetectorInferenceError when the model fails on this image. With
+        options.tiles > 1 the whole image's and every tile's detections, per-class NMS over them."""
+        o = self.options
+        dets = self._detect_one(image_rgb)
+        if o.tiles <= 1:
+            return dets
+        h, w = image_rgb.shape[:2]
+        for x0, y0, x1, y1 in tile_grid(w, h, o.tiles, o.tile_overlap):
+            for d in self._detect_one(np.ascontiguousarray(image_rgb[y0:y1, x0:x1])):
+                d.box_xyxy = np.asarray(d.box_xyxy, dtype=np.float64) + np.array([x0, y0, x0, y0], np.float64)
+                dets.append(d)
+        boxes = np.array([d.box_xyxy for d in dets], dtype=np.float64).reshape(-1, 4)
+        keep = nms(boxes, np.array([d.score for d in dets]), o.nms_iou, np.array([d.class_id for d in dets]))
+        return [dets[i] for i in keep[:o.max_detections]]
+
+    def _detect_one(self, image_rgb: np.ndarray) -> list[Detection]:
+        """`detect` of one image through one letterboxed inference."""
         o = self.options
         h, w = image_rgb.shape[:2]
         lb_img, lb = letterbox(image_rgb, self.input_width, self.input_height, o.pad_value)
@@ -303,10 +389,11 @@ class YoloSegDetector:
             first = " ".join(str(exc).split())   # ORT messages span lines; run.json wants one
             raise DetectorInferenceError(f"{self._where}: inference failed: {first}") from exc
         nm = protos.shape[1]
+        floor = min([o.score_threshold, *o.class_score_thresholds])   # per-class cuts applied after mapping
         if self.layout == "end2end":
-            raw = decode_end2end(out0, nm, o.score_threshold)
+            raw = decode_end2end(out0, nm, floor)
         else:
-            raw = decode_v8(out0, nm, o.score_threshold, o.nms_iou)
+            raw = decode_v8(out0, nm, floor, o.nms_iou)
         # model index -> map class; -1 = ignored (class_names "ignore") or outside the model's names
         mapped = np.array([-1 if self.class_map.get(int(c)) is None else self.class_map[int(c)]
                            for c in raw.classes], dtype=np.int64)
@@ -314,13 +401,18 @@ class YoloSegDetector:
             log.warning("%s: class ids %s outside the model's names are dropped", self._where,
                         sorted(set(raw.classes.tolist()) - set(self.class_map)))
             self._unknown_warned = True
-        raw = raw.take(np.flatnonzero(mapped >= 0))
-        raw.classes = mapped[mapped >= 0]
+        keep = mapped >= 0
+        if o.class_score_thresholds:
+            keep &= raw.scores >= np.array([o.score_threshold_of(int(c)) for c in mapped])
+        raw = raw.take(np.flatnonzero(keep))
+        raw.classes = mapped[keep]
         if o.merge_duplicates and len(raw.scores) > 1:
             raw = raw.take(nms(raw.boxes, raw.scores, o.duplicate_iou))
         raw = raw.take(np.arange(min(len(raw.scores), o.max_detections)))
         boxes = lb.to_image(raw.boxes)
         boxes = np.clip(boxes, 0.0, np.array([w, h, w, h], dtype=np.float64))
-        masks = masks_in_boxes(raw.coeffs, protos[0], boxes, lb, self.input_width, w, h, o.mask_threshold)
+        mask_thr = np.array([o.mask_threshold_of(int(c)) for c in raw.classes]) if o.class_mask_thresholds \
+            else o.mask_threshold
+        masks = masks_in_boxes(raw.coeffs, protos[0], boxes, lb, self.input_width, w, h, mask_thr)
         return [Detection(int(c), self.name_of(c), float(s), b, m)
                 for c, s, b, m in zip(raw.classes, raw.scores, boxes, masks) if m.size > 0]

@@ -70,3 +70,18 @@ def test_nothing_measured_no_observation():
     disp, det = scene()
     disp[:] = np.nan
     assert place_detection(det, disp, K, B, np.eye(4)) is None
+
+
+def test_a_thin_mask_the_matcher_left_unmeasured_is_placed_at_its_fattened_surface():
+    """A 2 px wide crook shoot at 0.7 m in front of background at 1.0 m: the matcher measures none of its own
+    pixels, but (foreground fattening) gives the pixels beside it the shoot's disparity; the mask grown by the
+    fill finds that surface, where the unfilled mask gives no observation at all."""
+    disp = np.full((336, 448), FB / 1.0, np.float32)
+    disp[100:140, 199:206] = FB / 0.7          # the fattened band around the shoot ...
+    disp[100:140, 202:204] = np.nan             # ... whose own pixels are unmeasured
+    mask = np.zeros((48, 48), bool)
+    mask[4:44, 202 - 180:204 - 180] = True      # the shoot, in a 48 px box at x 180, y 96
+    det = Detection(0, "shepherds_crook", 0.4, np.array([180.0, 96.0, 228.0, 144.0]), mask)
+    assert place_detection(det, disp, K, B, np.eye(4), ObservationOptions(fill_px=0)) is None
+    o = place_detection(det, disp, K, B, np.eye(4))
+    assert o is not None and o.position_m[2] == pytest.approx(0.7, abs=0.01)

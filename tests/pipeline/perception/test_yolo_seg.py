@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.perception.errors import ModelContractError, ModelFileError
 from pipeline.perception.letterbox import letterbox
-from pipeline.perception.yolo_seg import YoloSegDetector, YoloSegOptions, nms
+from pipeline.perception.yolo_seg import YoloSegDetector, YoloSegOptions, nms, tile_grid
 
 from .onnx_graphs import constant_yolo_graph
 
@@ -152,6 +152,75 @@ def test_threshold_and_an_explicit_class_mapping_from_config(v8_model):
     assert [(d.class_id, d.class_name) for d in dets] == [(1, "canker"), (0, "shepherds_crook"), (1, "canker")]
     assert dets[-1].score == pytest.approx(0.25)
     assert "0->canker, 1->shepherds_crook" in det.description and str(v8_model) in det.description
+
+
+def test_per_class_score_and_mask_thresholds(e2e_model):
+    # crook cut at 0.25 (keeps the 0.29 row the single 0.3 drops), canker at 0.55 (drops box B's 0.5)
+    det = YoloSegDetector(YoloSegOptions(model_path=str(e2e_model), merge_duplicates=False,
+                                         class_score_thresholds=(0.25, 0.55)))
+    assert [(d.class_id, round(d.score, 3)) for d in det.detect(image())] == [(0, 0.9), (1, 0.6), (0, 0.29)]
+    # a crook mask threshold above sigmoid(10) empties the crook masks only; the canker mask is unchanged
+    det = YoloSegDetector(YoloSegOptions(model_path=str(e2e_model), class_mask_thresholds=(0.99999, 0.5)))
+    a, b = det.detect(image())
+    assert a.class_id == 0 and not a.mask.any()
+    np.testing.assert_array_equal(b.mask, expected_mask_b())
+
+
+def e2e_with_meta(tmp_path, **meta):
+    """The e2e fixture's rows with extra metadata entries."""
+    rows = np.zeros((1, 300, 6 + NM), np.float32)
+    for k, (box, score, cls, ch) in enumerate([(BOX_A, 0.9, 0, 0), (BOX_B, 0.5, 1, 2),
+                                                 (np.array([10.0, 40, 60, 90]), 0.29, 0, 0)]):
+        rows[0, k, :6] = [*to_lb(box), score, cls]
+        rows[0, k, 6:] = coeffs(ch)
+    base = {"task": "segment", "names": NAMES, "end2end": "True"}
+    return constant_yolo_graph(tmp_path / "meta.onnx", rows, prototypes(), (IN, IN), {**base, **meta})
+
+
+def test_the_models_own_calibrated_thresholds_apply_unless_configured(tmp_path):
+    model = e2e_with_meta(tmp_path, class_score_thresholds="[0.25, 0.55]", class_mask_thresholds="[0.5, 0.5]")
+    det = YoloSegDetector(YoloSegOptions(model_path=str(model)))
+    assert [(d.class_id, round(d.score, 3)) for d in det.detect(image())] == [(0, 0.9), (0, 0.29)]
+    assert "shepherds_crook score >= 0.25" in det.description and "canker score >= 0.55" in det.description
+    det = YoloSegDetector(YoloSegOptions(model_path=str(model), class_score_thresholds=(0.3, 0.3)))
+    assert [(d.class_id, round(d.score, 3)) for d in det.detect(image())] == [(0, 0.9), (1, 0.5)]
+
+
+def test_malformed_threshold_metadata_is_one_clear_error_at_load(tmp_path):
+    model = e2e_with_meta(tmp_path, class_score_thresholds="[0.25]")
+    with pytest.raises(ModelContractError, match="metadata class_score_thresholds = '\\[0.25\\]'.*two values"):
+        YoloSegDetector(YoloSegOptions(model_path=str(model)))
+
+
+@pytest.mark.parametrize("value", [(0.2,), (0.2, 1.0), (0.0, 0.3)])
+def test_per_class_thresholds_must_be_two_probabilities(value):
+    with pytest.raises(ValueError, match="class_score_thresholds: must be empty or two values in"):
+        YoloSegOptions(class_score_thresholds=value)
+
+
+def test_tile_grid_covers_the_image_with_overlap():
+    tiles = tile_grid(720, 540, 2, 0.15)
+    assert tiles == [(0, 0, 414, 311), (306, 0, 720, 311), (0, 229, 414, 540), (306, 229, 720, 540)]
+    cover = np.zeros((540, 720), bool)
+    for x0, y0, x1, y1 in tiles:
+        cover[y0:y1, x0:x1] = True
+    assert cover.all() and tile_grid(720, 540, 1, 0.15) == [(0, 0, 720, 540)]
+
+
+def test_tiled_inference_adds_each_tiles_detections_in_image_coordinates(e2e_model):
+    img = image()
+    whole = YoloSegDetector(YoloSegOptions(model_path=str(e2e_model)))
+    tiled = YoloSegDetector(YoloSegOptions(model_path=str(e2e_model), tiles=2))
+    got = tiled.detect(img)
+    x0, y0, x1, y1 = tile_grid(IMG_W, IMG_H, 2, 0.15)[3]
+    crop = whole.detect(np.ascontiguousarray(img[y0:y1, x0:x1]))    # the bottom-right tile alone
+    assert len(got) > len(whole.detect(img))
+    for d in crop:
+        shifted = np.asarray(d.box_xyxy) + [x0, y0, x0, y0]
+        assert any(g.class_id == d.class_id and np.allclose(g.box_xyxy, shifted, atol=1e-6)
+                   and g.mask.shape == d.mask.shape and (g.mask == d.mask).all() for g in got)
+    assert all(0 <= g.box_xyxy[0] <= g.box_xyxy[2] <= IMG_W and 0 <= g.box_xyxy[1] <= g.box_xyxy[3] <= IMG_H
+               for g in got)
 
 
 def test_letterbox_geometry():
