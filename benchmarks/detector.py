@@ -1,6 +1,7 @@
 """The shipped detector network (models/symptom_fcn_sim.onnx) per capture on this machine: the detector alone
 (letterbox + ONNX Runtime + decode) at the processing and the full resolution, and the whole perception chain
-SGBM + the network on SIMULATED captures of tree 1 (goal: well under 250 ms per capture on 2 cores).
+SGBM + the network on SIMULATED captures of tree 1 (goal: well under 250 ms per capture on 2 cores), also with
+the 2 x 2 tiled inference the simulated runs use (perception.yolo.tiles = 2: five inferences per capture).
 
     python -m benchmarks detector [--repeat 5] [--views 4]
 """
@@ -37,10 +38,11 @@ def main(argv: list[str]) -> None:
                       (f"full-res rectified {left_rect.shape[1]}x{left_rect.shape[0]}", left_rect)):
         s = time_calls(lambda: det.detect(img), args.repeat * 2, warmup=2)
         rows.append([f"detector alone, {name}", percentile_ms(s, 50), percentile_ms(s, 90)])
-    for full in (False, True):
-        cfg = PerceptionConfig(detector="model", yolo=YoloSegOptions(model_path=str(MODEL), full_resolution=full))
+    for full, tiles in ((False, 1), (True, 1), (True, 2)):
+        cfg = PerceptionConfig(detector="model", yolo=YoloSegOptions(model_path=str(MODEL), full_resolution=full,
+                                                                     tiles=tiles))
         totals = chain_timings(Perception(cfg, sm), frames, args.repeat)
-        where = "full-res left" if full else "processing-res left"
+        where = ("full-res left" if full else "processing-res left") + (f", {tiles}x{tiles} tiles + whole" if tiles > 1 else "")
         for k in ("detection", "total"):
             rows.append([f"chain SGBM + network ({where}): {k}", percentile_ms(totals[k], 50),
                          percentile_ms(totals[k], 90)])

@@ -87,7 +87,7 @@ def fill_thin_mask(mask: np.ndarray, valid: np.ndarray, options: ObservationOpti
     """The mask dilated (3 x 3, inside its box) until at least max(min_pixels, min_measured_fraction * its
     pixels) of it are measured (`valid`), at most fill_px times (module docstring: thin masks)."""
     need = max(options.min_pixels, options.min_measured_fraction * np.count_nonzero(mask))
-    if not mask.any() or np.count_nonzero(mask & valid) >= need:
+    if options.fill_px == 0 or not mask.any() or np.count_nonzero(mask & valid) >= need:
         return mask
     grown = mask.astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)

@@ -89,6 +89,19 @@ def test_nested_dataclass_types():
     assert "[inner]" in to_toml(o)
 
 
+def test_simulated_runs_keep_the_network_detections_masks_and_the_field_keeps_the_papers_thresholds():
+    """The shipped network's score is its class map's peak probability, so a mask threshold above the paper's
+    score threshold 0.3 keeps detections with empty masks that are never placed in the map (issue 33): the
+    simulation default has mask <= 0.3 and a score threshold below it; the field default keeps the paper's
+    0.3 / 0.5 for a real YOLO-seg export."""
+    from blightscout.config import FIELD_DEFAULT, load_config
+
+    sim = load_config(None, {"perception": {"detector": "model"}}).perception.yolo
+    assert sim.score_threshold <= sim.mask_threshold <= 0.3
+    field = load_config(FIELD_DEFAULT).perception.yolo
+    assert (field.score_threshold, field.mask_threshold) == (0.3, 0.5)
+
+
 def test_a_simulated_run_with_detector_model_gets_the_shipped_network_a_real_camera_does_not():
     """`inspect --detector model` in simulation runs the network installed with the package; with real cameras
     no default is taken (that network never saw a real image) and the path stays empty (one-line error later)."""
