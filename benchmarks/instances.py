@@ -283,7 +283,7 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
     observations, the camera and the ground truth, and the final grid, for replaying the instance layer
     offline (`replay`)."""
     from blightscout.app import stereo_model_for
-    from blightscout.config import load_config
+    from blightscout.config import load_config, set_layer
     from mocks.sim.benchmark_trees import random_tree
     from mocks.sim.renderer import StereoRenderer
     from models import SIM_SYMPTOM_DETECTOR
@@ -297,8 +297,6 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
     from pipeline.planning import PlannerState, RobotFeasibility, ViewpointDecision, make_planner
     from robot_model.kinematics import RobotModel
     from robot_model.xarm6 import HOME_Q
-
-    from blightscout.config import set_layer
 
     app_cfg = load_config(config, [set_layer(x) for x in overrides or []])   # the simulated run's defaults (720 x 540 renders), a file, --set
     sm = stereo_model_for(app_cfg)
