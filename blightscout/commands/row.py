@@ -106,8 +106,12 @@ def run(args: argparse.Namespace) -> int:
     if args.no_record:
         run_over["record"] = False
     if args.time_budget is not None:
+        if not args.time_budget >= 0:
+            raise ConfigError(f"--time-budget: must be >= 0 s (0 = no time budget), got {args.time_budget:g}")
         run_over["time_budget_s"] = args.time_budget
     if args.stop_gain is not None:
+        if not 0 <= args.stop_gain < 1:
+            raise ConfigError(f"--stop-gain: must be in [0, 1) (0 = off), got {args.stop_gain:g}")
         run_over["stop_gain_ratio"] = args.stop_gain
     if seed:
         run_over["seed"] = seed

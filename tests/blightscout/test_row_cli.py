@@ -35,3 +35,12 @@ def test_resume_refuses_a_directory_that_is_not_a_row_run(tmp_path):
 def test_compare_needs_an_earlier_row_run(tmp_path):
     r = _row(tmp_path, "--compare", str(tmp_path))
     assert r.returncode == 2 and "--compare" in r.stderr and "symptoms.csv" in r.stderr, r.stderr
+
+
+def test_bad_budget_flags_are_one_line_naming_the_flag(tmp_path):
+    for args, words in ((("--stop-gain", "1.5"), "--stop-gain: must be in [0, 1)"),
+                        (("--time-budget", "-1"), "--time-budget: must be >= 0 s"),
+                        (("--set", "run.stop_patience=0"), "[run]: stop_patience: must be an integer >= 1")):
+        r = _row(tmp_path, *args)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and words in lines[0], r.stderr
