@@ -9,9 +9,11 @@ recording being replayed, or, for raw images, a JPEG of each one while a ROS sub
 on a thread of its own, newest wins, so a JPEG never holds up image_raw).
 
 Images go from our bus's bytes to their CDR without a protobuf decode (image_wire.py reads the fields, the
-pixels stay a view of the payload; image_cdr.py writes the CDR, copying the pixels once): at 1440x1080 rgb8 the
+pixels stay a view of the payload; cdr_writer.py writes the CDR, copying the pixels once): at 1440x1080 rgb8 the
 generic path (decode, dict, rosbags' serializer) copies 4.7 MB four more times a frame, on the thread and
 under the GIL the drivers beside the bridge share. A payload that reader does not take goes the generic way.
+Joint states (the arm's 100 Hz stream) are converted as the export converts them and their CDR written by hand
+too (cdr_writer.py: ~20 us a message instead of ~90).
 
 Our bus stays the source of truth: the bridge only reads it (its own Zenoh session on the bus) and writes
 the ROS domain through another session (bus.ros2.node: router, domain, rmw_zenoh's environment), so nothing
@@ -31,7 +33,7 @@ from dataclasses import dataclass
 from bus import codec, topics
 from bus.latched import fetch_latched
 from bus.node import Node
-from bus.ros2 import convert, image_cdr, image_wire, names
+from bus.ros2 import convert, cdr_writer, image_wire, names
 from bus.ros2.names import DEFAULT_QOS, LATCHED_QOS
 from bus.ros2.node import Publisher, Ros2Config, Ros2Context, Ros2Node
 from bus.session import BusConfig
@@ -43,6 +45,16 @@ JPEG_QUALITY = 90
 # 1-frame slot dropped a frame whenever the bridge's thread was descheduled as the next one came: back to back at
 # load ~35, ROS 2 got 0.88-0.90x of our bus's rate beside it with 1, 0.91-0.97x with 3 (alternating, one run)
 NEWEST_IMAGES = 3
+
+
+def _joint_state_cdr(f: dict) -> bytes:
+    h = f["header"]
+    return cdr_writer.joint_state(h["stamp"]["sec"], h["stamp"]["nanosec"], h["frame_id"], f["name"], f["position"],
+                                  f["velocity"], f["effort"])
+
+
+# converted messages (convert.py's complete dicts) whose CDR is written by hand, not by rosbags' generic serializer
+_CDR_WRITERS = {"sensor_msgs/msg/JointState": _joint_state_cdr}
 
 
 @dataclass(frozen=True)
@@ -147,7 +159,12 @@ class Ros2Bridge(Node):
             msg = codec.decode(type_name, payload)
             if self._enabled(ros_topic):
                 ros_type, fields = conv(msg)
-                self._publisher(ros_topic, ros_type).publish(fields)
+                writer = _CDR_WRITERS.get(ros_type)
+                pub = self._publisher(ros_topic, ros_type)
+                if writer is not None:
+                    pub.publish_cdr(writer(fields))
+                else:
+                    pub.publish(fields)
                 self.stats[ros_topic] += 1
             if type_name == image_wire.RAW_IMAGE:
                 self._maybe_compressed(ros_topic + "/compressed", payload)
@@ -164,10 +181,10 @@ class Ros2Bridge(Node):
             return False
         if self._enabled(ros_topic):
             if type_name == image_wire.RAW_IMAGE:
-                cdr = image_cdr.image(w.sec, w.nanosec, w.frame_id, w.height, w.width, w.encoding, 0, w.step,
+                cdr = cdr_writer.image(w.sec, w.nanosec, w.frame_id, w.height, w.width, w.encoding, 0, w.step,
                                       w.data)
             else:
-                cdr = image_cdr.compressed_image(w.sec, w.nanosec, w.frame_id, w.format, w.data)
+                cdr = cdr_writer.compressed_image(w.sec, w.nanosec, w.frame_id, w.format, w.data)
             self._publisher(ros_topic, convert.ROS_TYPES[type_name]).publish_cdr(cdr)
             self.stats[ros_topic] += 1
         if type_name == image_wire.RAW_IMAGE:

@@ -1,5 +1,5 @@
 """foxglove.RawImage and foxglove.CompressedImage read straight from their protobuf bytes, the pixels as a
-memoryview into the payload instead of a copy: what the ROS 2 bridge needs to write their CDR (image_cdr.py)
+memoryview into the payload instead of a copy: what the ROS 2 bridge needs to write their CDR (cdr_writer.py)
 without decoding 4.7 MB into a message and copying it out again.
 
 Reads the protobuf wire format (varints, length-delimited and fixed fields) as protobuf's own parser does:

@@ -1,18 +1,21 @@
-"""sensor_msgs/msg/Image and sensor_msgs/msg/CompressedImage as CDR, written by hand: the bytes rosbags'
-`serialize_cdr` writes (and rmw_zenoh carries), with the pixel data copied once, straight from the buffer it
-came in (rosbags' generic serializer fills a zeroed buffer field by field, and the bridge's dict path copies
-the pixels three more times on the way there; at 1440x1080 rgb8 that is 4.7 MB a copy).
+"""The bridge's hot messages as CDR, written by hand: sensor_msgs/msg/Image, CompressedImage and JointState,
+the bytes rosbags' `serialize_cdr` writes (and rmw_zenoh carries). Images: the pixel data copied once,
+straight from the buffer it came in (rosbags' generic serializer fills a zeroed buffer field by field, and the
+bridge's dict path copies the pixels three more times on the way there; at 1440x1080 rgb8 that is 4.7 MB a
+copy). Joint states: no message objects built (the dict path spends ~70 us of a ~90 us message there).
 
 Layout (XCDR1 little endian, as rmw_zenoh's Fast-CDR and rosbags write it): the encapsulation header
 00 01 00 00, then every field aligned to its own size, counted from the end of that header; strings are a
 uint32 length that includes the terminating NUL, the UTF-8 bytes, the NUL; a uint8[] is a uint32 count and
-the bytes; nothing after the last field. Both messages end with their data, so a message is one short head
-(everything up to the data's count) followed by the data itself.
+the bytes; a sequence of float64 is a uint32 count, then (if not empty) the values aligned to 8; nothing
+after the last field. Both image messages end with their data, so one is a short head (everything up to the
+data's count) followed by the data itself.
 
     std_msgs/Header: int32 stamp.sec, uint32 stamp.nanosec, string frame_id
     Image:           Header, uint32 height, uint32 width, string encoding, uint8 is_bigendian, uint32 step,
                      uint8[] data
     CompressedImage: Header, string format, uint8[] data
+    JointState:      Header, string[] name, float64[] position, float64[] velocity, float64[] effort
 """
 from __future__ import annotations
 
@@ -53,6 +56,15 @@ class _Head:
         self.raw(_STAMP.pack(sec, nanosec), 4)
         self.string(frame_id)
 
+    def f64_seq(self, values) -> None:
+        n = len(values)
+        self.u32(n)
+        if n:
+            self.raw(struct.pack(f"<{n}d", *values), 8)
+
+    def done(self) -> bytes:
+        return b"".join(self.parts)
+
     def with_data(self, data) -> bytes:
         """The whole message: the head, the data's count, the data (one copy of it)."""
         n = memoryview(data).nbytes
@@ -81,3 +93,16 @@ def compressed_image(sec: int, nanosec: int, frame_id: str, format: str, data) -
     h.header(sec, nanosec, frame_id)
     h.string(format)
     return h.with_data(data)
+
+
+def joint_state(sec: int, nanosec: int, frame_id: str, name, position, velocity, effort) -> bytes:
+    """CDR of a sensor_msgs/msg/JointState (positions in rad or m, velocities per s, efforts in N m or N, as
+    the message defines them); the sequences may be lists, tuples or protobuf repeated fields."""
+    h = _Head()
+    h.header(sec, nanosec, frame_id)
+    h.u32(len(name))
+    for n in name:
+        h.string(n)
+    for seq in (position, velocity, effort):
+        h.f64_seq(seq)
+    return h.done()
