@@ -88,7 +88,8 @@ def test_a_fault_injected_in_the_fake_arm_mid_move_is_survived(tmp_path):
     the arm holds, the fault is published and recorded, the operator resumes, and the run completes."""
     if os.geteuid() != 0:
         pytest.skip("binding the fake controller's port 502 on 127.0.0.N needs root")
-    cfg = _cfg(run={"viewpoints": 4}, sim={"tree": 3}, drivers={"arm": "fake-xarm"})
+    cfg = _cfg(run={"viewpoints": 4}, sim={"tree": 3, "width": 160, "height": 120},   # the arm's path: small images
+               drivers={"arm": "fake-xarm"})
     answers = []
 
     def on_fault(result):
@@ -114,7 +115,7 @@ def test_ctrl_c_leaves_a_readable_recording_and_a_resumable_run(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-m", "blightscout.cli", "inspect", "--views", "8", "--tree", "3", "--out", str(tmp_path),
            "--name", "ctrlc", "--set", "workspace.n_samples=20000", "--set", "drivers.arm='simulated'",
-           "--set", "sim.time_scale=1.0"]
+           "--set", "sim.time_scale=1.0", "--set", "sim.width=160", "--set", "sim.height=120"]  # plumbing: small images
     p = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     run_dir = None
     deadline = time.time() + 180
