@@ -56,29 +56,35 @@ def _warm_kernels_once() -> None:
     needs (3000 samples) goes to a temp dir of its own, removed afterwards."""
     if _WARMED:
         return
-    from tests.run_once import file_lock
-
-    # one process at a time (parallel workers, or two sessions on one cache): the first compiles into the
-    # cache, the others wait and then load from it (numba's cache writes are atomic renames, but two
-    # processes compiling the same kernels at once is minutes of CPU for nothing)
-    with file_lock(Path(os.environ["NUMBA_CACHE_DIR"]) / "warm_kernels.lock"):
-        _warm_kernels_locked()
-
-
-def _warm_kernels_locked() -> None:
     import shutil
     import tempfile
 
     from blightscout.app import build_robot, build_scene, kernel_groups
     from blightscout.config import load_config
     from pipeline.warmup import warm_groups
+    from tests.run_once import file_lock, try_file_lock
 
     old = os.environ.get("BLIGHTSCOUT_CACHE_DIR")
     tmp = tempfile.mkdtemp(prefix="warm_kernels_cache")
     os.environ["BLIGHTSCOUT_CACHE_DIR"] = tmp
     try:
         cfg = load_config(None, {"workspace": {"n_samples": 3000}})
-        warm_groups(kernel_groups(cfg, build_robot(cfg, cfg.run.speed_scale), build_scene(cfg)), lambda _: None)
+        groups = kernel_groups(cfg, build_robot(cfg, cfg.run.speed_scale), build_scene(cfg))
+        # one lock per kernel group beside the cache: parallel workers (or two sessions on one cache) split
+        # the groups, each compiling those it gets first, then each loads the others' from the cache once
+        # their compiler lets go of the lock (numba's cache writes are atomic renames; two processes
+        # compiling the same kernels would only cost minutes of CPU)
+        locks = Path(os.environ["NUMBA_CACHE_DIR"])
+        by_others = []
+        for g in groups:
+            with try_file_lock(locks / f"warm_kernels.{g.name}.lock") as mine:
+                if mine:
+                    warm_groups([g], lambda _: None)
+                else:
+                    by_others.append(g)
+        for g in by_others:
+            with file_lock(locks / f"warm_kernels.{g.name}.lock"):
+                warm_groups([g], lambda _: None)
         _WARMED.append(True)
     finally:
         if old is None:
@@ -92,13 +98,20 @@ def _xdist_worker() -> bool:
     return bool(os.environ.get("PYTEST_XDIST_WORKER"))
 
 
+_WARM_BEFORE_FIRST_TEST: list[bool] = []
+
+
 def pytest_collection_finish(session):
     """When a collected test requests `warm_kernels`, warm them now, before the first test: the one-time
-    compile (minutes on a busy 2-core machine) then counts against no test's timeout. A parallel worker
-    warms before its first such test instead (pytest_runtest_protocol): the controller hands out no test
-    before every worker has finished collecting, so a compile here would idle the other worker."""
-    if session.config.option.collectonly or _xdist_worker() or not any(
+    compile (minutes on a busy 2-core machine) then counts against no test's timeout, and no test that
+    runs kernels in-process compiles them. A parallel worker warms before its first test instead
+    (pytest_runtest_protocol): the controller hands out no test before every worker has collected, so a
+    compile here would hold up the other worker (and it cannot take a share of the kernel groups)."""
+    if session.config.option.collectonly or not any(
             "warm_kernels" in getattr(item, "fixturenames", ()) for item in session.items):
+        return
+    if _xdist_worker():
+        _WARM_BEFORE_FIRST_TEST.append(True)
         return
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
@@ -108,10 +121,10 @@ def pytest_collection_finish(session):
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
 def pytest_runtest_protocol(item):
-    """Warm the kernels before the first test that requests `warm_kernels`, outside pytest-timeout's timer
-    (this wrapper is outside its: tryfirst), so neither the compile nor the wait for another worker's
-    compile counts against that test's timeout."""
-    if not _WARMED and "warm_kernels" in getattr(item, "fixturenames", ()):
+    """A parallel worker's warm-up (pytest_collection_finish), before its first test, outside pytest-timeout's
+    timer (this wrapper is outside its: tryfirst), so neither the compile nor the wait for another worker's
+    share counts against that test's timeout."""
+    if not _WARMED and (_WARM_BEFORE_FIRST_TEST or "warm_kernels" in getattr(item, "fixturenames", ())):
         try:
             _warm_kernels_once()
         except Exception:  # noqa: BLE001 - the fixture tries again and the test reports the error

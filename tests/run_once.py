@@ -32,6 +32,23 @@ def file_lock(path: Path) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+@contextmanager
+def try_file_lock(path: Path) -> Iterator[bool]:
+    """The lock of file_lock without waiting: yields True (held for the `with` body) or False (another
+    process holds it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def run_root(tmp_path_factory) -> Path:
     """The folder shared by every worker of this run: pytest-N/ when a worker's base temp dir is
     pytest-N/popen-gwK/ (xdist), else the session's base temp dir."""
