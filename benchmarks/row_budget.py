@@ -2,7 +2,7 @@
 (issue 35: >= 60 trees per hour at the per-tree F1 of a 30-view run), paired on the same trees and seeds.
 
 ``python -m benchmarks row_budget [--trees 5] [--fixed 30] [--views 30] [--stop-gain 0.35] [--patience 2]
-[--time-budget 0] [--width 320 --height 240] [--planner semantic] [--drift 0.05] [--out DIR]``
+[--time-budget 0] [--width 320 --height 240] [--planner semantic] [--drift 0.05] [--seed 0] [--out DIR]``
 
 With --out, rerunning the same command keeps a completed visit and resumes one that ended early (a fault on a
 busy machine, a kill) at its tree and view; a resumed tree is not exactly the tree run uninterrupted (the
@@ -41,11 +41,11 @@ from benchmarks.common import print_table
 def _cfg(args, views: int, run_extra: dict):
     from blightscout.config import load_config
 
-    run = {"viewpoints": views, "record": False, "planner": args.planner, **run_extra}
+    run = {"viewpoints": views, "record": False, "planner": args.planner, "seed": args.seed, **run_extra}
     return load_config(None, {"run": run, "sim": {"width": args.width, "height": args.height},
                               "drivers": {"arm": "simulated"},
                               "mobile_base": {"kind": "fake", "odom_timeout_s": 3.0, "estop_timeout_s": 3.0,
-                                              "fake": {"odom_scale_error": args.drift, "seed": 0}}})
+                                              "fake": {"odom_scale_error": args.drift, "seed": args.seed}}})
 
 
 def _visit(args, out: Path, name: str, views: int, run_extra: dict) -> tuple[Path, str, float]:
@@ -62,8 +62,8 @@ def _visit(args, out: Path, name: str, views: int, run_extra: dict) -> tuple[Pat
         return d, state, 0.0
     d.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    res = RowRun(_cfg(args, views, run_extra), d, default_plan(args.trees, 0), views, resume=state is not None,
-                 progress=True, seed=0).run()
+    res = RowRun(_cfg(args, views, run_extra), d, default_plan(args.trees, args.seed), views,
+                 resume=state is not None, progress=True, seed=args.seed).run()
     return d, res.state, time.monotonic() - t0
 
 
@@ -104,6 +104,9 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--drift", type=float, default=0.05, help="odometry scale error (default 5 %%)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="the row's seed: its spacing, random trees past the fifth, marker and odometry noise, and "
+                         "the run's seeds (default 0)")
     ap.add_argument("--out", help="keep the runs here (default: a temporary directory)")
     args = ap.parse_args(argv)
 
@@ -142,7 +145,8 @@ def main(argv: list[str]) -> None:
     print(f"load average {load0:.1f} at the start, {load1:.1f} at the end")
     stop_words = f"information stop {args.stop_gain:g} x peak gain for {args.patience} steps" + (
         f", time budget {args.time_budget:g} s" if args.time_budget else "")
-    print_table(f"SIMULATED row, {args.trees} trees, {args.planner} planner, {args.width}x{args.height}, drift "
+    print_table(f"SIMULATED row (seed {args.seed}), {args.trees} trees, {args.planner} planner, "
+                f"{args.width}x{args.height}, drift "
                 f"{args.drift * 100:.0f} %: {args.fixed} fixed views vs at most {args.views} views with the "
                 f"{stop_words}",
                 ["tree", "sim", "views fixed", "views budget", "stopped fixed", "stopped budget", "F1 fixed", "F1 budget", "dF1",
