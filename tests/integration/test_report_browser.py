@@ -65,9 +65,11 @@ def _run(tmp_path_factory, name: str, **run) -> Path:
 
 
 @pytest.fixture(scope="module")
-def report_html(tmp_path_factory) -> Path:
-    """A 3-view simulated inspection of benchmark tree 3 (it finds several symptoms in 3 views)."""
-    page = _run(tmp_path_factory, "report_run")
+def report_html(tree3_run) -> Path:
+    """The report of the session's shared simulated inspection of benchmark tree 3 (tests/integration/conftest.py
+    tree3_run: 5 views, seed 0, recording on; it finds several symptoms), read, never written."""
+    _, run_dir, _ = tree3_run
+    page = run_dir / "report.html"
     assert page.read_text().count('class="num">#') >= 3, "need a few symptoms for a multi-page table"
     return page
 
