@@ -22,6 +22,10 @@ class InformativeOptions:
     Defaults: tuned on random trees (`experiment --trees 0`, seeds 0-5, 30 views) only, see
     docs/results/tuning_informative_2026-12-17.md; the distance term is centred where the SIMULATED oracle
     still sees well (its distance factor halves at 0.8 m), not at the 0.25-0.45 m of the views near clusters.
+    w_information = 3.0 (was 0.5) since issue 33: with instance targets, 0.5 let the unknown-space term win
+    nearly every step, so single weak sightings (the oracle's bark false positives, the network's low scores)
+    were never looked at again; tuned with `python -m benchmarks instances --harness 0-5 --config` on random
+    trees 0-5 only (30 views, volumetric vs informative paired; docs/experiments.md, issue 33 section).
 
     Fields:
         detect_max: P(detect | real) of an ideal look (q = 1), in (false_alarm, 1].
@@ -71,7 +75,7 @@ class InformativeOptions:
     occluded_factor: float = 0.1
     occlusion_tolerance_m: float = 0.06
     w_volumetric: float = 1.0
-    w_information: float = 0.5
+    w_information: float = 3.0
     w_quality: float = 0.0
     uncertain_min: float = 0.05
     uncertain_max: float = 0.5
