@@ -134,3 +134,21 @@ def test_travel_time_cost_prefers_the_nearer_of_two_equal_views():
     b = make_planner("informative", near, RuleFeasibility()).next_viewpoint(grid, start)
     ta, tb = (travel_time_s(paper_start_pose(), d.T_map_cam[None], o)[0] for d in (a, b))
     assert tb < ta, (ta, tb)
+
+
+def test_with_the_default_weights_an_instance_seen_once_draws_a_near_look():
+    """Issue 33: with the default weights (unknown-space term included) two instances seen once each
+    (P(exists) 0.6: one sighting, as the oracle's bark false positives and the network's weak detections are),
+    7 cm apart on the wall, draw a view of their own, near and square-on, over the view that uncovers the
+    most unknown space; at the old weight (w_information 0.5) the unknown space won and such instances were
+    never looked at again (tuning trees 0-5: docs/experiments.md, issue 33)."""
+    grid, centre = _map_with_an_uncertain_cluster(conf=1.0)
+    feas = RuleFeasibility(z_max=1.9)
+    state = PlannerState(paper_start_pose(), HOME_Q, instances=[
+        _Instance(centre + [dx, 0.0, dz], 0.6) for dx, dz in ((0.0, 0.0), (0.06, 0.03))])
+    d = make_planner("informative", PlannerConfig(), feas).next_viewpoint(grid, state)
+    assert isinstance(d, ViewpointDecision), d
+    assert d.summary.chosen_source == "low_confidence", d.reason
+    assert np.linalg.norm(d.T_map_cam[:3, 3] - centre) <= PlannerConfig().informative.view_radius_max_m + 0.1
+    old = replace(PlannerConfig(), informative=replace(PlannerConfig().informative, w_information=0.5))
+    assert make_planner("informative", old, feas).next_viewpoint(grid, state).summary.chosen_source != "low_confidence"
