@@ -45,6 +45,8 @@ CORE_MODULES: dict[str, CoreModule] = {
                             "tests/pipeline/evaluation/test_evaluation_outputs.py")),
     "trigger_board": CoreModule("drivers/trigger_board.py", ("tests/drivers/test_trigger_board.py",)),
     "arm_checks": CoreModule("drivers/arm_checks.py", ("tests/drivers/test_arm_checks.py",)),
+    "interlock": CoreModule("drivers/interlock.py", ("tests/drivers/test_interlock.py",)),
+    "base_controller": CoreModule("drivers/base_controller.py", ("tests/drivers/test_base_controller.py",)),
     "recover": CoreModule("recorder/recover.py", ("tests/recorder/test_recover_damage.py",
                                                   "tests/recorder/test_recorder_crash.py")),
     "report": CoreModule("pipeline/report/symptoms.py", ("tests/pipeline/report/test_outputs.py",)),

@@ -74,3 +74,40 @@ def test_config_refuses_limits_over_the_husky_controller():
     with pytest.raises(ValueError, match="namespace"):
         BaseConfig(namespace="a200 0000")
     assert BaseConfig(namespace="/a200_0000/").cmd_vel_topic == "/a200_0000/cmd_vel"
+
+
+def test_a_goal_is_driven_backwards_only_when_it_lies_behind_the_heading():
+    """reverse is set for a goal behind the base only: not ahead, not exactly beside it (the tie: the dot of the
+    line with the heading is 0), not for a zero-length line."""
+    start = BasePose(1.0, 2.0, 0.3)
+    c, s = math.cos(0.3), math.sin(0.3)
+    ahead = GoalLine.between(start, BasePose(1.0 + c, 2.0 + s, 0.0))
+    behind = GoalLine.between(start, BasePose(1.0 - c, 2.0 - s, 0.0))
+    beside = GoalLine.between(BasePose(1.0, 2.0, 0.0), BasePose(1.0, 2.5, 0.0))   # the dot is exactly 0
+    assert (ahead.reverse, behind.reverse, beside.reverse) == (False, True, False)
+    assert GoalLine.between(start, start).reverse is False
+    assert behind.heading == pytest.approx(0.3) and ahead.heading == pytest.approx(0.3)
+
+
+def test_track_steers_with_the_documented_law():
+    """In the track phase w = heading_gain * wrap(line heading - atan(cross_gain * cross error) - yaw), with the
+    base's own yaw in it (a base turned off the line is steered back by that much)."""
+    cfg = BaseConfig()
+    k = cfg.controller
+    start, goal = BasePose(0.0, 0.0, 0.0), BasePose(3.0, 0.0, 0.0)
+    line = GoalLine.between(start, goal)
+    pose = BasePose(1.0, 0.04, 0.2)                     # 4 cm left of the line, turned 0.2 rad further left
+    cmd = control(pose, goal, line, cfg)
+    assert cmd.phase == "track" and cmd.v > 0
+    assert cmd.w == pytest.approx(k.heading_gain * wrap_angle(0.0 - math.atan(k.cross_gain * 0.04) - 0.2))
+    assert cmd.w == pytest.approx(-0.7948, abs=1e-4)
+
+
+def test_a_refused_acceleration_names_its_value():
+    """The refusal says the acceleration the command asked for, (new - previous) / dt, also from a moving
+    start (previous command not zero)."""
+    cfg = BaseConfig()
+    with pytest.raises(GoalRejected, match=r"^linear acceleration 4\.000 m/s\^2 exceeds max_linear_accel_mps2 0\.5"):
+        check_command(Command(0.3, 0.0, "track"), Command(0.1, 0.0, "track"), 0.05, cfg)
+    with pytest.raises(GoalRejected, match=r"^angular acceleration 6\.000 rad/s\^2 exceeds max_angular_accel_rps2 1"):
+        check_command(Command(0.0, 0.5, "turn"), Command(0.0, 0.2, "turn"), 0.05, cfg)

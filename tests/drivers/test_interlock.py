@@ -219,3 +219,109 @@ def test_faults_at_random_moments_always_stop_the_base(rig):
         _until(lambda: base.live_fault() is None, f"{kind}: the cause is gone")
         _until(lambda: base.state().at_rest, f"{kind}: the base at rest")
         base.clear_faults()
+
+
+# ---- the gate's and the trip's branches, with stand-in devices (no bus; each branch on its own) ----------
+class _StandInArm:
+    """A stand-in arm (not a simulation: fixed readings): stowed, still, no fault; counts stop() calls. No
+    `streaming` attribute unless given one (a driver without a stream)."""
+
+    def __init__(self, q, moving: bool = False):
+        self.q, self.moving, self.stops = np.asarray(q, dtype=float), moving, 0
+
+    def read_state(self):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(fault=None, error_code=0, moving=self.moving, q=self.q)
+
+    def stop(self):
+        self.stops += 1
+
+
+class _StandInBase:
+    """A stand-in base (fixed readings): at rest, no fault; records stop() calls (with_reason=False: a Base
+    whose stop() takes no reason)."""
+
+    def __init__(self, with_reason: bool = True):
+        self.stops: list = []
+        if not with_reason:
+            self.stop = lambda: self.stops.append(None)
+
+    def state(self):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(fault=None, estop=False, odom_age_s=0.0, at_rest=True, linear_mps=0.0,
+                               angular_rps=0.0)
+
+    def stop(self, reason):
+        self.stops.append(reason)
+
+
+def _stand_ins(**arm):
+    cfg = BaseConfig(kind="fake")
+    a, b = _StandInArm(np.deg2rad(cfg.stow_q_deg), **arm), _StandInBase()
+    return a, b, Interlock(a, b, cfg)
+
+
+def test_a_trip_stops_each_device_by_its_own_branch():
+    """A new trip stops an idle base; the same trip again stops only a busy device; the arm is stopped when it
+    is busy OR moving (each alone), not when it is neither or stop_arm is off."""
+    arm, base, il = _stand_ins()
+    il.trip("r1")
+    assert base.stops == [BaseFault.INTERLOCK] and arm.stops == 0          # new, base idle, arm idle and still
+    il.trip("r1")
+    assert len(base.stops) == 1, "the same trip again leaves an idle (already stopped) base alone"
+    with il.base_motion():
+        il.trip("r1")
+    assert len(base.stops) == 2, "the same trip stops a driving base again"
+    with il.arm_motion():                                                  # busy, not moving
+        il.trip("r2")
+    assert arm.stops == 1
+    arm.moving = True                                                      # moving, not busy
+    il.trip("r3")
+    assert arm.stops == 2
+    il.trip("r4", stop_arm=False)
+    assert arm.stops == 2
+
+
+def test_every_different_reason_is_a_new_trip_whatever_its_order():
+    arm, base, il = _stand_ins()
+    for reason in ("b: odometry stale", "a: e-stop", "a: e-stop", "c: fault"):
+        il.trip(reason)
+    assert il.trips == ["b: odometry stale", "a: e-stop", "c: fault"]
+    assert len(base.stops) == 3
+
+
+def test_a_base_whose_stop_takes_no_reason_is_still_stopped():
+    cfg = BaseConfig(kind="fake")
+    base = _StandInBase(with_reason=False)
+    Interlock(_StandInArm(np.deg2rad(cfg.stow_q_deg)), base, cfg).trip("r")
+    assert base.stops == [None]
+
+
+def test_an_arm_without_a_stream_attribute_does_not_hold_the_base():
+    arm, base, il = _stand_ins()
+    assert not hasattr(arm, "streaming") and il.arm_condition() == ""
+    with il.base_motion():
+        pass
+    arm.streaming = True
+    assert il.arm_condition() == "the arm is streaming a trajectory"
+
+
+def test_the_monitor_checks_once_per_period_of_rate_hz():
+    """The monitor's wait between passes is exactly 1 / rate_hz (its default rate 20 Hz)."""
+    arm, base, il = _stand_ins()
+    assert il.rate_hz == 20.0
+    waits: list[float] = []
+
+    class _Stop:
+        def wait(self, period):
+            waits.append(period)
+            return len(waits) > 2            # two passes, then stopped
+
+    il._stop = _Stop()
+    il.rate_hz = 50.0
+    passes = []
+    il.check_once = lambda: passes.append(1)
+    il._run()
+    assert waits == [1 / 50.0] * 3 and len(passes) == 2
