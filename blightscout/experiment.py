@@ -30,18 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from blightscout.experiment_spec import RunSpec, row_args  # noqa: F401  (row_args: the workers' import)
 from blightscout.experiment_worker import run_one
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    tree: int
-    planner: str
-    run: int
-    seed: int
-
-    def directory(self, out: Path) -> Path:
-        return out / f"tree{self.tree}" / self.planner / f"run_{self.run:02d}"
 
 
 def _finished(run_dir: Path) -> bool:
@@ -96,11 +86,6 @@ def run_experiment(specs: list[Any], out: Path, views: int, config_path: str | N
         if progress:
             progress(len(results), len(specs), s, state)
     return results
-
-
-def row_args(spec: Any) -> dict | None:
-    """The worker's `row` argument of a spec: {"trees", "seed"} for a row run (RowSpec), None for one tree."""
-    return {"trees": spec.trees, "seed": spec.seed} if hasattr(spec, "trees") else None
 
 
 def run_overrides(spec: RunSpec, views: int, name: str, extra_overrides: dict | None = None) -> dict:

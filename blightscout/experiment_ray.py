@@ -91,7 +91,7 @@ def run_on_ray(todo: list[tuple[Any, dict, Path]], config_path: str | None, jobs
     try:
         task = ray.remote(num_cpus=1, max_calls=1, max_retries=0)(run_packed)
         config = str(Path(config_path).resolve()) if config_path else None
-        from blightscout.experiment import row_args
+        from blightscout.experiment_spec import row_args
 
         pending = {task.remote(config, ov, d.name, row_args(spec)): (spec, d) for spec, ov, d in todo}
         while pending:

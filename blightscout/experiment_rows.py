@@ -22,7 +22,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from blightscout.experiment import RunSpec
+from blightscout.experiment_spec import RunSpec
 
 #: the SIMULATED Husky of a row run (as `blightscout row` defaults it): 5 % odometry scale error, and 3 s
 #: odometry / e-stop timeouts (the fake shares busy cores with the renderer; no hazard in a simulation)
