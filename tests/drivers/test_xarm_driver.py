@@ -43,12 +43,15 @@ def fake(request):
     f.stop()
 
 
-#: Watchdog and SDK reply timeout of the tests' drivers. The machine running the tests may be loaded by other
-#: jobs: a stream thread descheduled for 117 ms tripped a 100 ms watchdog (2 busy cores). One second of no
-#: progress, and the SDK's own 2 s reply timeout, are far beyond any scheduler hiccup; the tests that trip
-#: them on purpose hang the fake for longer still.
-TEST_WATCHDOG_S = 1.0
+#: Watchdog, SDK reply timeout and mode-switch wait of the tests' drivers. The machine running the tests may be
+#: loaded by other jobs: a stream thread descheduled for 117 ms tripped a 100 ms watchdog (2 busy cores), and
+#: with the suite on two xdist workers beside two CPU-bound processes (4 runnable on 2 cores) a 1 s watchdog
+#: tripped during a hold and the 2 s wait for the ready state ran out after a stop (the fake controller is a
+#: thread of the test process). 3 s without progress and a 10 s ready wait are far beyond any scheduler
+#: hiccup; the tests that trip them on purpose set their own values or hang the fake for good.
+TEST_WATCHDOG_S = 3.0
 TEST_CALL_TIMEOUT_S = 2.0
+TEST_MODE_SWITCH_TIMEOUT_S = 10.0
 
 
 def _driver(fake, **kw) -> XArmDriver:
@@ -56,6 +59,7 @@ def _driver(fake, **kw) -> XArmDriver:
                     else kw.get("stream_rate_hz", XArmConfig.stream_rate_hz))
     kw.setdefault("watchdog_cycles", round(TEST_WATCHDOG_S / period))
     kw.setdefault("call_timeout_s", TEST_CALL_TIMEOUT_S)
+    kw.setdefault("mode_switch_timeout_s", TEST_MODE_SWITCH_TIMEOUT_S)
     kw.setdefault("max_stream_lag_s", 3.0)
     cfg = XArmConfig(ip=fake.host, **{k: v for k, v in kw.items() if k != "workspace_check"})
     drv = XArmDriver(cfg, **({"workspace_check": kw.pop("workspace_check")} if "workspace_check" in kw else {}))
