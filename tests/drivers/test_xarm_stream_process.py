@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -55,7 +56,12 @@ def _pid_gone(pid: int) -> bool:
 def test_the_stream_comes_from_another_process_on_a_second_connection(fake, driver):
     proc = driver._stream_proc
     assert proc is not None and proc.alive() and proc.pid != os.getpid()
-    assert fake.n_clients >= 4  # two command sockets (502) and two report sockets
+    # two command sockets (502) and two report sockets; the fake's accept thread registers a connection the
+    # kernel already completed when it next runs (3 of 4 seen once at load ~5): a bounded wait, not a sleep
+    deadline = time.monotonic() + 10.0
+    while fake.n_clients < 4 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert fake.n_clients >= 4
     res = driver.execute(_move(driver))
     assert res.ok, res.message
     assert res.samples_sent + res.samples_skipped == _move(driver).resampled(0.004).n_samples
