@@ -261,6 +261,17 @@ class HuskyBase:
     def fault(self) -> BaseFault | None:
         return self._fault
 
+    def _drive_end_cause(self) -> tuple[BaseFault, str] | None:
+        """What ends a drive now (cmd_vel or Nav2), or None: a live fault first, so a fault is named as itself even
+        if it also tripped a stop; then a stop request (the caller's or the interlock's)."""
+        live = self.live_fault()
+        if live is not None:
+            return live
+        req = self._stop_request
+        if req is not None:
+            return req, "stopped on request" if req is BaseFault.STOP_REQUESTED else "stopped by the interlock"
+        return None
+
     def live_fault(self) -> tuple[BaseFault, str] | None:
         """A fault condition present now (e-stop engaged, odometry stale, e-stop state stale), else None."""
         st = self.state()
@@ -340,13 +351,9 @@ class HuskyBase:
         k = 0
         try:
             while True:
-                live = self.live_fault()   # first: a fault is named as itself, even if it also tripped a stop
-                if live is not None:
-                    res.fault, res.message = live
-                    break
-                if self._stop_request is not None:
-                    res.fault, res.message = self._stop_request, "stopped on request" if \
-                        self._stop_request is BaseFault.STOP_REQUESTED else "stopped by the interlock"
+                cause = self._drive_end_cause()
+                if cause is not None:
+                    res.fault, res.message = cause
                     break
                 try:
                     pose = self.pose(timeout_s=0.0)
@@ -440,13 +447,9 @@ class HuskyBase:
             if res.fault is None and handle is not None:
                 call = nav.request_result(handle, deadline_s + cfg.nav2_call_timeout_s)
                 while True:
-                    live = self.live_fault()
-                    if live is not None:
-                        res.fault, res.message = live
-                        break
-                    if self._stop_request is not None:
-                        res.fault, res.message = self._stop_request, "stopped on request" if \
-                            self._stop_request is BaseFault.STOP_REQUESTED else "stopped by the interlock"
+                    cause = self._drive_end_cause()
+                    if cause is not None:
+                        res.fault, res.message = cause
                         break
                     st = self.state()
                     if abs(st.linear_mps) > v_cap or abs(st.angular_rps) > w_cap:
