@@ -85,22 +85,24 @@ def _markers(run) -> list:
             for t in run.sim_row.trees for m, c, p in t.markers_row]
 
 
-def _loss(args, kept: list):
+def _loss(args, kept: list, source: str = "instances"):
     """The paired per-tree F1 loss (pipeline/row/evaluation.py) of visit 1 vs the trees alone, over every kept
-    run directory (one row each; with several, a tree of run k is "T01@k")."""
+    run directory (one row each; with several, a tree of run k is "T01@k"); both sides from the same `source`
+    of the tree maps' symptoms: "instances" (the row's symptoms.csv, the alone run's instances.csv) or
+    "clusters" (the paper's voxel clusters: the row's clusters.csv, the alone run's symptoms.csv)."""
     from pipeline.row.compare import read_row_symptoms
     from pipeline.row.evaluation import loss_summary, tree_units
-    from pipeline.row.rowmap import read_tree_symptoms
+    from pipeline.row.rowmap import read_tree_run
 
     units = {}
     for j, (out, run) in enumerate(kept):
         markers = _markers(run)
-        row = read_row_symptoms(out / "visit1" / "symptoms.csv")
+        row = read_row_symptoms(out / "visit1" / ("symptoms.csv" if source == "instances" else "clusters.csv"))
         for k, t in enumerate(run.plan.trees):
-            a = out / f"alone-{t.tree_id}" / "symptoms.csv"
-            if not a.exists():
+            a = out / f"alone-{t.tree_id}"
+            if not (a / "symptoms.csv").exists():
                 continue
-            alone = read_tree_symptoms(a, t.tree_id, run.stop_of(k))
+            alone = read_tree_run(a, t.tree_id, run.stop_of(k), source)
             key = t.tree_id if len(kept) == 1 else f"{t.tree_id}@{j}"
             units[key] = tree_units([s for s in row if s.tree_id == t.tree_id], alone,
                                     [m for m in markers if m.tree_id == t.tree_id], args.radius)
@@ -222,6 +224,7 @@ def main(argv: list[str]) -> None:
         kept = [(out, run1)]
     trees = {r["tree_id"]: r for r in csv.DictReader((d1 / "trees.csv").open())}
     loss = None if args.no_alone else _loss(args, kept)
+    loss_c = None if args.no_alone else _loss(args, kept, "clusters")
 
     rows = []
     for t in run1.plan.trees:
@@ -255,6 +258,10 @@ def main(argv: list[str]) -> None:
               f"[{loss.worst_ci[0]:+.3f}, {loss.worst_ci[1]:+.3f}]), mean {loss.mean:+.3f} "
               f"[{loss.mean_ci[0]:+.3f}, {loss.mean_ci[1]:+.3f}] (paired bootstrap over each tree's markers and "
               "false detections, trees fixed)")
+        print(f"  the same with the paper's voxel clusters (row clusters.csv, alone symptoms.csv): worst "
+              f"{loss_c.worst:+.3f} ({loss_c.worst_tree}; [{loss_c.worst_ci[0]:+.3f}, {loss_c.worst_ci[1]:+.3f}]), "
+              f"mean {loss_c.mean:+.3f} [{loss_c.mean_ci[0]:+.3f}, {loss_c.mean_ci[1]:+.3f}]; per tree row/alone "
+              + " ".join(f"{t} {v[0]:.2f}/{v[1]:.2f}" for t, v in loss_c.per_tree.items()))
     else:
         print("worst per-tree F1 loss vs the tree alone n/a (--no-alone)")
     print(f"re-localization error max {max(reloc) * 100:.2f} cm, mean {sum(reloc) / len(reloc) * 100:.2f} cm "
@@ -262,6 +269,15 @@ def main(argv: list[str]) -> None:
     print(f"symptoms assigned to the wrong tree {sum(int(r['wrong_tree'] or 0) for r in trees.values())}, "
           f"markers double counted across stops {sum(int(r['double_counted'] or 0) for r in trees.values())} "
           f"(and split within one tree's map {sum(int(r.get('double_in_tree_map') or 0) for r in trees.values())})")
+    if len(kept) > 1:
+        for j, (o, _) in enumerate(kept):
+            for v in ("visit1", "visit2"):
+                if (o / v / "trees.csv").exists():
+                    tr = list(csv.DictReader((o / v / "trees.csv").open()))
+                    tot = {k: sum(int(r.get(k) or 0) for r in tr) for k in ("wrong_tree", "double_counted",
+                                                                              "double_in_tree_map")}
+                    print(f"  row {j} ({o.name}) {v}: wrong tree {tot['wrong_tree']}, double counted across stops "
+                          f"{tot['double_counted']}, split within one tree's map {tot['double_in_tree_map']}")
     print(f"revisit matching correct {rev[0][3]} % (labelled symptoms whose new/gone/persisting status and "
           f"partner are right; visit 2 as run)" if rev else "revisit matching n/a (--no-revisit)")
     if wall1 is not None:

@@ -25,7 +25,8 @@ Resume (`--resume ROW_DIR`): trees committed to row.jsonl are kept; a tree whose
 inspection resumes that inspection at its last committed view (the tree run's own journal) from the same stop.
 In simulation a restarted SIMULATED Husky is put back at the last committed true pose.
 
-Outputs (pipeline/row/outputs.py): symptoms.csv / symptoms.json (row frame, tree_id), trees.csv, report.html,
+Outputs (pipeline/row/outputs.py): symptoms.csv / symptoms.json (row frame, tree_id; from the trees' symptom
+instances), clusters.csv (the same from the trees' paper voxel clusters, kept beside), trees.csv, report.html,
 and with --compare changes.csv.
 """
 from __future__ import annotations

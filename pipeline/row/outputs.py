@@ -9,6 +9,10 @@
   words), seconds (stow, drive, localize, arm motion, compute, robot time), odometry and (SIMULATED)
   re-localization error, SIMULATED F1 of the row map, its symptoms of other trees, markers counted twice across
   stops and split within one tree map;
+- ``clusters.csv``: the same row map built from the trees' paper voxel clusters (their symptoms.csv) instead of
+  their symptom instances (instances.csv, one per symptom: what symptoms.csv, the report, the comparison of
+  visits and the row's F1 use), kept beside for reproducibility of the paper's counting; trees.csv's
+  `f1_clusters` is its SIMULATED per-tree F1;
 - ``changes.csv`` (with an earlier visit): pipeline/row/compare.py;
 - ``report.html``: pipeline/row/report.py.
 
@@ -27,17 +31,17 @@ import numpy as np
 from pipeline.row.compare import compare_visits, read_row_symptoms, write_changes
 from pipeline.row.frame import Pose2
 from pipeline.row.rowmap import (CLASS_NAMES, RowMarker, RowSymptom, assign_to_trees, label_with_gt,
-                                 merge_across_stops, read_tree_symptoms, score_tree)
+                                 merge_across_stops, read_tree_run, score_tree)
 from pipeline.row.stops import RowPlan
 
 SYMPTOM_COLUMNS = ["tree_id", "number", "class_name", "along_row_m", "height_m", "side", "bearing_deg",
                    "distance_from_trunk_m", "x_m", "y_m", "z_m", "mean_confidence", "views", "stop", "number_in_tree",
                    "seen_from", "gt_marker", "class_id", "simulated", "assigned_by", "sigma_x_m", "sigma_y_m",
-                   "sigma_z_m"]
+                   "sigma_z_m", "source"]
 TREE_COLUMNS = ["tree_id", "x_m", "sim", "state", "views", "stopped_by", "stop_reason", "symptoms", "shepherds_crooks",
                 "cankers", "leader_cankers", "robot_s", "stow_s", "drive_s", "localize_s", "arm_motion_s", "compute_s",
                 "wall_s", "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
-                "double_counted", "double_in_tree_map", "tree_map_f1", "report"]
+                "double_counted", "double_in_tree_map", "tree_map_f1", "f1_clusters", "report"]
 LEADER_RADIUS_M = 0.06   # a symptom this close to the trunk's axis is "on the leader"
 
 
@@ -61,8 +65,11 @@ def tree_location(s: RowSymptom, trunk_xy: tuple[float, float], side: str) -> di
 
 
 def build_row_map(row_dir: Path, plan: RowPlan, records: list[dict], markers: list[RowMarker] | None,
-                  radius_m: float) -> tuple[list[RowSymptom], dict[str, dict]]:
-    """The row map of the trees committed to `records` (row.jsonl) and, per tree id, its stop and tree records."""
+                  radius_m: float, sources: tuple[str, ...] = ("instances",)) -> tuple[dict[str, list[RowSymptom]],
+                                                                                    dict[str, dict]]:
+    """The row map of the trees committed to `records` (row.jsonl), per source of the trees' symptoms
+    ("instances": each tree map's symptom instances; "clusters": its paper voxel clusters;
+    pipeline/row/rowmap.py read_tree_run), and, per tree id, its stop and tree records."""
     per: dict[str, dict] = {}
     for r in records:
         if r.get("event") in ("stop", "tree"):
@@ -72,24 +79,26 @@ def build_row_map(row_dir: Path, plan: RowPlan, records: list[dict], markers: li
     from pipeline.mapping.grid import SemanticOccupancyGrid
     from pipeline.row.wood import RowWood
 
-    found: list[RowSymptom] = []
+    found: dict[str, list[RowSymptom]] = {src: [] for src in sources}
     wood = None
     for t in plan.trees:
         rec = per.get(t.tree_id, {})
-        csv_path = row_dir / "trees" / t.tree_id / "symptoms.csv"
-        if rec.get("tree", {}).get("state") in ("completed", "stopped") and csv_path.exists():
+        tree_dir = row_dir / "trees" / t.tree_id
+        if rec.get("tree", {}).get("state") in ("completed", "stopped") and (tree_dir / "symptoms.csv").exists():
             pose = Pose2.from_list(rec["stop"]["localized_row"])
-            found += read_tree_symptoms(csv_path, t.tree_id, pose)
-            map_path = csv_path.parent / "map.npz"
+            for src in sources:
+                found[src] += read_tree_run(tree_dir, t.tree_id, pose, src)
+            map_path = tree_dir / "map.npz"
             if map_path.exists():
                 grid = SemanticOccupancyGrid.load_npz(map_path)
                 wood = wood or RowWood(resolution_m=float(grid.resolution_m))
                 wood.add_map(grid, pose)
     trunks = {t.tree_id: t.trunk_row_xy for t in plan.trees}
-    row_map = assign_to_trees(merge_across_stops(found), trunks, wood)
-    if markers:
-        row_map = label_with_gt(row_map, markers, radius_m)
-    return row_map, per
+    maps = {}
+    for src in sources:
+        row_map = assign_to_trees(merge_across_stops(found[src]), trunks, wood)
+        maps[src] = label_with_gt(row_map, markers, radius_m) if markers else row_map
+    return maps, per
 
 
 def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers: list[RowMarker] | None,
@@ -100,36 +109,29 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
     from pipeline.row.report import write_row_report
 
     row_dir = Path(row_dir)
-    row_map, per = build_row_map(row_dir, plan, records, markers, radius_m)
+    maps, per = build_row_map(row_dir, plan, records, markers, radius_m, ("instances", "clusters"))
+    row_map, clusters = maps["instances"], maps["clusters"]
     trunks = {t.tree_id: t.trunk_row_xy for t in plan.trees}
     done_ids = [t.tree_id for t in plan.trees if per.get(t.tree_id, {}).get("tree", {}).get("state")
                 in ("completed", "stopped")]
-    numbered = []
-    for tid in done_ids:
-        numbered += [(tid, i + 1, s) for i, s in enumerate(x for x in row_map if x.tree_id == tid)]
+    numbered = _numbered(row_map, done_ids)
     out = _staged(row_dir)
     try:
         sim = "true" if simulated else "false"
         feats = []
-        with open(out / "symptoms.csv", "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(SYMPTOM_COLUMNS)
-            for tid, n, s in numbered:
-                loc = tree_location(s, trunks[tid], plan.side)
-                w.writerow([tid, n, s.class_name, f"{s.position_m[0]:.3f}", f"{loc['height_m']:.2f}", loc["side"],
-                            f"{loc['bearing_deg']:.0f}", f"{loc['distance_m']:.2f}",
-                            *(f"{v:.4f}" for v in s.position_m), f"{s.mean_confidence:.3f}", s.views, s.stop,
-                            s.number, ";".join(s.seen_from), s.gt, s.class_id, sim, s.assigned_by,
-                            *(f"{v:.4f}" for v in s.sigma_m)])
-                feats.append({"type": "Feature", "id": f"{tid}-{n}",
-                              "geometry": {"type": "Point", "coordinates": [round(v, 4) for v in s.position_m]},
-                              "properties": {"tree_id": tid, "number": n, "class_name": s.class_name,
-                                             "class_id": s.class_id, "along_row_m": round(s.position_m[0], 3),
-                                             "height_m": round(loc["height_m"], 3), "side": loc["side"],
-                                             "bearing_deg": round(loc["bearing_deg"]), "views": s.views,
-                                             "seen_from": list(s.seen_from), "assigned_by": s.assigned_by,
-                                             "sigma_m": [round(v, 4) for v in s.sigma_m],
-                                             "simulated": simulated}})
+        _write_symptoms_csv(out / "clusters.csv", _numbered(clusters, done_ids), trunks, plan.side, sim, "cluster")
+        _write_symptoms_csv(out / "symptoms.csv", numbered, trunks, plan.side, sim, "instance")
+        for tid, n, s in numbered:
+            loc = tree_location(s, trunks[tid], plan.side)
+            feats.append({"type": "Feature", "id": f"{tid}-{n}",
+                          "geometry": {"type": "Point", "coordinates": [round(v, 4) for v in s.position_m]},
+                          "properties": {"tree_id": tid, "number": n, "class_name": s.class_name,
+                                         "class_id": s.class_id, "along_row_m": round(s.position_m[0], 3),
+                                         "height_m": round(loc["height_m"], 3), "side": loc["side"],
+                                         "bearing_deg": round(loc["bearing_deg"]), "views": s.views,
+                                         "seen_from": list(s.seen_from), "assigned_by": s.assigned_by,
+                                         "sigma_m": [round(v, 4) for v in s.sigma_m],
+                                         "simulated": simulated}})
         (out / "symptoms.json").write_text(json.dumps(
             {"type": "FeatureCollection", "frame_id": "row", "units": "m", "simulated": simulated,
              "row": {"name": plan.name, "side": plan.side,
@@ -143,6 +145,7 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
             mine = [s for s in row_map if s.tree_id == t.tree_id]
             sec = tr.get("seconds") or {}
             score = score_tree(t.tree_id, row_map, markers, radius_m) if markers and t.tree_id in done_ids else None
+            score_c = score_tree(t.tree_id, clusters, markers, radius_m) if markers and t.tree_id in done_ids else None
             compute = sec.get("compute_s")
             if t.tree_id in done_ids and "robot_s" in sec:
                 robot_total += sec["robot_s"]
@@ -167,6 +170,7 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
                    "double_counted": "" if score is None else score.double_counted,
                    "double_in_tree_map": "" if score is None else score.double_in_tree_map,
                    "tree_map_f1": _f(tr.get("tree_map_f1"), 3),
+                   "f1_clusters": "" if score_c is None else f"{score_c.mean_f1:.3f}",
                    "report": rep if (row_dir / rep).exists() else ""}
             tree_rows.append(row)
         with open(out / "trees.csv", "w", newline="") as f:
@@ -181,7 +185,7 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
         tph = 3600.0 * trees_timed / robot_total if robot_total > 0 else None
         write_row_report(out / "report.html", plan, tree_rows, numbered, changes, simulated=simulated, state=state,
                          reason=reason, trees_per_hour=tph, compare=compare, markers=markers)
-        for name in ("symptoms.json", "trees.csv", "changes.csv", "symptoms.csv", "report.html"):
+        for name in ("symptoms.json", "trees.csv", "changes.csv", "clusters.csv", "symptoms.csv", "report.html"):
             if (out / name).exists():
                 (out / name).replace(row_dir / name)
     finally:
@@ -190,6 +194,29 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
     if changes is not None:
         counts = {k: sum(1 for c in changes if c.status == k) for k in ("new", "gone", "persisting")}
     return {"trees_done": len(done_ids), "symptoms": len(numbered), "trees_per_hour": tph, "changes": counts}
+
+
+def _numbered(row_map: list[RowSymptom], tree_ids: list[str]) -> list[tuple[str, int, RowSymptom]]:
+    """(tree id, number within the tree from 1, symptom) in the order of `tree_ids` and of the row map."""
+    out = []
+    for tid in tree_ids:
+        out += [(tid, i + 1, s) for i, s in enumerate(x for x in row_map if x.tree_id == tid)]
+    return out
+
+
+def _write_symptoms_csv(path: Path, numbered: list, trunks: dict, side: str, sim: str, source: str) -> None:
+    """symptoms.csv's rows (SYMPTOM_COLUMNS; `source`: "instance" or "cluster", what number_in_tree numbers in
+    the tree's own run: its instances.csv instance_id or its symptoms.csv number)."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(SYMPTOM_COLUMNS)
+        for tid, n, s in numbered:
+            loc = tree_location(s, trunks[tid], side)
+            w.writerow([tid, n, s.class_name, f"{s.position_m[0]:.3f}", f"{loc['height_m']:.2f}", loc["side"],
+                        f"{loc['bearing_deg']:.0f}", f"{loc['distance_m']:.2f}",
+                        *(f"{v:.4f}" for v in s.position_m), f"{s.mean_confidence:.3f}", s.views, s.stop,
+                        s.number, ";".join(s.seen_from), s.gt, s.class_id, sim, s.assigned_by,
+                        *(f"{v:.4f}" for v in s.sigma_m), source])
 
 
 def _f(v, digits: int = 2) -> str:

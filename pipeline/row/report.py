@@ -210,7 +210,8 @@ def write_row_report(path: Path, plan, tree_rows: list[dict], numbered, changes,
         parts.append("</table>")
     parts.append("<p><small>Positions are in the row frame: x along the row from the first tree, y across it, z up "
                  "(metres). symptoms.csv, trees.csv" + (", changes.csv" if changes is not None else "")
-                 + " hold the same numbers." + (" Simulated: the trees, the base, the arm and the detector are "
+                 + " hold the same numbers: one symptom per symptom instance of the trees' maps (clusters.csv: the "
+                 "paper's voxel clusters instead)." + (" Simulated: the trees, the base, the arm and the detector are "
                  "simulations." if simulated else "") + "</small></p></body></html>")
     Path(path).write_text("\n".join(parts))
 

@@ -91,15 +91,56 @@ def read_tree_symptoms(csv_path: Path, stop: str, base_row: Pose2) -> list[RowSy
     return out
 
 
-def row_covariance(p_row, base_row: Pose2, symptom_sigma_m: float = SYMPTOM_SIGMA_M,
+def read_tree_instances(csv_path: Path, stop: str, base_row: Pose2,
+                        min_existence: float | None = None) -> list[RowSymptom]:
+    """A tree run's symptom instances (instances.csv of pipeline/mapping/instances.py: one per symptom, the
+    view-by-view fragments fused; positions and 1-sigma in its base-footprint frame) in the row frame, with the
+    base's pose `base_row` (row<-footprint) at that stop. Only the instances the run reported (its `reported`
+    column, P(exists) >= [evaluation] instance_min_confidence), or those with existence >= `min_existence`
+    when given. Each symptom's covariance: the instance's own (rotated into the row frame) plus the stop's
+    re-localization (row_covariance); `number` is the instance id, `views` its sightings, `mean_confidence`
+    its class probability."""
+    out = []
+    with open(csv_path, newline="") as f:
+        for r in csv.DictReader(f):
+            keep = (float(r["existence"]) >= min_existence) if min_existence is not None else r["reported"] == "1"
+            if not keep:
+                continue
+            p = base_row.apply(np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])]))
+            sig = tuple(float(r[k]) for k in ("sigma_x_m", "sigma_y_m", "sigma_z_m"))
+            S = row_covariance(p, base_row, symptom_sigma_m=sig)
+            out.append(RowSymptom(int(r["class_id"]), tuple(float(v) for v in p), float(r["class_probability"] or 0),
+                                  int(r["sightings"] or 0), stop, int(r["instance_id"]), seen_from=(stop,),
+                                  sigma_m=tuple(float(v) for v in np.sqrt(np.diag(S)))))
+    return out
+
+
+def read_tree_run(tree_dir: Path, stop: str, base_row: Pose2, source: str = "instances") -> list[RowSymptom]:
+    """A tree run's symptoms in the row frame from `source`: "instances" (instances.csv, read_tree_instances;
+    a run without one falls back to its clusters) or "clusters" (the paper's voxel clusters, symptoms.csv,
+    read_tree_symptoms)."""
+    if source not in ("instances", "clusters"):
+        raise ValueError(f"source: 'instances' or 'clusters', got {source!r}")
+    tree_dir = Path(tree_dir)
+    if source == "instances" and (tree_dir / "instances.csv").exists():
+        return read_tree_instances(tree_dir / "instances.csv", stop, base_row)
+    return read_tree_symptoms(tree_dir / "symptoms.csv", stop, base_row)
+
+
+def row_covariance(p_row, base_row: Pose2, symptom_sigma_m=SYMPTOM_SIGMA_M,
                    reloc_sigma_m: float = RELOCALIZATION_SIGMA_M,
                    reloc_yaw_sigma_rad: float = RELOCALIZATION_YAW_SIGMA_RAD) -> np.ndarray:
     """The 3x3 covariance (m^2, row frame) of a symptom at `p_row` found from the stop `base_row`: its place
-    in the tree's map (isotropic), plus the stop's position error in the plane, plus its heading error moving
-    the point perpendicular to the lever arm from the base (first order)."""
+    in the tree's map (`symptom_sigma_m`: isotropic, or 1-sigma per axis of its stop's footprint frame, rotated
+    into the row frame), plus the stop's position error in the plane, plus its heading error moving the point
+    perpendicular to the lever arm from the base (first order)."""
     lever = np.asarray(p_row, dtype=np.float64)[:2] - (base_row.x, base_row.y)
     perp = np.array([-lever[1], lever[0], 0.0])
-    S = np.eye(3) * symptom_sigma_m ** 2
+    sig = np.broadcast_to(np.asarray(symptom_sigma_m, dtype=np.float64), (3,))
+    R = np.eye(3)
+    c, sn = math.cos(base_row.yaw), math.sin(base_row.yaw)
+    R[:2, :2] = [[c, -sn], [sn, c]]
+    S = R @ np.diag(sig ** 2) @ R.T
     S[:2, :2] += np.eye(2) * reloc_sigma_m ** 2
     return S + reloc_yaw_sigma_rad ** 2 * np.outer(perp, perp)
 
@@ -257,4 +298,4 @@ def score_tree(tree_id: str, symptoms: list[RowSymptom], markers: list[RowMarker
 
 
 __all__ = ["CLASS_NAMES", "RELOCALIZATION_SIGMA_M", "RELOCALIZATION_YAW_SIGMA_RAD", "SYMPTOM_SIGMA_M", "RowMarker", "RowSymptom", "TreeScore", "assign_to_trees", "label_with_gt",
-           "merge_across_stops", "nearest_tree", "read_tree_symptoms", "row_covariance", "row_sigma", "score_tree"]
+           "merge_across_stops", "nearest_tree", "read_tree_instances", "read_tree_run", "read_tree_symptoms", "row_covariance", "row_sigma", "score_tree"]

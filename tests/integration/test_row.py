@@ -188,9 +188,13 @@ def test_outputs_agree_with_each_other_and_with_the_trees(visits):
         assert int(r["cankers"]) == sum(s["class_name"] == "canker" for s in mine)
         assert int(r["shepherds_crooks"]) == sum(s["class_name"] == "shepherds_crook" for s in mine)
         assert (first / r["report"]).exists() and r["f1"] != "" and float(r["robot_s"]) > 0
-        # the tree's own map holds at least what the row assigned it from that stop (merging only removes)
-        own = _rows(first / "trees" / tid / "symptoms.csv")
-        assert sum(s["stop"] == tid for s in sym) <= len(own)
+        # the tree's own instance layer reported at least what the row has from that stop (merging only removes);
+        # the paper's clusters beside them: clusters.csv from the trees' symptoms.csv, the same way
+        own = [i for i in _rows(first / "trees" / tid / "instances.csv") if i["reported"] == "1"]
+        assert sum(s["stop"] == tid for s in sym) <= len(own) and all(s["source"] == "instance" for s in sym)
+        clus = _rows(first / "clusters.csv")
+        assert sum(c["stop"] == tid for c in clus) <= len(_rows(first / "trees" / tid / "symptoms.csv"))
+        assert all(c["source"] == "cluster" for c in clus) and r["f1_clusters"] != ""
     for s in sym:   # each symptom on its tree by the wood (pipeline/row/wood.py), else on the nearest trunk's
         x, y = float(s["x_m"]), float(s["y_m"])
         assert s["assigned_by"] in ("wood", "nearest trunk") and s["tree_id"] in trunks

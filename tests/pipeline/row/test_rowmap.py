@@ -7,7 +7,8 @@ import pytest
 
 from pipeline.row.frame import Pose2
 from pipeline.row.rowmap import (RowMarker, RowSymptom, assign_to_trees, label_with_gt, merge_across_stops,
-                                 nearest_tree, read_tree_symptoms, score_tree)
+                                 nearest_tree, read_tree_instances, read_tree_run, read_tree_symptoms,
+                                 row_covariance, score_tree)
 
 TRUNKS = {"T1": (0.0, 0.0), "T2": (0.9, 0.0), "T3": (1.9, 0.0)}
 
@@ -88,6 +89,30 @@ def test_read_tree_symptoms_moves_the_footprint_frame_into_the_row(tmp_path):
     base = Pose2(2.0, 1.0, 0.0)
     got = read_tree_symptoms(f, "T3", base)
     assert np.allclose(got[0].position_m, (2.1, 0.0, 1.2)) and got[0].stop == "T3" and got[0].views == 4
+
+
+def test_read_tree_instances_takes_the_reported_instances_with_their_own_covariance(tmp_path):
+    f = tmp_path / "instances.csv"
+    with open(f, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["instance_id", "class_id", "class_probability", "existence", "reported", "x_m", "y_m", "z_m",
+                    "sigma_x_m", "sigma_y_m", "sigma_z_m", "sightings"])
+        w.writerow([5, 1, "0.97", "0.88", 1, "0.1", "-1.0", "1.2", "0.03", "0.01", "0.01", 2])
+        w.writerow([6, 0, "0.80", "0.40", 0, "0.3", "-1.0", "1.0", "0.01", "0.01", "0.01", 1])   # below reporting
+    base = Pose2(2.0, 1.0, np.pi / 2)         # the stop turned a quarter: the map's x is the row's y
+    (got,) = read_tree_instances(f, "T3", base)
+    assert np.allclose(got.position_m, (3.0, 1.1, 1.2)) and (got.number, got.views, got.class_id) == (5, 2, 1)
+    # the instance's 3 cm along its map's x is along the row's y, plus the stop's re-localization
+    assert np.allclose(np.square(got.sigma_m), np.diag(row_covariance(got.position_m, base, (0.03, 0.01, 0.01))))
+    assert got.sigma_m[1] > got.sigma_m[0]
+    assert len(read_tree_instances(f, "T3", base, min_existence=0.3)) == 2
+    # a run without instances.csv: its clusters (symptoms.csv)
+    (tmp_path / "old").mkdir()
+    with open(tmp_path / "old" / "symptoms.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["number", "x_m", "y_m", "z_m", "class_id", "mean_confidence", "views"])
+        w.writerow([1, "0.1", "-1.0", "1.2", 1, "0.9", 4])
+    assert read_tree_run(tmp_path / "old", "T3", base)[0].number == 1
 
 
 def test_a_symptom_split_in_one_tree_map_is_not_a_double_count_across_stops():
