@@ -46,15 +46,49 @@ def test_a_symptom_off_the_mapped_wood_falls_back_to_the_nearest_trunk(wood):
     assert (a.tree_id, a.by, a.path_m) == ("T1", "nearest trunk", None)
 
 
-def test_wood_from_a_tree_map_in_its_stop_frame():
-    class Grid:   # the one method RowWood reads of a SemanticOccupancyGrid
-        def occupied_voxel_centers(self):
-            return segment((0.0, -1.0, 0.2), (0.0, -1.0, 1.5))
+class Grid:
+    """The methods RowWood reads of a SemanticOccupancyGrid: occupied voxel centres, free voxels as indices
+    (centre = (index + 0.5) x 4 cm; key_min 0), footprint frame of its stop."""
 
+    def __init__(self, occupied, free=()):
+        self.occupied = np.asarray(occupied, float).reshape(-1, 3)
+        self.free = np.floor(np.asarray(free, float).reshape(-1, 3) / 0.04).astype(np.int64)
+
+    def occupied_voxel_centers(self):
+        return self.occupied
+
+    def free_mask(self):
+        m = np.zeros((64, 64, 64), dtype=bool)
+        m[tuple(self.free.T)] = True
+        return m
+
+    def index_to_center(self, idx):
+        return (np.asarray(idx, np.int64).reshape(-1, 3) + 0.5) * 0.04
+
+
+def test_wood_from_a_tree_map_in_its_stop_frame():
     w = RowWood()
-    w.add_map(Grid(), Pose2(0.8, 1.0, 0.0))                  # the stop 1 m in front of the trunk at x = 0.8
+    w.add_map(Grid(segment((0.0, -1.0, 0.2), (0.0, -1.0, 1.5))), Pose2(0.8, 1.0, 0.0))   # stop 1 m in front of x = 0.8
     (a,) = w.assign(np.array([(0.8, 0.02, 1.0)]), TRUNKS)
     assert a.tree_id == "T2" and a.by == "wood"
+
+
+def test_a_noise_bridge_one_map_filled_and_another_saw_through_is_not_wood():
+    # T2's scaffold ends 12 cm short of T1's leader; T1's map fills the gap with stereo noise, T2's map observed
+    # those cells free (its rays crossed them). Both stops' maps hold both leaders and the scaffold.
+    tip = np.array([0.12, 0.0, 1.0])
+    wood = np.vstack([segment((x, 0, 0.2), (x, 0, 1.8)) for x in (0.0, 0.8)] + [segment((0.8, 0, 0.9), tip)])
+    bridge = segment((0.04, 0, 1.0), (0.08, 0, 1.0), step=0.02)
+    s1, s2 = Pose2(-1.0, -1.0, 0.0), Pose2(-0.2, -1.0, 0.0)     # row<-footprint of T1's and T2's stops
+    union, veto = RowWood(free_veto=False), RowWood()
+    for w in (union, veto):
+        w.add_map(Grid(s1.inverse().apply(np.vstack([wood, bridge]))), s1)
+        w.add_map(Grid(s2.inverse().apply(wood), free=s2.inverse().apply(bridge)), s2)
+    p = np.array([tip + (0.02, 0.0, 0.0)])           # a canker on T2's scaffold, 14 cm from T1's leader
+    assert union.assign(p, TRUNKS)[0].tree_id == "T1"   # along the bridge: the neighbour's leader is nearer
+    (a,) = veto.assign(p, TRUNKS)
+    assert (a.tree_id, a.by) == ("T2", "wood") and a.path_m > 0.6    # along its own scaffold
+    assert len(veto) < len(union)
 
 
 def test_a_symptom_on_the_neighbours_branch_seen_from_two_stops_is_one_symptom_of_that_tree(wood):
