@@ -31,6 +31,13 @@ SYMPTOM_SIGMA_M = 0.015
 #: sighting measured <= 1.4 cm at 5 % drift (benchmarks row); a real marker detector would report its own
 RELOCALIZATION_SIGMA_M = 0.01
 RELOCALIZATION_YAW_SIGMA_RAD = 0.005
+#: the merge across stops' gates: Euclidean (m) and chi-square (3 dof; 16.27 = 99.9 %). Wider than the
+#: instance layer's own (0.08 m, 99 %): on the kept 30-view rows 19 of 20 pairs of one marker's symptoms from
+#: two stops lie well inside the covariances (median D2 0.5, 90 % 3.8), the 20th is a single sighting placed
+#: 9 cm off (D2 15: a detection's depth from a wrong surface, a heavy tail no Gaussian covariance holds) that
+#: the 99 % gate left counted twice. 0.10 m is the evaluation's radius_m, within which two symptoms are one.
+ROW_GATE_DISTANCE_M = 0.10
+ROW_GATE_CHI2 = 16.27
 
 
 @dataclass(frozen=True)
@@ -159,10 +166,12 @@ def merge_across_stops(symptoms: list[RowSymptom], options=None) -> list[RowSymp
     with each other (that tree's map separated them: fragment merging is off). The merged symptom has the
     layer's fused position, covariance and most likely class; the rest (confidence, views, number) of its
     sighting seen in most views; `seen_from` lists the stops, that one first.
-    `options`: InstanceOptions (default: the layer's, with fragment merging off)."""
+    `options`: InstanceOptions (default: the layer's, with fragment merging off and the gates
+    ROW_GATE_DISTANCE_M, ROW_GATE_CHI2)."""
     from pipeline.mapping.instances import InstanceMap, InstanceOptions, Observation
 
-    opt = options or InstanceOptions(fragment_merge_m=1e-6)
+    opt = options or InstanceOptions(fragment_merge_m=1e-6, gate_distance_m=ROW_GATE_DISTANCE_M,
+                                     gate_chi2=ROW_GATE_CHI2)
     layer = InstanceMap(opt)
     stops: list[str] = []
     for s in symptoms:
@@ -297,5 +306,5 @@ def score_tree(tree_id: str, symptoms: list[RowSymptom], markers: list[RowMarker
     return TreeScore(tree_id, per, mean, wrong, near, same_map)
 
 
-__all__ = ["CLASS_NAMES", "RELOCALIZATION_SIGMA_M", "RELOCALIZATION_YAW_SIGMA_RAD", "SYMPTOM_SIGMA_M", "RowMarker", "RowSymptom", "TreeScore", "assign_to_trees", "label_with_gt",
+__all__ = ["CLASS_NAMES", "RELOCALIZATION_SIGMA_M", "RELOCALIZATION_YAW_SIGMA_RAD", "ROW_GATE_CHI2", "ROW_GATE_DISTANCE_M", "SYMPTOM_SIGMA_M", "RowMarker", "RowSymptom", "TreeScore", "assign_to_trees", "label_with_gt",
            "merge_across_stops", "nearest_tree", "read_tree_instances", "read_tree_run", "read_tree_symptoms", "row_covariance", "row_sigma", "score_tree"]

@@ -44,6 +44,17 @@ def test_far_apart_symptoms_of_two_stops_stay_apart():
     assert len(merge_across_stops([s(0, 0.40, 0.1, 1.2, "T1"), s(0, 0.50, 0.1, 1.2, "T2")])) == 2
 
 
+def test_a_single_sighting_placed_9_cm_off_from_another_stop_still_merges_but_12_cm_stays_apart():
+    # the kept row's double: one canker from two stops 9 cm apart (D2 15 on 1.9 cm per axis: past the layer's
+    # 99 % gate, inside the row's 99.9 %); two of one class 12 cm apart are two (beyond the 10 cm gate)
+    sig = (0.019, 0.018, 0.015)
+    a = RowSymptom(1, (2.918, 0.194, 0.807), 0.9, 1, "T04", 1, seen_from=("T04",), sigma_m=sig)
+    b = RowSymptom(1, (2.918, 0.248, 0.735), 0.8, 1, "T05", 2, seen_from=("T05",), sigma_m=sig)
+    assert len(merge_across_stops([a, b])) == 1
+    c = RowSymptom(1, (2.918, 0.314, 0.807), 0.8, 1, "T05", 2, seen_from=("T05",), sigma_m=(0.05, 0.05, 0.05))
+    assert len(merge_across_stops([a, c])) == 2
+
+
 def test_two_stops_seeing_two_close_symptoms_pair_them_one_to_one():
     # two crooks 5 cm apart, each seen from both stops with a 1 cm offset: two symptoms, not one or three
     got = merge_across_stops([s(0, 0.40, 0.1, 1.2, "T1"), s(0, 0.45, 0.1, 1.2, "T1", number=2),
