@@ -213,6 +213,28 @@ def _labels(res) -> list[int | None]:
     return [by_box.get(tuple(o.box_xyxy)) if o.box_xyxy is not None else None for o in res.observations]
 
 
+def _detection_records(perception, f, res) -> dict:
+    """What re-placing one view's detections offline needs (`instances_replay --replace`), and a label per
+    detection from the SIMULATED render: the intrinsics, baseline and T_map_rect of the view, and per detection
+    its class, score, integer box, mask, the disparity inside the box and the renderer's instance ids there
+    (rectified to the processing resolution, -1 = none)."""
+    from pipeline.perception.detection import integer_box
+
+    h, w = res.disparity_px.shape
+    ids = perception.stereo_model.rectify_labels(np.asarray(f.instance_ids_left), (w, h))
+    k = res.intrinsics
+    dets = []
+    for d in res.detections:
+        x1, y1, x2, y2 = integer_box(np.asarray(d.box_xyxy, dtype=np.float64), w, h)
+        dets.append({"class_id": int(d.class_id), "score": float(d.score), "box": (x1, y1, x2, y2),
+                     "mask": None if d.mask is None else np.asarray(d.mask, dtype=bool),
+                     "disparity": np.asarray(res.disparity_px[y1:y2, x1:x2], dtype=np.float32),
+                     "ids": np.asarray(ids[y1:y2, x1:x2], dtype=np.int32), "instance_id": d.instance_id})
+    return {"intrinsics": (float(k.fx), float(k.fy), float(k.cx), float(k.cy)), "size": (w, h),
+            "baseline_m": float(perception.baseline_m), "T_map_rect": np.asarray(res.T_map_rect, dtype=np.float64),
+            "detections": dets}
+
+
 def _funnel_view(tree, f, res, camera, ann: dict, margin_px: float = 8.0) -> None:
     """One view's 2D facts per GT symptom, added to `ann` {symptom id: record}: visible pixels of its id in the
     SIMULATED render (raw left image), range (m) and obliquity (deg between its facing and the direction to the
@@ -331,7 +353,8 @@ def harness(seeds: list[int], detector: str, views: int, planner_name: str, out:
                 layer.update(k, res.observations, view_camera(res), grid)
                 t3 = time.perf_counter()
                 if dump:
-                    dumped.append((k, list(res.observations), view_camera(res), _labels(res)))
+                    dumped.append((k, list(res.observations), view_camera(res), _labels(res),
+                                   _detection_records(perception, f, res)))
                 _funnel_view(tree, f, res, view_camera(res), ann)
                 hist.append(T)
                 d = None

@@ -38,17 +38,43 @@ def _parse_set(items: list[str], cls) -> dict:
         k, _, v = it.partition("=")
         if k not in names:
             raise SystemExit(f"--set {it}: {cls.__name__} has no option {k!r}")
-        out[k] = type(getattr(cls(), k))(v)
+        t = type(getattr(cls(), k))
+        out[k] = v.lower() in ("1", "true", "yes") if t is bool else t(v)
     return out
 
 
-def replay_layer(rec: dict, options, use_grid: bool = True):
-    """The InstanceMap the recorded views give under `options`."""
+def replace_view(records: dict, obs_options, calibration=None) -> list:
+    """One view's observations placed again from its detection records (`--harness --dump` keeps them) under
+    `obs_options` (ObservationOptions) and `calibration` (score -> P(real), or None)."""
+    from types import SimpleNamespace
+
+    from pipeline.perception.observation import place_box
+
+    fx, fy, cx, cy = records["intrinsics"]
+    K = SimpleNamespace(fx=fx, fy=fy, cx=cx, cy=cy)
+    out = []
+    for d in records["detections"]:
+        o = place_box(d["class_id"], d["score"], d["box"], d["mask"], d["disparity"], K, records["baseline_m"],
+                      records["T_map_rect"], obs_options, calibration)
+        if o is not None:
+            out.append(o)
+    return out
+
+
+def replay_layer(rec: dict, options, use_grid: bool = True, obs_options=None, calibration=None):
+    """The InstanceMap the recorded views give under `options`; with `obs_options` (or a calibration) every
+    view's detections are placed again first (`replace_view`; needs a dump with detection records)."""
     from pipeline.mapping.instances import InstanceMap
+    from pipeline.perception.observation import ObservationOptions
 
     layer = InstanceMap(options)
     grid = rec["grid"] if use_grid else None
-    for k, obs, cam, *_ in rec["views"]:
+    for view in rec["views"]:
+        k, obs, cam = view[:3]
+        if obs_options is not None or calibration is not None:
+            if len(view) < 5:
+                raise SystemExit("--obs-set/--calibrate: this dump has no detection records (rerun --harness --dump)")
+            obs = replace_view(view[4], obs_options or ObservationOptions(), calibration)
         layer.update(k, obs, cam, grid)
     return layer
 
@@ -100,6 +126,22 @@ def _fp_list(reported, gpos, gcls, t) -> list[tuple]:
     return out
 
 
+def _calibration(key: str, detector: str):
+    """The stored calibration `key` ('auto': the run's detector's), None for ''."""
+    from pipeline.perception.score_calibration import calibration_key, load_calibration
+
+    if not key:
+        return None
+    if key == "auto":
+        from models import SIM_SYMPTOM_DETECTOR
+
+        key = calibration_key(detector, "default", str(SIM_SYMPTOM_DETECTOR))
+    cal = load_calibration(key)
+    if cal is None:
+        raise SystemExit(f"--calibrate {key}: no such calibration in pipeline/perception/score_calibration.json")
+    return cal
+
+
 def main(argv: list[str]) -> None:
     from pipeline.mapping.instances import InstanceOptions
 
@@ -112,10 +154,17 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--no-grid", action="store_true", help="negative evidence without occlusion rays")
     ap.add_argument("--detail", action="store_true", help="list every false positive")
     ap.add_argument("--sweep", default="", help="comma-separated reporting confidences: mean F1 at each")
+    ap.add_argument("--obs-set", action="append", default=[],
+                    help="ObservationOptions field=value (repeatable): place the detections again with it")
+    ap.add_argument("--calibrate", default="", metavar="KEY",
+                    help="place again with the stored score calibration KEY (oracle:default, model:<sha>; "
+                         "'auto' = the run's detector: oracle:default, or the shipped network's file)")
     a = ap.parse_args(argv)
     from pipeline.evaluation.config import EvaluationOptions
+    from pipeline.perception.observation import ObservationOptions
 
     opt = replace(InstanceOptions(), **_parse_set(a.set, InstanceOptions))
+    obs_opt = replace(ObservationOptions(), **_parse_set(a.obs_set, ObservationOptions)) if a.obs_set else None
     th = EvaluationOptions().instance_min_confidence if a.min_confidence is None else a.min_confidence
     for d in [Path(x) for x in a.dirs.split(",") if x]:
         rows, agg, sweep = [], [], []
@@ -123,7 +172,10 @@ def main(argv: list[str]) -> None:
         for f in sorted(d.glob("tree*/*/run_*/views.pkl")):
             with open(f, "rb") as fh:
                 rec = pickle.load(fh)
-            layer = replay_layer(rec, opt, not a.no_grid)
+            cal = _calibration(a.calibrate, rec.get("detector", "oracle"))
+            if cal is not None and obs_opt is None:
+                obs_opt = ObservationOptions()
+            layer = replay_layer(rec, opt, not a.no_grid, obs_opt, cal)
             sweep.append([diagnose(layer, rec["ground_truth"], x)["f1"] for x in ths])
             r = diagnose(layer, rec["ground_truth"], th)
             agg.append(r)

@@ -23,19 +23,28 @@ Math (one view; all positions in the map frame):
    of another class than the instance's most likely class are allowed only within cross_class_gate_m.
    Observations and instances are assigned one-to-one per view (minimum total cost, Hungarian); an
    observation left over starts a new instance.
+   Long axes (a depth nobody can tell): perception gives an observation whose mask's depth is ambiguous a
+   covariance that is long along its line of sight (observation.py); an axis of a covariance with standard
+   deviation above long_axis_sigma_m is "long". The hard Euclidean bounds (gate_distance_m,
+   cross_class_gate_m, merge_distance_m) then apply to the offset that is left after sliding both points
+   along their long axes to where they come closest, r = d + E_o a - E_i b minimised over a, b (least
+   squares; E the long axes as columns; r = d when neither has one), and the reprojection test to the
+   instance's point moved so, mu_i + E_i b: an ambiguous sighting joins the instance its line of sight
+   passes through, and two ambiguous sightings from different views meet where their lines cross.
 
 3. Fusion. Position: the information-weighted mean of all sightings,
        Lambda = sum_k S_k^-1,  mu = Lambda^-1 sum_k S_k^-1 mu_k,  S = Lambda^-1
    (the observations' covariances carry the stereo geometry, so a near, well-measured sighting weighs more).
-   Class: a detection reports the wrong class with probability eps(s) = class_confusion * (1 - s) (a sure
+   Class: a detection reports the wrong class with probability eps(s) = class_confusion * (1 - s), s as in 4 (a sure
    detection is rarely confused), so P(report c | true c) = 1 - eps and P(report c | true k != c) =
    eps / (K - 1); the class log-evidence L_k = sum over sightings of ln P(report c_o | k) gives the
    posterior P(k) = softmax(L)_k (K = the classes seen so far, at least 2).
 
 4. Existence, in log-odds (like an occupancy voxel, but per instance):
        l = l0 + sum over views v of delta_v,   l clamped to [clamp_min_log, clamp_max_log]
-   l0 = logit(prior). A view with a sighting adds delta_hit = ln(s / p_false), the detector's score taken as
-   its detection probability against `false_alarm_prob`, the chance that an image shows a false detection
+   l0 = logit(prior). A view with a sighting adds delta_hit = ln(s / p_false), s the sighting's detection
+   probability (its calibrated evidence P(real), else the detector's score: Observation.p_detect) against
+   `false_alarm_prob`, the chance that an image shows a false detection
    at a given place (several sightings in one view: the largest). A view that should have seen the
    instance and did not adds delta_miss = ln((1 - p_detect) / (1 - false_alarm_prob)). "Should have
    seen" (negative evidence from the map's visibility): the instance centre projects into the image at
@@ -43,6 +52,10 @@ Math (one view; all positions in the map frame):
    and within max_view_angle_deg of the optical axis, and the map's ray cast from the camera to the centre
    hits no occupied voxel more than occlusion_margin_m before it (`SemanticOccupancyGrid.cast_rays`).
    P(exists) = 1 / (1 + exp(-l)).
+   Not placed: an instance whose fused covariance still has a long axis (only ambiguous sightings, all along
+   one line of sight) is somewhere on that line, not at its centre: it gets no negative evidence (where it
+   should be visible is unknown) and l is capped at logit(unplaced_max_existence), below the reporting
+   confidence, until a sighting from another direction places it.
 
 5. Merging. After each view, instances of the same most likely class whose centres are within
    merge_distance_m and D2 <= gate_chi2 are one instance (fragments that started separate instances in
@@ -78,6 +91,9 @@ class InstanceOptions:
     min_range_m, max_range_m, max_view_angle_deg, image_margin_px: where a view "should have seen" an instance.
     occlusion_margin_m: the ray cast to the centre may hit an occupied voxel this close before it (the
         symptom's own branch) and still count as a clear view.
+    long_axis_sigma_m: a covariance axis with a standard deviation above this is long (not placed along it):
+        the hard bounds ignore offsets along it; an instance with one is not placed (module docstring, 2, 4).
+    unplaced_max_existence: P(exists) cap of an instance that is not placed (module docstring, 4).
     """
 
     fragment_merge_m: float = 0.05
@@ -97,17 +113,20 @@ class InstanceOptions:
     max_view_angle_deg: float = 30.0
     image_margin_px: float = 8.0
     occlusion_margin_m: float = 0.06
+    long_axis_sigma_m: float = 0.1
+    unplaced_max_existence: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("fragment_merge_m", "gate_chi2", "gate_distance_m", "merge_distance_m", "max_range_m",
-                     "max_view_angle_deg"):
+                     "max_view_angle_deg", "long_axis_sigma_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
         for name in ("cross_class_gate_m", "reprojection_margin_px", "min_range_m", "image_margin_px",
                      "occlusion_margin_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
-        for name in ("class_confusion", "prior", "false_alarm_prob", "detect_prob", "clamp_min", "clamp_max"):
+        for name in ("class_confusion", "prior", "false_alarm_prob", "detect_prob", "clamp_min", "clamp_max",
+                     "unplaced_max_existence"):
             if not 0.0 < getattr(self, name) < 1.0:
                 raise ValueError(f"{name}: must be in (0, 1), got {getattr(self, name)!r}")
         if not self.clamp_min < self.prior < self.clamp_max:
@@ -121,12 +140,30 @@ def _logit(p: float) -> float:
     return math.log(p / (1.0 - p))
 
 
+def long_axes(cov_m2: np.ndarray, sigma_m: float) -> np.ndarray:
+    """(3, k) unit eigenvectors of cov_m2 whose standard deviation exceeds sigma_m (k = 0 for a placed point)."""
+    w, v = np.linalg.eigh(np.asarray(cov_m2, dtype=np.float64))
+    return v[:, w > sigma_m * sigma_m]
+
+
+def closest_offset(d: np.ndarray, axes_a: np.ndarray, axes_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(r, s_b): r = d + A a - B b at the least-squares (a, b), the offset of point a from point b (d = mu_a -
+    mu_b) left after sliding each along its long axes (columns of A, B); s_b = B b, how far b slid."""
+    if axes_a.shape[1] == 0 and axes_b.shape[1] == 0:
+        return d, np.zeros(3)
+    M = np.hstack([axes_a, -axes_b])
+    x = np.linalg.lstsq(M, -d, rcond=None)[0]
+    return d + M @ x, axes_b @ x[axes_a.shape[1]:]
+
+
 @dataclass(frozen=True)
 class Observation:
     """One 2D instance detection placed in 3D (what perception hands the map).
 
     position_m (3,) and cov_m2 (3, 3): map frame; class_id, score: the detector's; box_xyxy: the detection's
-    box in the view's processing image (px), or None; pixels: mask pixels that measured its depth."""
+    box in the view's processing image (px), or None; pixels: mask pixels that measured its depth; evidence:
+    P(the detection is real) from the detector's score calibration (pipeline/perception/score_calibration.py),
+    None = uncalibrated (the score stands for it). `p_detect` is what the layer uses."""
 
     class_id: int
     score: float
@@ -134,6 +171,12 @@ class Observation:
     cov_m2: np.ndarray
     box_xyxy: tuple[float, float, float, float] | None = None
     pixels: int = 0
+    evidence: float | None = None
+
+    @property
+    def p_detect(self) -> float:
+        """The sighting's detection probability: the calibrated evidence, else the score."""
+        return float(self.score if self.evidence is None else self.evidence)
 
 
 @dataclass(frozen=True)
@@ -186,6 +229,12 @@ class SymptomInstance:
     class_id: int = 0
     class_posterior: dict[int, float] = field(default_factory=dict)
     log_odds: float = 0.0
+    axes: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))
+
+    @property
+    def placed(self) -> bool:
+        """The fused position has no long axis (module docstring, 4)."""
+        return self.axes.shape[1] == 0
 
     @property
     def existence(self) -> float:
@@ -208,11 +257,12 @@ class SymptomInstance:
             vec += W @ s.observation.position_m
         self.cov_m2 = np.linalg.inv(info)
         self.position_m = self.cov_m2 @ vec
+        self.axes = long_axes(self.cov_m2, opt.long_axis_sigma_m)
         ks = sorted(classes | {s.observation.class_id for s in self.sightings})
         K = max(len(ks), 2)
         L = np.zeros(len(ks))
         for s in self.sightings:
-            eps = min(max(opt.class_confusion * (1.0 - s.observation.score), 1e-3), 0.5)
+            eps = min(max(opt.class_confusion * (1.0 - s.observation.p_detect), 1e-3), 0.5)
             for j, k in enumerate(ks):
                 L[j] += math.log(1.0 - eps) if k == s.observation.class_id else math.log(eps / (K - 1))
         post = np.exp(L - L.max())
@@ -221,11 +271,12 @@ class SymptomInstance:
         self.class_id = int(ks[int(np.argmax(post))])
         hit_views: dict[int, float] = {}
         for s in self.sightings:
-            p = min(max(s.observation.score, 1e-3), 1.0 - 1e-3)
+            p = min(max(s.observation.p_detect, 1e-3), 1.0 - 1e-3)
             hit_views[s.viewpoint] = max(hit_views.get(s.viewpoint, -math.inf), math.log(p / opt.false_alarm_prob))
         miss = math.log((1.0 - opt.detect_prob) / (1.0 - opt.false_alarm_prob))
         lo = _logit(opt.prior) + sum(hit_views.values()) + miss * len(self.misses - set(hit_views))
-        self.log_odds = min(max(lo, _logit(opt.clamp_min)), _logit(opt.clamp_max))
+        hi = _logit(opt.clamp_max) if self.placed else min(_logit(opt.clamp_max), _logit(opt.unplaced_max_existence))
+        self.log_odds = min(max(lo, _logit(opt.clamp_min)), hi)
 
 
 @dataclass
@@ -246,7 +297,7 @@ def _mahalanobis2(d: np.ndarray, S: np.ndarray) -> float:
 
 def fuse_observations(obs: list[Observation]) -> Observation:
     """Several observations of one symptom as one: information-weighted mean position, its covariance, the
-    highest score (its class), the union of boxes, the pixels summed."""
+    highest score (its class and evidence), the union of boxes, the pixels summed."""
     if len(obs) == 1:
         return obs[0]
     info = sum(np.linalg.inv(o.cov_m2) for o in obs)
@@ -258,7 +309,7 @@ def fuse_observations(obs: list[Observation]) -> Observation:
     if boxes:
         b = np.array(boxes, dtype=np.float64)
         box = (float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 2].max()), float(b[:, 3].max()))
-    return Observation(best.class_id, best.score, mu, cov, box, int(sum(o.pixels for o in obs)))
+    return Observation(best.class_id, best.score, mu, cov, box, int(sum(o.pixels for o in obs)), best.evidence)
 
 
 def merge_fragments(obs: list[Observation], distance_m: float) -> list[Observation]:
@@ -336,11 +387,13 @@ class InstanceMap:
         stats.merged = self._merge()
         return stats
 
-    def _cost(self, o: Observation, inst: SymptomInstance, uv: np.ndarray | None) -> float:
+    def _cost(self, o: Observation, inst: SymptomInstance, uv: np.ndarray | None, o_axes: np.ndarray,
+              camera: ViewCamera | None = None) -> float:
         """Association cost (module docstring, 2), inf outside the gates."""
         opt = self.options
         d = o.position_m - inst.position_m
-        dist = float(np.linalg.norm(d))
+        r, slide = closest_offset(d, o_axes, inst.axes)
+        dist = float(np.linalg.norm(r))
         if dist > opt.gate_distance_m:
             return math.inf
         if o.class_id != inst.class_id and dist > opt.cross_class_gate_m:
@@ -348,6 +401,8 @@ class InstanceMap:
         d2 = _mahalanobis2(d, o.cov_m2 + inst.cov_m2)
         if d2 > opt.gate_chi2:
             return math.inf
+        if uv is not None and camera is not None and inst.axes.shape[1]:
+            uv = camera.project((inst.position_m + slide)[None])[0][0]
         if uv is not None and o.box_xyxy is not None:
             x1, y1, x2, y2 = o.box_xyxy
             mx = max(opt.reprojection_margin_px, 0.5 * (x2 - x1))
@@ -365,7 +420,9 @@ class InstanceMap:
         if camera is not None:
             uv, z = camera.project(np.array([i.position_m for i in self.instances]))
             uvs = [uv[k] if z[k] > 0 else np.array([np.inf, np.inf]) for k in range(len(self.instances))]
-        cost = np.array([[self._cost(o, inst, uvs[k]) for k, inst in enumerate(self.instances)] for o in obs])
+        axes = [long_axes(o.cov_m2, self.options.long_axis_sigma_m) for o in obs]
+        cost = np.array([[self._cost(o, inst, uvs[k], axes[j], camera) for k, inst in enumerate(self.instances)]
+                         for j, o in enumerate(obs)])
         ok = np.isfinite(cost)
         if not ok.any():
             return []
@@ -378,7 +435,7 @@ class InstanceMap:
     def _should_have_seen(self, camera: ViewCamera, grid: Any | None, exclude: set[int]) -> list[SymptomInstance]:
         """Instances not seen in this view that the view should have seen (module docstring, 4)."""
         opt = self.options
-        cand = [i for i in self.instances if i.instance_id not in exclude]
+        cand = [i for i in self.instances if i.instance_id not in exclude and i.placed]
         if not cand:
             return []
         P = np.array([i.position_m for i in cand])
@@ -416,11 +473,11 @@ class InstanceMap:
                     if ia.class_id != ib.class_id:
                         continue
                     d = ia.position_m - ib.position_m
-                    if np.linalg.norm(d) > opt.merge_distance_m or \
-                            _mahalanobis2(d, ia.cov_m2 + ib.cov_m2) > opt.gate_chi2:
+                    dist = float(np.linalg.norm(closest_offset(d, ia.axes, ib.axes)[0]))
+                    if dist > opt.merge_distance_m or _mahalanobis2(d, ia.cov_m2 + ib.cov_m2) > opt.gate_chi2:
                         continue
                     if {s.viewpoint for s in ia.sightings} & {s.viewpoint for s in ib.sightings} and \
-                            np.linalg.norm(d) > opt.fragment_merge_m:
+                            dist > opt.fragment_merge_m:
                         continue  # both seen, apart, in one image: two symptoms, not one
                     ia.sightings = sorted(ia.sightings + ib.sightings, key=lambda s: s.viewpoint)
                     ia.misses = ia.misses | ib.misses
@@ -439,7 +496,7 @@ class InstanceMap:
         def ob(o: Observation) -> dict:
             return {"class_id": o.class_id, "score": o.score, "position_m": o.position_m.tolist(),
                     "cov_m2": o.cov_m2.tolist(), "box_xyxy": None if o.box_xyxy is None else list(o.box_xyxy),
-                    "pixels": o.pixels}
+                    "pixels": o.pixels, "evidence": o.evidence}
         return {"next_id": self._next_id, "classes": sorted(self._classes),
                 "instances": [{"id": i.instance_id, "misses": sorted(i.misses),
                                "sightings": [{"viewpoint": s.viewpoint, **ob(s.observation)} for s in i.sightings]}
@@ -456,7 +513,8 @@ class InstanceMap:
                 int(s["class_id"]), float(s["score"]), np.asarray(s["position_m"], dtype=np.float64),
                 np.asarray(s["cov_m2"], dtype=np.float64),
                 None if s.get("box_xyxy") is None else tuple(float(v) for v in s["box_xyxy"]),
-                int(s.get("pixels", 0)))) for s in r["sightings"]]
+                int(s.get("pixels", 0)), None if s.get("evidence") is None else float(s["evidence"])))
+                for s in r["sightings"]]
             inst = SymptomInstance(int(r["id"]), sightings, {int(v) for v in r.get("misses", [])})
             m.instances.append(inst)
         for inst in m.instances:
@@ -465,4 +523,4 @@ class InstanceMap:
 
 
 __all__ = ["InstanceMap", "InstanceOptions", "Observation", "Sighting", "SymptomInstance", "ViewCamera",
-           "ViewUpdate", "fuse_observations", "merge_fragments"]
+           "ViewUpdate", "closest_offset", "fuse_observations", "long_axes", "merge_fragments"]

@@ -22,6 +22,19 @@ image (disparity d in px, focal length f in px, baseline B in m):
    symptom's centre) : S_cam = diag(sigma_xy^2 + e^2, sigma_xy^2 + e^2, sigma_z^2 + e^2).
 A detection with fewer than `min_pixels` measured pixels gives no observation (no depth to place it at).
 
+5. Ambiguous depth: when fewer than `ambiguous_measured_fraction` of the mask's own pixels (before the fill
+   below) have a disparity, the depth found is mostly not the mask's own: a thin far shoot's few measured
+   pixels carry a nearer twig's disparity (the matcher's foreground fattening), a symptom nearer than the
+   matcher's disparity range has none and the fill finds the background. On the tuning trees' labelled
+   detections (oracle trees 0-11, network 700-711, SIMULATED) such observations were 7 of the oracle's 10 and
+   84 of the network's 90 detections placed more than 0.15 m from their symptom, against 3 of 71 and 11 of
+   229 placed within 0.10 m. The observation then keeps its direction but not its depth: the covariance is
+   long along the line of sight r = p_rect / |p_rect|,
+       S_cam = (sigma_xy^2 + e^2) (I - r r^T) + ambiguous_sigma_m^2 r r^T,
+   so the instance layer (pipeline/mapping/instances.py: long axes) joins it to the instance its line of
+   sight passes through, takes the position from the other sightings, and does not report an instance only
+   such sightings support until another direction places it.
+
 Thin masks (a crook's hook seen at 0.6 m or more is 2-4 px wide): the matcher leaves most of their pixels
 unmeasured (a block wider than the shoot) or measures only a few bled ones, so step 1 is preceded by a fill:
 while fewer than max(min_pixels, min_measured_fraction * mask pixels) of the mask's pixels are measured, the
@@ -31,6 +44,7 @@ the fill only ever adds pixels next to the mask.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -42,7 +56,9 @@ from pipeline.perception.detection import Detection, integer_box
 
 @dataclass
 class ObservationOptions:
-    """Options of the placement (TOML sub-table [perception.observation]); module docstring for each."""
+    """Options of the placement (TOML sub-table [perception.observation]); module docstring for each.
+    calibrate_scores: give each observation the evidence P(real) of the detector's stored score calibration
+    (pipeline/perception/score_calibration.py; Perception looks it up), when there is one."""
 
     erode_px: int = 1
     min_pixels: int = 3
@@ -53,16 +69,20 @@ class ObservationOptions:
     extent_sigma_m: float = 0.015
     fill_px: int = 3
     min_measured_fraction: float = 0.25
+    calibrate_scores: bool = True
+    ambiguous_measured_fraction: float = 0.3
+    ambiguous_sigma_m: float = 0.5
 
     def __post_init__(self) -> None:
         if self.erode_px < 0 or self.min_pixels < 1:
             raise ValueError(f"erode_px >= 0 and min_pixels >= 1, got {self.erode_px}, {self.min_pixels}")
         if not isinstance(self.fill_px, int) or self.fill_px < 0:
             raise ValueError(f"fill_px: must be an integer >= 0, got {self.fill_px!r}")
-        if not 0.0 <= self.min_measured_fraction <= 1.0:
-            raise ValueError(f"min_measured_fraction: must be in [0, 1], got {self.min_measured_fraction!r}")
+        for name in ("min_measured_fraction", "ambiguous_measured_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name}: must be in [0, 1], got {getattr(self, name)!r}")
         for name in ("surface_halfdepth_m", "min_window_px", "sigma_disparity_px", "sigma_pixel_px",
-                     "extent_sigma_m"):
+                     "extent_sigma_m", "ambiguous_sigma_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
 
@@ -99,20 +119,33 @@ def fill_thin_mask(mask: np.ndarray, valid: np.ndarray, options: ObservationOpti
 
 
 def place_detection(det: Detection, disparity_px: np.ndarray, intrinsics, baseline_m: float,
-                    T_map_rect: np.ndarray, options: ObservationOptions | None = None) -> Observation | None:
+                    T_map_rect: np.ndarray, options: ObservationOptions | None = None,
+                    calibration: Callable[[int, float], float] | None = None) -> Observation | None:
     """The 3D observation of one detection (module docstring), or None when its mask has too few measured
     pixels. disparity_px: the processing image's disparity (px, NaN or <= 0 = none); intrinsics: fx, fy, cx,
-    cy of that image; T_map_rect: 4x4 rectified left camera -> map."""
-    opt = options or ObservationOptions()
+    cy of that image; T_map_rect: 4x4 rectified left camera -> map; calibration(class_id, score) -> P(real),
+    the observation's evidence (None: uncalibrated)."""
     h, w = disparity_px.shape
     x1, y1, x2, y2 = integer_box(np.asarray(det.box_xyxy, dtype=np.float64), w, h)
     if x2 <= x1 or y2 <= y1:
         return None
-    if det.mask is not None and det.mask.shape == (y2 - y1, x2 - x1):
-        mask = det.mask.astype(bool)
+    return place_box(int(det.class_id), float(det.score), (x1, y1, x2, y2), det.mask, disparity_px[y1:y2, x1:x2],
+                     intrinsics, baseline_m, T_map_rect, options, calibration)
+
+
+def place_box(class_id: int, score: float, box: tuple[int, int, int, int], mask: np.ndarray | None,
+              disp: np.ndarray, intrinsics, baseline_m: float, T_map_rect: np.ndarray,
+              options: ObservationOptions | None = None,
+              calibration: Callable[[int, float], float] | None = None) -> Observation | None:
+    """`place_detection` on one detection's integer box [x1, x2) x [y1, y2) of the processing image, its mask
+    (box-sized, or None = the whole box) and the disparity inside the box (what a recorded view keeps, so the
+    placement can be replayed offline: benchmarks/instances_replay.py)."""
+    opt = options or ObservationOptions()
+    x1, y1, x2, y2 = box
+    if mask is not None and mask.shape == (y2 - y1, x2 - x1):
+        mask = mask.astype(bool)
     else:
         mask = np.ones((y2 - y1, x2 - x1), dtype=bool)
-    disp = disparity_px[y1:y2, x1:x2]
     valid = np.isfinite(disp) & (disp > 0)
     filled = fill_thin_mask(mask, valid, opt)
     use = filled & valid
@@ -137,20 +170,26 @@ def place_detection(det: Detection, disparity_px: np.ndarray, intrinsics, baseli
     e2 = opt.extent_sigma_m ** 2
     s_xy = z / fx * opt.sigma_pixel_px
     s_z = z * z / fB * opt.sigma_disparity_px
-    S_cam = np.diag([s_xy ** 2 + e2, s_xy ** 2 + e2, s_z ** 2 + e2])
-    return Observation(int(det.class_id), float(det.score), R @ p_rect + T[:3, 3], R @ S_cam @ R.T,
-                       (float(x1), float(y1), float(x2), float(y2)), int(np.count_nonzero(inl)))
+    if np.count_nonzero(mask & valid) < opt.ambiguous_measured_fraction * np.count_nonzero(mask):
+        r = p_rect / np.linalg.norm(p_rect)        # step 5: ambiguous depth, long along the line of sight
+        S_cam = (s_xy ** 2 + e2) * (np.eye(3) - np.outer(r, r)) + opt.ambiguous_sigma_m ** 2 * np.outer(r, r)
+    else:
+        S_cam = np.diag([s_xy ** 2 + e2, s_xy ** 2 + e2, s_z ** 2 + e2])
+    return Observation(int(class_id), float(score), R @ p_rect + T[:3, 3], R @ S_cam @ R.T,
+                       (float(x1), float(y1), float(x2), float(y2)), int(np.count_nonzero(inl)),
+                       None if calibration is None else float(calibration(int(class_id), float(score))))
 
 
 def place_detections(detections: list[Detection], disparity_px: np.ndarray, intrinsics, baseline_m: float,
-                     T_map_rect: np.ndarray, options: ObservationOptions | None = None) -> list[Observation]:
+                     T_map_rect: np.ndarray, options: ObservationOptions | None = None,
+                     calibration: Callable[[int, float], float] | None = None) -> list[Observation]:
     """`place_detection` for each detection, in their order; those without depth are left out."""
     out = []
     for det in detections:
-        o = place_detection(det, disparity_px, intrinsics, baseline_m, T_map_rect, options)
+        o = place_detection(det, disparity_px, intrinsics, baseline_m, T_map_rect, options, calibration)
         if o is not None:
             out.append(o)
     return out
 
 
-__all__ = ["ObservationOptions", "fill_thin_mask", "place_detection", "place_detections", "surface_disparity"]
+__all__ = ["ObservationOptions", "fill_thin_mask", "place_box", "place_detection", "place_detections", "surface_disparity"]

@@ -17,6 +17,7 @@ from pipeline.perception.oracle import OracleDetector
 from pipeline.perception.oracle_profiles import DEFAULT_PROFILE
 from pipeline.perception.rasterize import rasterize_detections
 from pipeline.perception.rectify import Rectifier
+from pipeline.perception.score_calibration import calibration_key, load_calibration
 from pipeline.perception.sgbm import SgbmMatcher
 from pipeline.perception.stereo import StereoMatcher, disparity_to_depth
 from pipeline.perception.yolo_seg import YoloSegDetector
@@ -108,6 +109,10 @@ class Perception:
         self.matcher = matcher or make_stereo_matcher(cfg, self.intrinsics.fx, self.baseline_m)
         self.detector = detector or make_detector(cfg)
         self.rectifier = Rectifier(stereo_model, cfg.width, cfg.height, cfg.rectify_method)
+        # score -> P(real) of this detector (score_calibration.py), None = uncalibrated
+        self.calibration = None
+        if cfg.observation.calibrate_scores:
+            self.calibration = load_calibration(calibration_key(cfg.detector, cfg.oracle_profile, cfg.yolo.model_path))
         # rectified left frame -> raw left optical frame (the rectification rotation R^T)
         self.T_left_leftrect = np.asarray(getattr(stereo_model, "T_left_leftrect", np.eye(4)), dtype=np.float64)
 
@@ -157,7 +162,8 @@ class Perception:
         T_map_rect = frame.T_map_cam @ self.T_left_leftrect
         cloud = lift_semantic_cloud(depth, class_map, conf_map, k, T_map_rect, co)
         cloud.stamp_ns, cloud.capture_id, cloud.simulated = frame.stamp_ns, frame.capture_id, frame.simulated
-        observations = place_detections(detections, disparity, k, self.baseline_m, T_map_rect, cfg.observation)
+        observations = place_detections(detections, disparity, k, self.baseline_m, T_map_rect, cfg.observation,
+                                        self.calibration)
         t4 = time.perf_counter()
         t["lifting"] = t4 - t3
         t["total"] = t4 - t0

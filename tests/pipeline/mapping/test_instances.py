@@ -214,3 +214,69 @@ def test_options_checked():
         InstanceOptions(prior=0.001)
     with pytest.raises(ValueError, match="gate_distance_m"):
         InstanceOptions(gate_distance_m=0)
+
+
+def ambiguous(cam: ViewCamera, p, depth_offset_m: float, class_id=0, score=0.8, sigma_long=0.5,
+              sigma_lat=0.016) -> Observation:
+    """An observation of p from cam whose depth is wrong by depth_offset_m along the line of sight and whose
+    covariance (as perception/observation.py gives an ambiguous depth) is long along it."""
+    eye = cam.T_map_cam[:3, 3]
+    r = (np.asarray(p, float) - eye) / np.linalg.norm(np.asarray(p, float) - eye)
+    mu = np.asarray(p, float) + depth_offset_m * r
+    S = sigma_lat ** 2 * (np.eye(3) - np.outer(r, r)) + sigma_long ** 2 * np.outer(r, r)
+    uv, _ = cam.project(mu[None])
+    u, v = uv[0]
+    return Observation(class_id, score, mu, S, (u - 10, v - 10, u + 10, v + 10), 5)
+
+
+def test_an_ambiguous_sighting_joins_the_instance_its_line_of_sight_passes_through():
+    """A symptom placed by three views; a fourth view's detection of it took a twig's depth 0.4 m nearer
+    (beyond every hard bound) but is long along its line of sight: it joins the instance, which stays where
+    it was, instead of starting a displaced one."""
+    p = np.array([0.0, -1.0, 1.0])
+    layer = InstanceMap()
+    for k, eye in enumerate([(0, -1.5, 1.0), (0.2, -1.45, 1.0), (-0.2, -1.45, 1.05)]):
+        cam = camera(eye, p)
+        layer.update(k, [observe(cam, p)], cam)
+    cam = camera((0.1, -1.6, 1.2), p)
+    layer.update(3, [ambiguous(cam, p, -0.4)], cam)
+    assert len(layer.instances) == 1
+    inst = layer.instances[0]
+    assert len(inst.views()) == 4 and inst.placed
+    assert np.linalg.norm(inst.position_m - p) < 0.005
+
+
+def test_ambiguous_sightings_alone_are_not_placed_until_two_directions_cross():
+    """One ambiguous sighting (0.3 m too far): an instance that is not placed, capped below the reporting
+    confidence, and no negative evidence from a view that looks at its (wrong) centre. A second ambiguous
+    sighting from 90 degrees away (0.2 m too near) meets it where the two lines of sight cross: placed, at
+    the symptom."""
+    p = np.array([0.0, -1.0, 1.0])
+    opt = InstanceOptions()
+    layer = InstanceMap(opt)
+    cam0 = camera((0, -1.5, 1.0), p)
+    layer.update(0, [ambiguous(cam0, p, 0.3)], cam0)
+    inst = layer.instances[0]
+    assert not inst.placed and inst.existence <= opt.unplaced_max_existence + 1e-9
+    look = camera((0.0, -0.2, 1.0), inst.position_m)     # 0.5 m straight at the wrong centre, sees nothing
+    layer.update(1, [], look)
+    assert not layer.instances[0].misses
+    cam2 = camera((0.5, -1.0, 1.0), p)
+    layer.update(2, [ambiguous(cam2, p, -0.2)], cam2)
+    assert len(layer.instances) == 1
+    inst = layer.instances[0]
+    assert inst.placed and np.linalg.norm(inst.position_m - p) < 0.01
+    assert inst.existence > opt.unplaced_max_existence
+
+
+def test_the_calibrated_evidence_not_the_score_drives_existence():
+    p = np.array([0.0, -1.0, 1.0])
+    cam = camera((0, -1.5, 1.0), p)
+    raw, low, high = InstanceMap(), InstanceMap(), InstanceMap()
+    o = observe(cam, p, score=0.4)
+    raw.update(0, [o], cam)
+    low.update(0, [Observation(o.class_id, o.score, o.position_m, o.cov_m2, o.box_xyxy, o.pixels, 0.1)], cam)
+    high.update(0, [Observation(o.class_id, o.score, o.position_m, o.cov_m2, o.box_xyxy, o.pixels, 0.95)], cam)
+    e = [m.instances[0].existence for m in (low, raw, high)]
+    assert e[0] < e[1] < e[2]
+    assert InstanceMap.from_dict(high.to_dict()).instances[0].existence == pytest.approx(e[2])

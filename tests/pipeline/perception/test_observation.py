@@ -2,6 +2,7 @@
 do not move it; its depth uncertainty follows the stereo geometry."""
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -85,3 +86,34 @@ def test_a_thin_mask_the_matcher_left_unmeasured_is_placed_at_its_fattened_surfa
     assert place_detection(det, disp, K, B, np.eye(4), ObservationOptions(fill_px=0)) is None
     o = place_detection(det, disp, K, B, np.eye(4))
     assert o is not None and o.position_m[2] == pytest.approx(0.7, abs=0.01)
+
+
+def test_an_ambiguous_depth_is_long_along_the_line_of_sight():
+    """A mask whose own pixels are mostly unmeasured (the filled thin shoot above: its depth comes from the
+    pixels beside it) keeps its direction but not its depth: the covariance's long axis is the line of sight
+    with ambiguous_sigma_m, the others stay stereo-sized; a well-measured mask has no long axis."""
+    disp = np.full((336, 448), FB / 1.0, np.float32)
+    disp[100:140, 199:206] = FB / 0.7
+    disp[100:140, 202:204] = np.nan
+    mask = np.zeros((48, 48), bool)
+    mask[4:44, 22:24] = True
+    det = Detection(0, "shepherds_crook", 0.4, np.array([180.0, 96.0, 228.0, 144.0]), mask)
+    opt = ObservationOptions()
+    o = place_detection(det, disp, K, B, np.eye(4), opt)
+    w, v = np.linalg.eigh(o.cov_m2)
+    ray = o.position_m / np.linalg.norm(o.position_m)
+    assert math.sqrt(w[-1]) == pytest.approx(opt.ambiguous_sigma_m, rel=1e-6)
+    assert abs(v[:, -1] @ ray) == pytest.approx(1.0, abs=1e-9)
+    assert math.sqrt(w[1]) < 0.03
+    disp2, det2 = scene()
+    assert math.sqrt(np.linalg.eigvalsh(place_detection(det2, disp2, K, B, np.eye(4), opt).cov_m2).max()) < 0.03
+    # the option off: the stereo covariance of before
+    o0 = place_detection(det, disp, K, B, np.eye(4), ObservationOptions(ambiguous_measured_fraction=0.0))
+    assert math.sqrt(np.linalg.eigvalsh(o0.cov_m2).max()) < 0.03
+
+
+def test_the_calibration_gives_the_evidence():
+    disp, det = scene()
+    assert place_detection(det, disp, K, B, np.eye(4)).evidence is None
+    o = place_detection(det, disp, K, B, np.eye(4), calibration=lambda c, s: 0.25 if c == 1 else 0.9)
+    assert o.evidence == 0.25 and o.p_detect == 0.25 and o.score == pytest.approx(0.8)
