@@ -176,11 +176,14 @@ def build_drivers_node(cfg: AppConfig, bus: BusConfig, scene: Scene, robot_model
     if arm_kind in ("xarm", "fake-xarm"):
         from drivers.xarm_arm import XArmDriver
 
-        arm_cfg = cfg.arm
+        arm_cfg, clock = cfg.arm, None
         if arm_kind == "fake-xarm":
+            from drivers.run_clock import RunClock
+
             fake_controller = start_fake_controller(cfg, stack)
             arm_cfg = replace(arm_cfg, ip=fake_controller.host)
-        arm = XArmDriver(arm_cfg, workspace_check=_fk_workspace_check(cfg, robot_model))
+            clock = RunClock()   # SIMULATED controller on this busy machine: the watchdog counts this process's run time
+        arm = XArmDriver(arm_cfg, workspace_check=_fk_workspace_check(cfg, robot_model), clock=clock)
     else:
         from mocks.sim_arm import SimArmConfig, SimulatedArm
 

@@ -3,7 +3,7 @@
 - kind = "none": a fixed base, as in the paper (no base, no interlock).
 - kind = "fake": `python -m mocks.fake_husky` starts in a process of its own on a free loopback port (stopped
   with the run), and the real Husky driver drives it over rmw_zenoh (bus.ros2), exactly as it would drive
-  the robot.
+  the robot, but with its staleness deadlines on a `RunClock` (time this process could run: SIMULATED).
 - kind = "husky": the real driver joins the robot's ROS 2 graph over rmw_zenoh the way [ros2] says (the router
   at tcp/localhost:7447 by default, $ROS_DOMAIN_ID, $ZENOH_CONFIG_OVERRIDE / $ZENOH_SESSION_CONFIG_URI).
 """
@@ -31,11 +31,15 @@ def build_base(cfg: AppConfig, stack: contextlib.ExitStack) -> Any:
     from drivers.husky_base import HuskyBase
 
     if bc.kind == "fake":
+        from drivers.run_clock import RunClock
         from mocks.fake_husky import FakeHuskyProcess
 
         fake = stack.enter_context(FakeHuskyProcess(_free_loopback_endpoint(), bc.namespace, bc.cmd_vel_type,
                                                     bc.fake))
-        base = HuskyBase(bc, fake.driver_ros2())
+        # SIMULATED: the fake's odometry shares this busy machine with the renderer and the map, so the driver's
+        # staleness deadlines count only time this process could run (drivers/run_clock.py; a real Husky's
+        # driver keeps wall time: docs/base.md, "Deadlines under load")
+        base = HuskyBase(bc, fake.driver_ros2(), clock=RunClock())
         base.fake = fake   # SIMULATED: tests and the row loop's simulation reach the fake's control through it
         return base
     return HuskyBase(bc, cfg.ros2)

@@ -26,6 +26,12 @@ cancels the goal (then sends zero velocity) on stop() (the interlock's too), Ctr
 or e-stop state, the deadline, or odometry faster than the configured limits; Nav2's SUCCEEDED is the
 success (Nav2's own goal tolerance), its ABORTED/CANCELED or a rejection is NAV_FAILED.
 
+Deadlines: odometry and e-stop staleness and the stall timer are measured on `clock`: wall time
+(drivers.run_clock.WALL_CLOCK, the default and the real robot's), or for the SIMULATED Husky a `RunClock` that
+counts only time this process was able to run, so a driver descheduled on a busy machine waits for the queued
+odometry instead of faulting, while a real silence still trips after odom_timeout_s (docs/base.md, "Deadlines
+under load"). The control period and drive_to's deadline are wall time in both.
+
 Thread model: subscription callbacks (Zenoh's thread) update the newest odometry and e-stop state under a
 lock; `drive_to` runs its control loop in the caller's thread on absolute-time deadlines; `stop()` may come
 from any thread (it sends zero velocity at once and wakes the loop).
@@ -47,6 +53,7 @@ from drivers.arm import FaultListeners
 from drivers.base import (BaseConfig, BaseConnectionError, BaseFault, BaseFaultError, BasePose, BaseState,
                           DriveResult, GoalRejected, wrap_angle)
 from drivers.base_controller import Command, GoalLine, check_command, check_goal, control, limit_command
+from drivers.run_clock import WALL_CLOCK, RunClock, WallClock
 
 log = logging.getLogger(__name__)
 
@@ -105,13 +112,15 @@ def ros2_context_opener(ros2: Ros2Config, namespace: str, distro: str = "") -> C
 class HuskyBase:
     """The Husky A200 over ROS 2 topics (module docstring). `ros2`: how to join the robot's ROS 2 graph ([ros2]:
     router, domain); `open_context` overrides it (a test's loopback context). connect() opens the context,
-    disconnect() closes it."""
+    disconnect() closes it. `clock`: what the staleness deadlines count (module docstring; default wall time)."""
 
     driver_name = "husky"
 
     def __init__(self, cfg: BaseConfig, ros2: Ros2Config | None = None,
-                 open_context: Callable[[], Ros2Context] | None = None):
+                 open_context: Callable[[], Ros2Context] | None = None,
+                 clock: WallClock | RunClock | None = None):
         self.cfg = cfg
+        self.clock = clock or WALL_CLOCK
         self.ros2 = ros2 or Ros2Config()
         self._open_context = open_context or ros2_context_opener(self.ros2, cfg.namespace, cfg.ros_distro)
         self._ctx: Ros2Context | None = None
@@ -145,6 +154,7 @@ class HuskyBase:
             ctx = self._open_context()
         except Exception as e:  # noqa: BLE001 - a bad session config: one line
             raise BaseConnectionError(f"base {self.cfg.namespace}: cannot join ROS 2: {e}") from None
+        self.clock.start()
         try:
             node = ctx.node(NODE_NAME, namespace="/" + self.cfg.namespace)
             self._cmd_pub = node.publisher(self.cfg.cmd_vel_topic, self.cfg.cmd_vel_type_name, DEFAULT_QOS)
@@ -170,9 +180,11 @@ class HuskyBase:
         except BaseException:
             self._ctx = self._topics = self._cmd_pub = self._nav = None
             ctx.close()
+            self.clock.close()
             raise
-        log.info("base %s connected (odometry on %s, cmd_vel %s, domain %d)", self.cfg.namespace,
-                 self.cfg.odom_topic_name, self.cfg.cmd_vel_type, ctx.domain_id)
+        log.info("base %s connected (odometry on %s, cmd_vel %s, domain %d%s)", self.cfg.namespace,
+                 self.cfg.odom_topic_name, self.cfg.cmd_vel_type, ctx.domain_id,
+                 "; SIMULATED: staleness counted on this process's run time" if self.clock.simulated else "")
 
     def disconnect(self) -> None:
         """Zero velocity, end a running drive, leave the ROS 2 graph."""
@@ -191,6 +203,9 @@ class HuskyBase:
             self._ctx = self._cmd_pub = self._nav = None
             self._commanded = False
             ctx.close()
+        self.clock.close()
+        if self.clock.simulated and getattr(self.clock, "gaps", 0):
+            log.info("base %s (SIMULATED): the driver's staleness clock %s", self.cfg.namespace, self.clock.summary())
 
     def __enter__(self) -> "HuskyBase":
         self.connect()
@@ -213,22 +228,22 @@ class HuskyBase:
                 self._last_drive_pose = pose
             self._pose = pose
             self._v, self._w = float(msg.twist.twist.linear.x), float(msg.twist.twist.angular.z)
-            self._odom_mono = time.monotonic()
+            self._odom_mono = self.clock.now()
             self._odom_count += 1
 
     def _on_estop(self, msg: Any, info: Any = None) -> None:
         engaged = bool(msg.data)
         with self._lock:
             self._estop = engaged
-            self._estop_mono = time.monotonic()
+            self._estop_mono = self.clock.now()
         if engaged and self._moving:
             self._wake.set()
 
     # ------------------------------------------------------------------ reading
-    def _wait_for(self, cond: Callable[[], bool], timeout_s: float) -> bool:
-        end = time.monotonic() + timeout_s
+    def _wait_for(self, cond: Callable[[], bool], timeout_s: float, clock: Callable[[], float] = time.monotonic) -> bool:
+        end = clock() + timeout_s
         while not cond():
-            if time.monotonic() >= end:
+            if clock() >= end:
                 return False
             time.sleep(0.01)
         return True
@@ -236,7 +251,7 @@ class HuskyBase:
     def state(self) -> BaseState:
         with self._lock:
             return BaseState(pose=self._pose, linear_mps=self._v, angular_rps=self._w, estop=self._estop,
-                             fault=self._fault, odom_age_s=time.monotonic() - self._odom_mono, moving=self._moving,
+                             fault=self._fault, odom_age_s=self.clock.now() - self._odom_mono, moving=self._moving,
                              connected=self._topics is not None)
 
     def pose(self, timeout_s: float | None = None) -> BasePose:
@@ -244,10 +259,10 @@ class HuskyBase:
         if self._topics is None:
             raise BaseConnectionError(f"base {self.cfg.namespace}: not connected")
         timeout = self.cfg.odom_timeout_s if timeout_s is None else timeout_s
-        fresh = lambda: time.monotonic() - self._odom_mono <= self.cfg.odom_timeout_s  # noqa: E731
-        if not self._wait_for(fresh, timeout):
+        fresh = lambda: self.clock.now() - self._odom_mono <= self.cfg.odom_timeout_s  # noqa: E731
+        if not self._wait_for(fresh, timeout, self.clock.now):
             raise BaseFaultError(BaseFault.ODOM_STALE, f"no odometry on {self.cfg.odom_topic_name} for "
-                                 f"{time.monotonic() - self._odom_mono:.2f} s (limit {self.cfg.odom_timeout_s:g} s)")
+                                 f"{self.clock.now() - self._odom_mono:.2f} s (limit {self.cfg.odom_timeout_s:g} s)")
         with self._lock:
             assert self._pose is not None
             return self._pose
@@ -275,7 +290,7 @@ class HuskyBase:
     def live_fault(self) -> tuple[BaseFault, str] | None:
         """A fault condition present now (e-stop engaged, odometry stale, e-stop state stale), else None."""
         st = self.state()
-        now = time.monotonic()
+        now = self.clock.now()
         if st.estop:
             return BaseFault.EMERGENCY_STOP, f"e-stop engaged ({self.cfg.estop_topic})"
         if st.odom_age_s > self.cfg.odom_timeout_s:
@@ -341,7 +356,7 @@ class HuskyBase:
         deadline = t0 + deadline_s
         prev = Command(0.0, 0.0, "start")
         res = DriveResult(ok=False, start=start)
-        stall_ref, stall_t = start, t0
+        stall_ref, stall_t = start, self.clock.now()     # the stall timer counts on the staleness clock
         with self._lock:
             self._stop_request = None
             self._wake.clear()
@@ -363,7 +378,7 @@ class HuskyBase:
                 except BaseConnectionError:     # disconnect() during the drive
                     res.fault, res.message = BaseFault.STOP_REQUESTED, "disconnected during the drive"
                     break
-                now = time.monotonic()
+                now, run_now = time.monotonic(), self.clock.now()
                 cmd = control(pose, goal, line, cfg)
                 if cmd.phase == "done":
                     res.ok, res.message = True, "reached"
@@ -382,10 +397,10 @@ class HuskyBase:
                 asked = abs(cmd.v) >= _STALL_MIN_V or abs(cmd.w) >= _STALL_MIN_W
                 if (not asked or stall_ref.distance_to(pose) >= _STALL_MOVE_M
                         or abs(wrap_angle(pose.yaw - stall_ref.yaw)) >= _STALL_MOVE_RAD):
-                    stall_ref, stall_t = pose, now
-                elif now - stall_t > cfg.stall_timeout_s:
+                    stall_ref, stall_t = pose, run_now
+                elif run_now - stall_t > cfg.stall_timeout_s:
                     res.fault = BaseFault.STALLED
-                    res.message = (f"commanded {cmd.v:.2f} m/s, {cmd.w:.2f} rad/s for {now - stall_t:.1f} s and "
+                    res.message = (f"commanded {cmd.v:.2f} m/s, {cmd.w:.2f} rad/s for {run_now - stall_t:.1f} s and "
                                    f"odometry moved {stall_ref.distance_to(pose) * 100:.1f} cm")
                     break
                 prev = cmd

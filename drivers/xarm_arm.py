@@ -23,7 +23,9 @@ sent, in order, late after a stall rather than skipped (run_braking). It sends t
 samples, never re-plans from measurements, and checks the call's code, the controller mode, state and
 error on every cycle. A watchdog thread of this process stops the arm (state 4) over this process's
 connection when the stream makes no progress for `watchdog_cycles` periods (a stalled thread or process,
-or a blocked call).
+or a blocked call); its window is wall time, or (`clock`, only for the fake controller: blightscout/app.py) a
+drivers.run_clock.RunClock that counts only time this process was able to run (docs/base.md, "Deadlines under
+load").
 """
 from __future__ import annotations
 
@@ -44,6 +46,7 @@ from drivers.arm_checks import WorkspaceCheck, prepare_stream
 from drivers.joint_motion import braking
 from drivers.realtime import apply_realtime_priority
 from drivers.stream_schedule import ScheduleOutcome, run_braking, run_schedule, sleep_until_ns
+from drivers.run_clock import WALL_CLOCK, ProgressWatch, RunClock, WallClock
 from drivers.xarm_stream_process import (REQUEST_ABORT, REQUEST_HOLD, StreamJob, StreamProcess, StreamProcessError,
                                          refuse_in_spawn_bootstrap)
 from robot_model.trajectory import TimedTrajectory
@@ -205,10 +208,12 @@ class XArmDriver:
     driver_name = "xarm"
 
     def __init__(self, config: XArmConfig | None = None, limits: JointLimits | None = None,
-                 workspace_check: WorkspaceCheck | None = None) -> None:
+                 workspace_check: WorkspaceCheck | None = None, clock: WallClock | RunClock | None = None) -> None:
         """`limits`: an extra cap on the arm's own limits (None: the connected arm's table alone). Until
-        connect() has read the arm's serial number the narrowest known table is in force."""
+        connect() has read the arm's serial number the narrowest known table is in force. `clock`: what the
+        stream watchdog's window counts (default wall time; a RunClock only for a SIMULATED controller)."""
         self.cfg = config or XArmConfig()
+        self.clock = clock or WALL_CLOCK
         self._limits_cap = limits
         self.limits = limits if limits is not None else XARM6_LIMITS
         #: which joint-limit table is in force (see robot_model.xarm6.LIMIT_TABLES), and the arm's identity
@@ -968,10 +973,11 @@ class XArmDriver:
 
     def _watchdog_thread(self, period: float, done: threading.Event) -> None:
         limit = self.cfg.watchdog_cycles * period
+        watch = ProgressWatch(self.clock) if self.clock.simulated else None   # SIMULATED controller: run time
         while not done.wait(period):
             proc = self._stream_proc if self.cfg.stream_process else None
             progress = self._progress_mono if proc is None else max(self._progress_mono, proc.progress_ns.value * 1e-9)
-            stalled = time.monotonic() - progress
+            stalled = time.monotonic() - progress if watch is None else watch.stalled(progress)
             if stalled > limit and self._abort is None:
                 self._abort = ArmFaultError(ArmFault.STREAM_STALLED,
                                             f"no stream progress for {stalled * 1e3:.0f} ms (> {self.cfg.watchdog_cycles} "
