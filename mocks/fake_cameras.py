@@ -121,7 +121,10 @@ class _CameraFaults:
 class FakeStereoCamera(PairedStereoCamera):
     """Simulated hardware-triggered stereo pair on a :class:`FakeTriggerBoard` (the real pairing logic).
 
-    joint_state_fn(stamp_ns) -> JointSample | None gives the arm's state at a pulse (for the image source).
+    joint_state_fn(stamp_ns) -> JointSample | None gives the arm's state at a pulse (for the image source). When
+        it has none at the pulse (on a busy machine the arm's 100 Hz state samples reach the history late), the
+        render thread asks again for up to `joint_state_wait_s` as they come in; the image is rendered only from
+        the state at its pulse (never a newer or older one), else the pulse is lost and the capture retried.
     exposure_latency_ns: from the trigger edge to the exposure start stamped on the frame.
     """
 
@@ -131,8 +134,9 @@ class FakeStereoCamera(PairedStereoCamera):
                  joint_state_fn: Callable[[int], JointSample | None] | None = None,
                  exposure_us: float = 100.0, gain_db: float = 0.0, exposure_latency_ns: int = 20_000,
                  pairing: PairingOptions | None = None, queue_size: int = 8,
-                 clock_ns: Callable[[], int] = time.time_ns):
+                 clock_ns: Callable[[], int] = time.time_ns, joint_state_wait_s: float = 5.0):
         super().__init__(pairing, queue_size, clock_ns)
+        self.joint_state_wait_s = float(joint_state_wait_s)
         self.board = board
         self.image_source = source
         self.source = f"fake:{source.name}"
@@ -256,12 +260,24 @@ class FakeStereoCamera(PairedStereoCamera):
             with self._pulse_lock:
                 self._unbound = (self._unbound + [(pulse.seq, queued)])[-8:]
 
+    def _late_joint_state(self, stamp_ns: int) -> JointSample | None:
+        """The arm's state at a pulse that had none when it fired: asked again every 10 ms for up to
+        joint_state_wait_s (the samples around the pulse arrive late on a busy machine); None if still none."""
+        assert self.joint_state_fn is not None
+        end = time.monotonic() + self.joint_state_wait_s
+        while True:
+            js = self.joint_state_fn(stamp_ns)
+            if js is not None or time.monotonic() >= end or self._stop_evt.wait(0.01):
+                return js
+
     def _render_loop(self) -> None:
         while not self._stop_evt.is_set():
             try:
                 pulse, js = self._render_q.get(timeout=0.05)
             except queue.Empty:
                 continue
+            if js is None and self.joint_state_fn is not None:
+                js = self._late_joint_state(pulse.stamp_ns)
             try:
                 sf = self.image_source.render(pulse.seq, js)
             except Exception as e:  # noqa: BLE001 - a failing source loses this exposure, visibly

@@ -74,7 +74,6 @@ class SimCameraSource:
             raise TypeError(f"fk_camera: expected a RobotModel or a callable q -> 4x4, got {type(fk_camera).__name__}")
         self._fk = fk
         self._lock = threading.Lock()
-        self._last_q: np.ndarray | None = None
 
     @property
     def name(self) -> str:
@@ -97,18 +96,15 @@ class SimCameraSource:
         """Render the SIMULATED pair seen at joint state ``joint_state`` (sensor noise seeded by the pose,
         `pose_noise_seed`).
 
-        ``joint_state`` None (no joint sample at the trigger): the last rendered pose is reused and
-        ``extras["joint_state_missing"]`` is True; with no earlier render this raises ValueError."""
-        missing = joint_state is None
+        ``joint_state`` None (no joint sample at the trigger) raises ValueError: the image is rendered only from
+        the arm's state at its trigger. (Reusing the last rendered pose made a capture whose arm samples reached
+        the history late, on a busy machine, show the previous viewpoint under the current one's joint state.)
+        ``extras["joint_state_missing"]`` is always False (kept for readers of the extras)."""
+        if joint_state is None:
+            raise ValueError(f"{self.name}: capture {capture_index} has no joint state at its trigger (the arm's "
+                             f"state samples did not reach the joint history in time): not rendered")
         with self._lock:
-            if missing:
-                if self._last_q is None:
-                    raise ValueError(f"{self.name}: capture {capture_index} has no joint state and no earlier "
-                                     f"pose to render from")
-                q = self._last_q
-            else:
-                q = joint_positions(joint_state)
-            self._last_q = q
+            q = joint_positions(joint_state)
             T = np.asarray(self._fk(q), dtype=np.float64)
             frame = self.renderer.render(T, noise_seed=pose_noise_seed(q))
         extras = {
@@ -120,6 +116,6 @@ class SimCameraSource:
             "T_map_leftoptical": frame.T_map_leftoptical,
             "joint_positions": q,
             "capture_index": int(capture_index),
-            "joint_state_missing": missing,
+            "joint_state_missing": False,
         }
         return SourceFrame(frame.left, frame.right, extras)

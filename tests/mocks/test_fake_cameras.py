@@ -252,3 +252,27 @@ def _lost_reason_when_not_armed(board, cam):
     (seq, why), = cam.take_lost()
     assert seq == ev.seq
     return why
+
+
+def test_a_pulse_whose_joint_samples_arrive_late_is_rendered_at_its_own_state():
+    """A busy machine: the arm's samples around a pulse reach the joint history after the pulse fired. The
+    render thread asks again (bounded) and gets the state interpolated AT the pulse; with no samples at all it
+    gives up with None (the image source then refuses, the pulse is lost and the capture retried)."""
+    from drivers.joint_sample import JointStateHistory
+
+    history = JointStateHistory(max_gap_ns=100 * MS)
+    history.add_values(1_000 * MS, np.zeros(6))
+    cam = FakeStereoCamera(None, PatternImageSource(W, H), history, joint_state_wait_s=10.0)
+    pulse_ns = 1_300 * MS                      # 300 ms after the newest sample: none at the pulse
+    assert history(pulse_ns) is None
+    late = threading.Timer(0.05, lambda: (history.add_values(1_250 * MS, np.full(6, 0.5)),
+                                          history.add_values(1_350 * MS, np.full(6, 1.5))))
+    late.start()
+    try:
+        js = cam._late_joint_state(pulse_ns)
+    finally:
+        late.cancel()
+    assert js is not None and js.stamp_ns == pulse_ns
+    np.testing.assert_allclose(js.position, np.full(6, 1.0))   # halfway between the late samples
+    cam.joint_state_wait_s = 0.05
+    assert cam._late_joint_state(5_000 * MS) is None           # never any sample near it: bounded, None

@@ -64,9 +64,10 @@ def test_any_fk_callable_and_missing_joint_state(renderer):
     src = SimCameraSource(renderer, fk)
     with pytest.raises(ValueError, match="no joint state"):
         src.render(0, None)
-    src.render(1, [0.5, 0, 0, 0, 0, 0])
-    f = src.render(2, None)  # reuses the last pose
-    assert f.extras["joint_state_missing"] is True
+    f = src.render(1, [0.5, 0, 0, 0, 0, 0])
+    assert f.extras["joint_state_missing"] is False
+    with pytest.raises(ValueError, match="no joint state"):   # never the last rendered pose (a busy machine)
+        src.render(2, None)
     np.testing.assert_array_equal(f.extras["joint_positions"], [0.5, 0, 0, 0, 0, 0])
     with pytest.raises(ValueError, match="6 finite joint positions"):
         joint_positions([1.0, 2.0])
