@@ -44,7 +44,8 @@ def _cfg(args, **over):
     from blightscout.config import load_config
     from blightscout.config_loader import merge
 
-    base = {"run": {"viewpoints": args.views, "record": False, "planner": args.planner},
+    base = {"run": {"viewpoints": args.views, "record": False, "planner": args.planner,
+                    "seed": getattr(args, "run_seed", 0)},
             "sim": {"width": args.width, "height": args.height},
             "drivers": {"arm": "simulated"},
             "mobile_base": {"kind": "fake", "odom_timeout_s": 3.0, "estop_timeout_s": 3.0,
@@ -91,7 +92,7 @@ def _loss(args, kept: list, source: str = "instances"):
     of the tree maps' symptoms: "instances" (the row's symptoms.csv, the alone run's instances.csv) or
     "clusters" (the paper's voxel clusters: the row's clusters.csv, the alone run's symptoms.csv)."""
     from pipeline.row.compare import read_row_symptoms
-    from pipeline.row.evaluation import loss_summary, tree_units
+    from pipeline.row.evaluation import loss_summary, pooled_loss, tree_units
     from pipeline.row.rowmap import read_tree_run
 
     units = {}
@@ -106,7 +107,9 @@ def _loss(args, kept: list, source: str = "instances"):
             key = t.tree_id if len(kept) == 1 else f"{t.tree_id}@{j}"
             units[key] = tree_units([s for s in row if s.tree_id == t.tree_id], alone,
                                     [m for m in markers if m.tree_id == t.tree_id], args.radius)
-    return loss_summary(units) if units else None
+    if not units:
+        return None
+    return (loss_summary(units), pooled_loss(units)) if len(kept) > 1 else loss_summary(units)
 
 
 def _revisit(args, d1: Path, d2: Path) -> list[list[str]]:
@@ -176,6 +179,9 @@ def main(argv: list[str]) -> None:
                     "the loss over all of them (the tables show the first)")
     ap.add_argument("--row-seed", type=int, default=0, help="seed of the SIMULATED row's spacing (default_plan) "
                     "and of the visits' noise (visit 1: 2 x seed, visit 2: 2 x seed + 1); default 0")
+    ap.add_argument("--run-seed", type=int, default=0, help="[run] seed of the visits and of the trees alone "
+                    "(planner and SIMULATED oracle detector noise): another draw of every tree, in the row and alone; "
+                    "default 0")
     ap.add_argument("--no-revisit", action="store_true", help="skip visit 2 (no revisit table)")
     ap.add_argument("--reloc-errors", type=float, nargs="+", default=[0, 1, 2, 3, 5], metavar="CM",
                     help="re-localization errors (cm, rms in the plane, per stop) added to visit 2 for the "
@@ -212,8 +218,8 @@ def main(argv: list[str]) -> None:
         else:
             tmp = tempfile.TemporaryDirectory(prefix="bench-row-")
             out = Path(tmp.name)
-        (out / "bench.json").write_text(json.dumps({"row_seed": args.row_seed, "trees": args.trees,
-                                                    "views": args.views}))
+        (out / "bench.json").write_text(json.dumps({"row_seed": args.row_seed, "run_seed": args.run_seed,
+                                                    "trees": args.trees, "views": args.views}))
         d1, r1, run1, wall1 = _visit(args, out, "visit1", 2 * args.row_seed, args.drift, None)
         if not args.no_alone:
             for k, t in enumerate(run1.plan.trees):
@@ -225,6 +231,9 @@ def main(argv: list[str]) -> None:
     trees = {r["tree_id"]: r for r in csv.DictReader((d1 / "trees.csv").open())}
     loss = None if args.no_alone else _loss(args, kept)
     loss_c = None if args.no_alone else _loss(args, kept, "clusters")
+    pooled = pooled_c = None
+    if isinstance(loss, tuple):
+        (loss, pooled), (loss_c, pooled_c) = loss, loss_c
 
     rows = []
     for t in run1.plan.trees:
@@ -262,6 +271,13 @@ def main(argv: list[str]) -> None:
               f"{loss_c.worst:+.3f} ({loss_c.worst_tree}; [{loss_c.worst_ci[0]:+.3f}, {loss_c.worst_ci[1]:+.3f}]), "
               f"mean {loss_c.mean:+.3f} [{loss_c.mean_ci[0]:+.3f}, {loss_c.mean_ci[1]:+.3f}]; per tree row/alone "
               + " ".join(f"{t} {v[0]:.2f}/{v[1]:.2f}" for t, v in loss_c.per_tree.items()))
+        for name, pl in (("instances", pooled), ("the paper's voxel clusters", pooled_c)):
+            if pl is not None:
+                print(f"  pooled per tree over the {len(kept)} kept rows ({name}; each draw paired with its own tree "
+                      f"alone): worst {pl.worst:+.3f} ({pl.worst_tree}; [{pl.worst_ci[0]:+.3f}, {pl.worst_ci[1]:+.3f}]), "
+                      f"mean {pl.mean:+.3f} [{pl.mean_ci[0]:+.3f}, {pl.mean_ci[1]:+.3f}]; per tree "
+                      + ", ".join(f"{t} {v[2]:+.3f} [{v[3][0]:+.2f}, {v[3][1]:+.2f}] (n {v[0]:.0f})"
+                                  for t, v in pl.per_tree.items()))
     else:
         print("worst per-tree F1 loss vs the tree alone n/a (--no-alone)")
     print(f"re-localization error max {max(reloc) * 100:.2f} cm, mean {sum(reloc) / len(reloc) * 100:.2f} cm "

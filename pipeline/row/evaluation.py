@@ -101,6 +101,35 @@ def loss_summary(units: dict[str, Units], n_boot: int = 2000, seed: int = 0) -> 
                        worst_tree, ci(boot.max(axis=1)), float(np.mean(list(loss.values()))), ci(boot.mean(axis=1)))
 
 
+def pooled_loss(units: dict[str, Units], n_boot: int = 2000, seed: int = 0) -> LossSummary:
+    """The paired F1 loss per tree pooled over several draws of it: `units` keyed "TREE@k" (tree TREE in the
+    k-th kept row, each row paired with its own tree-alone run; a key without "@" is its own tree). Per tree,
+    the mean over its draws of (F1 alone - F1 row), its 95 % interval by resampling each draw's units (paired
+    bootstrap, as loss_summary); the worst and the mean over the trees with theirs (trees fixed)."""
+    rng = np.random.default_rng(seed)
+    keys = list(units)
+    tree_of = {k: k.split("@")[0] for k in keys}
+    trees = list(dict.fromkeys(tree_of.values()))
+    point = {t: float(np.mean([np.subtract(*f1_pair(units[k])[::-1]) for k in keys if tree_of[k] == t]))
+             for t in trees}
+    boot = np.empty((n_boot, len(trees)))
+    for b in range(n_boot):
+        per = {t: [] for t in trees}
+        for k in keys:
+            r, a = f1_pair(_resample(units[k], rng))
+            per[tree_of[k]].append(a - r)
+        boot[b] = [np.mean(per[t]) for t in trees]
+
+    def ci(x) -> tuple[float, float]:
+        return (float(np.percentile(x, 2.5)), float(np.percentile(x, 97.5)))
+
+    n = {t: sum(1 for k in keys if tree_of[k] == t) for t in trees}
+    worst = max(trees, key=lambda t: point[t])
+    return LossSummary({t: (float(n[t]), float("nan"), point[t], ci(boot[:, j])) for j, t in enumerate(trees)},
+                       point[worst], worst, ci(boot.max(axis=1)), float(np.mean(list(point.values()))),
+                       ci(boot.mean(axis=1)))
+
+
 @dataclass(frozen=True)
 class ChangeScore:
     """Revisit matching vs SIMULATED truth over labelled symptoms: per status (new, gone, persisting)
@@ -162,5 +191,5 @@ def perturb_stops(symptoms: list[RowSymptom], stops: dict[str, tuple[float, floa
     return out
 
 
-__all__ = ["ChangeScore", "LossSummary", "Units", "f1_pair", "loss_summary", "perturb_stops", "score_changes",
+__all__ = ["ChangeScore", "LossSummary", "Units", "f1_pair", "loss_summary", "perturb_stops", "pooled_loss", "score_changes",
            "tree_units"]

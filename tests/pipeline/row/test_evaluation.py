@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pipeline.row.compare import compare_visits
-from pipeline.row.evaluation import f1_pair, loss_summary, perturb_stops, score_changes, tree_units
+from pipeline.row.evaluation import f1_pair, loss_summary, perturb_stops, pooled_loss, score_changes, tree_units
 from pipeline.row.rowmap import RowMarker, RowSymptom
 
 MARKERS = [RowMarker("T1", k, k % 2, (0.1 * k, 0.0, 1.0)) for k in range(6)]
@@ -27,6 +27,18 @@ def test_paired_loss_of_a_tree():
     lo, hi = s.worst_ci
     assert lo <= s.worst <= hi and hi > lo
     assert s.per_tree["T2"][2] == 0.0 and s.per_tree["T2"][3] == (0.0, 0.0)   # identical runs: no loss, ever
+
+
+def test_pooled_loss_averages_each_trees_draws():
+    alone = [sym(m.class_id, m.position_m) for m in MARKERS]
+    worse = tree_units([sym(m.class_id, m.position_m) for m in MARKERS[:4]], alone, MARKERS, 0.03)
+    same = tree_units(alone, alone, MARKERS, 0.03)
+    better = tree_units(alone, [sym(m.class_id, m.position_m) for m in MARKERS[:4]], MARKERS, 0.03)
+    one = np.subtract(*f1_pair(worse)[::-1])
+    s = pooled_loss({"T1@0": worse, "T1@1": same, "T2@0": better, "T2@1": same}, n_boot=200)
+    assert s.per_tree["T1"][0] == 2 and s.per_tree["T1"][2] == pytest.approx(one / 2)
+    assert s.per_tree["T2"][2] == pytest.approx(-one / 2) and s.worst_tree == "T1"
+    assert s.mean == pytest.approx(0.0) and s.mean_ci[0] < 0 < s.mean_ci[1]
 
 
 def test_revisit_scoring_against_the_markers():
