@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import re
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -30,6 +31,9 @@ from drivers.arm import TargetRejected
 from drivers.base import BaseConfig, BaseFault, DriveResult, GoalRejected
 
 log = logging.getLogger(__name__)
+
+
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 
 class InterlockRefused(TargetRejected, GoalRejected):
@@ -132,10 +136,13 @@ class Interlock:
     # ------------------------------------------------------------------ tripping
     def trip(self, reason: str, stop_arm: bool = True) -> None:
         """Stop the base and (if it may be moving) the arm, for `reason`. Repeated while the same reason
-        persists, it stops again only a device that is busy (an idle one is already stopped and gated)."""
-        new = reason != self._tripped
+        persists (the same words; the numbers in it may change, e.g. an odometry age growing at each check), it
+        stops again only a device that is busy (an idle one is already stopped and gated), and is logged and
+        listed in `trips` once."""
+        key = _NUMBER.sub("#", reason)
+        new = key != self._tripped
         if new:
-            self._tripped = reason
+            self._tripped = key
             self.trips.append(reason)
             log.error("interlock: %s: stopping the base%s", reason, " and the arm" if stop_arm else "")
         if new or self._base_busy:

@@ -292,6 +292,20 @@ def test_every_different_reason_is_a_new_trip_whatever_its_order():
     assert len(base.stops) == 3
 
 
+def test_a_persisting_trip_whose_numbers_change_is_one_trip():
+    """The monitor's stale-odometry reason carries the growing age: one trip (logged and listed once), a busy
+    base still stopped at every check; once the condition clears, the next one is a new trip."""
+    arm, base, il = _stand_ins()
+    for age in ("3.55", "4.96", "5.16"):
+        il.trip(f"base ODOM_STALE: no odometry for {age} s (limit 3 s)")
+    assert il.trips == ["base ODOM_STALE: no odometry for 3.55 s (limit 3 s)"] and len(base.stops) == 1
+    with il.base_motion():
+        il.trip("base ODOM_STALE: no odometry for 5.20 s (limit 3 s)")
+    assert len(base.stops) == 2
+    il.trip("base ESTOP_STALE: no e-stop state for 1.10 s (limit 1 s)")
+    assert len(il.trips) == 2
+
+
 def test_a_base_whose_stop_takes_no_reason_is_still_stopped():
     cfg = BaseConfig(kind="fake")
     base = _StandInBase(with_reason=False)
