@@ -51,7 +51,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _receiver(face: str, hub: str, ros_ep: str, conn) -> None:
+def _receiver(face: str, hub: str, ros_ep: str, conn, shared_memory: bool = True) -> None:  # noqa: C901
     """One face's receiving process ("bus" or "ros2", each its own process as its own application would be):
     records stream -> [(receive ns, stamp ns, seq)] until told to stop."""
     import threading
@@ -81,11 +81,12 @@ def _receiver(face: str, hub: str, ros_ep: str, conn) -> None:
 
     node = ctx = None
     if face == "bus":
-        node = Node("bench-rx", BusConfig(robot=ROBOT, hub=hub), role="member").open()
+        node = Node("bench-rx", BusConfig(robot=ROBOT, hub=hub, shared_memory=shared_memory), role="member").open()
         node.subscribe_raw(topics.CAMERA_LEFT_IMAGE.key(ROBOT), on_bus, newest_only=False)   # keeps every frame
         node.subscribe_raw(topics.ARM_JOINT_STATE.key(ROBOT), on_bus)
     else:
-        ctx = Ros2Context(Ros2Config(router="", listen=[ros_ep], router_check_attempts=-1, domain_id=DOMAIN))
+        ctx = Ros2Context(Ros2Config(router="", listen=[ros_ep], router_check_attempts=-1, domain_id=DOMAIN,
+                                     shared_memory=shared_memory))
         rn = ctx.node("bench_rx")
         rn.subscription("/camera/left/image_raw", "sensor_msgs/msg/Image",
                         lambda m, info: note("image", stamp(m.header), info.sequence_number))
@@ -111,10 +112,20 @@ def _receiver(face: str, hub: str, ros_ep: str, conn) -> None:
             node.close()
 
 
-class Bench:
-    """The sender's side: our bus hub with the publishers, the bridge, and the receiver process."""
+#: how the sender, the bridge and both receivers use Zenoh shared memory, one mode per Bench
+MODES = {
+    "off": "no shared memory ([bus]/[ros2] shared_memory = false)",
+    "implicit": "sessions take shared memory, payloads put as bytes (Zenoh's transport_optimization copies them "
+                "into its 16 MiB pool per link: this project before bus/shm.py)",
+    "shm": "large payloads put from a shared-memory buffer (bus/shm.py, the default)",
+}
 
-    def __init__(self, bridge_process: bool = False) -> None:
+
+class Bench:
+    """The sender's side: our bus hub with the publishers, the bridge, and the receiver processes, all with
+    shared memory as `mode` (MODES) says."""
+
+    def __init__(self, bridge_process: bool = False, mode: str = "shm", pool_mb: int = 128) -> None:
         from bus import topics
         from bus.node import Node
         from bus.ros2 import Ros2Config
@@ -122,20 +133,27 @@ class Bench:
 
         self.hub = f"tcp/127.0.0.1:{_free_port()}"
         self.ros_ep = f"tcp/127.0.0.1:{_free_port()}"
-        bus = BusConfig(robot=ROBOT, hub=self.hub)
+        if mode == "implicit" and bridge_process:
+            raise ValueError("mode 'implicit' needs the bridge in the sender's process (it clears its pool)")
+        self.mode = mode
+        shared = mode != "off"
+        bus = BusConfig(robot=ROBOT, hub=self.hub, shared_memory=shared, shared_memory_pool_mb=pool_mb)
         self.node = Node("bench-drivers", bus, role="hub").open()
         self.image_pub = self.node.publisher(topics.CAMERA_LEFT_IMAGE)
         self.joint_pub = self.node.publisher(topics.ARM_JOINT_STATE)
+        if mode == "implicit":
+            self.image_pub._shm = self.joint_pub._shm = None
         # the ROS receiver listens, each repetition's bridge connects to it
         self._bus, self._ros_cfg = bus, Ros2Config(router="", connect=[self.ros_ep], router_check_attempts=-1,
-                                                   domain_id=DOMAIN, topics=ROS_TOPICS)
+                                                   domain_id=DOMAIN, topics=ROS_TOPICS, shared_memory=shared,
+                                                   shared_memory_pool_mb=pool_mb)
         self.bridge = self.bridge_thread = self.bridge_proc = None
         self.bridge_process = bridge_process
         mp = multiprocessing.get_context("spawn")
         self.conns, self.procs = [], []
         for face in ("bus", "ros2"):
             conn, child = mp.Pipe()
-            proc = mp.Process(target=_receiver, args=(face, self.hub, self.ros_ep, child), daemon=True)
+            proc = mp.Process(target=_receiver, args=(face, self.hub, self.ros_ep, child, shared), daemon=True)
             proc.start()
             self.conns.append(conn)
             self.procs.append(proc)
@@ -158,6 +176,8 @@ class Bench:
         self.bridge_thread = self.bridge.run_in_thread()
         if not self.bridge.ready.wait(30) or self.bridge.error:
             raise RuntimeError(f"the ROS 2 bridge did not start: {self.bridge.error}")
+        if self.mode == "implicit":
+            self.bridge.ctx.shm = None
 
     def stop_bridge(self) -> dict:
         """Both of the bridge's sessions closed: our bus is alone again. Returns its error counts (a bridge
@@ -290,6 +310,12 @@ def ratio(legs: dict[str, list[Leg]], face: str, versus: str) -> float | None:
     return float(np.median(r)) if r else None
 
 
+def cross_ratio(legs: list[Leg], versus: list[Leg]) -> float | None:
+    """The median over repetitions of legs' rate / versus's rate in the same repetition (two modes)."""
+    r = [a.rate / b.rate for a, b in zip(legs, versus) if b.rate > 0]
+    return float(np.median(r)) if r else None
+
+
 def table_rows(results: dict[str, dict[str, list[Leg]]]) -> list[list[str]]:
     """One row per stream and face: delivered of sent over all repetitions, the median rate, latency
     percentiles over all messages, the throughput ratios (medians of per-repetition ratios) against our bus in
@@ -326,7 +352,15 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--bridge-process", action="store_true",
                     help="run the bridge in a process of its own (blightscout runs it as a thread of the drivers' "
                          "process: this shows what moving it would buy)")
+    ap.add_argument("--pool-mb", type=int, default=128, help="[bus]/[ros2] shared_memory_pool_mb of the sender")
+    ap.add_argument("--modes", default="off,implicit,shm",
+                    help="shared-memory modes, comma-separated, each its own sender, bridge and receivers, "
+                         "alternated within each repetition: " + "; ".join(f"{k}: {v}" for k, v in MODES.items()))
     a = ap.parse_args(argv)
+    modes = [m.strip() for m in a.modes.split(",") if m.strip()]
+    unknown = [m for m in modes if m not in MODES]
+    if unknown or not modes:
+        ap.error(f"--modes: unknown {', '.join(unknown) or '(none given)'}; known: {', '.join(MODES)}")
     burst = f"{W}x{H} rgb8 image, back to back"
     cases = (
         (burst, "image", lambda b: _burst(b, b.send_image, a.frames)[0], a.frames),
@@ -336,43 +370,72 @@ def main(argv: list[str]) -> None:
          int(round(a.joint_hz * a.seconds))),
         ("JointState, back to back", "joint", lambda b: _burst(b, b.send_joint, a.joints)[0], a.joints),
     )
-    results: dict[str, dict[str, list[Leg]]] = {label: defaultdict(list) for label, *_ in cases}
+
+    def label_of(label: str, mode: str) -> str:
+        return f"{label} [{mode}]" if len(modes) > 1 else label
+
+    results: dict[str, dict[str, list[Leg]]] = {label_of(label, m): defaultdict(list)
+                                                for label, *_ in cases for m in modes}
     loads, errors = [], {}
-    b = Bench(bridge_process=a.bridge_process)
+    benches: dict[str, Bench] = {}
     try:
+        for m in modes:
+            benches[m] = Bench(bridge_process=a.bridge_process, mode=m, pool_mb=a.pool_mb)
         for _rep in range(a.reps):
-            loads.append(os.getloadavg()[0])
-            b.warm_up(("bus",))                      # our bus alone: the baseline, in this repetition
-            for label, kind, run, sent in cases:
-                t0 = run(b)
-                got = b.take(keys=(f"bus/{kind}",))
-                results[label][ALONE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
-            b.start_bridge()                         # then with the ROS 2 face on, the same streams again
-            b.warm_up(("bus", "ros2"))
-            for label, kind, run, sent in cases:
-                t0 = run(b)
-                got = b.take(keys=(f"bus/{kind}", f"ros2/{kind}"))
-                results[label][BESIDE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
-                results[label][ROS].append(leg(got.get(f"ros2/{kind}", []), sent, t0))
-            for k, v in b.stop_bridge().items():
-                errors[k] = errors.get(k, 0) + v
+            for m, b in benches.items():             # the modes alternate: each repetition runs all of them
+                loads.append(os.getloadavg()[0])
+                b.warm_up(("bus",))                  # our bus alone: the baseline, in this repetition
+                for label, kind, run, sent in cases:
+                    t0 = run(b)
+                    got = b.take(keys=(f"bus/{kind}",))
+                    results[label_of(label, m)][ALONE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
+                b.start_bridge()                     # then with the ROS 2 face on, the same streams again
+                b.warm_up(("bus", "ros2"))
+                for label, kind, run, sent in cases:
+                    t0 = run(b)
+                    got = b.take(keys=(f"bus/{kind}", f"ros2/{kind}"))
+                    results[label_of(label, m)][BESIDE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
+                    results[label_of(label, m)][ROS].append(leg(got.get(f"ros2/{kind}", []), sent, t0))
+                for k, v in b.stop_bridge().items():
+                    errors[k] = errors.get(k, 0) + v
     finally:
-        b.close()
+        for b in benches.values():
+            b.close()
     loads.append(os.getloadavg()[0])
     where = "in a process of its own" if a.bridge_process else "a thread of the sender's process"
     print_table(f"ros2: the same stream on our bus and on ROS 2 (rmw_zenoh, through the bridge: {where}), two "
-                f"receiver processes on loopback, {a.reps} repetitions; load average {min(loads):.1f}-{max(loads):.1f}",
+                f"receiver processes on loopback, {a.reps} repetitions, shared memory [{', '.join(modes)}] "
+                f"alternated; load average {min(loads):.1f}-{max(loads):.1f}",
                 ["stream", "face", "delivered", "msgs/s (median)", "latency p50 ms", "latency p99 ms",
                  "ratio vs our bus, bridge on", "ratio vs our bus alone", "sequence"],
                 table_rows(results), packages=["eclipse-zenoh", "protobuf", "rosbags"])
-    per_rep = {f: " ".join(f"{r.rate:.1f}" for r in results[burst][f]) for f in FACES}
-    print("back-to-back images per repetition (msgs/s): " + "; ".join(f"{f}: {v}" for f, v in per_rep.items()))
-    beside, alone = ratio(results[burst], ROS, BESIDE), ratio(results[burst], ROS, ALONE)
-    joints = results[f"JointState, {a.joint_hz:g} Hz"][ROS]
-    lossless = all(r.delivered == r.sent and not r.missing for r in joints)
-    print(f"goal (issue 34): ROS 2 images >= 0.9x our bus: {beside or 0:.2f}x our bus beside the bridge "
-          f"({'met' if (beside or 0) >= 0.9 else 'NOT met'}), {alone or 0:.2f}x our bus alone "
-          f"({'met' if (alone or 0) >= 0.9 else 'NOT met'}); joint states at {a.joint_hz:g} Hz with no loss: "
-          f"{'met' if lossless else 'NOT met'}")
+    for m in modes:
+        print(f"  [{m}] {MODES[m]}")
+    from bus import shm
+    p = shm.pool(a.pool_mb)
+    why = f"; unavailable: {p.unavailable}" if p.unavailable else ""
+    print(f"the sender's shared-memory pool ({a.pool_mb} MiB, its publishers' and the bridge's): {p.sent} payloads "
+          f"from it, {p.fallbacks} over the socket while it was full{why}")
+    for m in modes:
+        legs = results[label_of(burst, m)]
+        per_rep = {f: " ".join(f"{r.rate:.1f}" for r in legs[f]) for f in FACES}
+        print(f"back-to-back images per repetition [{m}] (msgs/s): "
+              + "; ".join(f"{f}: {v}" for f, v in per_rep.items()))
+    if len(modes) > 1:
+        for m in modes:
+            for base in modes:
+                if base != m:
+                    r = cross_ratio(results[label_of(burst, m)][ROS], results[label_of(burst, base)][ALONE])
+                    print(f"back-to-back images: ROS 2 [{m}] / our bus alone [{base}], same repetitions: "
+                          f"{'-' if r is None else f'{r:.2f}'}x")
+    for m in modes:
+        legs = results[label_of(burst, m)]
+        beside, alone = ratio(legs, ROS, BESIDE), ratio(legs, ROS, ALONE)
+        joints = results[label_of(f"JointState, {a.joint_hz:g} Hz", m)][ROS]
+        lossless = all(r.delivered == r.sent and not r.missing for r in joints)
+        print(f"goal (issue 34) [{m}]: ROS 2 images >= 0.9x our bus: {beside or 0:.2f}x our bus beside the bridge "
+              f"({'met' if (beside or 0) >= 0.9 else 'NOT met'}), {alone or 0:.2f}x our bus alone "
+              f"({'met' if (alone or 0) >= 0.9 else 'NOT met'}); joint states at {a.joint_hz:g} Hz with no loss: "
+              f"{'met' if lossless else 'NOT met'}")
     if errors:
         print(f"bridge errors: {errors}")

@@ -29,7 +29,7 @@ from typing import Any
 import zenoh
 from google.protobuf.message import Message
 
-from bus import codec
+from bus import codec, shm
 from bus.rendezvous import BusStartError, Joined, join
 from bus.session import BusConfig
 from bus.topics import PREFIX, Topic
@@ -80,10 +80,11 @@ class Publisher:
 
     reliable: block under congestion even on a newest-only topic (for messages that answered a request: a
     triggered capture's images must reach every subscriber, the recorder too; Zenoh drops a large message sent
-    with DROP whenever its fragments cannot be queued within a few ms, eclipse-zenoh/zenoh#1835, #2587)."""
+    with DROP whenever its fragments cannot be queued within a few ms, eclipse-zenoh/zenoh#1835, #2587).
+    shm_pool: the process's shared-memory pool (bus/shm.py): large payloads are put from it; None: never."""
 
     def __init__(self, session: zenoh.Session, key: str, topic: Topic | None, type_name: str | None = None,
-                 reliable: bool = False):
+                 reliable: bool = False, shm_pool: shm.Pool | None = None):
         newest = (topic.newest_only if topic else False) and not reliable
         self.key = key
         self.topic = topic
@@ -96,18 +97,21 @@ class Publisher:
             priority=zenoh.Priority.DATA if newest else zenoh.Priority.DATA_HIGH,
         )
         self.count = 0
+        self._shm = shm_pool
 
     def put(self, msg: Message) -> None:
         if self.topic is not None and not isinstance(msg, self.topic.message_type):
             raise TypeError(f"{self.key} carries {self.topic.message_type.DESCRIPTOR.full_name}, "
                             f"got {type(msg).DESCRIPTOR.full_name}")
-        self._pub.put(msg.SerializeToString(), attachment=self._attachment or codec.attachment_for(msg))
+        payload = msg.SerializeToString()
+        self._pub.put(self._shm.payload(payload) if self._shm is not None else payload,
+                      attachment=self._attachment or codec.attachment_for(msg))
         self.count += 1
 
     def put_bytes(self, payload: bytes, type_name: str) -> None:
         """Publish already-encoded bytes (replay: the exact bytes that were recorded)."""
-        self._pub.put(payload, attachment=self._attachment if type_name.encode() == self._attachment
-                      else type_name.encode())
+        self._pub.put(self._shm.payload(payload) if self._shm is not None else payload,
+                      attachment=self._attachment if type_name.encode() == self._attachment else type_name.encode())
         self.count += 1
 
     def undeclare(self) -> None:
@@ -239,12 +243,17 @@ class Node:
     # ---- pub/sub ---------------------------------------------------------------------------------
     def publisher(self, topic: Topic, robot: str | None = None, reliable: bool = False) -> Publisher:
         """A publisher of `topic` (reliable: see Publisher)."""
-        pub = Publisher(self._need_session(), self.key(topic, robot), topic, reliable=reliable)
+        pub = Publisher(self._need_session(), self.key(topic, robot), topic, reliable=reliable,
+                        shm_pool=self._shm_pool())
         self._entities.append(pub)
         return pub
 
+    def _shm_pool(self) -> shm.Pool | None:
+        """The shared-memory pool this node's publishers put large payloads from ([bus] shared_memory)."""
+        return shm.pool(self.bus.shared_memory_pool_mb) if self.bus.shared_memory else None
+
     def raw_publisher(self, key: str, type_name: str) -> Publisher:
-        pub = Publisher(self._need_session(), key, None, type_name)
+        pub = Publisher(self._need_session(), key, None, type_name, shm_pool=self._shm_pool())
         self._entities.append(pub)
         return pub
 

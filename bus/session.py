@@ -27,6 +27,8 @@ from typing import Any, Literal
 
 import zenoh
 
+from bus import heap, shm
+
 # not Zenoh's usual 7447: on a ROS 2 machine rmw_zenoh's router (rmw_zenohd) owns 7447 on every interface, and our
 # bus must neither take its port nor join it (README "ROS 2, live")
 DEFAULT_HUB = "tcp/127.0.0.1:7448"
@@ -110,7 +112,11 @@ class BusConfig:
         hub: the endpoint the hub listens on and every other node connects to (7448, beside ROS 2's 7447).
         listen: extra endpoints to listen on (default: an ephemeral loopback port, for the gossip mesh).
         connect: extra endpoints to connect to.
-        shared_memory: Zenoh's same-host shared-memory transport (3x faster for 4.7 MB frames).
+        shared_memory: Zenoh's same-host shared memory: the session takes shared-memory buffers, and this
+            process's publishers put payloads of 64 KiB and more (images, clouds) from a buffer of its pool
+            (bus/shm.py), so local subscribers get them without a socket copy each (1440x1080 rgb8 back to back:
+            README "What it costs"); peers without it get ordinary copies. Off: every payload over the socket.
+        shared_memory_pool_mb: the size of that pool in MiB (a full pool sends over the socket, never blocks).
         connect_retry_ms: (initial, max) reconnect period, so that start order does not matter.
         connect_timeout_s: a member that cannot join the hub within this fails with one line.
         tls, auth: see their classes. access_control: Zenoh `access_control` JSON (dict), or empty.
@@ -121,6 +127,7 @@ class BusConfig:
     listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     connect: list[str] = field(default_factory=list)
     shared_memory: bool = True
+    shared_memory_pool_mb: int = shm.DEFAULT_POOL_MB
     connect_retry_ms: tuple[int, int] = (100, 500)
     connect_timeout_s: float = 2.0
     tls: TlsConfig = field(default_factory=TlsConfig)
@@ -141,6 +148,8 @@ class BusConfig:
             raise ValueError(f"connect_retry_ms: must be 0 < initial <= max, got {self.connect_retry_ms}")
         if self.connect_timeout_s <= 0:
             raise ValueError(f"connect_timeout_s: must be > 0, got {self.connect_timeout_s}")
+        if self.shared_memory_pool_mb <= 0:
+            raise ValueError(f"shared_memory_pool_mb: must be > 0, got {self.shared_memory_pool_mb}")
 
 
 #: own-credentials dictionary files written by zenoh_config, by id() of the zenoh.Config that names them;
@@ -279,6 +288,7 @@ def open_session(cfg: BusConfig | None = None, role: Literal["hub", "member"] = 
     Raises BusStartError in a process forked (not spawned) from one that had opened a session."""
     global _ZENOH_STARTED_IN
     _refuse_forked_zenoh()
+    heap.keep_large_blocks()     # large messages reuse heap memory instead of page-faulting in (bus/heap.py)
     z = config if config is not None else zenoh_config(cfg or BusConfig(), role)
     try:
         s = zenoh.open(z)

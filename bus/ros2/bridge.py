@@ -13,7 +13,7 @@ pixels stay a view of the payload; cdr_writer.py writes the CDR, copying the pix
 generic path (decode, dict, rosbags' serializer) copies 4.7 MB four more times a frame, on the thread and
 under the GIL the drivers beside the bridge share. A payload that reader does not take goes the generic way.
 Joint states (the arm's 100 Hz stream) are converted as the export converts them and their CDR written by hand
-too (cdr_writer.py: ~20 us a message instead of ~90).
+too (cdr_writer.py: the stream's layout cached, 6.5-11 us a message instead of ~90 through rosbags).
 
 Our bus stays the source of truth: the bridge only reads it (its own Zenoh session on the bus) and writes
 the ROS domain through another session (bus.ros2.node: router, domain, rmw_zenoh's environment), so nothing
@@ -41,10 +41,13 @@ from bus.session import BusConfig
 log = logging.getLogger(__name__)
 
 JPEG_QUALITY = 90
-# camera streams: the newest few frames wait for the bridge, older ones drop (3 hold 14 MB at 1440x1080 rgb8). A
-# 1-frame slot dropped a frame whenever the bridge's thread was descheduled as the next one came: back to back at
-# load ~35, ROS 2 got 0.88-0.90x of our bus's rate beside it with 1, 0.91-0.97x with 3 (alternating, one run)
-NEWEST_IMAGES = 3
+# camera streams: the newest few frames wait for the bridge, older ones drop. A 1-frame slot dropped a frame
+# whenever the bridge's thread was descheduled as the next one came: back to back at load ~35, ROS 2 got
+# 0.88-0.90x of our bus's rate beside it with 1, 0.91-0.97x with 3 (alternating, one run). With frames in shared
+# memory (bus/shm.py) our bus delivers them faster than the bridge's thread is scheduled at load ~30 (back to
+# back 134-149/s beside it): 3 gave ROS 2 0.64x of that, 8 gave 0.92x (two repetitions each, one run). The
+# samples waiting are references into the sender's shared-memory pool (8 x 4.7 MB of its 128 MiB), not copies.
+NEWEST_IMAGES = 8
 
 
 def _joint_state_cdr(f: dict) -> bytes:

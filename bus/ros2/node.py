@@ -25,6 +25,7 @@ from typing import Any
 import zenoh
 import zenoh.ext
 
+from bus import shm
 from bus.ros2 import attachment, names, types
 from bus.ros2.names import DEFAULT_QOS, QoS
 from bus.session import open_session
@@ -63,7 +64,12 @@ class Ros2Config:
         listen: where this session listens for peer-to-peer links (loopback, ephemeral port by default).
         distro: message definitions and type hashes of this ROS 2 distribution (jazzy, kilted, humble).
         topics: which ROS topics the bridge publishes (empty: all of them).
-        shared_memory: Zenoh's same-host shared memory (large images 3x faster; peers without it fall back).
+        shared_memory: Zenoh's same-host shared memory: this session takes shared-memory buffers and its
+            publishers put messages of 64 KiB and more (images, clouds) from this process's pool (bus/shm.py),
+            so local ROS nodes with shared memory on get them without a socket copy each. rmw_zenoh ships it
+            off (`transport/shared_memory/enabled: false` in its default session and router configs); ROS
+            nodes without it get ordinary copies, converted by Zenoh: nothing to configure on either side.
+        shared_memory_pool_mb: that pool's size in MiB (the same pool as our bus's when the sizes agree).
         session_config_uri: a Zenoh config file replacing the default session config; empty:
             $ZENOH_SESSION_CONFIG_URI.
         config_override: `key=value;...` edits applied last; empty: $ZENOH_CONFIG_OVERRIDE.
@@ -80,6 +86,7 @@ class Ros2Config:
     distro: str = "jazzy"
     topics: list[str] = field(default_factory=list)
     shared_memory: bool = True
+    shared_memory_pool_mb: int = shm.DEFAULT_POOL_MB
     session_config_uri: str = ""
     config_override: str = ""
     router_check_attempts: int | None = None
@@ -90,6 +97,8 @@ class Ros2Config:
         names.normalize_namespace(self.namespace)
         if not self.node_name or "/" in self.node_name:
             raise ValueError(f"node_name: a plain name without '/', got {self.node_name!r}")
+        if self.shared_memory_pool_mb <= 0:
+            raise ValueError(f"shared_memory_pool_mb: must be > 0, got {self.shared_memory_pool_mb}")
         if self.distro not in types.DISTROS:
             raise ValueError(f"distro: one of {', '.join(types.DISTROS)}, got {self.distro!r}")
         for ep in ([self.router] if self.router else []) + list(self.connect) + list(self.listen):
@@ -134,6 +143,14 @@ def zenoh_config(cfg: Ros2Config) -> zenoh.Config:
     return c
 
 
+def _shm_enabled(config: zenoh.Config) -> bool:
+    """Whether a session of this config takes shared memory (Zenoh's default: yes)."""
+    try:
+        return json.loads(config.get_json("transport/shared_memory/enabled")) is not False
+    except Exception:  # noqa: BLE001 - a key Zenoh does not know: its default
+        return True
+
+
 @dataclass(frozen=True)
 class MessageInfo:
     """What came with a received message: rmw_zenoh's attachment and our receive time (ns, UNIX epoch)."""
@@ -152,8 +169,17 @@ class Ros2Context:
         self.cfg = cfg or Ros2Config()
         self.domain_id = self.cfg.resolved_domain_id()
         self._owns = session is None
-        self.session = session if session is not None else open_session(config=zenoh_config(self.cfg))
+        config = zenoh_config(self.cfg) if session is None else None
+        self.session = session if session is not None else open_session(config=config)
         self.zid = str(self.session.zid())
+        # large messages from shared memory: [ros2] shared_memory, unless the session's own config (a file from
+        # ZENOH_SESSION_CONFIG_URI, an override) has it off: then a buffer would only be copied out again
+        session_shm = self.cfg.shared_memory and (config is None or _shm_enabled(config))
+        if self.cfg.shared_memory and not session_shm:
+            log.info("ros2: shared memory is off in the Zenoh session config (%s); messages go over the socket",
+                     ENV_SESSION_CONFIG if (self.cfg.session_config_uri or os.environ.get(ENV_SESSION_CONFIG))
+                     else ENV_OVERRIDE)
+        self.shm = shm.pool(self.cfg.shared_memory_pool_mb) if session_shm else None
         self._ids = 0
         self._lock = threading.Lock()
         self._nodes: list[Ros2Node] = []
@@ -353,10 +379,12 @@ class Publisher(_Entity):
         if isinstance(data, memoryview):
             whole = data.obj if isinstance(data.obj, (bytes, bytearray)) else None
             data = whole if whole is not None and data.contiguous and data.nbytes == len(whole) else bytes(data)
+        pool = self.node.ctx.shm
+        payload = pool.payload(data) if pool is not None else data
         with self._lock:
             self._seq += 1
             att = attachment.encode(self._seq, time.time_ns(), self.gid)
-            self._pub.put(data, attachment=att)
+            self._pub.put(payload, attachment=att)
 
     def close(self) -> None:
         if not self._closed:

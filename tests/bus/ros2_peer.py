@@ -84,12 +84,16 @@ def parse_token(key: str) -> GraphEntity:
     return GraphEntity(**ent)
 
 
-def loopback_config(connect: list[str], listen: list[str] | None = None) -> zenoh.Config:
+def loopback_config(connect: list[str], listen: list[str] | None = None,
+                    shared_memory: bool | None = None) -> zenoh.Config:
+    """shared_memory: None leaves Zenoh's default (on); False is rmw_zenoh's default session config."""
     c = zenoh.Config()
     for k, v in (("mode", "peer"), ("scouting/multicast/enabled", False), ("scouting/gossip/enabled", True),
                  ("listen/endpoints", listen if listen is not None else ["tcp/127.0.0.1:0"]),
                  ("connect/endpoints", connect)):
         c.insert_json5(k, json.dumps(v))
+    if shared_memory is not None:
+        c.insert_json5("transport/shared_memory/enabled", json.dumps(shared_memory))
     return c
 
 
@@ -102,17 +106,19 @@ class Received:
     source_timestamp_ns: int
     gid: bytes
     key: str
+    shared_memory: bool = False      # the payload came as a Zenoh shared-memory buffer
 
 
 class Ros2Peer:
     """A ROS-2-graph observer and subscriber. Use as a context manager (its session closes)."""
 
     def __init__(self, connect: list[str], domain_id: int = 0, listen: list[str] | None = None,
-                 distro: str = "jazzy"):
+                 distro: str = "jazzy", shared_memory: bool | None = None):
         from rosbags.typesys import Stores, get_typestore
         self.domain = domain_id
+        self.connect = list(connect)
         self.store = get_typestore(getattr(Stores, f"ROS2_{distro.upper()}"))
-        self.session = zenoh.open(loopback_config(connect, listen))
+        self.session = zenoh.open(loopback_config(connect, listen, shared_memory))
         self.received: list[Received] = []
         self.lock = threading.Lock()
         self.no_attachment = 0
@@ -162,7 +168,7 @@ class Ros2Peer:
             msg = self.store.deserialize_cdr(s.payload.to_bytes(), ros_type)
             with self.lock:
                 self.received.append(Received(pub.topic, ros_type, msg, int(seq), int(ts), bytes(gid),
-                                              str(s.key_expr)))
+                                              str(s.key_expr), s.payload.as_shm() is not None))
 
         if transient_local:
             sub = zenoh.ext.declare_advanced_subscriber(

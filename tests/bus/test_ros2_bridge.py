@@ -63,20 +63,26 @@ def test_graph_shows_the_node_and_its_publishers(live):
     assert pubs["/joint_states"].durability == "volatile"
 
 
-def test_messages_arrive_decoded_with_attachments(live):
+def test_messages_arrive_decoded_with_attachments(live, request):
     hub, bridge, peer = live
     graph = peer.wait_graph(lambda g: set(EXPECTED) <= set(_pubs(g)))
     pubs = _pubs(graph)
     for t in ("/joint_states", "/tf", "/camera/left/image_raw", "/map/cloud", "/map/symptoms", "/planning/views",
               "/camera/left/image_raw/compressed"):
         peer.subscribe(pubs[t])
+    # a ROS node with rmw_zenoh's default config (shared memory off) gets the images the bridge puts from
+    # shared memory as ordinary messages
+    plain = Ros2Peer(peer.connect, domain_id=7, shared_memory=False)
+    request.addfinalizer(plain.close)
+    plain.subscribe(pubs["/camera/left/image_raw"])
+    _wait(lambda: bridge.ctx.count("MS", "/camera/left/image_raw") == 2)
     # the bridge sees our subscription of the compressed images in the graph before it encodes any
     _wait(lambda: bridge.ctx.count("MS", "/camera/left/image_raw/compressed") == 1)
     # late joiners of the latched topics still get them (transient local)
     peer.subscribe(pubs["/robot_description"], transient_local=True)
 
     js = hub.publisher(topics.ARM_JOINT_STATE)
-    img = np.zeros((48, 64, 3), np.uint8)
+    img = np.zeros((160, 160, 3), np.uint8)          # 76.8 kB: above bus.shm's threshold (64 KiB)
     img[10:20, 5:30] = (200, 30, 90)
     tf = FrameTransforms()
     t = tf.transforms.add(parent_frame_id="link5", child_frame_id="link6")
@@ -104,10 +110,14 @@ def test_messages_arrive_decoded_with_attachments(live):
     assert got[3].message.header.stamp.nanosec == 3 and list(got[0].message.name)[:2] == ["joint1", "joint2"]
     assert len({r.gid for r in got}) == 1 and len(got[0].gid) == 16
     assert all(abs(r.source_timestamp_ns - time.time_ns()) < 120e9 for r in got)
-    im = peer.wait_messages("/camera/left/image_raw")[0].message
-    assert (im.width, im.height, im.encoding, im.header.frame_id) == (64, 48, "rgb8", "camera_left_optical_frame")
-    assert (im.header.stamp.sec, im.header.stamp.nanosec) == (1, 500_000_123)
-    assert np.array_equal(np.asarray(im.data).reshape(48, 64, 3), img)
+    for p in (peer, plain):
+        r = p.wait_messages("/camera/left/image_raw")[0]
+        im = r.message
+        assert (im.width, im.height, im.encoding, im.header.frame_id) == (160, 160, "rgb8",
+                                                                          "camera_left_optical_frame")
+        assert (im.header.stamp.sec, im.header.stamp.nanosec) == (1, 500_000_123)
+        assert np.array_equal(np.asarray(im.data).reshape(160, 160, 3), img)
+        assert r.shared_memory is (p is peer and not bridge.ctx.shm.unavailable)
     jpeg = peer.wait_messages("/camera/left/image_raw/compressed")[0].message
     dec = cv2.cvtColor(cv2.imdecode(np.asarray(jpeg.data), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     assert jpeg.format.startswith("rgb8; jpeg") and np.abs(dec.astype(int) - img).mean() < 4
