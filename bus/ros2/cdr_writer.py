@@ -2,7 +2,8 @@
 the bytes rosbags' `serialize_cdr` writes (and rmw_zenoh carries). Images: the pixel data copied once,
 straight from the buffer it came in (rosbags' generic serializer fills a zeroed buffer field by field, and the
 bridge's dict path copies the pixels three more times on the way there; at 1440x1080 rgb8 that is 4.7 MB a
-copy). Joint states: no message objects built (the dict path spends ~70 us of a ~90 us message there).
+copy). Joint states: no message objects built (the dict path spends ~70 us of a ~90 us message there), and
+the layout of a stream's messages worked out once (joint_state).
 
 Layout (XCDR1 little endian, as rmw_zenoh's Fast-CDR and rosbags write it): the encapsulation header
 00 01 00 00, then every field aligned to its own size, counted from the end of that header; strings are a
@@ -97,12 +98,46 @@ def compressed_image(sec: int, nanosec: int, frame_id: str, format: str, data) -
 
 def joint_state(sec: int, nanosec: int, frame_id: str, name, position, velocity, effort) -> bytes:
     """CDR of a sensor_msgs/msg/JointState (positions in rad or m, velocities per s, efforts in N m or N, as
-    the message defines them); the sequences may be lists, tuples or protobuf repeated fields."""
-    h = _Head()
-    h.header(sec, nanosec, frame_id)
-    h.u32(len(name))
-    for n in name:
-        h.string(n)
-    for seq in (position, velocity, effort):
-        h.f64_seq(seq)
-    return h.done()
+    the message defines them); the sequences may be lists, tuples or protobuf repeated fields.
+
+    Everything but the stamp and the values is the same from one message of a stream to the next (frame id,
+    joint names, sequence lengths, hence every alignment): that layout is worked out once (_JointLayout) and a
+    message is the stamp, the cached names' bytes and one struct.pack of the values: 6.5-11 us a message
+    instead of 55-66 us field by field (6 joints, 2-core VM at load ~33), on the bridge's thread, which the
+    arm's stream crosses at 100 Hz and a burst far faster."""
+    n_pos, n_vel, n_eff = len(position), len(velocity), len(effort)
+    key = (frame_id, tuple(name), n_pos, n_vel, n_eff)
+    layout = _JOINT_LAYOUTS.get(key)
+    if layout is None:
+        if len(_JOINT_LAYOUTS) >= 64:      # a stream has one; many only when something keeps renaming joints
+            _JOINT_LAYOUTS.clear()
+        layout = _JOINT_LAYOUTS[key] = _JointLayout(*key)
+    return b"".join((ENCAPSULATION, _STAMP.pack(sec, nanosec), layout.names,
+                     layout.values.pack(n_pos, *position, n_vel, *velocity, n_eff, *effort)))
+
+
+class _JointLayout:
+    """A JointState's bytes after the stamp up to the first value sequence (`names`: frame id, the name
+    sequence) and a struct (`values`) for the three float64 sequences, each its count and values, padded as CDR
+    aligns them from where the names end."""
+
+    def __init__(self, frame_id: str, names: tuple[str, ...], n_pos: int, n_vel: int, n_eff: int):
+        h = _Head()
+        h.header(0, 0, frame_id)
+        h.u32(len(names))
+        for n in names:
+            h.string(n)
+        self.names = b"".join(h.parts[2:])            # after the encapsulation and the 8-byte stamp
+        pos, fmt = h.pos, "<"
+        for count in (n_pos, n_vel, n_eff):
+            pad = -pos % 4
+            fmt += "x" * pad + "I"
+            pos += pad + 4
+            if count:
+                pad = -pos % 8
+                fmt += "x" * pad + f"{count}d"
+                pos += pad + 8 * count
+        self.values = struct.Struct(fmt)            # (count, values..., count, values..., count, values...)
+
+
+_JOINT_LAYOUTS: dict[tuple, _JointLayout] = {}
