@@ -43,14 +43,21 @@ class JointStateHistory:
     capacity: samples kept (at 100 Hz, 512 = 5 s).
     max_gap_ns: refuse to interpolate across a gap longer than this (stream stalled) and to extrapolate
         more than this beyond the newest/oldest sample: returns None instead of a stale state.
+    still_max_gap_ns: ... except across a gap of up to this long whose two samples show a still arm (the same
+        positions within `still_tol_rad`, every velocity given within `still_speed_rps`): the arm's state at any
+        time between them is that position. A busy machine starves the 100 Hz sampler for a second or more
+        while the arm waits at a viewpoint for its capture; 0 turns this off.
     """
 
-    def __init__(self, capacity: int = 512, max_gap_ns: int = 100_000_000):
+    def __init__(self, capacity: int = 512, max_gap_ns: int = 100_000_000, still_max_gap_ns: int = 2_000_000_000,
+                 still_tol_rad: float = 1e-5, still_speed_rps: float = 1e-3):
         if capacity < 2:
             raise ValueError(f"capacity: must be >= 2, got {capacity}")
         if max_gap_ns <= 0:
             raise ValueError(f"max_gap_ns: must be > 0, got {max_gap_ns}")
         self.max_gap_ns = int(max_gap_ns)
+        self.still_max_gap_ns = int(still_max_gap_ns)
+        self.still_tol_rad, self.still_speed_rps = float(still_tol_rad), float(still_speed_rps)
         self._samples: deque[JointSample] = deque(maxlen=capacity)
         self._stamps: deque[int] = deque(maxlen=capacity)
         self._lock = threading.Lock()
@@ -96,11 +103,21 @@ class JointStateHistory:
                 return _restamp(s, stamp_ns) if stamp_ns - s.stamp_ns <= self.max_gap_ns else None
             a, b = self._samples[i - 1], self._samples[i]
         if b.stamp_ns - a.stamp_ns > self.max_gap_ns:
+            if b.stamp_ns - a.stamp_ns <= self.still_max_gap_ns and self._still(a, b):
+                return _restamp(a, stamp_ns)
             return None
         w = (stamp_ns - a.stamp_ns) / (b.stamp_ns - a.stamp_ns)
         pos = a.position + w * (b.position - a.position)
         vel = a.velocity + w * (b.velocity - a.velocity) if a.velocity.size and b.velocity.size else np.zeros(0)
         return JointSample(int(stamp_ns), pos, vel, a.names)
+
+
+    def _still(self, a: JointSample, b: JointSample) -> bool:
+        """Both samples show the arm at rest at the same place (positions within still_tol_rad, velocities, where
+        given, within still_speed_rps)."""
+        if a.position.shape != b.position.shape or not np.all(np.abs(a.position - b.position) <= self.still_tol_rad):
+            return False
+        return all(not v.size or bool(np.all(np.abs(v) <= self.still_speed_rps)) for v in (a.velocity, b.velocity))
 
 
 def _restamp(s: JointSample, stamp_ns: int) -> JointSample:

@@ -33,6 +33,33 @@ def test_edges_and_gaps():
     assert len(h) == 2
 
 
+def test_a_still_arm_across_a_sampler_stall_is_known():
+    """A busy machine starves the sampler while the arm waits at a viewpoint: across a gap of up to
+    still_max_gap_ns with the arm at the same place (and still) on both sides, its state is that place; a gap over
+    which it moved, one too long, or a moving sample on either side is still refused."""
+    h = JointStateHistory(max_gap_ns=50 * MS, still_max_gap_ns=2000 * MS)
+    q = np.array([0.1, -0.2, 0.3, 0.0, 0.5, 1.5])
+    h.add_values(0, q, np.zeros(6))
+    h.add_values(1500 * MS, q + 1e-7, np.zeros(6))           # 1.5 s later, still there
+    s = h(700 * MS)
+    assert s is not None and s.stamp_ns == 700 * MS
+    np.testing.assert_array_equal(s.position, q)               # the sample before the trigger, exactly
+    h.add_values(3600 * MS, q, np.zeros(6))                   # 2.1 s: too long a gap
+    assert h(2500 * MS) is None
+    moved = JointStateHistory(max_gap_ns=50 * MS)
+    moved.add_values(0, q, np.zeros(6))
+    moved.add_values(500 * MS, q + 0.01, np.zeros(6))         # it moved across the stall
+    assert moved(250 * MS) is None
+    moving = JointStateHistory(max_gap_ns=50 * MS)
+    moving.add_values(0, q, np.full(6, 0.2))                  # the same place, but moving through it
+    moving.add_values(500 * MS, q, np.zeros(6))
+    assert moving(250 * MS) is None
+    off = JointStateHistory(max_gap_ns=50 * MS, still_max_gap_ns=0)
+    off.add_values(0, q)
+    off.add_values(500 * MS, q)
+    assert off(250 * MS) is None
+
+
 def test_sample_validation():
     with pytest.raises(ValueError, match="velocity"):
         JointSample(0, np.zeros(6), np.zeros(5))
