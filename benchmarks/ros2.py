@@ -20,8 +20,13 @@ machine whose load drifts. Streams: 1440x1080 rgb8 images back to back (the most
 images at a camera rate, joint states at the arm's stream rate (100 Hz: loss is counted by sequence number),
 and joint states back to back.
 
+Shared memory (`--modes`, MODES): each mode is a sender, bridge and receivers of its own (`off`: none;
+`implicit`: sessions take shared memory, payloads put as bytes; `shm`: payloads from bus/shm.py's buffers, as
+blightscout runs), and every repetition runs all of them in turn, so modes are compared side by side too; the
+summary gives each mode's goal line and ROS 2 in one mode against our bus alone in another.
+
     python -m benchmarks ros2 [--frames 120] [--seconds 5] [--image-hz 10] [--joint-hz 100] [--joints 5000]
-                              [--reps 3]
+                              [--reps 3] [--modes off,implicit,shm] [--pool-mb 128] [--bridge-process]
 
 Goal (issue 34): ROS 2 >= 0.9x our bus's image throughput; joint states at the stream rate with no loss.
 """

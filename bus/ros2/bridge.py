@@ -12,6 +12,8 @@ Images go from our bus's bytes to their CDR without a protobuf decode (image_wir
 pixels stay a view of the payload; cdr_writer.py writes the CDR, copying the pixels once): at 1440x1080 rgb8 the
 generic path (decode, dict, rosbags' serializer) copies 4.7 MB four more times a frame, on the thread and
 under the GIL the drivers beside the bridge share. A payload that reader does not take goes the generic way.
+With `[ros2] shared_memory` the CDR is then put from a shared-memory buffer (bus/shm.py; one more copy, ~0.35
+ms a frame, so that local ROS nodes with shared memory on read it without a socket copy each).
 Joint states (the arm's 100 Hz stream) are converted as the export converts them and their CDR written by hand
 too (cdr_writer.py: the stream's layout cached, 6.5-11 us a message instead of ~90 through rosbags).
 

@@ -120,3 +120,16 @@ def test_environment_config(monkeypatch, tmp_path):
     monkeypatch.setenv("ZENOH_SESSION_CONFIG_URI", str(tmp_path / "missing.json5"))
     with pytest.raises(ValueError, match="missing.json5"):
         ros2_node.zenoh_config(Ros2Config())
+
+
+def test_shared_memory_follows_the_final_session_config(monkeypatch):
+    """[ros2] shared_memory on, but rmw_zenoh's override (or a session config file) switching it off wins: the
+    context then puts large messages as bytes, not from a shared-memory pool that would be copied out again."""
+    monkeypatch.delenv(ros2_node.ENV_SESSION_CONFIG, raising=False)
+    monkeypatch.delenv(ros2_node.ENV_OVERRIDE, raising=False)
+    assert ros2_node._shm_enabled(ros2_node.zenoh_config(Ros2Config(router="")))
+    assert not ros2_node._shm_enabled(ros2_node.zenoh_config(Ros2Config(router="", shared_memory=False)))
+    monkeypatch.setenv(ros2_node.ENV_OVERRIDE, "transport/shared_memory/enabled=false")
+    assert not ros2_node._shm_enabled(ros2_node.zenoh_config(Ros2Config(router="")))
+    with Ros2Context(Ros2Config(router="", listen=[unique_loopback_hub(0)], router_check_attempts=-1)) as ctx:
+        assert ctx.shm is None
