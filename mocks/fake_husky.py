@@ -113,8 +113,12 @@ class FakeHusky:
     """SIMULATED Husky A200 as a node of a `Ros2Context` (module docstring). start()/close(); thread-safe."""
 
     def __init__(self, ctx: Ros2Context, namespace: str = "a200_0000", cfg: FakeBaseConfig | None = None,
-                 cmd_vel_type: str = "TwistStamped", odom_rate_hz: float = 50.0, estop_rate_hz: float = 10.0):
+                 cmd_vel_type: str = "TwistStamped", odom_rate_hz: float = 50.0, estop_rate_hz: float = 10.0,
+                 localization: tuple[float, float, float] | None = None):
+        """localization: a SIMULATED AMCL's map <- odom (x m, y m, yaw rad), published as map -> odom on /tf at
+        the e-stop rate (None: no localization, as without Nav2)."""
         self.ctx = ctx
+        self.localization = localization
         self.ns = namespace.strip("/")
         self.cfg = cfg or FakeBaseConfig()
         self.cmd_vel_type = f"geometry_msgs/msg/{cmd_vel_type}"
@@ -138,6 +142,8 @@ class FakeHusky:
         self._pub_odom = self.node.publisher("platform/odom/filtered", "nav_msgs/msg/Odometry", DEFAULT_QOS)
         self._pub_wheel_odom = self.node.publisher("platform/odom", "nav_msgs/msg/Odometry", DEFAULT_QOS)
         self._pub_estop = self.node.publisher("platform/emergency_stop", "std_msgs/msg/Bool", SENSOR_QOS)
+        self._pub_tf = self.node.publisher("/tf", "tf2_msgs/msg/TFMessage", DEFAULT_QOS) if self.localization \
+            else None
         self.node.subscription("cmd_vel", self.cmd_vel_type, self._on_cmd, DEFAULT_QOS)
         self.nav_server = actions.ActionServer(self.node, "navigate_to_pose", NAV2_ACTION_TYPE,
                                                on_goal=self._on_nav_goal, on_cancel=self._on_nav_cancel)
@@ -373,9 +379,21 @@ class FakeHusky:
         self._pub_wheel_odom.publish(msg)
         if k % self.estop_every == 0:
             self._pub_estop.publish({"data": estop})
+            if self._pub_tf is not None:
+                self._pub_tf.publish(localization_tf(*self.localization, time.time_ns()))
 
 
 NAV2_ACTION_TYPE = "nav2_msgs/action/NavigateToPose"
+
+
+def localization_tf(x: float, y: float, yaw: float, stamp_ns: int) -> dict:
+    """A SIMULATED AMCL's /tf message: map -> odom, planar (m, rad)."""
+    return {"transforms": [{
+        "header": {"stamp": {"sec": stamp_ns // 1_000_000_000, "nanosec": stamp_ns % 1_000_000_000},
+                   "frame_id": "map"},
+        "child_frame_id": "odom",
+        "transform": {"translation": {"x": x, "y": y, "z": 0.0},
+                      "rotation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}}}]}
 
 
 @dataclass(eq=False)

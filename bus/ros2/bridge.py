@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from bus import codec, topics
 from bus.latched import fetch_latched
 from bus.node import Node
-from bus.ros2 import convert, cdr_writer, image_wire, names
+from bus.ros2 import convert, cdr_writer, image_wire, localization, names
 from bus.ros2.names import DEFAULT_QOS, LATCHED_QOS
 from bus.ros2.node import Publisher, Ros2Config, Ros2Context, Ros2Node
 from bus.session import BusConfig
@@ -111,6 +111,7 @@ class Ros2Bridge(Node):
         self._lock = threading.Lock()
         self._last_forward = time.monotonic()
         self._jpeg = _JpegWorker(self)
+        self._map_watch: localization.MapOdomWatch | None = None
         wanted = set(ros2.topics)
         unknown = wanted - set(ros_topics())
         if unknown:
@@ -146,6 +147,9 @@ class Ros2Bridge(Node):
             if wanted:
                 self.subscribe_raw(r.topic.key(self.robot), self._forward, newest_only=r.topic.newest_only,
                                    newest=NEWEST_IMAGES)
+        if self.ros2.map_odom == "auto":        # the robot's localization may own map -> odom (localization.py)
+            own = {p.gid for p in self._pubs.values()}
+            self._map_watch = localization.MapOdomWatch(self.ros_node, own, self.ros2.robot_map_frame)
         # state published before the bridge started (static transforms, calibration): ask its publishers
         for key, payload, type_name in fetch_latched(self.session, self.robot):
             self._forward(key, payload, type_name, 0)
@@ -164,6 +168,8 @@ class Ros2Bridge(Node):
             msg = codec.decode(type_name, payload)
             if self._enabled(ros_topic):
                 ros_type, fields = conv(msg)
+                if self.robot_owns_map_odom:
+                    fields = localization.relocalize(ros_type, fields, self.ros2.robot_map_frame)
                 writer = _CDR_WRITERS.get(ros_type)
                 pub = self._publisher(ros_topic, ros_type)
                 if writer is not None:
@@ -176,6 +182,11 @@ class Ros2Bridge(Node):
         except Exception as e:  # noqa: BLE001 - one bad message must not stop the bridge
             self.stats[f"error:{ros_topic}"] += 1
             log.warning("ros2 bridge: %s: %s", ros_topic, e)
+
+    @property
+    def robot_owns_map_odom(self) -> bool:
+        """Whether map -> odom is the robot's ([ros2] map_odom "robot", or "auto" and another one was seen)."""
+        return self.ros2.map_odom == "robot" or (self._map_watch is not None and self._map_watch.seen.is_set())
 
     def _forward_image(self, ros_topic: str, type_name: str, payload: bytes) -> bool:
         """An image from its protobuf bytes straight to its CDR (the pixels copied once); False when the payload

@@ -70,6 +70,10 @@ class Ros2Config:
             off (`transport/shared_memory/enabled: false` in its default session and router configs); ROS
             nodes without it get ordinary copies, converted by Zenoh: nothing to configure on either side.
         shared_memory_pool_mb: that pool's size in MiB (the same pool as our bus's when the sizes agree).
+        map_odom: who publishes map -> odom on /tf (bus/ros2/localization.py): "publish" (we do), "robot" (the
+            robot's localization, e.g. Nav2's AMCL: we publish odom -> robot_map_frame and call our map that),
+            "auto" (we do until another ROS node's map -> odom shows up on /tf, then as "robot").
+        robot_map_frame: our inspection map's name on the ROS side while the robot owns map -> odom.
         session_config_uri: a Zenoh config file replacing the default session config; empty:
             $ZENOH_SESSION_CONFIG_URI.
         config_override: `key=value;...` edits applied last; empty: $ZENOH_CONFIG_OVERRIDE.
@@ -87,11 +91,17 @@ class Ros2Config:
     topics: list[str] = field(default_factory=list)
     shared_memory: bool = True
     shared_memory_pool_mb: int = shm.DEFAULT_POOL_MB
+    map_odom: str = "auto"
+    robot_map_frame: str = "blightscout_map"
     session_config_uri: str = ""
     config_override: str = ""
     router_check_attempts: int | None = None
 
     def __post_init__(self) -> None:
+        if self.map_odom not in ("auto", "publish", "robot"):
+            raise ValueError(f"map_odom: one of auto, publish, robot, got {self.map_odom!r}")
+        if not self.robot_map_frame or self.robot_map_frame in ("map", "odom") or "/" in self.robot_map_frame:
+            raise ValueError(f"robot_map_frame: a frame name other than map and odom, got {self.robot_map_frame!r}")
         if self.domain_id is not None and not 0 <= int(self.domain_id) <= 232:
             raise ValueError(f"domain_id: must be 0-232, got {self.domain_id}")
         names.normalize_namespace(self.namespace)

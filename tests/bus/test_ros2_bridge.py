@@ -167,6 +167,86 @@ def test_a_late_bridge_still_publishes_the_static_transforms(tmp_path):
         hub.close()
 
 
+def test_a_robot_that_localizes_itself_owns_map_odom():
+    """`[ros2] map_odom = "auto"`: once another ROS node (the SIMULATED Husky with a SIMULATED AMCL) publishes
+    map -> odom on /tf, the bridge publishes our correction as odom -> blightscout_map (inverted) and names our
+    map frame so, never a second map -> odom; the independent peer reads it all off /tf."""
+    import math
+
+    from bus.ros2 import Ros2Context
+    from mocks.fake_husky import FakeHusky
+
+    bus = BusConfig(robot="test", hub=unique_loopback_hub())
+    ros_ep = unique_loopback_hub(17447)
+    hub = Node("test_drivers", bus, role="hub").open()
+    bridge = Ros2Bridge(bus, Ros2Config(router="", listen=[ros_ep], router_check_attempts=-1, domain_id=9))
+    thread = bridge.run_in_thread()
+    peer = husky = hctx = None
+    try:
+        assert bridge.ready.wait(WAIT_S) and not bridge.error, bridge.error
+        ours = bridge._pubs[("/tf", "tf2_msgs/msg/TFMessage")].gid
+        peer = Ros2Peer([ros_ep], domain_id=9)
+        pubs = _pubs(peer.wait_graph(lambda g: {"/tf", "/planning/views"} <= set(_pubs(g))))
+        peer.subscribe(pubs["/tf"])
+        peer.subscribe(pubs["/planning/views"])
+        _wait(lambda: bridge.ctx.count("MS", "/tf") == 2)            # the peer's and the bridge's own watch
+        tf_pub, views_pub = hub.publisher(topics.TF), hub.publisher(topics.PLAN_VIEWS)
+
+        def put(x: float) -> None:
+            tf = FrameTransforms()
+            t = tf.transforms.add(parent_frame_id="map", child_frame_id="odom")
+            t.translation.x, t.rotation.z, t.rotation.w = x, math.sin(0.25), math.cos(0.25)     # yaw 0.5 rad
+            b = tf.transforms.add(parent_frame_id="odom", child_frame_id="base_link")
+            b.rotation.w = 1.0
+            tf_pub.put(tf)
+            views = PosesInFrame(frame_id="map")
+            views.poses.add().position.x = x
+            views_pub.put(views)
+
+        def from_bridge(topic, x):
+            out = []
+            for r in peer.messages(topic):
+                ts = r.message.transforms if topic == "/tf" else []
+                if topic == "/tf" and r.gid == ours and any(abs(abs(t.transform.translation.x) - x) < 0.6
+                                                            for t in ts if t.child_frame_id != "base_link"):
+                    out.append(r)
+                if topic == "/planning/views" and r.message.poses[0].position.x == x:
+                    out.append(r)
+            return out
+
+        _wait_subscribed(hub, "pipeline/planning/views")
+        _wait(lambda: put(1.0) or bool(from_bridge("/tf", 1.0)))        # ours, while nobody else localizes
+        t = from_bridge("/tf", 1.0)[0].message.transforms
+        assert (t[0].header.frame_id, t[0].child_frame_id) == ("map", "odom") and not bridge.robot_owns_map_odom
+
+        hctx = Ros2Context(Ros2Config(router="", connect=[ros_ep], router_check_attempts=-1, domain_id=9))
+        husky = FakeHusky(hctx, localization=(3.0, 0.0, 0.0)).start()   # the SIMULATED AMCL: map -> odom
+        _wait(lambda: bridge.robot_owns_map_odom)
+        _wait(lambda: put(2.0) or (bool(from_bridge("/tf", 2.0)) and bool(from_bridge("/planning/views", 2.0))))
+        for r in from_bridge("/tf", 2.0):
+            (a, b) = r.message.transforms
+            assert (a.header.frame_id, a.child_frame_id) == ("odom", "blightscout_map")
+            # odom <- blightscout_map is the inverse of map <- odom (x 2 m, yaw 0.5 rad)
+            assert math.isclose(a.transform.translation.x, -2 * math.cos(0.5), abs_tol=1e-9)
+            assert math.isclose(a.transform.translation.y, 2 * math.sin(0.5), abs_tol=1e-9)
+            assert math.isclose(a.transform.rotation.z, -math.sin(0.25), abs_tol=1e-9)
+            assert (b.header.frame_id, b.child_frame_id) == ("odom", "base_link")
+        assert from_bridge("/planning/views", 2.0)[0].message.header.frame_id == "blightscout_map"
+        amcl = [r for r in peer.messages("/tf") if r.gid != ours]
+        assert amcl and all(x.header.frame_id == "map" and x.child_frame_id == "odom"
+                            for r in amcl for x in r.message.transforms)
+    finally:
+        if husky is not None:
+            husky.close()
+        if hctx is not None:
+            hctx.close()
+        if peer is not None:
+            peer.close()
+        bridge.stop()
+        thread.join(10)
+        hub.close()
+
+
 def test_unknown_topic_in_config_is_one_clear_error():
     with pytest.raises(ValueError, match="unknown ROS topic.*/jointstates"):
         Ros2Bridge(BusConfig(robot="test", hub=unique_loopback_hub()), Ros2Config(topics=["/jointstates"]))
