@@ -84,11 +84,15 @@ def _receiver(face: str, hub: str, ros_ep: str, conn, shared_memory: bool = True
     def stamp(h) -> int:
         return int(h.stamp.sec) * 1_000_000_000 + int(h.stamp.nanosec)
 
+    def bus_node() -> Node:
+        n = Node("bench-rx", BusConfig(robot=ROBOT, hub=hub, shared_memory=shared_memory), role="member").open()
+        n.subscribe_raw(topics.CAMERA_LEFT_IMAGE.key(ROBOT), on_bus, newest_only=False)   # keeps every frame
+        n.subscribe_raw(topics.ARM_JOINT_STATE.key(ROBOT), on_bus)
+        return n
+
     node = ctx = None
     if face == "bus":
-        node = Node("bench-rx", BusConfig(robot=ROBOT, hub=hub, shared_memory=shared_memory), role="member").open()
-        node.subscribe_raw(topics.CAMERA_LEFT_IMAGE.key(ROBOT), on_bus, newest_only=False)   # keeps every frame
-        node.subscribe_raw(topics.ARM_JOINT_STATE.key(ROBOT), on_bus)
+        node = bus_node()
     else:
         ctx = Ros2Context(Ros2Config(router="", listen=[ros_ep], router_check_attempts=-1, domain_id=DOMAIN,
                                      shared_memory=shared_memory))
@@ -103,6 +107,14 @@ def _receiver(face: str, hub: str, ros_ep: str, conn, shared_memory: bool = True
             cmd = conn.recv()
             if cmd == "stop":
                 break
+            if cmd in ("detach", "attach"):     # our bus's reader leaves (its session closed) / comes back
+                if cmd == "detach" and node is not None:
+                    node.close()
+                    node = None
+                elif cmd == "attach" and node is None and face == "bus":
+                    node = bus_node()
+                conn.send({})
+                continue
             with lock:
                 if cmd == "count":
                     out = {k: len(v) for k, v in got.items()}
@@ -217,6 +229,12 @@ class Bench:
             out.update(conn.recv())
         return out
 
+    def bus_reader(self, on: bool) -> None:
+        """Our bus's receiver process joins (its own session, subscribed) or leaves (session closed), so that
+        the bridge can be the sender's only consumer, as it is beside a run nobody of ours watches."""
+        self.conns[0].send("attach" if on else "detach")
+        self.conns[0].recv()
+
     def take(self, settle_s: float = 1.0, keys: tuple[str, ...] = ()) -> dict:
         """What the receiver got since the last take, once its counts of `keys` stopped growing for settle_s."""
         last, since = None, time.monotonic()
@@ -306,7 +324,8 @@ def leg(recs: list[tuple[int, int, int]], sent: int, t0_ns: int) -> Leg:
 
 
 ALONE, BESIDE, ROS = "our bus, no bridge", "our bus, bridge on", "ROS 2 via bridge"
-FACES = (ALONE, BESIDE, ROS)
+ROS_ALONE = "ROS 2 alone (bridge, no bus reader)"
+FACES = (ALONE, ROS_ALONE, BESIDE, ROS)
 
 
 def ratio(legs: dict[str, list[Leg]], face: str, versus: str) -> float | None:
@@ -333,7 +352,7 @@ def table_rows(results: dict[str, dict[str, list[Leg]]]) -> list[list[str]]:
                 continue
             lat = [x for r in runs for x in r.latency_ms]
             p50, p99 = (f"{np.percentile(lat, q):.2f}" for q in (50, 99)) if lat else ("-", "-")
-            beside = ratio(legs, face, BESIDE) if face != ALONE else None
+            beside = ratio(legs, face, BESIDE) if face not in (ALONE, ROS_ALONE) else None
             alone = ratio(legs, face, ALONE)
             seq = ""
             if any(r.missing is not None for r in runs):
@@ -386,23 +405,33 @@ def main(argv: list[str]) -> None:
     try:
         for m in modes:
             benches[m] = Bench(bridge_process=a.bridge_process, mode=m, pool_mb=a.pool_mb)
-        for _rep in range(a.reps):
+        def phase(b: Bench, m: str, faces: dict[str, str]) -> None:
+            """Every case once, each receiver face in `faces` (receiver -> result face) kept."""
+            b.warm_up(tuple(faces))
+            for label, kind, run, sent in cases:
+                t0 = run(b)
+                got = b.take(keys=tuple(f"{f}/{kind}" for f in faces))
+                for f, face in faces.items():
+                    results[label_of(label, m)][face].append(leg(got.get(f"{f}/{kind}", []), sent, t0))
+
+        def bus_alone(b: Bench, m: str) -> None:        # our bus alone: sender -> one bus reader, no bridge
+            phase(b, m, {"bus": ALONE})
+
+        def with_bridge(b: Bench, m: str) -> None:
+            b.start_bridge()
+            b.bus_reader(False)                          # ROS 2 alone: sender + bridge -> one ROS 2 reader
+            phase(b, m, {"ros2": ROS_ALONE})
+            b.bus_reader(True)                           # both faces at once: the face beside our bus
+            phase(b, m, {"bus": BESIDE, "ros2": ROS})
+            for k, v in b.stop_bridge().items():
+                errors[k] = errors.get(k, 0) + v
+
+        for rep in range(a.reps):
             for m, b in benches.items():             # the modes alternate: each repetition runs all of them
                 loads.append(os.getloadavg()[0])
-                b.warm_up(("bus",))                  # our bus alone: the baseline, in this repetition
-                for label, kind, run, sent in cases:
-                    t0 = run(b)
-                    got = b.take(keys=(f"bus/{kind}",))
-                    results[label_of(label, m)][ALONE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
-                b.start_bridge()                     # then with the ROS 2 face on, the same streams again
-                b.warm_up(("bus", "ros2"))
-                for label, kind, run, sent in cases:
-                    t0 = run(b)
-                    got = b.take(keys=(f"bus/{kind}", f"ros2/{kind}"))
-                    results[label_of(label, m)][BESIDE].append(leg(got.get(f"bus/{kind}", []), sent, t0))
-                    results[label_of(label, m)][ROS].append(leg(got.get(f"ros2/{kind}", []), sent, t0))
-                for k, v in b.stop_bridge().items():
-                    errors[k] = errors.get(k, 0) + v
+                # the order alternates too, so drifting load does not favour one face
+                for step in ((bus_alone, with_bridge) if rep % 2 == 0 else (with_bridge, bus_alone)):
+                    step(b, m)
     finally:
         for b in benches.values():
             b.close()
@@ -430,17 +459,20 @@ def main(argv: list[str]) -> None:
         for m in modes:
             for base in modes:
                 if base != m:
-                    r = cross_ratio(results[label_of(burst, m)][ROS], results[label_of(burst, base)][ALONE])
-                    print(f"back-to-back images: ROS 2 [{m}] / our bus alone [{base}], same repetitions: "
+                    r = cross_ratio(results[label_of(burst, m)][ROS_ALONE],
+                                    results[label_of(burst, base)][ALONE])
+                    print(f"back-to-back images: ROS 2 alone [{m}] / our bus alone [{base}], same repetitions: "
                           f"{'-' if r is None else f'{r:.2f}'}x")
+    met = lambda r: "met" if (r or 0) >= 0.9 else "NOT met"  # noqa: E731
     for m in modes:
         legs = results[label_of(burst, m)]
+        each = ratio(legs, ROS_ALONE, ALONE)
         beside, alone = ratio(legs, ROS, BESIDE), ratio(legs, ROS, ALONE)
-        joints = results[label_of(f"JointState, {a.joint_hz:g} Hz", m)][ROS]
-        lossless = all(r.delivered == r.sent and not r.missing for r in joints)
-        print(f"goal (issue 34) [{m}]: ROS 2 images >= 0.9x our bus: {beside or 0:.2f}x our bus beside the bridge "
-              f"({'met' if (beside or 0) >= 0.9 else 'NOT met'}), {alone or 0:.2f}x our bus alone "
-              f"({'met' if (alone or 0) >= 0.9 else 'NOT met'}); joint states at {a.joint_hz:g} Hz with no loss: "
-              f"{'met' if lossless else 'NOT met'}")
+        joints = results[label_of(f"JointState, {a.joint_hz:g} Hz", m)]
+        lossless = all(r.delivered == r.sent and not r.missing for r in joints[ROS] + joints[ROS_ALONE])
+        print(f"goal (issue 34) [{m}]: ROS 2 images >= 0.9x our bus: each face alone (one reader each) "
+              f"{each or 0:.2f}x ({met(each)}); ROS 2 beside our bus's reader {beside or 0:.2f}x ({met(beside)}); "
+              f"ROS 2 beside our reader / our bus alone (the cost of a second consumer, not of the transport) "
+              f"{alone or 0:.2f}x; joint states at {a.joint_hz:g} Hz with no loss: {'met' if lossless else 'NOT met'}")
     if errors:
         print(f"bridge errors: {errors}")

@@ -2,7 +2,7 @@
 gaps, and throughput ratios as medians of per-repetition ratios against the right face."""
 from __future__ import annotations
 
-from benchmarks.ros2 import ALONE, BESIDE, ROS, Leg, leg, ratio, table_rows
+from benchmarks.ros2 import ALONE, BESIDE, ROS, ROS_ALONE, Leg, leg, ratio, table_rows
 
 S = 1_000_000_000
 
@@ -29,3 +29,13 @@ def test_ratios_pair_each_repetition_with_its_own_baseline():
     assert [r[1] for r in rows] == [ALONE, BESIDE, ROS]
     assert rows[2][2:4] == ["30/30", "30.0"] and rows[2][6:8] == ["0.95", "0.57"]
     assert rows[0][6:8] == ["-", "1.00"] and rows[1][6] == "1.00"
+
+
+def test_each_face_alone_is_paired_with_our_bus_alone():
+    def runs(*rates):
+        return [Leg(10, 10, r, [1.0]) for r in rates]
+    legs = {ALONE: runs(100, 50), ROS_ALONE: runs(90, 40), BESIDE: runs(60, 30), ROS: runs(57, 30)}
+    assert abs(ratio(legs, ROS_ALONE, ALONE) - 0.85) < 1e-12     # median of 0.9, 0.8
+    rows = table_rows({"images": legs})
+    assert [r[1] for r in rows] == [ALONE, ROS_ALONE, BESIDE, ROS]
+    assert rows[1][6:8] == ["-", "0.85"]                         # no reader of ours beside it: no "beside" ratio
