@@ -114,6 +114,11 @@ class Publisher:
                       attachment=self._attachment if type_name.encode() == self._attachment else type_name.encode())
         self.count += 1
 
+    @property
+    def matching(self) -> bool:
+        """Whether a subscriber of this key is known to Zenoh (routes may still be completing)."""
+        return self._pub.matching_status.matching
+
     def undeclare(self) -> None:
         self._pub.undeclare()
 

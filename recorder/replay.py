@@ -19,11 +19,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import zenoh
-
 from bus import topics
 from bus.messages import ArmGoalResult, CaptureReply, StereoCapture
-from bus.node import Node, alive_nodes
+from bus.node import Node, Publisher, alive_nodes
 from bus.session import BusConfig
 from bus.stereo import has_pixels
 from recorder.captures import CAPTURE_SCHEMAS, capture_images
@@ -129,7 +127,7 @@ class ReplayNode(Node):
         self.published: Counter = Counter()
         self.loops = 0
         self.done = threading.Event()
-        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._pubs: dict[str, Publisher] = {}
         self.captures_served = 0
         self._captures: list[tuple[str, int]] = []    # (recorded key, log time) of every StereoCapture
         self._capture_lock = threading.Lock()
@@ -207,7 +205,7 @@ class ReplayNode(Node):
                 restored = restore_raw_images(part.schema_name, part.schema_data, part.data)
                 if restored is not None:
                     name, _, data = restored
-            self._publisher(remap_key(part.topic, self.options)).put(data, attachment=name.encode())
+            self._publisher(remap_key(part.topic, self.options)).put_bytes(data, name)
             self.published[part.topic] += 1
         return CaptureReply(request_id=req.request_id, ok=True, capture_id=cap.capture_id,
                             trigger_seq=cap.trigger_seq, message="replayed")
@@ -221,14 +219,14 @@ class ReplayNode(Node):
                 res.final_state.CopyFrom(cap.joint_state)
         return res
 
-    def _publisher(self, key: str) -> zenoh.Publisher:
+    def _publisher(self, key: str) -> Publisher:
+        """Our bus's publisher of `key` (bus.node.Publisher, as the drivers publish: large payloads from the
+        shared-memory pool, bus/shm.py, with [bus] shared_memory), declared on first use. Without a topic it
+        blocks under congestion for every key (a replay must not drop) at one priority (recorded order kept);
+        each message carries its recorded schema name as the attachment."""
         pub = self._pubs.get(key)
         if pub is None:
-            # reliable and blocking for every key (a replay must not drop); one priority keeps recorded order
-            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                                 priority=zenoh.Priority.DATA)
-            self._pubs[key] = pub
-            self._entities.append(pub)
+            pub = self._pubs[key] = self.raw_publisher(key, "")
         return pub
 
     def _declare_all(self) -> None:
@@ -237,7 +235,7 @@ class ReplayNode(Node):
             self._publisher(remap_key(k, self.options))
         deadline = time.monotonic() + self.options.wait_for_subscribers_s
         while time.monotonic() < deadline and not self.stop_event.is_set():
-            if all(p.matching_status.matching for p in self._pubs.values()):
+            if all(p.matching for p in self._pubs.values()):
                 time.sleep(0.5)   # matching is known before the subscriber's routes are complete (margin
                 #                   for a loaded host)
                 return
@@ -277,7 +275,7 @@ class ReplayNode(Node):
                     restored = restore_raw_images(m.schema_name, m.schema_data, m.data)
                     if restored is not None:
                         name, _, data = restored
-                self._publisher(remap_key(m.topic, o)).put(data, attachment=name.encode())
+                self._publisher(remap_key(m.topic, o)).put_bytes(data, name)
                 self.published[m.topic] += 1
             self.loops += 1
             if not o.loop:

@@ -7,7 +7,7 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
-from bus import topics
+from bus import shm, topics
 from bus.messages import JointState, NodeStatus, RawImage, StereoCapture
 from bus.node import Node
 from bus.stereo import split_capture, subscribe_captures
@@ -46,8 +46,8 @@ def _stop(node, thread):
 
 
 def _image(i: int) -> RawImage:
-    frame = np.full((60, 80, 3), i, np.uint8)
-    img = RawImage(width=80, height=60, encoding="rgb8", step=240, frame_id="left", data=frame.tobytes())
+    frame = np.full((120, 200, 3), i, np.uint8)     # 72 kB: above bus/shm.py's threshold, as camera images are
+    img = RawImage(width=200, height=120, encoding="rgb8", step=600, frame_id="left", data=frame.tobytes())
     img.timestamp.FromNanoseconds(i)
     return img
 
@@ -97,11 +97,15 @@ def test_record_replay_record_is_message_for_message_equal(tmp_path, bus_config)
 
     rec2, t2 = _start_recorder(second, bus_config)
     player = ReplayNode(first, bus_config, ReplayOptions(rate=4.0))
+    pool = shm.pool(bus_config.shared_memory_pool_mb)
+    from_shm = pool.sent + pool.fallbacks
     tp = player.run_in_thread()
     try:
         assert player.done.wait(30), "replay did not finish"
         total = sum(len(v) for v in original.values())
         assert sum(player.published.values()) == total
+        # replayed images take our bus's publishing path: put from the shared-memory pool (bus/shm.py)
+        assert pool.unavailable or pool.sent + pool.fallbacks - from_shm == 20
         _wait(lambda: sum(rec2.writer.stats.written.values()) >= total, what="second recording")
     finally:
         tp.join(timeout=10)

@@ -41,9 +41,9 @@ class _TimedReplay(ReplayNode):
         times = self.put_times
 
         class _Noting:
-            def put(self, data, attachment=None):
+            def put_bytes(self, data, type_name):
                 times.append(time.monotonic())
-                pub.put(data, attachment=attachment)
+                pub.put_bytes(data, type_name)
 
         return _Noting()
 
