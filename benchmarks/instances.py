@@ -13,7 +13,9 @@ layer and planner code and config as `blightscout inspect`, without the bus and 
 feasibility by IK only), so a run cannot fail on a capture; they write what `--dirs` reads. One table per
 planner, then each planner paired per seed against volumetric. A seed whose result exists is skipped (a
 killed run resumes where it stopped); `--config FILE` runs a blightscout TOML over the simulated defaults
-(planner weights to tune); `--dump` also keeps each run's views for `python -m benchmarks instances_replay`.
+(planner weights to tune); `--dump` also keeps each run's views for `python -m benchmarks instances_replay`
+(observations, cameras, and per detection its box, mask, disparity and the render's instance ids there, which
+`instances_replay --obs-set` re-places and `instances_calibrate` labels).
 
 Compute (`--views N`): N SIMULATED captures of random tree `--seed` (camera 0.4-0.8 m from its symptoms),
 per view: perception + map integration (what every view costs without instances) against placing the

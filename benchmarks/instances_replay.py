@@ -12,12 +12,16 @@ instances_eval.json does, and lists per run:
   instance there is below the reporting confidence, observed but fused into an instance beyond t (displaced
   or merged with a neighbour), or observed only with another class.
 
+`--obs-set OPTION=VALUE` (ObservationOptions) and `--calibrate KEY|auto` place every view's detections
+again from the dump's detection records (box, mask, disparity) before the replay, so the placement and the
+score calibration (pipeline/perception/score_calibration.py) can be compared on the same detections too.
+
 Approximation (SIMULATED, offline): negative evidence casts its occlusion rays in the run's *final* map, not
 the map as it was at each view (the map grows over the run; its later voxels can only block more rays), so a
 replay's misses can differ slightly from the run's. Everything else is the run's code on the run's inputs.
 
     python -m benchmarks instances_replay --dirs runs/tune/oracle [--set gate_distance_m=0.1 ...]
-        [--min-confidence 0.5] [--detail]
+        [--min-confidence 0.5] [--detail] [--obs-set ambiguous_measured_fraction=0] [--calibrate auto]
 """
 from __future__ import annotations
 
