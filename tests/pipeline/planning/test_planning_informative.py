@@ -110,6 +110,10 @@ def test_instances_are_the_targets_when_the_state_carries_them():
     sure = make_planner("informative", only, feas).next_viewpoint(grid, replace(start, instances=[
         _Instance(centre, 0.99)]))
     assert sure.summary.generated["low_confidence"] == 0
+    unplaced = _Instance(centre, 0.3)
+    unplaced.placed = False          # only ambiguous-depth sightings along one line: where to look is unknown
+    lost = make_planner("informative", only, feas).next_viewpoint(grid, replace(start, instances=[unplaced]))
+    assert lost.summary.generated["low_confidence"] == 0 and "0 instances" in lost.reason
     old_rule = replace(only, informative=replace(only.informative, targets="clusters"))
     assert make_planner("informative", old_rule, feas).next_viewpoint(grid, state).summary.generated[
         "low_confidence"] == 0
