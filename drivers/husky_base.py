@@ -32,6 +32,11 @@ counts only time this process was able to run, so a driver descheduled on a busy
 odometry instead of faulting, while a real silence still trips after odom_timeout_s (docs/base.md, "Deadlines
 under load"). The control period and drive_to's deadline are wall time in both.
 
+SIMULATED lockstep (`lockstep`, only with mocks/fake_husky.py's lockstep: blightscout/mobile_base.py): after each
+command of a cmd_vel drive the driver waits for the fake's odometry answer to it (stamped after the command) before
+computing the next (odometry stamped with the command's stamp + 1 ns), so a drive's path and rest pose do not
+depend on a busy machine's scheduling.
+
 Thread model: subscription callbacks (Zenoh's thread) update the newest odometry and e-stop state under a
 lock; `drive_to` runs its control loop in the caller's thread on absolute-time deadlines; `stop()` may come
 from any thread (it sends zero velocity at once and wakes the loop).
@@ -118,9 +123,10 @@ class HuskyBase:
 
     def __init__(self, cfg: BaseConfig, ros2: Ros2Config | None = None,
                  open_context: Callable[[], Ros2Context] | None = None,
-                 clock: WallClock | RunClock | None = None):
+                 clock: WallClock | RunClock | None = None, lockstep: bool = False):
         self.cfg = cfg
         self.clock = clock or WALL_CLOCK
+        self.lockstep = bool(lockstep)  # SIMULATED only: wait for each command's odometry answer (module docstring)
         self.ros2 = ros2 or Ros2Config()
         self._open_context = open_context or ros2_context_opener(self.ros2, cfg.namespace, cfg.ros_distro)
         self._ctx: Ros2Context | None = None
@@ -132,6 +138,7 @@ class HuskyBase:
         self._v = self._w = 0.0
         self._odom_mono = -math.inf
         self._odom_count = 0
+        self._awaited_ns = self._answered_ns = -2   # SIMULATED lockstep: the command awaited / answered
         self._estop: bool | None = None
         self._estop_mono = -math.inf
         self._fault: BaseFault | None = None
@@ -230,6 +237,8 @@ class HuskyBase:
             self._v, self._w = float(msg.twist.twist.linear.x), float(msg.twist.twist.angular.z)
             self._odom_mono = self.clock.now()
             self._odom_count += 1
+            if pose.stamp_ns == self._awaited_ns + 1:   # SIMULATED lockstep: the answer to the awaited command
+                self._answered_ns = self._awaited_ns
 
     def _on_estop(self, msg: Any, info: Any = None) -> None:
         engaged = bool(msg.data)
@@ -302,9 +311,20 @@ class HuskyBase:
         return None
 
     # ------------------------------------------------------------------ commanding
-    def _send(self, v: float, w: float, pub: Any = None) -> None:
-        (pub or self._cmd_pub).publish(twist_fields(self.cfg.cmd_vel_type_name, v, w, time.time_ns()))
+    def _send(self, v: float, w: float, pub: Any = None) -> int:
+        """Publish one velocity command; returns its stamp (this host's time.time_ns() before sending)."""
+        stamp = time.time_ns()
+        if self.lockstep:
+            self._awaited_ns = stamp
+        (pub or self._cmd_pub).publish(twist_fields(self.cfg.cmd_vel_type_name, v, w, stamp))
         self._commanded = True
+        return stamp
+
+    def _await_answer(self, sent_ns: int) -> None:
+        """SIMULATED lockstep: wait (at most odom_timeout_s on the staleness clock, or a stop) for the fake's answer
+        to the command sent at `sent_ns` (odometry stamped sent_ns + 1 ns)."""
+        self._wait_for(lambda: self._answered_ns == sent_ns or self._stop_request is not None,
+                       self.cfg.odom_timeout_s, self.clock.now)
 
     def stop(self, reason: BaseFault = BaseFault.STOP_REQUESTED) -> None:
         """Zero velocity now; a running drive_to ends with `reason` (STOP_REQUESTED, or INTERLOCK from the
@@ -389,7 +409,9 @@ class HuskyBase:
                     break
                 cmd = limit_command(cmd, prev, period, cfg)
                 check_command(cmd, prev, period, cfg)   # the safety net: nothing over the limits is sent
-                self._send(cmd.v, cmd.w)
+                sent_ns = self._send(cmd.v, cmd.w)
+                if self.lockstep:       # SIMULATED: the next command is computed from this one's answer
+                    self._await_answer(sent_ns)
                 res.commands_sent += 1
                 res.max_linear_mps = max(res.max_linear_mps, abs(cmd.v))
                 res.max_linear_accel_mps2 = max(res.max_linear_accel_mps2, abs(cmd.v - prev.v) / period)

@@ -14,6 +14,14 @@ position. Faults: `set_estop(True)` (motors cut at once, e-stop true, commands i
 (wheels blocked: they neither turn nor report motion), `drop(seconds)` (nothing published or received: a lost
 link).
 
+SIMULATED lockstep (`lockstep_period_s` > 0, `--lockstep-period-s`; what `blightscout row` runs): the plant does
+not move on wall time. Each cmd_vel received advances it by exactly `lockstep_period_s` (the driver's control
+period) with that command and is answered at once with odometry stamped with the command's own stamp + 1 ns
+(TwistStamped only), the handshake the driver waits for; a zero command brings the wheels to rest within the
+ramp at once (in simulated time). Between answers the periodic odometry repeats the last answer's pose. So a drive's path depends only on the
+commands, not on when a busy machine delivered them: with the driver waiting for each answer (HuskyBase
+`lockstep`), the same goal gives the same rest pose. SIMULATED Nav2 goals still run on wall time.
+
 It is a ROS 2 node over rmw_zenoh (bus.ros2: liveliness tokens, attachments, CDR), `/<namespace>/fake_husky`,
 so the real driver, `ros2 topic echo` and any rmw_zenoh peer see the same graph and bytes as on the robot.
 
@@ -53,6 +61,7 @@ from drivers.base import (HUSKY_CMD_VEL_TIMEOUT_S, HUSKY_MAX_ANGULAR_ACCEL_RPS2,
                           HUSKY_MAX_LINEAR_ACCEL_MPS2, HUSKY_MAX_LINEAR_MPS, BaseConfig, BasePose, FakeBaseConfig,
                           wrap_angle)
 from drivers.base_controller import Command, GoalLine, control, limit_command
+from drivers.husky_base import stamp_to_ns
 from bus.ros2 import DEFAULT_QOS, SENSOR_QOS, Ros2Config, Ros2Context
 from bus.ros2 import actions
 from bus.ros2.node import zenoh_config
@@ -114,11 +123,13 @@ class FakeHusky:
 
     def __init__(self, ctx: Ros2Context, namespace: str = "a200_0000", cfg: FakeBaseConfig | None = None,
                  cmd_vel_type: str = "TwistStamped", odom_rate_hz: float = 50.0, estop_rate_hz: float = 10.0,
-                 localization: tuple[float, float, float] | None = None):
+                 localization: tuple[float, float, float] | None = None, lockstep_period_s: float = 0.0):
         """localization: a SIMULATED AMCL's map <- odom (x m, y m, yaw rad), published as map -> odom on /tf at
-        the e-stop rate (None: no localization, as without Nav2)."""
+        the e-stop rate (None: no localization, as without Nav2). lockstep_period_s: SIMULATED lockstep (module
+        docstring; 0: wall time)."""
         self.ctx = ctx
         self.localization = localization
+        self.lockstep_period_s = float(lockstep_period_s)
         self.ns = namespace.strip("/")
         self.cfg = cfg or FakeBaseConfig()
         self.cmd_vel_type = f"geometry_msgs/msg/{cmd_vel_type}"
@@ -130,6 +141,8 @@ class FakeHusky:
         self._cmd_mono = -math.inf
         self._drop_until = -math.inf
         self._rng = random.Random(self.cfg.seed)
+        self._answer_rng = random.Random(self.cfg.seed + 1)   # lockstep answers' noise: drawn once per command
+        self._answer_pose: PlanarPose | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.command_log: list[tuple[float, float, float]] = []   # (monotonic s, v, w) of each command received
@@ -144,6 +157,7 @@ class FakeHusky:
         self._pub_estop = self.node.publisher("platform/emergency_stop", "std_msgs/msg/Bool", SENSOR_QOS)
         self._pub_tf = self.node.publisher("/tf", "tf2_msgs/msg/TFMessage", DEFAULT_QOS) if self.localization \
             else None
+        self._pub_lock = threading.Lock()       # one odometry message at a time, state and publish in order
         self.node.subscription("cmd_vel", self.cmd_vel_type, self._on_cmd, DEFAULT_QOS)
         self.nav_server = actions.ActionServer(self.node, "navigate_to_pose", NAV2_ACTION_TYPE,
                                                on_goal=self._on_nav_goal, on_cancel=self._on_nav_cancel)
@@ -302,6 +316,25 @@ class FakeHusky:
             self.st.max_cmd_linear_step = max(self.st.max_cmd_linear_step, abs(v - self._cmd[0]))
             self.command_log.append((now, v, w))
             self._cmd, self._cmd_mono = (v, w), now
+        if self.lockstep_period_s > 0 and self._nav is None and not self.cmd_vel_type.endswith("/Twist"):
+            self._lockstep(v, w, now, stamp_to_ns(msg.header.stamp) + 1)
+
+    def _lockstep(self, v: float, w: float, now: float, answer_stamp_ns: int) -> None:
+        """SIMULATED lockstep (module docstring): one period of the plant under this command (a zero command: to
+        rest), then its odometry."""
+        dt = self.lockstep_period_s
+        self.step(dt, now)
+        if v == 0.0 and w == 0.0:
+            for _ in range(1000):               # the ramp to rest, in simulated time (<= 1 s / dt steps)
+                with self._lock:
+                    if self.st.v_wheels == 0.0 and self.st.w_wheels == 0.0:
+                        break
+                self.step(dt, now)
+        try:
+            self._publish(now, 1, estop=False, rng=self._answer_rng, stamp_ns=answer_stamp_ns)
+        except Exception:  # noqa: BLE001 - a command still in flight as the node closes
+            if not self._stop.is_set():
+                raise
 
     def step(self, dt: float, now: float) -> None:
         """Advance the plant by dt seconds."""
@@ -346,7 +379,8 @@ class FakeHusky:
                 if self._stop.is_set():
                     return
                 log.exception("SIMULATED Nav2: step failed")
-            self.step(min(now - last, 0.1), now)
+            if not (self.lockstep_period_s > 0 and self._nav is None):
+                self.step(min(now - last, 0.1), now)
             last = now
             try:
                 self._publish(now, k)
@@ -361,24 +395,34 @@ class FakeHusky:
             if wait > 0:
                 self._stop.wait(wait)
 
-    def _publish(self, now: float, k: int) -> None:
-        with self._lock:
-            if now < self._drop_until:
-                self.st.dropped = True
-                return
-            self.st.dropped = False
-            o = self.st.odom
-            noise = self.cfg.odom_noise_m
-            pose = PlanarPose(o.x + (self._rng.gauss(0.0, noise) if noise else 0.0),
-                              o.y + (self._rng.gauss(0.0, noise) if noise else 0.0), o.yaw)
-            v, w = self.st.v_wheels * (1.0 + self.cfg.odom_scale_error), self.st.w_wheels
-            estop = self.st.estop
-            self.st.odom_published += 1
-        msg = odometry_fields(pose, v, w, time.time_ns())
-        self._pub_odom.publish(msg)
-        self._pub_wheel_odom.publish(msg)
-        if k % self.estop_every == 0:
-            self._pub_estop.publish({"data": estop})
+    def _publish(self, now: float, k: int, odom: bool = True, estop: bool = True,
+                 rng: random.Random | None = None, stamp_ns: int | None = None) -> None:
+        rng = rng or self._rng
+        with self._pub_lock:
+            with self._lock:
+                if now < self._drop_until:
+                    self.st.dropped = True
+                    return
+                self.st.dropped = False
+                o = self.st.odom
+                noise = self.cfg.odom_noise_m
+                pose = PlanarPose(o.x + (rng.gauss(0.0, noise) if noise and odom else 0.0),
+                                  o.y + (rng.gauss(0.0, noise) if noise and odom else 0.0), o.yaw)
+                v, w = self.st.v_wheels * (1.0 + self.cfg.odom_scale_error), self.st.w_wheels
+                engaged = self.st.estop
+                if odom:
+                    self.st.odom_published += 1
+                if self.lockstep_period_s > 0:      # periodic odometry repeats the last answer (its noise too)
+                    if stamp_ns is not None:
+                        self._answer_pose = pose
+                    elif self._answer_pose is not None:
+                        pose = self._answer_pose
+            if odom:
+                msg = odometry_fields(pose, v, w, time.time_ns() if stamp_ns is None else stamp_ns)
+                self._pub_odom.publish(msg)
+                self._pub_wheel_odom.publish(msg)
+        if estop and k % self.estop_every == 0:
+            self._pub_estop.publish({"data": engaged})
             if self._pub_tf is not None:
                 self._pub_tf.publish(localization_tf(*self.localization, time.time_ns()))
 
@@ -437,6 +481,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--wheel-slip", type=float, default=0.0)
     ap.add_argument("--odom-noise-m", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--lockstep-period-s", type=float, default=0.0,
+                    help="SIMULATED lockstep: each cmd_vel advances the plant by this many seconds (0: wall time)")
     ap.add_argument("--exit-with-parent", action="store_true",
                     help="stop when the process that started this one is gone (FakeHuskyProcess: a killed run "
                          "leaves no SIMULATED Husky behind)")
@@ -461,7 +507,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fake_husky: cannot open a Zenoh session on {args.listen or args.connect}: {e}", file=sys.stderr)
         return 3
     session = ctx.session
-    husky = FakeHusky(ctx, args.namespace, cfg, args.cmd_vel_type, args.odom_rate_hz).start()
+    husky = FakeHusky(ctx, args.namespace, cfg, args.cmd_vel_type, args.odom_rate_hz,
+                      lockstep_period_s=args.lockstep_period_s).start()
 
     def on_query(query: Any) -> None:
         try:
@@ -491,8 +538,10 @@ class FakeHuskyProcess:
     or the app's handle on the SIMULATED Husky in its own process). A context manager."""
 
     def __init__(self, endpoint: str, namespace: str = "a200_0000", cmd_vel_type: str = "TwistStamped",
-                 cfg: FakeBaseConfig | None = None, domain_id: int = 0, ready_timeout_s: float = 30.0):
+                 cfg: FakeBaseConfig | None = None, domain_id: int = 0, ready_timeout_s: float = 30.0,
+                 lockstep_period_s: float = 0.0):
         self.endpoint, self.namespace = endpoint, namespace
+        self.lockstep_period_s = float(lockstep_period_s)
         self.cmd_vel_type, self.cfg, self.domain_id = cmd_vel_type, cfg or FakeBaseConfig(), domain_id
         self.ready_timeout_s = ready_timeout_s
         self.proc: subprocess.Popen | None = None
@@ -505,7 +554,7 @@ class FakeHuskyProcess:
                "--domain-id", str(self.domain_id), "--cmd-vel-type", self.cmd_vel_type,
                "--odom-scale-error", repr(c.odom_scale_error), "--odom-yaw-drift", repr(c.odom_yaw_drift_rad_per_m),
                "--wheel-slip", repr(c.wheel_slip), "--odom-noise-m", repr(c.odom_noise_m), "--seed", str(c.seed),
-               "--exit-with-parent"]
+               "--lockstep-period-s", repr(self.lockstep_period_s), "--exit-with-parent"]
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)

@@ -7,7 +7,8 @@ import time
 
 import pytest
 
-from drivers.base import BaseConfig, BaseConnectionError, BaseFault, BaseFaultError, BasePose, GoalRejected
+from drivers.base import (BaseConfig, BaseConnectionError, BaseFault, BaseFaultError, BasePose, FakeBaseConfig,
+                          GoalRejected)
 from drivers.husky_base import HuskyBase
 from mocks.fake_husky import FakeHuskyProcess
 from tests.conftest import unique_loopback_hub
@@ -304,3 +305,40 @@ def test_nav2_goal_reaches_and_every_other_end_cancels_it(fake_husky):
         base.cfg.nav2_frame = "map"
         res = base.drive_to(base.pose().ahead(0.1), deadline_s=5.0)
         assert res.fault is BaseFault.NAV_FAILED and "rejected" in res.message
+
+
+def test_simulated_lockstep_drives_end_at_the_same_pose_however_late_the_commands_arrive():
+    """SIMULATED lockstep (blightscout row's fake base): the plant advances one control period per command and
+    the driver waits for each answer, so the same drive ends at the same odometry pose, bit for bit, with commands
+    delivered promptly or each delayed by 0-40 ms (a busy machine); without lockstep the fake is on wall time."""
+    import random as _random
+
+    from bus.ros2 import Ros2Context
+    from mocks.fake_husky import FakeHusky, ros2_config
+    from tests.conftest import unique_loopback_hub
+
+    def drive(delay: bool) -> tuple:
+        ep = unique_loopback_hub(17480)
+        ctx = Ros2Context(ros2_config(listen=ep))
+        cfg = BaseConfig(kind="fake", namespace=NS, odom_timeout_s=3.0, estop_timeout_s=3.0)
+        fake = FakeHusky(ctx, NS, FakeBaseConfig(odom_scale_error=0.05), lockstep_period_s=cfg.period_s)
+        if delay:
+            rng, on_cmd = _random.Random(1), fake._on_cmd
+            fake._on_cmd = lambda msg, info=None: (time.sleep(rng.uniform(0.0, 0.04)), on_cmd(msg, info))
+        fake.start()
+        base = HuskyBase(cfg, ros2_config(connect=ep), lockstep=True)
+        try:
+            base.connect()
+            res = base.drive_to(base.pose(timeout_s=5.0).ahead(0.15), deadline_s=30.0)
+            snap = fake.snapshot()
+        finally:
+            base.disconnect()
+            fake.close()
+            ctx.close()
+        assert res.ok, res.message
+        return (res.final.x, res.final.y, res.final.yaw, snap["odom"]["x"], snap["truth"]["x"], res.commands_sent)
+
+    prompt, late = drive(False), drive(True)
+    assert prompt == late
+    assert prompt[3] == pytest.approx(0.15, abs=0.01)                 # the goal, in odometry
+    assert prompt[4] == pytest.approx(prompt[3] / 1.05, abs=1e-6)     # odometry reads 5 % long: the truth
