@@ -55,6 +55,10 @@ JOURNAL = "row.jsonl"
 #: the default simulated row's spacing range (m): high-density apple is planted 0.6-1.5 m apart; the simulated
 #: trees' canopies reach about +-0.55 m from the trunk, so neighbours' branches overlap below 1.1 m
 DEFAULT_SPACING_M = (0.8, 1.2)
+#: where a tree's planner gains (RowRun.own_region): "tree" = its own part of its box, between the half-way
+#: planes to the neighbours' trunks; "roi" = its whole box, the neighbours' overlapping canopies included
+GAIN_REGIONS = ("tree", "roi")
+GAIN_REGION = "tree"
 
 
 def default_plan(n_trees: int, seed: int = 0, spacing_m: tuple[float, float] = DEFAULT_SPACING_M) -> RowPlan:
@@ -140,9 +144,17 @@ def _pose_of(p: Any) -> Pose2:
     return Pose2(float(p.x), float(p.y), float(p.yaw))
 
 
-def _tree_config(cfg: AppConfig, views: int, hub: str, tree_id: str) -> AppConfig:
-    """The per-tree inspection's config: the row's, attached to the row's drivers, with the tree's view budget."""
+def _tree_config(cfg: AppConfig, views: int, hub: str, tree_id: str,
+                 region: tuple[np.ndarray, np.ndarray] | None = None) -> AppConfig:
+    """The per-tree inspection's config: the row's, attached to the row's drivers, with the tree's view budget;
+    `region` (lo, hi in the stop's footprint frame, metres): the planner's gain region ([planning.gain]
+    region_min_m / region_max_m: the tree's own part of its box, RowRun.own_region), None = the whole box."""
     sections = dict(cfg.sections)
+    if region is not None:
+        pl = cfg.planning
+        gain = dataclasses.replace(pl.gain, region_min_m=tuple(float(v) for v in region[0]),
+                                   region_max_m=tuple(float(v) for v in region[1]))
+        sections["planning"] = dataclasses.replace(pl, gain=gain)
     sections["run"] = dataclasses.replace(cfg.run, viewpoints=views, drivers="attach", name=tree_id,
                                           attach_timeout_s=max(cfg.run.attach_timeout_s, 20.0))
     sections["bus"] = dataclasses.replace(cfg.bus, hub=hub)
@@ -164,8 +176,11 @@ class RowRun:
 
     def __init__(self, cfg: AppConfig, row_dir: Path, plan: RowPlan, views: int, resume: bool = False,
                  compare: Path | None = None, progress: bool = True, stop_event: threading.Event | None = None,
-                 on_fault: Any = None, seed: int = 0):
+                 on_fault: Any = None, seed: int = 0, gain_region: str | None = None):
         self.cfg, self.row_dir, self.plan, self.views = cfg, Path(row_dir), plan, views
+        self.gain_region = GAIN_REGION if gain_region is None else gain_region
+        if self.gain_region not in GAIN_REGIONS:
+            raise ValueError(f"gain_region: must be one of {GAIN_REGIONS}, got {gain_region!r}")
         self.resume, self.compare, self.progress = resume, compare, progress
         self.stop_event = stop_event or threading.Event()
         self.on_fault = on_fault
@@ -203,6 +218,26 @@ class RowRun:
             return _box_in(self.stop_of(k), t.roi_min, t.roi_max)
         x, y = self.plan.trees[k].trunk_row_xy
         return np.array([x - 0.55, y - 0.55, 0.1]), np.array([x + 0.55, y + 0.55, 2.0])
+
+    def own_region(self, k: int, localized: Pose2) -> tuple[np.ndarray, np.ndarray]:
+        """The tree's own part of its inspection box, in the footprint frame of its stop as re-localized
+        (`localized` = row<-footprint), metres: the box (roi_of) cut along the row at the half-way planes to
+        the neighbours' trunks (x_row = (x_k-1 + x_k) / 2 and (x_k + x_k+1) / 2; the first and the last tree
+        keep their outer side). The planner gains only here (GAIN_REGION "tree"): the neighbours' symptoms
+        and wood beyond the planes are their own stops' to inspect."""
+        lo, hi = (np.array(b, float) for b in self.roi_of(k))
+        xs = [t.trunk_row_xy[0] for t in self.plan.trees]
+        x = xs[k]
+        before = [v for v in xs if v < x - 1e-6]
+        after = [v for v in xs if v > x + 1e-6]
+        if before:
+            lo[0] = max(lo[0], 0.5 * (x + max(before)))
+        if after:
+            hi[0] = min(hi[0], 0.5 * (x + min(after)))
+        fp_row = localized.inverse()
+        rlo, rhi = _box_in(fp_row, lo, hi)
+        blo, bhi = _box_in(fp_row, *self.roi_of(k))
+        return np.maximum(rlo, blo), np.minimum(rhi, bhi)
 
     def build_sim_row(self) -> None:
         from mocks.sim.row import build_sim_row
@@ -485,7 +520,8 @@ class RowRun:
                 return self._commit(k, tree, tree_dir, seconds, t0, stop_rec)
         else:
             tree_dir.mkdir(parents=True, exist_ok=True)
-        cfg = _tree_config(self.cfg, self.views, self.drivers.bus.hub, tree.tree_id)
+        region = self.own_region(k, localized) if self.gain_region == "tree" else None
+        cfg = _tree_config(self.cfg, self.views, self.drivers.bus.hub, tree.tree_id, region)
         odo, rel = stop_rec.get("odom_error_m"), stop_rec.get("relocalization_error_m")
         self.say(f"  inspecting {tree.tree_id} at its stop x = {localized.x:.2f} m, y = {localized.y:.2f} m"
                  + ("" if odo is None else f" (odometry was off by {odo * 100:.1f} cm; after re-localization "

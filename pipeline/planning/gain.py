@@ -12,7 +12,9 @@ of unknown samples U_r and the first occupied hit (with its semantic confidence 
   (the paper's S_r sums over occupied samples, but its rays stop at the first, so S_r has one term)
 * utility (§2.4 item 8):  U(v) = IG(v) - alpha * ||p_now - p_v||  (positions only, metres)
 
-All candidates' rays go to the map in one batched call.
+All candidates' rays go to the map in one batched call; with a region (GainOptions.region_min_m/max_m, a box
+in the map frame: the part of the ROI that is this tree's own in a row of trees) in one call per distinct
+first/last region sample, and each ray counts only its samples inside the region (below: `_region_gain`).
 """
 from __future__ import annotations
 
@@ -51,6 +53,12 @@ class GainOptions:
             (ray_samples - 1) * ray_step_m = 0.84 m.
         beta: semantic weight in [0, 1] (paper 0.7).
         alpha: motion-cost weight per metre of camera travel (paper 0.1).
+        region_min_m, region_max_m: None (the paper: the whole ROI counts), or a box in the map frame, metres:
+            the gain counts only a ray's samples (unknown and first hit) inside it; a ray that hits wood
+            before entering it gains nothing. A row inspection sets it to the tree's own part of its ROI
+            (blightscout/row.py: between the half-way planes to the neighbours' trunks), so a tree's planner
+            does not gain on the neighbours' symptoms, which their own stops inspect. Candidate targets
+            (low-confidence voxels, frontiers) are restricted to it too (pipeline/planning/planner.py).
     """
 
     camera: PlanningCameraOptions = field(default_factory=PlanningCameraOptions)
@@ -59,6 +67,8 @@ class GainOptions:
     ray_samples: int = 22
     beta: float = 0.7
     alpha: float = 0.1
+    region_min_m: tuple[float, float, float] | None = None
+    region_max_m: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not self.ray_step_m > 0.0:
@@ -69,6 +79,27 @@ class GainOptions:
             raise ValueError(f"beta: must be in [0, 1], got {self.beta}")
         if not self.alpha >= 0.0:
             raise ValueError(f"alpha: must be >= 0, got {self.alpha}")
+        if (self.region_min_m is None) != (self.region_max_m is None):
+            raise ValueError("region_min_m, region_max_m: give both or neither")
+        if self.region_min_m is not None and not np.all(np.asarray(self.region_min_m, float)
+                                                        < np.asarray(self.region_max_m, float)):
+            raise ValueError(f"region_min_m: must be below region_max_m on every axis, got {self.region_min_m} "
+                             f"and {self.region_max_m}")
+
+    @property
+    def region(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The gain's region (lo, hi) in the map frame, or None for the whole ROI."""
+        if self.region_min_m is None:
+            return None
+        return np.asarray(self.region_min_m, float), np.asarray(self.region_max_m, float)
+
+    def in_region(self, points: np.ndarray) -> np.ndarray:
+        """(N,) bool: which map-frame points (N,3) lie in the region (all of them without one)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.region is None:
+            return np.ones(len(p), dtype=bool)
+        lo, hi = self.region
+        return np.all((p >= lo) & (p <= hi), axis=1)
 
     @property
     def max_range_m(self) -> float:
@@ -115,17 +146,71 @@ class InformationGain:
         # (N,3,3) @ (3,R) -> (N,3,R) -> (N,R,3): world ray directions, candidate-major
         dirs = np.matmul(T[:, :3, :3], self.rays_cam.T).transpose(0, 2, 1).reshape(-1, 3)
         origins = np.repeat(T[:, :3, 3], r, axis=0)
-        # The map samples t = 0, step, ... up to max_range inclusive; a hair of slack keeps the last one.
-        res = grid.cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs),
-                             self.options.max_range_m + 1e-9, self.options.ray_step_m)
-        unknown = np.asarray(res.unknown_count, dtype=np.float64).reshape(n, r)
-        hit = np.asarray(res.hit, dtype=bool).reshape(n, r)
-        conf = np.clip(np.nan_to_num(np.asarray(res.hit_confidence, dtype=np.float64), nan=0.0), 0.0, 1.0)
-        conf = conf.reshape(n, r)
+        if self.options.region is None:
+            # The map samples t = 0, step, ... up to max_range inclusive; a hair of slack keeps the last one.
+            res = grid.cast_rays(np.ascontiguousarray(origins), np.ascontiguousarray(dirs),
+                                 self.options.max_range_m + 1e-9, self.options.ray_step_m)
+            unknown = np.asarray(res.unknown_count, dtype=np.float64)
+            hit = np.asarray(res.hit, dtype=bool)
+            conf = np.asarray(res.hit_confidence, dtype=np.float64)
+        else:
+            unknown, hit, conf = self._region_gain(grid, origins, dirs)
+        unknown, hit = unknown.reshape(n, r), hit.reshape(n, r)
+        conf = np.clip(np.nan_to_num(conf, nan=0.0), 0.0, 1.0).reshape(n, r)
         beta = self.options.beta
         volumetric = unknown.mean(axis=1)
         semantic = ((1.0 - beta) * unknown + beta * np.where(hit, 1.0 - conf, 0.0)).mean(axis=1)
         return GainResult(volumetric, semantic)
+
+    def _region_gain(self, grid: RayCastingMap, origins: np.ndarray, dirs: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per ray (R,): unknown samples inside the region, whether the ray's first hit is inside it (and its
+        confidence). The ray's samples i = 0 .. ray_samples - 1 at t = i * step that lie in the region are
+        i_in .. i_out (slab intersection of the ray with the box); the map is cast once up to i_out (unknown
+        and hit there) and once up to i_in - 1: a hit before i_in ends the ray outside the region (nothing
+        counts), else the region's unknown samples are the difference. Rays are grouped by i_out / i_in so
+        that each group is one batched cast with a scalar range."""
+        step, last = self.options.ray_step_m, self.options.ray_samples - 1
+        lo, hi = self.options.region
+        dirs = dirs / np.maximum(np.linalg.norm(dirs, axis=1, keepdims=True), 1e-300)   # t in metres, as the map
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / dirs
+            t1, t2 = (lo[None] - origins) * inv, (hi[None] - origins) * inv
+        # axis-parallel rays: inside the slab on that axis = unbounded (-inf, inf), outside = never (inf, inf)
+        par = dirs == 0.0
+        inside = (origins >= lo[None]) & (origins <= hi[None])
+        t1 = np.where(par, np.where(inside, -np.inf, np.inf), t1)
+        t2 = np.where(par, np.inf, t2)
+        t_in = np.max(np.minimum(t1, t2), axis=1)
+        t_out = np.min(np.maximum(t1, t2), axis=1)
+        i_in = np.maximum(np.ceil(np.maximum(t_in, 0.0) / step - 1e-9), 0)
+        i_out = np.minimum(np.floor(np.minimum(t_out, last * step + 1e-9) / step + 1e-9), last)
+        i_in = np.where(np.isfinite(i_in), i_in, last + 1).astype(np.int64)
+        i_out = np.where(np.isfinite(i_out), i_out, -1).astype(np.int64)
+        none = i_out < i_in
+        nr = len(origins)
+        unknown, hit, conf = np.zeros(nr), np.zeros(nr, dtype=bool), np.zeros(nr)
+        unknown_before, hit_before = np.zeros(nr), np.zeros(nr, dtype=bool)
+
+        def cast(idx: np.ndarray, i_last: int):
+            return grid.cast_rays(np.ascontiguousarray(origins[idx]), np.ascontiguousarray(dirs[idx]),
+                                  i_last * step + 1e-9 if i_last > 0 else 1e-9, step)
+
+        for k in np.unique(i_out[~none]):
+            idx = np.flatnonzero(~none & (i_out == k))
+            res = cast(idx, int(k))
+            unknown[idx] = np.asarray(res.unknown_count, dtype=np.float64)
+            hit[idx] = np.asarray(res.hit, dtype=bool)
+            conf[idx] = np.asarray(res.hit_confidence, dtype=np.float64)
+        for k in np.unique(i_in[~none & (i_in > 0)]):
+            idx = np.flatnonzero(~none & (i_in == k))
+            res = cast(idx, int(k) - 1)
+            unknown_before[idx] = np.asarray(res.unknown_count, dtype=np.float64)
+            hit_before[idx] = np.asarray(res.hit, dtype=bool)
+        dead = none | hit_before
+        unknown = np.where(dead, 0.0, unknown - unknown_before)
+        hit = hit & ~dead
+        return unknown, hit, np.where(hit, conf, 0.0)
 
     def utility(self, gain: np.ndarray, T_map_cam: np.ndarray, current_position: np.ndarray) -> np.ndarray:
         """U = gain - alpha * ||p_current - p_candidate|| for candidates T_map_cam (N,4,4)."""

@@ -377,10 +377,14 @@ class NbvPlanner(_ScoredPlanner):
 
     # -- candidate generation ------------------------------------------------------------------
     def _targets(self, grid: Any) -> np.ndarray:
+        """Where hemisphere candidates look: frontier (volumetric) or low-confidence (semantic) voxels, map
+        frame; with a gain region (GainOptions.region_min_m, a tree's own part of a row) only those inside it."""
         sel = self.config.selection
         if self.kind == "volumetric":
-            return _voxel_points(grid, grid.frontier_voxels(include_occupied=sel.frontiers_include_occupied))
-        return _voxel_points(grid, grid.low_confidence_voxels(sel.low_confidence_tau))
+            pts = _voxel_points(grid, grid.frontier_voxels(include_occupied=sel.frontiers_include_occupied))
+        else:
+            pts = _voxel_points(grid, grid.low_confidence_voxels(sel.low_confidence_tau))
+        return pts[self.config.gain.in_region(pts)] if self.config.gain.region is not None else pts
 
     def generate(self, grid: Any, state: PlannerState, summary: CandidateSummary | None = None
                  ) -> CandidateSet | StopDecision:

@@ -116,3 +116,48 @@ def test_real_map_unknown_box_and_carved_wall():
     # almost nothing unknown in front of the wall (the camera's own voxel may stay unknown: <= 1 per ray)
     assert res.volumetric[0] <= 1.0 + 1e-9
     assert 0.0 < res.semantic[0] <= 0.7 * 0.5 + 0.3 * res.volumetric[0] + 1e-9
+
+
+# ---------------------------------------------------------------------------------------------- gain region
+ONE_RAY = dict(rays=RayPatternOptions(pattern="centered", grid_u=1, grid_v=1))
+
+
+def test_a_region_around_the_whole_box_changes_no_gain():
+    """Cast per region group, a region holding the whole ROI gives the plain gains of every candidate."""
+    g = DenseGridDouble(*ROI)
+    g.set_box([-0.5, -0.9, 0.1], [0.1, -0.86, 1.7], OCCUPIED, conf=0.3, cls=1)
+    poses = np.stack([cam(x=x, z=z) for x in (-0.3, 0.0, 0.4) for z in (0.6, 1.0)])
+    plain = InformationGain().compute(g, poses)
+    wide = InformationGain(GainOptions(region_min_m=(-1.0, -2.0, 0.0), region_max_m=(1.0, 0.0, 2.0))).compute(g, poses)
+    np.testing.assert_allclose(wide.volumetric, plain.volumetric)
+    np.testing.assert_allclose(wide.semantic, plain.semantic)
+
+
+def test_a_ray_counts_only_its_samples_inside_the_region():
+    g = DenseGridDouble(*ROI)                                        # unknown; the ray: y = -0.6 - 0.04 i
+    cut = GainOptions(region_min_m=(-0.5, -1.21, 0.1), region_max_m=(0.5, -0.81, 1.7), **ONE_RAY)
+    assert InformationGain(cut).compute(g, cam()).volumetric[0] == pytest.approx(10.0)   # i = 6 .. 15
+    # wood beyond the region (a neighbour's canopy) neither stops the count inside nor adds its hit
+    g.set_box([-0.5, -1.30, 0.1], [0.5, -1.26, 1.7], OCCUPIED, conf=0.0)
+    res = InformationGain(cut).compute(g, cam())
+    assert res.volumetric[0] == pytest.approx(10.0)
+    assert res.semantic[0] == pytest.approx(0.3 * 10.0)
+    # wood inside the region ends the ray there as a hit; wood before the region hides all of it
+    g.set_box([-0.5, -1.06, 0.1], [0.5, -1.02, 1.7], OCCUPIED, conf=0.0)
+    res = InformationGain(cut).compute(g, cam())
+    assert res.volumetric[0] == pytest.approx(5.0)                   # i = 6 .. 10, the hit at i = 11
+    assert res.semantic[0] == pytest.approx(0.3 * 5.0 + 0.7)
+    g.set_box([-0.5, -0.74, 0.1], [0.5, -0.70, 1.7], OCCUPIED, conf=0.0)
+    res = InformationGain(cut).compute(g, cam())
+    assert res.volumetric[0] == pytest.approx(0.0) and res.semantic[0] == pytest.approx(0.0)
+
+
+def test_a_region_the_ray_misses_gains_nothing_and_half_a_region_is_refused():
+    g = DenseGridDouble(*ROI)
+    away = GainOptions(region_min_m=(0.3, -1.5, 0.1), region_max_m=(0.5, -0.5, 1.7), **ONE_RAY)
+    assert InformationGain(away).compute(g, cam()).volumetric[0] == pytest.approx(0.0)
+    assert away.in_region(np.array([[0.4, -1.0, 1.0], [0.0, -1.0, 1.0]])).tolist() == [True, False]
+    with pytest.raises(ValueError, match="both or neither"):
+        GainOptions(region_min_m=(0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="below region_max_m"):
+        GainOptions(region_min_m=(0.0, 0.0, 0.0), region_max_m=(1.0, 0.0, 1.0))

@@ -260,3 +260,19 @@ def test_robot_feasibility_options_validation():
     with pytest.raises(ValueError, match="axis_tolerance_deg"):
         RobotFeasibilityOptions(axis_tolerance_deg=0.0)
     assert RobotFeasibilityOptions().ik_random_seeds == 0          # the paper: current joints + hints only
+
+
+def test_with_a_gain_region_the_semantic_targets_are_only_those_inside_it():
+    """A row tree's planner (GainOptions region: its own part of the box) aims no candidate at the low-confidence
+    voxels of the neighbour's canopy beyond the half-way plane."""
+    from pipeline.planning import GainOptions
+
+    g = DenseGridDouble(*TREE4)
+    g.set_box(TREE4[0], TREE4[1], FREE)
+    g.set_box([-0.5, -1.0, 1.0], [-0.3, -0.96, 1.1], OCCUPIED, conf=0.2)    # the neighbour's, x < -0.25
+    g.set_box([0.1, -1.0, 1.0], [0.2, -0.96, 1.1], OCCUPIED, conf=0.2)      # the tree's own
+    whole = make_planner("semantic", PlannerConfig(), RuleFeasibility())._targets(g)
+    region = GainOptions(region_min_m=(-0.25, -1.5, 0.1), region_max_m=(0.5, -0.5, 1.7))
+    own = make_planner("semantic", PlannerConfig(gain=region), RuleFeasibility())._targets(g)
+    assert (whole[:, 0] < -0.25).any() and len(own) > 0
+    assert np.all(own[:, 0] >= -0.25) and len(own) == int(np.sum(whole[:, 0] >= -0.25))
