@@ -62,7 +62,7 @@ def _visit(args, out: Path, name: str, seed: int, drift: float, compare: Path | 
     d.mkdir(parents=True)
     t0 = time.monotonic()
     run = RowRun(cfg, d, plan, args.views, compare=compare, progress=True, seed=seed,
-                 gain_region=getattr(args, "gain_region", None))
+                 gain_region=getattr(args, "gain_region", None), tree_stop=getattr(args, "tree_stop", None))
     res = run.run()
     return d, res, run, time.monotonic() - t0
 
@@ -186,6 +186,9 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--gain-region", choices=("tree", "roi"), default=None,
                     help="where each tree's planner gains: its own part of its box, between the half-way planes "
                          "to the neighbours' trunks (tree, the default), or its whole box (roi, before session 4)")
+    ap.add_argument("--tree-stop", choices=("paper", "budget"), default=None,
+                    help="paper: a tree's inspection also ends by the paper's absolute gain threshold (before "
+                         "session 4); budget: only by the view / time budget and the information stop (the default)")
     ap.add_argument("--no-revisit", action="store_true", help="skip visit 2 (no revisit table)")
     ap.add_argument("--reloc-errors", type=float, nargs="+", default=[0, 1, 2, 3, 5], metavar="CM",
                     help="re-localization errors (cm, rms in the plane, per stop) added to visit 2 for the "
@@ -224,7 +227,8 @@ def main(argv: list[str]) -> None:
             out = Path(tmp.name)
         (out / "bench.json").write_text(json.dumps({"row_seed": args.row_seed, "run_seed": args.run_seed,
                                                     "trees": args.trees, "views": args.views,
-                                                    "gain_region": args.gain_region}))
+                                                    "gain_region": args.gain_region,
+                                                    "tree_stop": args.tree_stop}))
         d1, r1, run1, wall1 = _visit(args, out, "visit1", 2 * args.row_seed, args.drift, None)
         if not args.no_alone:
             for k, t in enumerate(run1.plan.trees):

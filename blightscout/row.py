@@ -59,6 +59,12 @@ DEFAULT_SPACING_M = (0.8, 1.2)
 #: planes to the neighbours' trunks; "roi" = its whole box, the neighbours' overlapping canopies included
 GAIN_REGIONS = ("tree", "roi")
 GAIN_REGION = "tree"
+#: what may end a tree's inspection before its budget: "paper" = also the paper's stop rule (the popped
+#: candidate's gain below the absolute [planning.selection] min_information_gain, calibrated on a tree alone
+#: in its box); "budget" = only the row's view / time budget and the information stop (relative to the tree's
+#: own peak gain) and a planner with no candidate left
+TREE_STOPS = ("paper", "budget")
+TREE_STOP = "budget"
 
 
 def default_plan(n_trees: int, seed: int = 0, spacing_m: tuple[float, float] = DEFAULT_SPACING_M) -> RowPlan:
@@ -145,16 +151,21 @@ def _pose_of(p: Any) -> Pose2:
 
 
 def _tree_config(cfg: AppConfig, views: int, hub: str, tree_id: str,
-                 region: tuple[np.ndarray, np.ndarray] | None = None) -> AppConfig:
+                 region: tuple[np.ndarray, np.ndarray] | None = None, paper_stop: bool = True) -> AppConfig:
     """The per-tree inspection's config: the row's, attached to the row's drivers, with the tree's view budget;
     `region` (lo, hi in the stop's footprint frame, metres): the planner's gain region ([planning.gain]
-    region_min_m / region_max_m: the tree's own part of its box, RowRun.own_region), None = the whole box."""
+    region_min_m / region_max_m: the tree's own part of its box, RowRun.own_region), None = the whole box;
+    paper_stop False: the paper's stop rule (popped candidate's gain below [planning.selection]
+    min_information_gain) off, min_information_gain 0 (TREE_STOP "budget")."""
     sections = dict(cfg.sections)
+    pl = cfg.planning
     if region is not None:
-        pl = cfg.planning
         gain = dataclasses.replace(pl.gain, region_min_m=tuple(float(v) for v in region[0]),
                                    region_max_m=tuple(float(v) for v in region[1]))
-        sections["planning"] = dataclasses.replace(pl, gain=gain)
+        pl = dataclasses.replace(pl, gain=gain)
+    if not paper_stop:
+        pl = dataclasses.replace(pl, selection=dataclasses.replace(pl.selection, min_information_gain=0.0))
+    sections["planning"] = pl
     sections["run"] = dataclasses.replace(cfg.run, viewpoints=views, drivers="attach", name=tree_id,
                                           attach_timeout_s=max(cfg.run.attach_timeout_s, 20.0))
     sections["bus"] = dataclasses.replace(cfg.bus, hub=hub)
@@ -176,11 +187,14 @@ class RowRun:
 
     def __init__(self, cfg: AppConfig, row_dir: Path, plan: RowPlan, views: int, resume: bool = False,
                  compare: Path | None = None, progress: bool = True, stop_event: threading.Event | None = None,
-                 on_fault: Any = None, seed: int = 0, gain_region: str | None = None):
+                 on_fault: Any = None, seed: int = 0, gain_region: str | None = None, tree_stop: str | None = None):
         self.cfg, self.row_dir, self.plan, self.views = cfg, Path(row_dir), plan, views
         self.gain_region = GAIN_REGION if gain_region is None else gain_region
         if self.gain_region not in GAIN_REGIONS:
             raise ValueError(f"gain_region: must be one of {GAIN_REGIONS}, got {gain_region!r}")
+        self.tree_stop = TREE_STOP if tree_stop is None else tree_stop
+        if self.tree_stop not in TREE_STOPS:
+            raise ValueError(f"tree_stop: must be one of {TREE_STOPS}, got {tree_stop!r}")
         self.resume, self.compare, self.progress = resume, compare, progress
         self.stop_event = stop_event or threading.Event()
         self.on_fault = on_fault
@@ -521,7 +535,8 @@ class RowRun:
         else:
             tree_dir.mkdir(parents=True, exist_ok=True)
         region = self.own_region(k, localized) if self.gain_region == "tree" else None
-        cfg = _tree_config(self.cfg, self.views, self.drivers.bus.hub, tree.tree_id, region)
+        cfg = _tree_config(self.cfg, self.views, self.drivers.bus.hub, tree.tree_id, region,
+                           paper_stop=self.tree_stop == "paper")
         odo, rel = stop_rec.get("odom_error_m"), stop_rec.get("relocalization_error_m")
         self.say(f"  inspecting {tree.tree_id} at its stop x = {localized.x:.2f} m, y = {localized.y:.2f} m"
                  + ("" if odo is None else f" (odometry was off by {odo * 100:.1f} cm; after re-localization "

@@ -50,6 +50,13 @@ def test_the_region_reaches_the_tree_config_and_its_toml(cfg, tmp_path):
     np.testing.assert_allclose(tcfg.planning.gain.region_min_m, region[0])
     again = load_config(None, {"planning": tomllib.loads(to_toml(tcfg.sections["planning"]))})
     np.testing.assert_allclose(again.planning.gain.region_max_m, region[1])
-    assert _tree_config(cfg, 4, "tcp/127.0.0.1:1", "T02").planning.gain.region_min_m is None
+    plain = _tree_config(cfg, 4, "tcp/127.0.0.1:1", "T02")
+    assert plain.planning.gain.region_min_m is None
+    assert plain.planning.selection.min_information_gain == cfg.planning.selection.min_information_gain == 1.0
+    # TREE_STOP "budget" (the row's default): the paper's absolute gain threshold off for the row's trees
+    assert run.tree_stop == "budget"
+    assert _tree_config(cfg, 4, "tcp/127.0.0.1:1", "T02", paper_stop=False).planning.selection.min_information_gain == 0.0
     with pytest.raises(ValueError, match="gain_region"):
         _run(cfg, tmp_path, "row")
+    with pytest.raises(ValueError, match="tree_stop"):
+        RowRun(cfg, tmp_path, run.plan, 4, progress=False, tree_stop="never")
