@@ -12,13 +12,18 @@ our bus), joint states are reliable.
 
 Per stream and face: messages delivered of those sent, delivered msgs/s (first send to last delivery; the
 median of the repetitions), latency (receive time minus the message's own stamp, set when it was sent: one
-clock, one host) p50/p99, and two throughput ratios, each the median of per-repetition ratios: against our bus
-in the same repetition with the bridge on (what a ROS 2 subscriber gets beside one of ours: the face), and
-against our bus alone (what turning the face on costs). Each repetition runs the streams on our bus alone, then
-starts a new bridge and runs them again, so both sides of a ratio ran within a minute of each other on a
-machine whose load drifts. Streams: 1440x1080 rgb8 images back to back (the most either face can carry),
-images at a camera rate, joint states at the arm's stream rate (100 Hz: loss is counted by sequence number),
-and joint states back to back.
+clock, one host) p50/p99, and throughput ratios, each the median of per-repetition ratios. Each repetition
+runs the streams three ways, each within a minute of the others on a machine whose load drifts:
+  - our bus alone: no bridge, the sender feeds one consumer, our bus's reader;
+  - ROS 2 alone: a new bridge on, our bus's reader process's session closed, so the sender feeds one
+    consumer again, the bridge, and through it the ROS 2 reader (`inspect --ros2` with nobody of ours
+    watching). "ROS 2 alone / our bus alone" is the apples-to-apples ratio: each face with one reader;
+  - both faces: our reader back beside the bridge. "ROS 2 / our bus, bridge on" is what a ROS 2 subscriber
+    gets beside one of ours; "ROS 2 (beside) / our bus alone" mostly measures a second consumer of the
+    sender on the same 2 cores (a second plain subscriber of our own costs about as much), not the transport.
+Even repetitions run our bus alone first, odd ones last, so drift does not favour one face. Streams: 1440x1080
+rgb8 images back to back (the most either face can carry), images at a camera rate, joint states at the arm's
+stream rate (100 Hz: loss is counted by sequence number), and joint states back to back.
 
 Shared memory (`--modes`, MODES): each mode is a sender, bridge and receivers of its own (`off`: none;
 `implicit`: sessions take shared memory, payloads put as bytes; `shm`: payloads from bus/shm.py's buffers, as
@@ -372,7 +377,8 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--image-hz", type=float, default=10.0, help="the paced image stream's rate")
     ap.add_argument("--joint-hz", type=float, default=100.0, help="the joint-state stream rate (the arm's: 100)")
     ap.add_argument("--joints", type=int, default=5000, help="joint states sent back to back")
-    ap.add_argument("--reps", type=int, default=3, help="repetitions (each: our bus alone, then with a new bridge)")
+    ap.add_argument("--reps", type=int, default=3,
+                    help="repetitions (each: our bus alone; a new bridge with ROS 2 alone, then both faces)")
     ap.add_argument("--bridge-process", action="store_true",
                     help="run the bridge in a process of its own (blightscout runs it as a thread of the drivers' "
                          "process: this shows what moving it would buy)")
