@@ -436,6 +436,8 @@ def build_parser() -> argparse.ArgumentParser:
               "uses other trees. Same options, same files (mocks/sim/dataset.py).", """\
   blightscout sim dataset --out data/sim_symptoms
   blightscout sim dataset --train-trees 4 --val-trees 2 --views 10 --out tiny/
+  blightscout sim dataset --seed 1020 --train-trees 40 --val-trees 0 --min-distance 0.5 --max-distance 1.15 \
+      --crook-fraction 0.7 --out far/
 """)
     s.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
     s.add_argument("--train-trees", type=int, default=40, help="random trees of the train split (default: 40)")
@@ -445,6 +447,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="first tree seed, >= 100; train trees take the next seeds, then val (default: 1000)")
     s.add_argument("--size", default="448x336",
                    help="processing resolution WxH of images and labels (default: 448x336, [perception])")
+    s.add_argument("--min-distance", type=float, default=0.15, metavar="M",
+                   help="camera distance from the target point, lower bound in m (default: 0.15)")
+    s.add_argument("--max-distance", type=float, default=0.9, metavar="M",
+                   help="camera distance from the target point, upper bound in m (default: 0.9)")
+    s.add_argument("--symptom-fraction", type=float, default=0.7,
+                   help="share of the views aimed at a symptom, the rest at the ROI (default: 0.7)")
+    s.add_argument("--crook-fraction", type=float, default=None,
+                   help="share of the symptom views aimed at a shepherd's crook (default: uniform over the "
+                        "tree's symptoms)")
 
     p = _verb(sub, "config", "the resolved configuration: show",
               "What a setup resolves to, key by key, and where each value came from.", """\

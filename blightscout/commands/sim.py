@@ -54,10 +54,16 @@ def _dataset(args: argparse.Namespace) -> int:
 
     try:
         w, h = (int(v) for v in args.size.lower().split("x"))
-        opts = DatasetOptions(train_trees=args.train_trees, val_trees=args.val_trees, views_per_tree=args.views,
-                              seed=args.seed, width=w, height=h)
     except ValueError as e:
-        print(f"blightscout sim dataset: {e} (--size is WxH, e.g. 448x336)", file=sys.stderr)
+        print(f"blightscout sim dataset: --size {args.size!r}: {e} (--size is WxH, e.g. 448x336)", file=sys.stderr)
+        return 2
+    try:
+        opts = DatasetOptions(train_trees=args.train_trees, val_trees=args.val_trees, views_per_tree=args.views,
+                              seed=args.seed, width=w, height=h, min_distance_m=args.min_distance,
+                              max_distance_m=args.max_distance, symptom_view_fraction=args.symptom_fraction,
+                              crook_view_fraction=args.crook_fraction)
+    except ValueError as e:
+        print(f"blightscout sim dataset: {e}", file=sys.stderr)
         return 2
     try:
         summary = write_dataset(opts, args.out, print_progress)

@@ -21,7 +21,8 @@ Tree seeds: train trees use seeds `seed .. seed + train_trees - 1`, val trees th
 Seeds below RESERVED_SEEDS are refused: the simulated experiments report random trees and run seeds from 0
 upwards (blightscout/experiment.py, docs/results), and the benchmark trees 1-5 are never drawn here.
 Views: with probability `symptom_view_fraction` the camera looks at a random symptom of the tree from the side
-it faces (within `max_view_angle_deg` of its outward direction), else at a random point of the tree's ROI from
+it faces (within `max_view_angle_deg` of its outward direction; with `crook_view_fraction` set, that symptom is a
+shepherd's crook with that probability, else a canker, when the tree has both), else at a random point of the tree's ROI from
 the robot's side; the distance is uniform in [min_distance_m, max_distance_m] (the paper's training renders:
 0.1-0.5 m from the symptoms; the loop observes from 0.3-0.9 m); the camera is rolled uniformly within
 +-max_roll_deg. Everything is drawn from numpy generators seeded by (tree seed, view), so the same options
@@ -58,6 +59,9 @@ class DatasetOptions:
     max_view_angle_deg: a symptom view's direction is within this of the symptom's outward direction.
     max_roll_deg: camera roll about its optical axis, uniform within +-this.
     min_part_px: connected parts of an instance smaller than this (processing pixels) get no label line.
+    crook_view_fraction: share of the symptom views aimed at a shepherd's crook (the rest at a canker); None =
+        a symptom drawn uniformly over the tree's instances (the original sets; the generator draws then
+        stay exactly as before, so their files do not change).
     """
 
     train_trees: int = 40
@@ -75,6 +79,7 @@ class DatasetOptions:
     max_view_angle_deg: float = 60.0
     max_roll_deg: float = 30.0
     min_part_px: int = 4
+    crook_view_fraction: float | None = None
 
     def __post_init__(self) -> None:
         if self.seed < RESERVED_SEEDS:
@@ -90,6 +95,8 @@ class DatasetOptions:
                              f"{self.min_distance_m}, {self.max_distance_m}")
         if not 0.0 <= self.symptom_view_fraction <= 1.0:
             raise ValueError(f"symptom_view_fraction: must be in [0, 1], got {self.symptom_view_fraction}")
+        if self.crook_view_fraction is not None and not 0.0 <= self.crook_view_fraction <= 1.0:
+            raise ValueError(f"crook_view_fraction: must be in [0, 1], got {self.crook_view_fraction}")
         if min(self.width, self.height) < 32:
             raise ValueError(f"processing size: must be at least 32 x 32, got {self.width}x{self.height}")
         if self.width > self.raw_width or self.height > self.raw_height:
@@ -122,7 +129,12 @@ def view_pose(tree, rng: np.random.Generator, o: DatasetOptions) -> np.ndarray:
 
     d = rng.uniform(o.min_distance_m, o.max_distance_m)
     if tree.instances and rng.uniform() < o.symptom_view_fraction:
-        s = tree.instances[int(rng.integers(len(tree.instances)))]
+        pool = tree.instances
+        if o.crook_view_fraction is not None:
+            by_class = {c: [i for i in tree.instances if i.class_id == c] for c in (0, 1)}
+            want = 0 if rng.uniform() < o.crook_view_fraction else 1
+            pool = by_class[want] or by_class[1 - want] or tree.instances
+        s = pool[int(rng.integers(len(pool)))]
         target = s.position + rng.normal(0.0, 0.02, 3)
         facing = _unit(np.asarray(s.facing, dtype=np.float64))
         # a direction within max_view_angle_deg of the outward normal, uniform over the cap's solid angle

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from blightscout.cli import main
-from mocks.sim.dataset import DatasetOptions, instance_polygons, label_lines
+from mocks.sim.dataset import DatasetOptions, instance_polygons, label_lines, view_pose, view_rng
 
 ARGS = ["--train-trees", "1", "--val-trees", "1", "--views", "3", "--seed", "4242", "--size", "224x168"]
 
@@ -82,7 +82,9 @@ def test_same_options_same_files_and_progress_is_shown(tiny, tmp_path, capsys):
 
 @pytest.mark.parametrize("args, needle", [(["--seed", "3"], "seed: must be >= 100"),
                                           (["--size", "16x16"], "at least 32 x 32"),
-                                          (["--size", "448"], "--size is WxH")])
+                                          (["--size", "448"], "--size is WxH"),
+                                          (["--crook-fraction", "1.5"], "crook_view_fraction: must be in [0, 1]"),
+                                          (["--min-distance", "1.2"], "min_distance_m < max_distance_m")])
 def test_bad_options_are_refused_in_one_line(tmp_path, capsys, args, needle):
     assert main(["sim", "dataset", "--out", str(tmp_path / "x"), *args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -102,3 +104,20 @@ def test_polygon_of_a_thin_part_is_its_box():
     m[2, 1:8] = True                                     # a one-pixel-high line: a 2-vertex contour
     (poly,) = instance_polygons(m, 4)
     assert len(poly) >= 3 and poly[:, 0].min() == 1 and poly[:, 0].max() == 7
+
+
+def test_crook_views_look_at_crooks():
+    """crook_view_fraction = 1: every symptom view aims (within the 2 cm target jitter) at a crook."""
+    from mocks.sim.benchmark_trees import random_tree
+
+    tree = random_tree(4242)
+    crooks = np.array([s.position for s in tree.instances if s.class_id == 0])
+    assert len(crooks) and any(s.class_id == 1 for s in tree.instances)
+    o = DatasetOptions(seed=4242, symptom_view_fraction=1.0, crook_view_fraction=1.0, min_distance_m=0.6,
+                       max_distance_m=1.1)
+    for view in range(8):
+        T = view_pose(tree, view_rng(4242, view), o)
+        eye, axis = T[:3, 3], T[:3, 2]
+        rel = crooks - eye
+        miss = np.linalg.norm(rel - (rel @ axis)[:, None] * axis, axis=1)   # distance of each crook off the axis
+        assert miss.min() < 0.1, (view, miss.min())
