@@ -1,7 +1,9 @@
 """Held-out metrics of a detector ONNX model on a `blightscout sim dataset` split, through the loop's own runner
-(pipeline/perception/yolo_seg.py) at its score threshold (default 0.3, the paper's).
+(pipeline/perception/yolo_seg.py) at its score threshold (default 0.3, the paper's) and mask threshold
+(default 0.5, the runner's; the simulated loop runs 0.15 / 0.3).
 
-    python -m training.evaluate MODEL.onnx DATASET_DIR [--split val] [--out metrics.json]
+    python -m training.evaluate MODEL.onnx DATASET_DIR [--split val] [--threshold 0.3] [--mask-threshold 0.5]
+                                [--out metrics.json]
 
 Per class: pixel precision / recall / IoU of the union of the detections' masks against the renderer's
 instance masks; instance recall (an instance with >= 20 visible pixels counts as found when >= 50 % of its
@@ -24,8 +26,9 @@ from pipeline.perception.yolo_seg import YoloSegDetector, YoloSegOptions
 BANDS = ((0.0, 0.3), (0.3, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 10.0))
 
 
-def evaluate(model: str, root: Path, split: str, threshold: float) -> dict:
-    det = YoloSegDetector(YoloSegOptions(model_path=model, score_threshold=threshold, full_resolution=False))
+def evaluate(model: str, root: Path, split: str, threshold: float, mask_threshold: float = 0.5) -> dict:
+    det = YoloSegDetector(YoloSegOptions(model_path=model, score_threshold=threshold, mask_threshold=mask_threshold,
+                                         full_resolution=False))
     meta = [json.loads(line) for line in (root / "meta" / f"{split}.jsonl").read_text().splitlines()]
     px = {c: {"tp": 0, "fp": 0, "fn": 0} for c in (0, 1)}
     found = {c: {b: [0, 0] for b in BANDS} for c in (0, 1)}
@@ -63,6 +66,7 @@ def evaluate(model: str, root: Path, split: str, threshold: float) -> dict:
             found[c][band][0] += int((pred[c] & mask).sum() >= 0.5 * mask.sum())
     names = {0: "shepherds_crook", 1: "canker"}
     out = {"model": model, "split": split, "images": len(meta), "score_threshold": threshold,
+           "mask_threshold": mask_threshold,
            "detections_per_image": n_dets / max(len(meta), 1),
            "false_positive_detections_per_image": fp_dets / max(len(meta), 1),
            "inference_ms_mean": 1000 * float(np.mean(times)), "classes": {}}
@@ -87,9 +91,11 @@ def main() -> None:
     ap.add_argument("dataset")
     ap.add_argument("--split", default="val")
     ap.add_argument("--threshold", type=float, default=0.3)
+    ap.add_argument("--mask-threshold", type=float, default=0.5,
+                    help="mask threshold (default: 0.5, the runner's; simulated runs use 0.3)")
     ap.add_argument("--out")
     a = ap.parse_args()
-    res = evaluate(a.model, Path(a.dataset), a.split, a.threshold)
+    res = evaluate(a.model, Path(a.dataset), a.split, a.threshold, a.mask_threshold)
     text = json.dumps(res, indent=1)
     print(text)
     if a.out:
