@@ -355,6 +355,9 @@ def export(args: argparse.Namespace) -> None:
     meta = {"task": "segment", "names": str(NAMES), "stride": "8", "imgsz": str([INPUT_H, INPUT_W]),
             "end2end": "False", "logit_offset": off_s,
             "description": "blightscout SymptomFCN (SIMULATED training data), YOLOv8-seg layout"}
+    for key, arg in (("class_score_thresholds", "score_thresholds"), ("class_mask_thresholds", "mask_thresholds")):
+        if getattr(args, arg, None):
+            meta[key] = json.dumps([float(v) for v in getattr(args, arg).split(",")])
     for k, v in meta.items():
         e = model.metadata_props.add()
         e.key, e.value = k, v
@@ -394,6 +397,11 @@ def main() -> None:
                    help="choose the logit offset on this dataset's train split (default: log(POS_WEIGHT))")
     e.add_argument("--per-class-offset", action="store_true",
                    help="with --calibrate: one offset per class (crook, canker)")
+    e.add_argument("--score-thresholds", metavar="CROOK,CANKER",
+                   help="write the runner's per-class score thresholds into the metadata (class_score_thresholds; "
+                        "a configuration's class_score_thresholds still wins)")
+    e.add_argument("--mask-thresholds", metavar="CROOK,CANKER",
+                   help="the same for the mask thresholds (class_mask_thresholds)")
     args = ap.parse_args()
     train(args) if args.verb == "train" else export(args)
 
