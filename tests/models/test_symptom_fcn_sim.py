@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mocks.sim.dataset import DatasetOptions, write_dataset
-from models import SIM_SYMPTOM_DETECTOR
+from models import SIM_SYMPTOM_DETECTOR, SIM_SYMPTOM_DETECTOR_V2
 from pipeline.perception.detection import integer_box
 from pipeline.perception.yolo_seg import YoloSegDetector, YoloSegOptions
 
@@ -22,6 +22,17 @@ def test_the_shipped_model_meets_the_runner_contract():
     assert det.layout == "v8" and det.class_map == {0: 0, 1: 1}
     assert (det.input_width, det.input_height) == (448, 352)
     assert MODEL.stat().st_size < 5e6
+
+
+def test_v2_meets_the_contract_and_carries_its_own_thresholds():
+    # a configuration's single score/mask thresholds (the simulated 0.15 / 0.3) give way to the model's per-class ones
+    det = YoloSegDetector(YoloSegOptions(model_path=str(SIM_SYMPTOM_DETECTOR_V2), score_threshold=0.15,
+                                         mask_threshold=0.3))
+    assert det.layout == "v8" and det.class_map == {0: 0, 1: 1}
+    assert (det.input_width, det.input_height) == (448, 352)
+    assert SIM_SYMPTOM_DETECTOR_V2.stat().st_size < 5e6
+    assert [det.options.score_threshold_of(c) for c in (0, 1)] == [0.4, 0.4]
+    assert [det.options.mask_threshold_of(c) for c in (0, 1)] == [0.85, 0.85]
 
 
 @pytest.mark.slow
