@@ -436,8 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
               "uses other trees. Same options, same files (mocks/sim/dataset.py).", """\
   blightscout sim dataset --out data/sim_symptoms
   blightscout sim dataset --train-trees 4 --val-trees 2 --views 10 --out tiny/
-  blightscout sim dataset --seed 1020 --train-trees 40 --val-trees 0 --min-distance 0.5 --max-distance 1.15 \
-      --crook-fraction 0.7 --out far/
+  blightscout sim dataset --min-distance 0.5 --crook-fraction 0.7 --out far/
 """)
     s.add_argument("--out", required=True, metavar="DIR", help="output directory (required)")
     s.add_argument("--train-trees", type=int, default=40, help="random trees of the train split (default: 40)")
