@@ -196,7 +196,10 @@ def plot_pr(path: Path, curve: list[PrPoint], min_existence: float, radius_m: fl
     ax.set_ylabel("precision")
     ax.set_title(f"symptom instances, t = {radius_m:.2f} m" + (" (SIMULATED)" if simulated else ""))
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8)
+    if curve:
+        ax.legend(loc="lower left", fontsize=8)
+    else:      # a run with no instance and no ground truth to score: say so instead of an empty, unlabelled plot
+        ax.text(0.51, 0.51, "no symptom instances to score in this run", ha="center", va="center", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, metadata={"Software": None})
     plt.close(fig)

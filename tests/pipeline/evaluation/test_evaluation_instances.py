@@ -79,3 +79,15 @@ def test_run_outputs(tmp_path):
     assert on_disk["reported"] == 1 and set(on_disk["instances_scores"]) == {"t=0.10", "t=0.08"}
     assert on_disk["clusters_scores"]["t=0.10"]["false_positives"]["fragment"] == 1
     assert s["instances_scores"]["t=0.10"]["median_position_error_m"] == 0.0
+
+
+def test_the_pr_plot_of_a_run_with_nothing_to_score_says_so_without_a_warning(tmp_path):
+    """No curve (no instance, no ground truth): the plot is still written, with a line saying why it is empty,
+    and matplotlib's "No artists with labels found to put in legend" warning (seen in the suite) is not raised."""
+    import warnings
+
+    from pipeline.evaluation.instances import plot_pr
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = plot_pr(tmp_path / "pr.png", [], min_existence=0.5, radius_m=0.10, simulated=True)
+    assert out.exists() and out.stat().st_size > 0
