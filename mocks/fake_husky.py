@@ -61,7 +61,7 @@ from drivers.base import (HUSKY_CMD_VEL_TIMEOUT_S, HUSKY_MAX_ANGULAR_ACCEL_RPS2,
                           HUSKY_MAX_LINEAR_ACCEL_MPS2, HUSKY_MAX_LINEAR_MPS, BaseConfig, BasePose, FakeBaseConfig,
                           wrap_angle)
 from drivers.base_controller import Command, GoalLine, control, limit_command
-from drivers.husky_base import stamp_to_ns
+from drivers.husky_base import ns_to_stamp, stamp_to_ns
 from bus.ros2 import DEFAULT_QOS, SENSOR_QOS, Ros2Config, Ros2Context
 from bus.ros2 import actions
 from bus.ros2.node import zenoh_config
@@ -109,8 +109,7 @@ def odometry_fields(pose: PlanarPose, v: float, w: float, stamp_ns: int) -> dict
     cov = [0.0] * 36
     for i, c in enumerate((0.001, 0.001, 0.001, 0.001, 0.001, 0.01)):
         cov[i * 7] = c
-    return {"header": {"stamp": {"sec": stamp_ns // 1_000_000_000, "nanosec": stamp_ns % 1_000_000_000},
-                       "frame_id": "odom"},
+    return {"header": {"stamp": ns_to_stamp(stamp_ns), "frame_id": "odom"},
             "child_frame_id": "base_link",
             "pose": {"pose": {"position": {"x": pose.x, "y": pose.y},
                               "orientation": {"z": math.sin(pose.yaw / 2), "w": math.cos(pose.yaw / 2)}},
@@ -395,7 +394,7 @@ class FakeHusky:
             if wait > 0:
                 self._stop.wait(wait)
 
-    def _publish(self, now: float, k: int, odom: bool = True, estop: bool = True,
+    def _publish(self, now: float, k: int, estop: bool = True,
                  rng: random.Random | None = None, stamp_ns: int | None = None) -> None:
         rng = rng or self._rng
         with self._pub_lock:
@@ -406,21 +405,19 @@ class FakeHusky:
                 self.st.dropped = False
                 o = self.st.odom
                 noise = self.cfg.odom_noise_m
-                pose = PlanarPose(o.x + (rng.gauss(0.0, noise) if noise and odom else 0.0),
-                                  o.y + (rng.gauss(0.0, noise) if noise and odom else 0.0), o.yaw)
+                pose = PlanarPose(o.x + (rng.gauss(0.0, noise) if noise else 0.0),
+                                  o.y + (rng.gauss(0.0, noise) if noise else 0.0), o.yaw)
                 v, w = self.st.v_wheels * (1.0 + self.cfg.odom_scale_error), self.st.w_wheels
                 engaged = self.st.estop
-                if odom:
-                    self.st.odom_published += 1
+                self.st.odom_published += 1
                 if self.lockstep_period_s > 0:      # periodic odometry repeats the last answer (its noise too)
                     if stamp_ns is not None:
                         self._answer_pose = pose
                     elif self._answer_pose is not None:
                         pose = self._answer_pose
-            if odom:
-                msg = odometry_fields(pose, v, w, time.time_ns() if stamp_ns is None else stamp_ns)
-                self._pub_odom.publish(msg)
-                self._pub_wheel_odom.publish(msg)
+            msg = odometry_fields(pose, v, w, time.time_ns() if stamp_ns is None else stamp_ns)
+            self._pub_odom.publish(msg)
+            self._pub_wheel_odom.publish(msg)
         if estop and k % self.estop_every == 0:
             self._pub_estop.publish({"data": engaged})
             if self._pub_tf is not None:
@@ -433,8 +430,7 @@ NAV2_ACTION_TYPE = "nav2_msgs/action/NavigateToPose"
 def localization_tf(x: float, y: float, yaw: float, stamp_ns: int) -> dict:
     """A SIMULATED AMCL's /tf message: map -> odom, planar (m, rad)."""
     return {"transforms": [{
-        "header": {"stamp": {"sec": stamp_ns // 1_000_000_000, "nanosec": stamp_ns % 1_000_000_000},
-                   "frame_id": "map"},
+        "header": {"stamp": ns_to_stamp(stamp_ns), "frame_id": "map"},
         "child_frame_id": "odom",
         "transform": {"translation": {"x": x, "y": y, "z": 0.0},
                       "rotation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}}}]}
