@@ -335,8 +335,7 @@ FACES = (ALONE, ROS_ALONE, BESIDE, ROS)
 
 def ratio(legs: dict[str, list[Leg]], face: str, versus: str) -> float | None:
     """The median over repetitions of face's rate / versus's rate in the same repetition (None: no data)."""
-    r = [a.rate / b.rate for a, b in zip(legs.get(face, []), legs.get(versus, [])) if b.rate > 0]
-    return float(np.median(r)) if r else None
+    return cross_ratio(legs.get(face, []), legs.get(versus, []))
 
 
 def cross_ratio(legs: list[Leg], versus: list[Leg]) -> float | None:

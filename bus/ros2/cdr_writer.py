@@ -57,15 +57,6 @@ class _Head:
         self.raw(_STAMP.pack(sec, nanosec), 4)
         self.string(frame_id)
 
-    def f64_seq(self, values) -> None:
-        n = len(values)
-        self.u32(n)
-        if n:
-            self.raw(struct.pack(f"<{n}d", *values), 8)
-
-    def done(self) -> bytes:
-        return b"".join(self.parts)
-
     def with_data(self, data) -> bytes:
         """The whole message: the head, the data's count, the data (one copy of it)."""
         n = memoryview(data).nbytes

@@ -26,7 +26,7 @@ import zenoh
 import zenoh.ext
 
 from bus import shm
-from bus.ros2 import attachment, names, types
+from bus.ros2 import attachment, localization, names, types
 from bus.ros2.names import DEFAULT_QOS, QoS
 from bus.session import open_session
 
@@ -98,9 +98,10 @@ class Ros2Config:
     router_check_attempts: int | None = None
 
     def __post_init__(self) -> None:
-        if self.map_odom not in ("auto", "publish", "robot"):
-            raise ValueError(f"map_odom: one of auto, publish, robot, got {self.map_odom!r}")
-        if not self.robot_map_frame or self.robot_map_frame in ("map", "odom") or "/" in self.robot_map_frame:
+        if self.map_odom not in localization.MODES:
+            raise ValueError(f"map_odom: one of {', '.join(localization.MODES)}, got {self.map_odom!r}")
+        if (not self.robot_map_frame or self.robot_map_frame in (localization.MAP, localization.ODOM)
+                or "/" in self.robot_map_frame):
             raise ValueError(f"robot_map_frame: a frame name other than map and odom, got {self.robot_map_frame!r}")
         if self.domain_id is not None and not 0 <= int(self.domain_id) <= 232:
             raise ValueError(f"domain_id: must be 0-232, got {self.domain_id}")
