@@ -194,7 +194,7 @@ class InformationGain:
 
         def cast(idx: np.ndarray, i_last: int):
             return grid.cast_rays(np.ascontiguousarray(origins[idx]), np.ascontiguousarray(dirs[idx]),
-                                  i_last * step + 1e-9 if i_last > 0 else 1e-9, step)
+                                  i_last * step + 1e-9, step)
 
         for k in np.unique(i_out[~none]):
             idx = np.flatnonzero(~none & (i_out == k))

@@ -115,10 +115,9 @@ def read_tree_instances(csv_path: Path, stop: str, base_row: Pose2,
                 continue
             p = base_row.apply(np.array([float(r["x_m"]), float(r["y_m"]), float(r["z_m"])]))
             sig = tuple(float(r[k]) for k in ("sigma_x_m", "sigma_y_m", "sigma_z_m"))
-            S = row_covariance(p, base_row, symptom_sigma_m=sig)
             out.append(RowSymptom(int(r["class_id"]), tuple(float(v) for v in p), float(r["class_probability"] or 0),
                                   int(r["sightings"] or 0), stop, int(r["instance_id"]), seen_from=(stop,),
-                                  sigma_m=tuple(float(v) for v in np.sqrt(np.diag(S)))))
+                                  sigma_m=row_sigma(p, base_row, sig)))
     return out
 
 
@@ -144,17 +143,15 @@ def row_covariance(p_row, base_row: Pose2, symptom_sigma_m=SYMPTOM_SIGMA_M,
     lever = np.asarray(p_row, dtype=np.float64)[:2] - (base_row.x, base_row.y)
     perp = np.array([-lever[1], lever[0], 0.0])
     sig = np.broadcast_to(np.asarray(symptom_sigma_m, dtype=np.float64), (3,))
-    R = np.eye(3)
-    c, sn = math.cos(base_row.yaw), math.sin(base_row.yaw)
-    R[:2, :2] = [[c, -sn], [sn, c]]
+    R = base_row.matrix()[:3, :3]                   # the stop's footprint frame -> the row frame (yaw)
     S = R @ np.diag(sig ** 2) @ R.T
     S[:2, :2] += np.eye(2) * reloc_sigma_m ** 2
     return S + reloc_yaw_sigma_rad ** 2 * np.outer(perp, perp)
 
 
-def row_sigma(p_row, base_row: Pose2) -> tuple[float, float, float]:
+def row_sigma(p_row, base_row: Pose2, symptom_sigma_m=SYMPTOM_SIGMA_M) -> tuple[float, float, float]:
     """The per-axis 1-sigma (m) of row_covariance."""
-    return tuple(float(v) for v in np.sqrt(np.diag(row_covariance(p_row, base_row))))
+    return tuple(float(v) for v in np.sqrt(np.diag(row_covariance(p_row, base_row, symptom_sigma_m))))
 
 
 def merge_across_stops(symptoms: list[RowSymptom], options=None) -> list[RowSymptom]:
