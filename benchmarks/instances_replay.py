@@ -26,6 +26,7 @@ replay's misses can differ slightly from the run's. Everything else is the run's
 from __future__ import annotations
 
 import argparse
+import functools
 import pickle
 from dataclasses import fields, replace
 from pathlib import Path
@@ -130,8 +131,10 @@ def _fp_list(reported, gpos, gcls, t) -> list[tuple]:
     return out
 
 
+@functools.lru_cache(maxsize=None)
 def _calibration(key: str, detector: str):
-    """The stored calibration `key` ('auto': the run's detector's), None for ''."""
+    """The stored calibration `key` ('auto': the run's detector's), None for ''. Once per (key, detector): 'auto'
+    with the network hashes its .onnx, and every run directory of a sweep asks again."""
     from pipeline.perception.score_calibration import calibration_key, load_calibration
 
     if not key:
