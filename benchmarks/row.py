@@ -73,9 +73,25 @@ def _visit(args, out: Path, name: str, seed: int, drift: float, compare: Path | 
     d.mkdir(parents=True)
     t0 = time.monotonic()
     run = RowRun(cfg, d, plan, args.views, compare=compare, progress=True, seed=seed,
-                 gain_region=getattr(args, "gain_region", None), tree_stop=getattr(args, "tree_stop", None))
+                 gain_region=getattr(args, "gain_region", None), tree_stop=getattr(args, "tree_stop", None),
+                 outputs_behind=not getattr(args, "outputs_now", False))
     res = run.run()
     return d, res, run, time.monotonic() - t0
+
+
+def wall_trees_per_hour(records: list[dict]) -> tuple[float, float | None] | None:
+    """Trees per hour of wall-clock time of a row run in one segment, from its row journal (record times, s):
+    (trees committed x 3600 / (last tree commit - the segment's start, where the first tree's stop begins),
+    (trees - 1) x 3600 / (last commit - first commit): the steady state, without the first tree's start and
+    with every tree's outputs, hidden or not, in it; None with fewer than 2 trees). None for a resumed row."""
+    segments = [r for r in records if r.get("event") == "segment"]
+    commits = [float(r["time"]) for r in records if r.get("event") == "tree" and r.get("state") in
+               ("completed", "stopped")]
+    if len(segments) != 1 or not commits:
+        return None
+    first = 3600.0 * len(commits) / max(commits[-1] - float(segments[0]["time"]), 1e-9)
+    steady = None if len(commits) < 2 else 3600.0 * (len(commits) - 1) / max(commits[-1] - commits[0], 1e-9)
+    return first, steady
 
 
 def _alone_scene(tree, k: int, run):
@@ -220,6 +236,9 @@ def main(argv: list[str]) -> None:
                     help="[run] overlap of every tree's inspection, in the row and alone (pipeline/overlap.py): "
                          "serial, or one_view_behind (the arm moves to the next view while this one is processed; "
                          "the row's default, blightscout/row.py OVERLAP)")
+    ap.add_argument("--outputs-now", action="store_true",
+                    help="write each tree's outputs before the row stows and drives on (before session 6), not "
+                         "behind the next tree (blightscout/row.py OUTPUTS_BEHIND)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="a config override of the visits and the trees alone, as `blightscout row --set` "
                          "(e.g. planning.gain.travel_top_k=8); repeatable")
@@ -263,7 +282,7 @@ def main(argv: list[str]) -> None:
                                                     "trees": args.trees, "views": args.views,
                                                     "gain_region": args.gain_region,
                                                     "tree_stop": args.tree_stop, "overlap": _overlap(args),
-                                                    "set": args.set}))
+                                                    "outputs_now": args.outputs_now, "set": args.set}))
         d1, r1, run1, wall1 = _visit(args, out, "visit1", 2 * args.row_seed, args.drift, None)
         if not args.no_alone:
             for k, t in enumerate(run1.plan.trees):
@@ -314,6 +333,13 @@ def main(argv: list[str]) -> None:
         if hidden and robot:
             print(f"  compute hidden behind the arm's motion {hidden / len(sec):.1f} s per tree (overlap "
                   f"{_overlap(args)}); with nothing hidden {3600 * len(sec) / (robot + hidden):.0f} trees per hour")
+        wall = wall_trees_per_hour(RowJournal(d1).records())
+        if wall is not None:
+            out_s = [x["outputs_wall_s"] for x in sec if "outputs_wall_s" in x]
+            print(f"trees per hour of wall time {wall[0]:.0f} (first tree's start to the last commit), "
+                  + ("" if wall[1] is None else f"{wall[1]:.0f} from the first tree's commit to the last; ")
+                  + f"outputs {'before the row drives on' if args.outputs_now else 'behind the next tree'}"
+                  + ("" if not out_s else f", {sum(out_s) / len(out_s):.0f} s wall per tree"))
     if loss:
         print(f"worst per-tree F1 loss vs the tree alone {loss.worst:+.3f} ({loss.worst_tree}; 95 % CI of the worst "
               f"[{loss.worst_ci[0]:+.3f}, {loss.worst_ci[1]:+.3f}]), mean {loss.mean:+.3f} "

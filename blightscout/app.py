@@ -294,6 +294,36 @@ class RunResult:
     faults: list[str]
 
 
+#: how an inspection loop ends by itself (not a fault or a stop it can be resumed from): from then on run.json
+#: says so ("loop_ended") until the outputs are written, and a resume takes no further view (run_inspection)
+LOOP_ENDED = ("completed", "stopped")
+
+
+@dataclass
+class OutputsBehind:
+    """A run whose inspection loop has ended by itself while its outputs are still to be written
+    (run_inspection outputs_behind): how the loop ended (state, reason, the views committed) and `write()`,
+    which writes the outputs (map, symptoms, plots, report.html, how the segment ended into run.json), releases
+    the run directory and returns the run's RunResult. Call it once, on any thread: the directory stays locked
+    until then (a process killed before it leaves a run whose resume writes them)."""
+
+    state: str
+    reason: str
+    run_dir: Path
+    views: int
+    finish: Any           # () -> RunResult: _finish with everything the loop left
+    owner: Any            # blightscout.rundir.RunOwner, released by write()
+
+    def write(self) -> RunResult:
+        try:
+            result = self.finish()
+        except BaseException as e:
+            self.owner.release(e)
+            raise
+        self.owner.release()
+        return result
+
+
 def seeded(cfg: AppConfig) -> tuple[Any, Any]:
     """The perception and planning configs with [run] seed added to their own seeds (oracle noise, k-means),
     so runs of an experiment differ by their run seed alone (seed 0 leaves the sections' seeds unchanged)."""
@@ -319,7 +349,8 @@ def ask_operator_to_resume(result: m.ArmGoalResult) -> bool:
 def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = None, progress: bool = True,
                    stop_event: threading.Event | None = None,
                    on_fault: Any = ask_operator_to_resume, on_drivers: Any = None,
-                   scene: Scene | None = None, on_view: Any = None) -> RunResult:
+                   scene: Scene | None = None, on_view: Any = None,
+                   outputs_behind: bool = False) -> RunResult | OutputsBehind:
     """Run the whole inspection described by `cfg` into `run_dir` and write every output.
 
     resume_from: the same directory as run_dir, to continue a stopped run from its last complete viewpoint
@@ -335,6 +366,12 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
     ground truth in the footprint frame of its stop).
     `on_view(rec)` is called with each committed viewpoint's inspection.ViewRecord, also with progress off (the
     row prints a compact line per view through it).
+    outputs_behind: when the loop ends by itself (LOOP_ENDED: the arm is free, a row stows and drives on), return
+    at once an OutputsBehind, whose write() the caller runs (on any thread) to write the outputs; after a fault,
+    a stop or a failure they are written before returning, as without it.
+    Once the loop has ended by itself, run.json says so ("loop_ended": its state, reason and stopped_by) until the
+    outputs are written: a resume of a run killed (or failed) while writing them takes no further view and
+    starts no drivers (the robot may stand elsewhere by now) and writes the outputs of the committed views.
     Whatever happens, run.json says how this segment ended (blightscout/rundir.py)."""
     from blightscout.run_journal import Restored, RunJournal
     from blightscout.rundir import RunOwner, read_status
@@ -347,6 +384,8 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
         read_status(run_dir)                   # RunDirError when it is not a run directory
     owner = RunOwner(run_dir).lock()           # before anything touches files another process may be writing
     try:
+        # its loop had ended by itself: only the outputs are left to write (read with the lock held)
+        ended = read_status(run_dir).get("loop_ended") if resuming else None
         journal = RunJournal(run_dir)
         if resuming:
             restored = journal.restore()
@@ -356,7 +395,7 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
             restored, earlier_faults = Restored(-1, None, [], [], 0.0), []
         rec_name = "recording.mcap" if not resuming else _free_name(run_dir, "recording-resume-{}.mcap")
         owner.begin(fresh=not resuming, first_viewpoint=restored.viewpoint + 1, planner=cfg.run.planner,
-                    viewpoints=cfg.run.viewpoints, recording=rec_name if cfg.run.record else None,
+                    viewpoints=cfg.run.viewpoints, recording=rec_name if cfg.run.record and not ended else None,
                     resumed_from=str(run_dir) if resuming else None)
         if resuming:  # a killed segment's recording has no footer: make it readable again
             for line in owner.salvage_recordings():
@@ -365,8 +404,18 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
         tmp = run_dir / ".config.toml.tmp"     # a resume reads it back: never half a file, even on Ctrl-C
         tmp.write_text(cfg.to_toml())
         tmp.replace(run_dir / "config.toml")
-        result = _run_segment(cfg, run_dir, owner, journal, restored, earlier_faults, rec_name, progress,
-                              stop_event, on_fault, on_drivers, scene, on_view)
+        if ended:
+            if progress:
+                print(f"resume: the run's views were done ({ended.get('reason', '')}); writing its outputs",
+                      flush=True)
+            outcome, finish = _ended_segment(cfg, run_dir, journal, restored, ended, scene)
+        else:
+            outcome, finish = _run_segment(cfg, run_dir, owner, journal, restored, earlier_faults, rec_name,
+                                           progress, stop_event, on_fault, on_drivers, scene, on_view)
+        if outputs_behind and outcome is not None and outcome.state in LOOP_ENDED:
+            return OutputsBehind(outcome.state, outcome.reason, run_dir, len(outcome.views),
+                                 lambda: finish(owner, earlier_faults), owner)
+        result = finish(owner, earlier_faults)
     except BaseException as e:
         owner.release(e)
         raise
@@ -395,9 +444,10 @@ def _free_name(run_dir: Path, pattern: str) -> str:
 
 def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restored: Any, earlier_faults: list[str],
                  rec_name: str, progress: bool, stop_event: threading.Event | None, on_fault: Any,
-                 on_drivers: Any, scene: Scene | None = None, on_view_done: Any = None) -> RunResult:
+                 on_drivers: Any, scene: Scene | None = None, on_view_done: Any = None) -> tuple[Any, Any]:
     """One process's part of a run: from the journal's last committed viewpoint to the end of the budget or a
-    stop; then every output of the whole run (see run_inspection)."""
+    stop. Returns (the loop's LoopOutcome, finish(owner, earlier_faults) -> RunResult, which writes every output
+    of the whole run); after an error the outputs are written here and the error raised (see run_inspection)."""
     from pipeline.evaluation.matching import EvaluationOptions
     from pipeline.evaluation.metrics_csv import MetricsCsvWriter
     from pipeline.inspection import InspectionLoop, LoopOutcome, LoopParts, MotionFeasibility, \
@@ -538,11 +588,51 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
         if progress:
             print("planned views (dry run, nothing moved; also in planned_views.csv):")
             print(planned_views_table(planned))
-    result = _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults, planned,
-                     term.events, _plot_budget(cfg, outcome, stop_event))
+    budget = _plot_budget(cfg, outcome, stop_event)
+
+    def finish(owner: Any, earlier_faults: list[str]) -> RunResult:
+        return _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults, planned,
+                       term.events, budget)
+
     if error is not None:
+        finish(owner, earlier_faults)
         raise error
-    return result
+    if outcome is not None and outcome.state in LOOP_ENDED:
+        owner.update(loop_ended={"state": outcome.state, "reason": outcome.reason, "stopped_by": outcome.stopped_by})
+    return outcome, finish
+
+
+def _ended_segment(cfg: AppConfig, run_dir: Path, journal: Any, restored: Any, ended: dict,
+                   scene: Scene | None) -> tuple[Any, Any]:
+    """The segment of a resumed run whose loop had ended by itself (run.json "loop_ended") but whose outputs were
+    not all written (the process was killed or failed while writing them): no drivers, no further view; the
+    committed views as the loop left them and its own outcome. Returns (outcome, finish) as _run_segment does."""
+    from types import SimpleNamespace
+
+    from pipeline.evaluation.matching import EvaluationOptions
+    from pipeline.inspection import LoopOutcome
+    from pipeline.mapping.grid import SemanticOccupancyGrid
+    from pipeline.mapping.instances import InstanceMap
+    from pipeline.report.symptom_views import SymptomViews
+
+    scene = scene if scene is not None else build_scene(cfg)
+    grid = restored.grid if restored.grid is not None else SemanticOccupancyGrid(scene.roi_min, scene.roi_max,
+                                                                                 cfg.mapping)
+    instances = InstanceMap(cfg.mapping.instances) if restored.instances is None else \
+        InstanceMap.from_dict(restored.instances, cfg.mapping.instances)
+    symptom_views = SymptomViews()
+    symptom_views.observations, symptom_views.views = list(restored.observations), list(restored.view_images)
+    # what _finish reads of a loop: the one that ran in the earlier segment, as its journal kept it
+    loop = SimpleNamespace(views=list(restored.views), symptom_views=symptom_views, abandoned=False, faults=[],
+                           parts=SimpleNamespace(instances=instances))
+    outcome = LoopOutcome(ended["state"], ended.get("reason", ""), loop.views, None,
+                          stopped_by=ended.get("stopped_by", ""))
+    eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
+
+    def finish(owner: Any, earlier_faults: list[str]) -> RunResult:
+        return _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults)
+
+    return outcome, finish
 
 
 #: After a stop, how long the loop may take to end by itself (every wait it makes polls the stop, so it ends at
@@ -723,7 +813,6 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     from blightscout.rundir import read_status, staged_outputs
     from pipeline.mapping import octomap_io
     from pipeline.mapping.grid import SemanticOccupancyGrid
-    from pipeline.perception.perception import detector_description
     from pipeline.report.budget import PlotBudget
     from pipeline.report.outputs import RunInfo, write_run_outputs
 
@@ -747,7 +836,8 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     reason = outcome.reason if outcome is not None else "the run failed before the loop ended"
     last = views[-1] if views else None
     f1 = last.mean_f1 if last else None
-    segments = read_status(run_dir).get("segments") or []
+    status = read_status(run_dir)
+    segments = status.get("segments") or []
     resumed = None
     if len(segments) > 1:
         prev = segments[-2]
@@ -758,7 +848,7 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
                    first_viewpoint=int(segments[-1].get("first_viewpoint", 0)) if segments else 0,
                    known_trunk_xy=None if scene.sim_tree is None else scene.sim_tree.trunk_xy,
                    planned_views=planned_views or [], events=events or [], recorded=cfg.run.record,
-                   detector="" if loop is None else detector_description(loop.parts.perception.detector))
+                   detector=status.get("detector") or "")
     with staged_outputs(run_dir) as out:      # each output appears complete, or not at all
         grid.save_npz(out / "map.npz")
         octomap_io.write_bt(grid, out / "map.bt")
@@ -780,5 +870,6 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
                                for r in (loop.faults if loop else [])]
     owner.end(state, reason, next_viewpoint=next_k, coverage=grid.coverage(), mean_f1=f1, symptoms=len(symptoms),
               fault=None if outcome is None or outcome.fault is None else outcome.fault.name, faults=faults,
-              plots_skipped=list(budget.skipped), stopped_by=outcome.stopped_by if outcome is not None else "failed")
+              plots_skipped=list(budget.skipped), stopped_by=outcome.stopped_by if outcome is not None else "failed",
+              loop_ended=None)
     return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms), faults)

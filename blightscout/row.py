@@ -16,13 +16,22 @@ The loop, per tree of the row plan (pipeline/row/stops.py), in driving order:
    inspection run directory: its own report, symptoms, journal);
 5. commit the tree to the row journal (row.jsonl) and go on.
 
+A tree's outputs (its map, symptoms, plots and report.html: 16-32 s of wall time on the loaded 2-core VM) are
+written behind the robot: as soon as its inspection loop has ended (run_inspection outputs_behind), the row stows
+and drives on, and one worker thread (the row's `outputs` executor: one tree's outputs at a time, so matplotlib
+is never drawn from two threads) writes them while the base drives and the next tree's views run. The tree is
+committed to row.jsonl only once they are complete. A thread, not a process: this process holds Zenoh sessions,
+and it never forks after one exists.
+
 The row's own drivers node runs the arm, trigger board, cameras and the base for the whole row; with
 simulated cameras its renderer draws the whole SIMULATED row (mocks/sim/row.py) from the base's TRUE pose
 (the simulated Husky's) times the arm's camera pose, so odometry drift moves the robot in the simulated world
 exactly as it would in an orchard.
 
 Resume (`--resume ROW_DIR`): trees committed to row.jsonl are kept; a tree whose stop was committed but not its
-inspection resumes that inspection at its last committed view (the tree run's own journal) from the same stop.
+inspection resumes that inspection at its last committed view (the tree run's own journal) from the same stop;
+a tree whose views were all done but whose outputs were not (killed behind the next tree) has them written
+(run.json "loop_ended": no view more, though the base may stand at a later stop by then), then is committed.
 In simulation a restarted SIMULATED Husky is put back at the last committed true pose.
 
 Outputs (pipeline/row/outputs.py): symptoms.csv / symptoms.json (row frame, tree_id; from the trees' symptom
@@ -69,6 +78,9 @@ TREE_STOP = "budget"
 #: the arm moves to the next view while this one is processed and the one after is planned (pipeline/overlap.py;
 #: docs/experiments.md, session 5: the same per-tree F1 within the draws' scatter, a third less robot time)
 OVERLAP = "one_view_behind"
+#: a tree's outputs written behind the next stow, drive and views (module docstring); False: before the row
+#: stows (the row before session 6; `python -m benchmarks row --outputs-now` measures it beside)
+OUTPUTS_BEHIND = True
 
 
 def default_plan(n_trees: int, seed: int = 0, spacing_m: tuple[float, float] = DEFAULT_SPACING_M) -> RowPlan:
@@ -94,10 +106,11 @@ class RowJournal:
 
     def __init__(self, row_dir: Path):
         self.path = Path(row_dir) / JOURNAL
+        self._lock = threading.Lock()      # the row's thread and its outputs worker both append
 
     def append(self, **rec: Any) -> None:
         rec.setdefault("time", time.time())
-        with open(self.path, "a") as f:
+        with self._lock, open(self.path, "a") as f:
             f.write(json.dumps(rec, default=float) + "\n")
             f.flush()
             os.fsync(f.fileno())
@@ -191,8 +204,10 @@ class RowRun:
 
     def __init__(self, cfg: AppConfig, row_dir: Path, plan: RowPlan, views: int, resume: bool = False,
                  compare: Path | None = None, progress: bool = True, stop_event: threading.Event | None = None,
-                 on_fault: Any = None, seed: int = 0, gain_region: str | None = None, tree_stop: str | None = None):
+                 on_fault: Any = None, seed: int = 0, gain_region: str | None = None, tree_stop: str | None = None,
+                 outputs_behind: bool = OUTPUTS_BEHIND):
         self.cfg, self.row_dir, self.plan, self.views = cfg, Path(row_dir), plan, views
+        self.outputs_behind = outputs_behind
         self.gain_region = GAIN_REGION if gain_region is None else gain_region
         if self.gain_region not in GAIN_REGIONS:
             raise ValueError(f"gain_region: must be one of {GAIN_REGIONS}, got {gain_region!r}")
@@ -206,6 +221,11 @@ class RowRun:
         self.simulated = cfg.drivers.cameras == "sim"
         self.rng = np.random.default_rng([seed, 0x10C])
         self.sim_row = None
+        # the trees' outputs behind the robot (module docstring): one worker, in order; the futures not yet drained
+        self.outputs: Any = None
+        self.behind: list[Any] = []
+        self.owner: Any = None
+        self._commit_lock = threading.Lock()   # run.json's next_tree, updated from both threads
 
     def say(self, text: str) -> None:
         if self.progress:
@@ -292,6 +312,10 @@ class RowRun:
         from blightscout.errors import StartupError
         from bus.node import Node
 
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.owner = owner
+        self.outputs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-outputs")
         done = self.journal.trees()
         first = sum(1 for t in self.plan.trees if done.get(t.tree_id, {}).get("tree", {}).get("state")
                     in ("completed", "stopped"))
@@ -345,8 +369,7 @@ class RowRun:
                 if rec.get("tree", {}).get("state") in ("completed", "stopped"):
                     continue
                 how, why = self._tree(k, tree, rec.get("stop"))
-                owner.update(next_tree=sum(1 for t in self.plan.trees if self.journal.trees().get(
-                    t.tree_id, {}).get("tree", {}).get("state") in ("completed", "stopped")))
+                self._count_trees()
                 if how not in ("completed", "stopped"):
                     state, reason = how, f"tree {tree.tree_id}: {why}"
                     break
@@ -364,11 +387,44 @@ class RowRun:
 
             state, reason = "failed", error_line(e)[0]
             stack.close()
+            with contextlib.suppress(Exception):    # the trees whose outputs are behind are committed first
+                self._drain()
             self._finish(owner, state, reason)
             raise
         finally:
             stack.close()
+        try:
+            self._drain()
+        except Exception as e:  # noqa: BLE001 - a tree's outputs failed: recorded in row.json, then raised
+            from blightscout.errors import error_line
+
+            self._finish(owner, "failed", error_line(e)[0])
+            raise
         return self._finish(owner, state, reason)
+
+    def _count_trees(self) -> None:
+        """run.json next_tree: the trees committed to the row journal so far."""
+        with self._commit_lock:
+            self.owner.update(next_tree=sum(1 for t in self.plan.trees if self.journal.trees().get(
+                t.tree_id, {}).get("tree", {}).get("state") in ("completed", "stopped")))
+
+    def _drain(self) -> None:
+        """Wait for every tree's outputs behind the robot (and its commit); the first one's error is raised."""
+        futures, self.behind = self.behind, []
+        try:
+            for f in futures:
+                f.result()
+        finally:
+            self.outputs.shutdown(wait=True)
+
+    def _outputs_then_commit(self, k: int, tree: TreeStop, tree_dir: Path, seconds: dict, t0: float,
+                             stop_rec: dict, pending: Any) -> None:
+        """On the outputs worker: the tree's outputs (OutputsBehind.write), then its commit to the row journal."""
+        t = time.monotonic()
+        pending.write()
+        seconds["outputs_wall_s"] = time.monotonic() - t
+        self._commit(k, tree, tree_dir, seconds, t0, stop_rec)
+        self._count_trees()
 
     def _warm_kernels(self, robot: Any) -> None:
         """Compile (or load from numba's disk cache, robot_model/kernel_cache.py) the inspection's map and robot
@@ -531,21 +587,28 @@ class RowRun:
         self._set_camera(true_row)
         scene = self._tree_scene(k, tree, localized, true_row)
         resuming = (tree_dir / "run.json").exists()
+        outputs_left = False        # its views were all done, its outputs not (run_inspection: "loop_ended")
         if resuming:
             from blightscout.rundir import read_status
 
-            if read_status(tree_dir).get("state") in ("completed", "stopped"):
+            status = read_status(tree_dir)
+            if status.get("state") in ("completed", "stopped"):
                 return self._commit(k, tree, tree_dir, seconds, t0, stop_rec)
+            outputs_left = bool(status.get("loop_ended"))
         else:
             tree_dir.mkdir(parents=True, exist_ok=True)
         region = self.own_region(k, localized) if self.gain_region == "tree" else None
         cfg = _tree_config(self.cfg, self.views, self.drivers.bus.hub, tree.tree_id, region,
                            paper_stop=self.tree_stop == "paper")
         odo, rel = stop_rec.get("odom_error_m"), stop_rec.get("relocalization_error_m")
-        self.say(f"  inspecting {tree.tree_id} at its stop x = {localized.x:.2f} m, y = {localized.y:.2f} m"
-                 + ("" if odo is None else f" (odometry was off by {odo * 100:.1f} cm; after re-localization "
-                    + ("by odometry only" if rel is None else f"{rel * 100:.1f} cm, SIMULATED truth") + ")")
-                 + f": {self.views} views" + (", resuming at its last committed view" if resuming else "") + " ...")
+        if outputs_left:
+            self.say(f"  {tree.tree_id}: its views were done before the stop; writing its outputs")
+        else:
+            self.say(f"  inspecting {tree.tree_id} at its stop x = {localized.x:.2f} m, y = {localized.y:.2f} m"
+                     + ("" if odo is None else f" (odometry was off by {odo * 100:.1f} cm; after re-localization "
+                        + ("by odometry only" if rel is None else f"{rel * 100:.1f} cm, SIMULATED truth") + ")")
+                     + f": {self.views} views" + (", resuming at its last committed view" if resuming else "")
+                     + " ...")
         t_insp = time.monotonic()
         marks: dict[str, float] = {}
 
@@ -555,16 +618,23 @@ class RowRun:
             marks["last"] = now
             self._view_line(tree, rec)
 
+        from blightscout.app import OutputsBehind
+
         result = run_inspection(cfg, tree_dir, resume_from=tree_dir if resuming else None, progress=False,
-                                stop_event=self.stop_event, on_fault=self.on_fault, scene=scene, on_view=on_view)
+                                stop_event=self.stop_event, on_fault=self.on_fault, scene=scene, on_view=on_view,
+                                outputs_behind=self.outputs_behind)
         t_end = time.monotonic()
         seconds["inspect_wall_s"] = seconds.get("inspect_wall_s", 0.0) + t_end - t_insp
         if marks:
             # wall seconds of the tree's inspection before its first view (set-up: config, map, planner, the
-            # drivers' attach) and after its last (the tree's outputs: map, symptoms, plots, report.html); not
-            # in robot_s (module docstring of pipeline/overlap.py; docs/experiments.md says how much they are)
+            # drivers' attach) and after its last (the tree's outputs: map, symptoms, plots, report.html, when
+            # not behind); not in robot_s (module docstring of pipeline/overlap.py; docs/experiments.md)
             seconds["setup_wall_s"] = max(marks["first"] - t_insp, 0.0)
             seconds["outputs_wall_s"] = t_end - marks["last"]
+        if isinstance(result, OutputsBehind):       # the loop ended by itself: the robot goes on (module docstring)
+            self.behind.append(self.outputs.submit(self._outputs_then_commit, k, tree, tree_dir, seconds, t0,
+                                                   stop_rec, result))
+            return result.state, result.reason
         if result.state not in ("completed", "stopped"):
             self.journal.append(event="tree", tree_id=tree.tree_id, state=result.state, reason=result.reason,
                                 views=result.views)

@@ -42,7 +42,7 @@ SYMPTOM_COLUMNS = ["tree_id", "number", "class_name", "along_row_m", "height_m",
                    "sigma_z_m", "source", "ambiguous_with"]
 TREE_COLUMNS = ["tree_id", "x_m", "sim", "state", "views", "stopped_by", "stop_reason", "symptoms", "shepherds_crooks",
                 "cankers", "leader_cankers", "robot_s", "stow_s", "drive_s", "localize_s", "arm_motion_s", "compute_s",
-                "wall_s", "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
+                "hidden_s", "wall_s", "outputs_wall_s", "odom_error_m", "relocalization_error_m", "f1", "f1_crook", "f1_canker", "wrong_tree",
                 "double_counted", "double_in_tree_map", "tree_map_f1", "f1_clusters", "report", "wrong_tree_flagged"]
 LEADER_RADIUS_M = 0.06   # a symptom this close to the trunk's axis is "on the leader"
 
@@ -163,7 +163,8 @@ def write_row_outputs(row_dir: Path, plan: RowPlan, records: list[dict], markers
                    "cankers": sum(s.class_id == 1 for s in mine), "leader_cankers": leader,
                    "robot_s": _f(sec.get("robot_s")), "stow_s": _f(sec.get("stow_s")), "drive_s": _f(sec.get("drive_s")),
                    "localize_s": _f(sec.get("localize_s")), "arm_motion_s": _f(sec.get("motion_s")),
-                   "compute_s": _f(compute), "wall_s": _f(sec.get("wall_s")),
+                   "compute_s": _f(compute), "hidden_s": _f(sec.get("hidden_s")), "wall_s": _f(sec.get("wall_s")),
+                   "outputs_wall_s": _f(sec.get("outputs_wall_s")),
                    "odom_error_m": _f(stop.get("odom_error_m"), 4),
                    "relocalization_error_m": _f(stop.get("relocalization_error_m"), 4),
                    "f1": "" if score is None else f"{score.mean_f1:.3f}",

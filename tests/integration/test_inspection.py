@@ -122,3 +122,45 @@ def test_dry_run_plans_every_view_and_moves_nothing(dry_run_cli):
         q = [list(msg.position) for _, _, _, msg in mr(f, decoder_factories=[DecoderFactory()])
              .iter_decoded_messages(topics=["blightscout/sim/drivers/arm/joint_state"])]
     assert len(q) > 5 and max(abs(a - b) for a, b in zip(q[0], q[-1])) < 1e-9, "the arm never moved"
+
+
+def test_a_run_killed_while_writing_its_outputs_resumes_into_them_without_a_view(tree3_run, tmp_path):
+    """The shared run as a kill -9 after its loop had ended would leave it (run.json "running" with
+    "loop_ended", no outputs yet): the resume takes no view and starts no drivers (no recording, the journal
+    unchanged), hands the outputs back (outputs_behind: the row's way), and write() puts every one in place with
+    the loop's own outcome; run.json forgets loop_ended, so a later resume would inspect again."""
+    import shutil
+
+    from blightscout.app import OutputsBehind
+    from blightscout.rundir import read_status
+
+    r, src, cfg = tree3_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run, ignore=shutil.ignore_patterns("run.lock"))
+    st = json.loads((run / "run.json").read_text())
+    segs = st["segments"]
+    segs[-1].update(how="running", ended=None)
+    st.update(state="running", pid=999999999, segments=segs,
+              loop_ended={"state": "completed", "reason": "view budget of 5 reached", "stopped_by": "view_budget"})
+    (run / "run.json").write_text(json.dumps(st))
+    for name in ("report.html", "symptoms.csv", "map.npz", "instances.csv"):
+        (run / name).unlink()
+    shutil.rmtree(run / "plots")
+    views_before = (run / "views.jsonl").read_bytes()
+    recordings = sorted(p.name for p in run.glob("recording*.mcap"))
+
+    pending = run_inspection(cfg, run, resume_from=run, progress=False, on_fault=None, outputs_behind=True)
+    assert isinstance(pending, OutputsBehind)
+    assert (pending.state, pending.views) == ("completed", 5)
+    assert read_status(run)["loop_ended"]["state"] == "completed" and not (run / "report.html").exists()
+    res = pending.write()
+    assert res.state == "completed" and res.views == 5 and res.symptoms == r.symptoms
+    for name in ("report.html", "symptoms.csv", "map.npz", "instances.csv", "plots/timing.png"):
+        assert (run / name).stat().st_size > 0, name
+    st = read_status(run)
+    assert st["state"] == "completed" and st.get("loop_ended") is None and st["pid"] is None
+    assert [s["how"] for s in st["segments"]][-2:] == ["killed", "completed"]
+    assert st["segments"][-1]["first_viewpoint"] == 5 and st["segments"][-1].get("recording") is None
+    assert (run / "views.jsonl").read_bytes() == views_before
+    assert sorted(p.name for p in run.glob("recording*.mcap")) == recordings
+    assert "5 of 5 viewpoints" in (run / "report.html").read_text()

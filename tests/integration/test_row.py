@@ -156,6 +156,9 @@ def test_the_row_says_what_it_is_doing(visits):
         rest = [str(k + 1) for k in range(t2["segments"][-1]["first_viewpoint"], 2)]
         assert re.findall(r"^    T02 view (\d)/2", res, re.M) == rest, res
         assert "T01 view" not in res, res
+        t1 = json.loads((visits["first"] / "trees" / "T01" / "run.json").read_text())
+        assert ("  T01: its views were done before the stop; writing its outputs" in res) == \
+            (len(t1["segments"]) == 2), res
 
 
 def test_a_killed_row_resumes_at_the_tree_and_view_where_it_stopped(visits):
@@ -165,7 +168,11 @@ def test_a_killed_row_resumes_at_the_tree_and_view_where_it_stopped(visits):
     if visits["killed"]:
         assert [s["how"] for s in st["segments"]] == ["killed", "completed"]
         t1 = json.loads((first / "trees" / "T01" / "run.json").read_text())
-        assert len(t1["segments"]) == 1, "tree 1 was committed before the kill and not inspected again"
+        # tree 1's outputs are written behind tree 2's drive and views: committed before the kill (one segment),
+        # or the resume wrote them (blightscout/app.py "loop_ended") and took no view of it again
+        assert len(t1["segments"]) == 1 or [(s["first_viewpoint"], s["next_viewpoint"], s["how"])
+                                             for s in t1["segments"][1:]] == [(2, 2, "completed")], t1["segments"]
+        assert t1["state"] == "completed" and t1.get("loop_ended") is None
         t2 = json.loads((first / "trees" / "T02" / "run.json").read_text())
         assert t2["segments"][-1]["first_viewpoint"] >= 1, "tree 2 resumed after its committed views"
     journal = [json.loads(x) for x in (first / "trees" / "T02" / "views.jsonl").read_text().splitlines()]

@@ -36,7 +36,10 @@ def test_a_base_fault_holds_the_row_and_resume_finishes_it(tmp_path):
     assert res.state == "fault" and res.trees_done == 1, res
     assert "EMERGENCY_STOP" in res.reason or "e-stop" in res.reason.lower(), res.reason
     recs = [json.loads(x) for x in (row_dir / "row.jsonl").read_text().splitlines()]
-    assert [r["event"] for r in recs] == ["segment", "stop", "tree", "hold"]
+    # tree 1 is committed once its outputs, written behind the stow and drive to tree 2, are complete: before
+    # or after the hold; the row ends only after it (trees_done 1)
+    events = [r["event"] for r in recs]
+    assert events[:2] == ["segment", "stop"] and sorted(events[2:]) == ["hold", "tree"], events
     assert not (row_dir / "trees" / "T02").exists()
     st = json.loads((row_dir / "run.json").read_text())
     assert st["state"] == "fault" and st["next_tree"] == 1
