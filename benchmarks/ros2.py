@@ -144,8 +144,9 @@ def _receiver(face: str, hub: str, ros_ep: str, conn, shared_memory: bool = True
             with lock:
                 if cmd == "count":
                     out = {k: len(v) for k, v in got.items()}
-                else:               # "take"
+                else:               # "take": the records, and this process's CPU seconds so far
                     out = {k: list(v) for k, v in got.items()}
+                    out[f"cpu/{face}"] = time.process_time()
                     got.clear()
             conn.send(out)
     finally:
@@ -207,6 +208,8 @@ class Bench:
         rng = np.random.default_rng(0)
         self.frame = rng.integers(0, 255, (H, W, 3), dtype=np.uint8)
         self.seq = 0
+        self._reader_cpu: dict[str, float] = {}     # receiver face -> its CPU seconds at its last take
+        self.reader_cpu_s: dict[str, float] = {}    # receiver face -> CPU seconds between its last two takes
 
     def _spawn(self, face: str, shared: bool) -> None:
         """One receiver process (spawned: never a fork of a process with Zenoh running), started with SIGINT
@@ -297,7 +300,14 @@ class Bench:
             elif time.monotonic() - since >= settle_s and all(counts.get(k) for k in keys):
                 break
             time.sleep(0.05)
-        return self._ask("take")
+        out = self._ask("take")
+        self.reader_cpu_s = {}
+        for k in [k for k in out if k.startswith("cpu/")]:
+            face, cpu = k[4:], out.pop(k)
+            if face in self._reader_cpu:
+                self.reader_cpu_s[face] = cpu - self._reader_cpu[face]
+            self._reader_cpu[face] = cpu
+        return out
 
     def warm_up(self, faces: tuple[str, ...]) -> None:
         """Until `faces` deliver both streams (subscriptions matched end to end), then forget it."""
@@ -402,6 +412,12 @@ class Leg:
     latency_ms: list[float]      # receive time minus the message's stamp, one clock
     missing: int | None = None   # sequence numbers not delivered (streams that carry them), None otherwise
     reordered: bool = False
+    # CPU ms per message: the sending thread (with the direct face, the ROS publish on it too) and the whole
+    # sender process (its Zenoh threads, the bridge) per message sent; the receiver process per message
+    # delivered (None: not measured)
+    sender_ms: float | None = None
+    process_ms: float | None = None
+    reader_ms: float | None = None
 
 
 def leg(recs: list[tuple[int, int, int]], sent: int, t0_ns: int) -> Leg:
@@ -438,7 +454,8 @@ def cross_ratio(legs: list[Leg], versus: list[Leg]) -> float | None:
 def table_rows(results: dict[str, dict[str, list[Leg]]]) -> list[list[str]]:
     """One row per stream and face: delivered of sent over all repetitions, the median rate, latency
     percentiles over all messages, the throughput ratios (medians of per-repetition ratios) against our bus in
-    the same repetition with the bridge on and against our bus alone, and sequence gaps."""
+    the same repetition with the bridge on and against our bus alone, sequence gaps, and CPU per message
+    (medians over repetitions: the sending thread, the sender process, the receiver process)."""
     rows = []
     for stream, legs in results.items():
         for face in FACES:
@@ -453,9 +470,14 @@ def table_rows(results: dict[str, dict[str, list[Leg]]]) -> list[list[str]]:
             if any(r.missing is not None for r in runs):
                 seq = f"{sum(r.missing or 0 for r in runs)} missing" + (", reordered" if any(r.reordered for r in runs)
                                                                        else "")
+            cpu = []
+            for attr in ("sender_ms", "process_ms", "reader_ms"):
+                v = [getattr(r, attr) for r in runs if getattr(r, attr) is not None]
+                cpu.append(f"{np.median(v):.3f}" if v else "-")
             rows.append([stream, face, f"{sum(r.delivered for r in runs)}/{sum(r.sent for r in runs)}",
                          f"{np.median([r.rate for r in runs]):.1f}", p50, p99,
-                         "-" if beside is None else f"{beside:.2f}", "-" if alone is None else f"{alone:.2f}", seq])
+                         "-" if beside is None else f"{beside:.2f}", "-" if alone is None else f"{alone:.2f}", seq,
+                         *cpu])
     return rows
 
 
@@ -506,10 +528,17 @@ def main(argv: list[str]) -> None:
             """Every case once, each receiver face in `faces` (receiver -> result face) kept."""
             b.warm_up(tuple(faces))
             for label, kind, run, sent in cases:
+                thread0, process0 = time.thread_time(), time.process_time()
                 t0 = run(b)
+                thread_s = time.thread_time() - thread0
                 got = b.take(keys=tuple(f"{f}/{kind}" for f in faces))
+                process_s = time.process_time() - process0
                 for f, face in faces.items():
-                    results[label_of(label, m)][face].append(leg(got.get(f"{f}/{kind}", []), sent, t0))
+                    g = leg(got.get(f"{f}/{kind}", []), sent, t0)
+                    g.sender_ms, g.process_ms = 1e3 * thread_s / sent, 1e3 * process_s / sent
+                    if g.delivered and f in b.reader_cpu_s:
+                        g.reader_ms = 1e3 * b.reader_cpu_s[f] / g.delivered
+                    results[label_of(label, m)][face].append(g)
 
         def bus_alone(b: Bench, m: str) -> None:        # our bus alone: sender -> one bus reader, no bridge
             phase(b, m, {"bus": ALONE})
@@ -557,7 +586,8 @@ def main(argv: list[str]) -> None:
                 f"receiver processes on loopback, {a.reps} repetitions, shared memory [{', '.join(modes)}] "
                 f"alternated; load average {min(loads):.1f}-{max(loads):.1f}",
                 ["stream", "face", "delivered", "msgs/s (median)", "latency p50 ms", "latency p99 ms",
-                 "ratio vs our bus, bridge on", "ratio vs our bus alone", "sequence"],
+                 "ratio vs our bus, bridge on", "ratio vs our bus alone", "sequence",
+                 "sender thread CPU ms/msg", "sender process CPU ms/msg", "receiver CPU ms/msg"],
                 table_rows(results), packages=["eclipse-zenoh", "protobuf", "rosbags"])
     for m in modes:
         base, _, path = m.partition("/")

@@ -83,7 +83,17 @@ class Publisher:
     with DROP whenever its fragments cannot be queued within a few ms, eclipse-zenoh/zenoh#1835, #2587).
     shm_pool: the process's shared-memory pool (bus/shm.py): large payloads are put from it; None: never.
     A publisher of a topic is tapped (bus/taps.py): after each put, consumers in this process that asked for
-    its key get the payload it put (the ROS 2 face beside the drivers); raw publishers (no topic) are not."""
+    its key get the payload it put (the ROS 2 face beside the drivers); raw publishers (no topic) are not.
+
+    A large payload (at least shm.THRESHOLD_BYTES) of a newest-only topic (camera frames: sent with DROP
+    congestion control, a frame may be dropped anyway) is not put at all while no subscriber matches its key:
+    Zenoh would copy it into a message for nobody (zenoh-python copies a `bytes` payload into its own buffer:
+    ~0.1 ms for a 4.7 MB frame on an idle core, 0.5 ms on the busy 2-core VM, the largest cost left on the
+    camera's thread while only the ROS 2 face, tapping it, takes the frames). The taps still get it, and it
+    is counted in `unmatched`. Zenoh computes the matching status from the same routing tables a put is routed
+    by (checked with Zenoh 1.10.2: a subscriber in the same session, another peer's, one found by gossip; the
+    one known gap, eclipse-zenoh/zenoh#1605, was subscribers declared SessionLocal-only, which we never
+    declare). Reliable publishers, small payloads and raw publishers (replay) always put."""
 
     def __init__(self, session: zenoh.Session, key: str, topic: Topic | None, type_name: str | None = None,
                  reliable: bool = False, shm_pool: shm.Pool | None = None):
@@ -99,6 +109,8 @@ class Publisher:
             priority=zenoh.Priority.DATA if newest else zenoh.Priority.DATA_HIGH,
         )
         self.count = 0
+        self.unmatched = 0          # large newest-only payloads not put: no subscriber matched (taps had them)
+        self._skip_unmatched = newest
         self._shm = shm_pool
         self._taps = taps.PublisherTaps(key) if topic is not None else None
         if self._taps is not None:
@@ -109,15 +121,19 @@ class Publisher:
             raise TypeError(f"{self.key} carries {self.topic.message_type.DESCRIPTOR.full_name}, "
                             f"got {type(msg).DESCRIPTOR.full_name}")
         payload = msg.SerializeToString()
-        self._pub.put(self._shared(payload), attachment=self._attachment or codec.attachment_for(msg))
+        shared = self._shared(payload)
+        if shared is not None:
+            self._pub.put(shared, attachment=self._attachment or codec.attachment_for(msg))
         self.count += 1
         if self._taps is not None:
             self._taps.call(payload, self._attachment.decode())
 
     def put_bytes(self, payload: bytes, type_name: str) -> None:
         """Publish already-encoded bytes (replay: the exact bytes that were recorded)."""
-        self._pub.put(self._shared(payload),
-                      attachment=self._attachment if type_name.encode() == self._attachment else type_name.encode())
+        shared = self._shared(payload)
+        if shared is not None:
+            self._pub.put(shared, attachment=self._attachment if type_name.encode() == self._attachment
+                          else type_name.encode())
         self.count += 1
         if self._taps is not None:
             self._taps.call(payload, type_name)
@@ -125,8 +141,16 @@ class Publisher:
     def _shared(self, payload: bytes):
         """What to put: a large payload from the shared-memory pool, unless no subscriber matches this key (then
         Zenoh delivers it to nobody: copying it into the pool first would be for nothing, e.g. camera frames
-        while only the ROS 2 face, tapping this publisher, takes them)."""
-        if self._shm is None or len(payload) < self._shm.threshold or not self._pub.matching_status.matching:
+        while only the ROS 2 face, tapping this publisher, takes them); None: nothing to put (a large payload
+        of a newest-only topic that nobody matches, see the class docstring)."""
+        if len(payload) < shm.THRESHOLD_BYTES or (self._shm is None and not self._skip_unmatched):
+            return payload
+        if not self._pub.matching_status.matching:
+            if self._skip_unmatched:
+                self.unmatched += 1
+                return None
+            return payload
+        if self._shm is None or len(payload) < self._shm.threshold:
             return payload
         return self._shm.payload(payload)
 

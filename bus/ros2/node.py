@@ -209,6 +209,8 @@ class Ros2Context:
         self._lock = threading.Lock()
         self._nodes: list[Ros2Node] = []
         self._graph: set[str] = set()
+        self._graph_version = 0         # bumped on every token change: count()'s cache is valid while it stays
+        self._counts: dict[tuple, tuple[int, int]] = {}
         self._graph_sub = self.session.liveliness().declare_subscriber(
             names.graph_keyexpr(self.domain_id), self._on_token, history=True)
         self.router_seen = self._check_router()
@@ -220,6 +222,7 @@ class Ros2Context:
                 self._graph.discard(key)
             else:
                 self._graph.add(key)
+            self._graph_version += 1
 
     def graph(self) -> list[str]:
         """The liveliness tokens of this ROS domain seen so far (every node, publisher, subscription...)."""
@@ -228,14 +231,27 @@ class Ros2Context:
 
     def count(self, kind: str, fq_topic: str, ros_type: str | None = None) -> int:
         """How many entities of `kind` (names.PUBLISHER, names.SUBSCRIPTION...) on `fq_topic` (of `ros_type`)
-        the graph holds, this context's own included."""
+        the graph holds, this context's own included. Counted once per change of the graph (the bridge asks
+        for every raw image whether anyone subscribes to its JPEG topic: a scan of every token of a large ROS
+        graph each time otherwise)."""
+        query = (kind, fq_topic, ros_type)
+        with self._lock:
+            version = self._graph_version
+            cached = self._counts.get(query)
+            if cached is not None and cached[0] == version:
+                return cached[1]
+            graph = list(self._graph)
         want = names.mangle(fq_topic)
         dds = names.dds_type_name(ros_type) if ros_type else None
         n = 0
-        for key in self.graph():
+        for key in graph:
             parts = key.split("/")
             if len(parts) >= 13 and parts[5] == kind and parts[9] == want and (dds is None or parts[10] == dds):
                 n += 1
+        with self._lock:
+            if len(self._counts) >= 256:
+                self._counts.clear()
+            self._counts[query] = (version, n)
         return n
 
     def _check_router(self) -> bool:
@@ -462,7 +478,9 @@ class Subscription(_Entity):
             self.dropped += 1
             return
         try:
-            msg = types.deserialize(self.ros_type, sample.payload.to_bytes(), self.distro)
+            # a view: rosbags slices off the 4-byte encapsulation, which copies a bytes object whole (4.7 MB
+            # for a 1440x1080 image) and not a view; arrays in the message are (read-only) views of the payload
+            msg = types.deserialize(self.ros_type, memoryview(sample.payload.to_bytes()), self.distro)
         except Exception:  # noqa: BLE001 - a malformed message from the network must not kill the callback thread
             self.errors += 1
             log.warning("ros2: %s: a message that does not decode as %s", self.topic, self.ros_type)

@@ -43,3 +43,52 @@ def test_taps_see_what_topic_publishers_put_and_never_fail_them(bus_config):
         assert not taps.has_publisher(left_key)
     finally:
         node.close()
+
+
+def test_a_large_frame_nobody_subscribes_to_is_tapped_not_put(bus_config):
+    """A newest-only publisher's large payload with no matching subscriber is handed to the taps but not put
+    (`unmatched`); once a subscriber of another session matches, it is put and arrives; a reliable publisher
+    of the same topic always puts."""
+    import time
+
+    import zenoh
+
+    from bus import shm
+    from bus.session import open_session, zenoh_config
+
+    node = Node("tapped", bus_config, role="hub").open()
+    member = None
+    try:
+        key = topics.CAMERA_LEFT_IMAGE.key("test")
+        pub = node.publisher(topics.CAMERA_LEFT_IMAGE)
+        reliable = node.publisher(topics.CAMERA_LEFT_IMAGE, reliable=True)
+        got = []
+        h = taps.add(key, lambda k, p, t: got.append(p))
+        try:
+            frame = b"\x01" * shm.THRESHOLD_BYTES
+            pub.put_bytes(frame, "foxglove.RawImage")
+            reliable.put_bytes(frame, "foxglove.RawImage")
+            assert (pub.unmatched, reliable.unmatched, pub.count) == (1, 0, 1)
+            assert got == [frame, frame]                                    # the taps had both
+            pub.put_bytes(b"small", "foxglove.RawImage")
+            assert pub.unmatched == 1                                       # small payloads always go out
+            member = open_session(config=zenoh_config(bus_config, "member"))
+            sub = member.declare_subscriber(key, zenoh.handlers.FifoChannel(16))
+            deadline = time.monotonic() + 20
+            while not pub.matching:
+                assert time.monotonic() < deadline, "the member's subscription never reached the hub"
+                time.sleep(0.02)
+            pub.put_bytes(frame, "foxglove.RawImage")
+            assert pub.unmatched == 1
+            s = sub.try_recv()
+            while s is None:                                 # bounded: the put is on its way
+                assert time.monotonic() < deadline, "the matched frame never arrived"
+                time.sleep(0.01)
+                s = sub.try_recv()
+            assert s.payload.to_bytes() == frame
+        finally:
+            taps.remove(h)
+    finally:
+        if member is not None:
+            member.close()
+        node.close()
