@@ -235,6 +235,12 @@ class XArmDriver:
         self._streaming = False
         self._abort: ArmFaultError | None = None
         self._hold_requested = False
+        #: stop() calls: how many are sending their set_state(4) now, and how many were ever made. Nothing
+        #: re-enables the arm while one is in progress (_await_stops), and one made after an execution began
+        #: ends it, whether or not it was streaming yet (see stop()).
+        self._stop_cond = threading.Condition()   # an RLock: stop() from a signal handler on a waiting thread
+        self._stops_in_flight = 0
+        self._stop_seq = 0
         self._progress_mono = 0.0
         self._monitor_stop = threading.Event()
         self._monitor: threading.Thread | None = None
@@ -363,6 +369,11 @@ class XArmDriver:
             return False
         if self._streaming:
             self.stop()
+        try:
+            self._await_stops()
+        except ArmFaultError as e:
+            log.error("xArm %s: controller not put back: %s", self.cfg.ip, e.message)
+            return False
         ok = True
         if int(api.mode) != before.mode:
             ok &= api.set_mode(before.mode) == 0
@@ -650,11 +661,16 @@ class XArmDriver:
         return ArmFaultError(ArmFault.SDK_ERROR, f"{what}: SDK returned code {code}")
 
     # ------------------------------------------------------------------ modes
-    def _enter_mode(self) -> None:
+    def _enter_mode(self, since: int | None = None) -> None:
         """motion_enable -> set_mode -> set_state(0), then wait until the reports show the mode and a
-        ready state. Raises ArmFaultError if the controller refuses."""
+        ready state. Raises ArmFaultError if the controller refuses, and STOP_REQUESTED (a request: nothing
+        latches) when a stop() is made meanwhile, or was made after stop number `since` (execute()'s start).
+        Waits for any stop() in progress first (_await_stops)."""
         api = self._require_api()
         mode = self.cfg.mode
+        seq = self._await_stops()
+        if since is not None and seq != since:
+            raise ArmFaultError(ArmFault.STOP_REQUESTED, "stopped on request before the move began")
         for name, fn in (("motion_enable", lambda: api.motion_enable(True)),
                          ("set_mode", lambda: api.set_mode(mode)),
                          ("set_state(0)", lambda: api.set_state(0))):
@@ -665,6 +681,8 @@ class XArmDriver:
         first_report = self._report_count + 2
         deadline = time.monotonic() + self.cfg.mode_switch_timeout_s
         while time.monotonic() < deadline:
+            if self._stop_seq != seq:
+                raise ArmFaultError(ArmFault.STOP_REQUESTED, f"stopped on request while entering mode {mode}")
             if self._report_count >= first_report and api.mode == mode and api.state in (1, 2):
                 break
             time.sleep(0.005)
@@ -678,14 +696,34 @@ class XArmDriver:
         with self._lock:
             self._q_cmd = None
 
-    def _ensure_mode(self) -> None:
+    def _ensure_mode(self, since: int | None = None) -> None:
         """Enter the streaming mode unless the controller is in it and ready. The state is asked for (one
         GET_STATE round trip), not taken from the reports: a report sent just before a stop() can arrive after
-        it and still say standby (seen under load: the first sample then met state 4)."""
+        it and still say standby (seen under load: the first sample then met state 4). `since`: as for
+        _enter_mode."""
         api = self._require_api()
         code, state = api.get_state()
         if api.mode != self.cfg.mode or code != 0 or state not in (1, 2):
-            self._enter_mode()
+            self._enter_mode(since)
+
+    def _await_stops(self) -> int:
+        """Wait until no stop() is sending its set_state(4) and return the number of stop() calls made so far.
+
+        A stop() runs on its caller's thread (an operator, the interlock, a signal handler) and its commands
+        share the SDK's one command lock with everything else: under load its set_state(4) was seen reaching
+        the controller 35 ms after the execution it ended had returned, after the next execute()'s
+        motion_enable/set_mode/set_state(0), leaving the arm stopped (the next move then failed, MODE_CHANGED,
+        after the mode-switch wait), and its confirmation loop, seeing that standby, sent set_state(4) again.
+        A re-enable therefore never overtakes a stop() in progress. Raises STOP_REQUESTED when one is still in
+        progress after the longest a stop can take (stop_timeout_s of retries plus one blocked set and get)."""
+        limit = self.cfg.stop_timeout_s + 2.0 * self.cfg.call_timeout_s + 1.0
+        with self._stop_cond:
+            if self._stops_in_flight:
+                log.info("xArm %s: waiting for the stop in progress before enabling the arm", self.cfg.ip)
+                if not self._stop_cond.wait_for(lambda: self._stops_in_flight == 0, limit):
+                    raise ArmFaultError(ArmFault.STOP_REQUESTED, f"a stop() is still in progress after {limit:g} s: "
+                                                                 f"the arm is not enabled again")
+            return self._stop_seq
 
     # ------------------------------------------------------------------ monitor
     def _start_monitor(self) -> None:
@@ -729,21 +767,27 @@ class XArmDriver:
         self._scale = speed_scale * self.cfg.velocity_scale
         try:
             try:
-                self._ensure_mode()
+                since = self._await_stops()   # a stop() from before this call is finished; one after it ends it
+                self._ensure_mode(since)
             except ArmFaultError as e:
                 self._latch(e)
                 return ExecutionResult(ok=False, fault=e.fault, message=e.message, error_code=e.error_code,
                                        final_q=self._measured_q())
-            return self._run_stream(samples, period)
+            return self._run_stream(samples, period, since)
         finally:
             self._exec_lock.release()
 
-    def _run_stream(self, samples: TimedTrajectory, period: float) -> ExecutionResult:
+    def _run_stream(self, samples: TimedTrajectory, period: float, since: int) -> ExecutionResult:
+        """Stream `samples`, stop on a fault, a request or a stall, and say how it ended. `since`: the number
+        of stop() calls made when execute() began; one made since, before the stream began (it could not end
+        a stream then), ends it before its first sample."""
         box: dict = {}
         self._abort = None
         self._hold_requested = False
         self._progress_mono = time.monotonic()
-        self._streaming = True
+        self._streaming = True   # from here a stop() sets _abort itself; one made before is counted in _stop_seq
+        if self._stop_seq != since and self._abort is None:
+            self._abort = ArmFaultError(ArmFault.STOP_REQUESTED, "stopped on request before the move began")
         done = threading.Event()
         streamer = threading.Thread(target=self._stream_thread, args=(samples, period, box, done),
                                     name=f"xarm-stream-{self.cfg.ip}", daemon=True)
@@ -751,7 +795,9 @@ class XArmDriver:
                                     name=f"xarm-watchdog-{self.cfg.ip}", daemon=True)
         self._watchdog_stop: bool | None = None  # the watchdog's stop attempt: confirmed / not / none made
         t0 = time.monotonic()
-        if self.cfg.stream_process:
+        if self._abort is not None:
+            pass   # stopped before the first sample: nothing is sent
+        elif self.cfg.stream_process:
             watchdog.start()
             self._stream_via_process(samples, period, box)
         else:
@@ -759,7 +805,8 @@ class XArmDriver:
             watchdog.start()
             streamer.join()
         done.set()
-        watchdog.join()
+        if watchdog.ident is not None:   # started
+            watchdog.join()
         self._streaming = False
         jitter = np.asarray(box.get("jitter", []))
         latency = np.asarray(box.get("latency", []))
@@ -1041,12 +1088,22 @@ class XArmDriver:
         return False
 
     def stop(self) -> bool:
-        """Stop now (controller state 4, motors stay enabled and hold position); ends any execution. False
-        when the controller did not confirm state 4 within stop_timeout_s."""
+        """Stop now (controller state 4, motors stay enabled and hold position); ends any execution, also one
+        that has not begun streaming yet (it returns STOP_REQUESTED without sending a sample). No execute(),
+        hold() or clear_faults() enables the arm again until this call has sent its set_state(4) and returned
+        (_await_stops). False when the controller did not confirm state 4 within stop_timeout_s."""
         self._require_api()
-        if self._streaming and self._abort is None:
-            self._abort = ArmFaultError(ArmFault.STOP_REQUESTED, "stopped on request")
-        return self._stop_controller()
+        with self._stop_cond:
+            self._stops_in_flight += 1
+            self._stop_seq += 1   # before _streaming is read: an execution about to stream sees the count
+        try:
+            if self._streaming and self._abort is None:
+                self._abort = ArmFaultError(ArmFault.STOP_REQUESTED, "stopped on request")
+            return self._stop_controller()
+        finally:
+            with self._stop_cond:
+                self._stops_in_flight -= 1
+                self._stop_cond.notify_all()
 
     def hold(self) -> None:
         """Decelerate smoothly from the commanded state and hold position; idle: keep the joints where they

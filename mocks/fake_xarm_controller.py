@@ -335,7 +335,8 @@ class FakeXArmController:
         self._hang_armed = False
         self._hang_duration = 0.0
         self._reply_delay_s = 0.0
-        self._gate: tuple[int, Callable[[], bool], float] | None = None  # gate_servo(): count, until, timeout
+        # gate_command(): register, params (None: any), count, until, timeout
+        self._gate: tuple[int, tuple | None, int, Callable[[], bool], float] | None = None
         self._pending_injection: tuple[int, int] | None = None  # (code, after_n_servo)
         self._servo_since_injection = 0
         self._cmd_count = 0
@@ -570,17 +571,28 @@ class FakeXArmController:
         """Answer the `after_servo`-th next servo-j command (executed as usual) only once until() is true, or
         after timeout_s: one late reply, so that a test acts at a known point of a stream on a quiet or a
         loaded machine (the SDK waits for every servo-j reply; other connections are served meanwhile)."""
-        with self._lock:
-            self._gate = (max(int(after_servo), 1), until, float(timeout_s))
+        self.gate_command(REG_MOVE_SERVOJ, until, after=after_servo, timeout_s=timeout_s)
 
-    def _take_gate(self) -> tuple[Callable[[], bool], float] | None:
-        """Count one servo-j command against gate_servo(); the gate's (until, timeout) when it is this one."""
+    def gate_command(self, register: int, until: Callable[[], bool], params: tuple | None = None, after: int = 1,
+                     timeout_s: float = 30.0) -> None:
+        """Answer the `after`-th next command to `register` (with decoded `params`, None: any) only once until()
+        is true, or after timeout_s; it is executed at once, as usual. One gate at a time (a new one replaces
+        the last). E.g. gate_command(REG_SET_STATE, until, params=(0,)): a test acts between a set_state(0)
+        taking effect and its caller learning so."""
         with self._lock:
-            if self._gate is None:
+            self._gate = (int(register), None if params is None else tuple(params), max(int(after), 1), until,
+                          float(timeout_s))
+
+    def _take_gate(self, frame: bytes) -> tuple[Callable[[], bool], float] | None:
+        """Count one command against gate_command(); the gate's (until, timeout) when it is this one."""
+        with self._lock:
+            if self._gate is None or len(frame) < 7:
                 return None
-            n, until, timeout_s = self._gate
+            reg, params, n, until, timeout_s = self._gate
+            if frame[6] != reg or (params is not None and self._decode_params(reg, frame[7:]) != params):
+                return None
             if n > 1:
-                self._gate = (n - 1, until, timeout_s)
+                self._gate = (reg, params, n - 1, until, timeout_s)
                 return None
             self._gate = None
             return until, timeout_s
@@ -679,7 +691,7 @@ class FakeXArmController:
                         break
                     frame, buf = buf[:length], buf[length:]
                     reply = self._handle_frame(frame)
-                    gate = self._take_gate() if reply is not None and frame[6] == REG_MOVE_SERVOJ else None
+                    gate = self._take_gate(frame) if reply is not None else None
                     if gate is not None:
                         until, timeout_s = gate
                         deadline = time.monotonic() + timeout_s

@@ -4,6 +4,7 @@ Every test against the `fake` fixture runs twice: with an older xArm6 (SN XI1200
 with a 1305-series unit (narrower J2/J3 limits), as the SDK distinguishes them by serial number."""
 from __future__ import annotations
 
+import logging
 import socket
 import threading
 import time
@@ -307,6 +308,88 @@ def test_stop_request_stops_now_and_latches_nothing(fake, driver):
     assert not res.ok and res.fault == ArmFault.STOP_REQUESTED
     assert fake.state == 4 and driver.fault is None
     assert driver.execute(_move(driver, DELTA * 0.1)).ok  # re-enters servo mode by itself
+
+
+class _OnLogRecord(logging.Handler):
+    """Sets `event` when a record containing `text` is logged."""
+
+    def __init__(self, text: str, event: threading.Event) -> None:
+        super().__init__(logging.DEBUG)
+        self.text, self.event = text, event
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.text in record.getMessage():
+            self.event.set()
+
+
+def test_a_stop_still_being_sent_is_not_overtaken_by_the_next_move(fake, driver, caplog):
+    """A stop() from another thread ends the stream at once (the execution confirms state 4 itself), but the
+    caller's own set_state(4) shares the SDK's command lock with every other thread: in busy CI runs it reached
+    the controller 35 ms after the move had returned, after the next execute()'s motion_enable / set_mode /
+    set_state(0), and the arm stood stopped (the next move: MODE_CHANGED after the mode-switch wait; or its
+    first sample met state 4). Here that set_state(4) is held until the next execute() has either sent its
+    set_state(0) (the race, made certain) or said it waits for the stop in progress; the move must then run,
+    after the stop, and latch nothing."""
+    api = driver._api
+    real_set_state = api.set_state
+    moved_on, waiting = threading.Event(), threading.Event()
+    enabled_before: list[int] = []
+
+    def reenabled() -> bool:
+        return sum(c.name == "SET_STATE" and c.params == (0,) for c in fake.command_log()) > enabled_before[0]
+
+    def late_set_state(state=0):
+        if state == 4 and threading.current_thread().name == "during-stream" and not waiting.is_set():
+            moved_on.wait(30.0)
+            deadline = time.monotonic() + 30.0
+            while not (waiting.is_set() or reenabled()) and time.monotonic() < deadline:
+                time.sleep(0.001)
+        return real_set_state(state)
+
+    api.set_state = late_set_state
+    handler = _OnLogRecord("waiting for the stop in progress", waiting)
+    caplog.set_level(logging.INFO, logger="drivers.xarm_arm")
+    logging.getLogger("drivers.xarm_arm").addHandler(handler)
+    try:
+        _during_stream(fake, driver.stop, after_samples=12, until=_requested(driver, "stop"))
+        res = driver.execute(_move(driver))
+        assert res.fault == ArmFault.STOP_REQUESTED and fake.state == 4
+        mark = len(fake.command_log())
+        enabled_before.append(sum(c.name == "SET_STATE" and c.params == (0,) for c in fake.command_log()))
+        moved_on.set()
+        res = driver.execute(_move(driver, DELTA * 0.1))
+        assert res.ok, res.message
+        assert driver.fault is None
+        assert [c.params[0] for c in fake.command_log()[mark:] if c.name == "SET_STATE"] == [4, 0]  # stop first
+    finally:
+        moved_on.set()
+        waiting.set()
+        logging.getLogger("drivers.xarm_arm").removeHandler(handler)
+
+
+def test_a_stop_while_the_move_enables_the_arm_ends_it_before_its_first_sample(fake, driver):
+    """stop() while execute() is still switching the stopped arm back on (its set_state(0) done, the reports
+    not yet seen) ends that execution: STOP_REQUESTED, not one sample sent, nothing latched, the arm stopped.
+    Without it the stop's set_state(4) landed after the set_state(0) and the move latched MODE_CHANGED (or
+    STOPPED at its first sample), or streamed on after a set_state(0) that overtook the stop."""
+    from mocks.fake_xarm_controller import REG_SET_STATE
+
+    assert driver.stop()  # idle: the next execute() must enable the arm again (set_state(0))
+    made = getattr(driver, "_stop_seq", None)
+    reached = threading.Event()
+    stopper = threading.Thread(target=lambda: reached.wait(30.0) and driver.stop(), name="stopper", daemon=True)
+    stopper.start()
+    # set_state(0) is answered once the stop() was made (its set_state(4) then waits for the SDK's lock), at
+    # the latest after 1.5 s (within the SDK's reply timeout; a driver that does not count stops waits that long)
+    fake.gate_command(REG_SET_STATE, lambda: reached.set() or getattr(driver, "_stop_seq", made) != made,
+                      params=(0,), timeout_s=0.75 * TEST_CALL_TIMEOUT_S)
+    servo_before = len(fake.servo_log())
+    res = driver.execute(_move(driver))
+    stopper.join(30.0)
+    assert res.fault == ArmFault.STOP_REQUESTED and driver.fault is None, res.message
+    assert res.samples_sent == 0 and len(fake.servo_log()) == servo_before
+    assert fake.state == 4
+    assert driver.execute(_move(driver, DELTA * 0.1)).ok
 
 
 def test_hold_request_decelerates_smoothly_and_holds(fake, driver):

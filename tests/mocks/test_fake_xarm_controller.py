@@ -203,6 +203,31 @@ def test_a_gated_servo_reply_waits_for_the_test_and_the_others_do_not(fake):
         api.disconnect()
 
 
+def test_a_gated_command_is_matched_by_register_and_params(fake):
+    """gate_command(SET_STATE, until, params=(0,)): set_state(4) is answered at once, the next set_state(0) is
+    executed at once (the state is standby while its reply waits) and answered once until() is true."""
+    import threading
+
+    from mocks.fake_xarm_controller import REG_SET_STATE
+
+    api = _api(fake.host)
+    try:
+        assert api.motion_enable(True) == 0 and api.set_mode(1) == 0
+        release, held = threading.Event(), threading.Event()
+        fake.gate_command(REG_SET_STATE, lambda: held.set() or release.is_set(), params=(0,))
+        assert api.set_state(4) == 0 and not held.is_set()
+        codes: list[int] = []
+        th = threading.Thread(target=lambda: codes.append(api.set_state(0)), daemon=True)
+        th.start()
+        assert held.wait(10.0)
+        assert fake.state == 2 and codes == []  # executed, reply held
+        release.set()
+        th.join(10.0)
+        assert codes == [0]
+    finally:
+        api.disconnect()
+
+
 def test_bind_failure_names_the_reason():
     with pytest.raises(ValueError, match="loopback"):
         FakeXArmController("10.0.0.1")
