@@ -60,6 +60,13 @@ class InformativeOptions:
         instance_uncertain_min / instance_uncertain_max: instances with P(exists) in this range are targets
             (one sighting by a confident detection gives about 0.7, two about 0.95: the prior 0.2 and the
             log-odds of pipeline/mapping/instances.py).
+        unplaced_targets: instances that are not placed (only ambiguous-depth sightings along one line of
+            sight, SymptomInstance.placed) are targets too, at their fused position on that line: a near look
+            from another direction places them (on the network's tuning trees most ambiguous sightings come
+            from views beyond 0.6 m). False: they are no targets (where to look is unknown; the rule before
+            issue 33's session 6). True since then: random trees 700-715, network, 30 views, F1 t = 0.10
+            0.797 -> 0.836 (paired +0.039, bootstrap [+0.016, +0.061], recall 0.753 -> 0.819;
+            docs/experiments.md).
         w_time: utility per second of estimated arm travel time to the view (>= 0; 0 = no time cost beside
             the paper's alpha * distance).
         travel_speed_mps / travel_turn_rad_s: the estimate: t = max(|p_v - p_now| / travel_speed_mps,
@@ -93,6 +100,7 @@ class InformativeOptions:
     instance_uncertain_min: float = 0.1
     instance_uncertain_max: float = 0.9
     w_time: float = 0.02
+    unplaced_targets: bool = True
     travel_speed_mps: float = 0.25
     travel_turn_rad_s: float = 1.0
 

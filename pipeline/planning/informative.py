@@ -10,8 +10,9 @@ of its own that is real with probability p, and asks how much a view would confi
   score) and of the clear, near, square-on views that should have seen it and did not. So p is low after one
   weak sighting, high after several, and falls when good looks miss it, with the network's confidences as
   with the oracle's. Uncertain: p in [instance_uncertain_min, instance_uncertain_max]. An instance that is not
-  placed (only ambiguous-depth sightings along one line of sight, SymptomInstance.placed) is no target: its
-  centre is not where it is.
+  placed (only ambiguous-depth sightings along one line of sight, SymptomInstance.placed) is a target only
+  with unplaced_targets (at its fused position on that line, which a look from another direction tests);
+  otherwise it is none (its centre is not where it is).
 * "clusters": the voxel clusters (6-connected voxels of one symptom class, pipeline.mapping.clusters; never
   bark), p = their mean fused confidence; uncertain: p in [uncertain_min, uncertain_max]. The network's
   fused confidences lie mostly above uncertain_max, so with it these terms never fired (issue 33: informative
@@ -138,7 +139,7 @@ class InformativePlanner(_ScoredPlanner):
         targets: the state's instances or the map's clusters (module docstring)."""
         io = self.options
         if io.targets == "instances" and state.instances is not None:
-            inst = [i for i in state.instances if getattr(i, "placed", True)]   # not placed: where to look is unknown
+            inst = [i for i in state.instances if io.unplaced_targets or getattr(i, "placed", True)]
             centres = np.array([np.asarray(i.position_m, dtype=np.float64) for i in inst]).reshape(-1, 3)
             p = np.clip(np.array([float(i.existence) for i in inst], dtype=np.float64), 0.0, 1.0)
             return "instances", centres, p, (p >= io.instance_uncertain_min) & (p <= io.instance_uncertain_max)

@@ -69,7 +69,7 @@ def test_informative_choices_differ_from_volumetric_with_the_network_detector():
             assert "0 uncertain" in got["clusters_rule"].reason
             np.testing.assert_array_equal(got["clusters_rule"].T_map_cam, vol.T_map_cam)
             if layer.instances:
-                uncertain = [i for i in layer.instances if i.placed   # not placed: no target (informative.py)
+                uncertain = [i for i in layer.instances if (i.placed or base.informative.unplaced_targets)
                              and base.informative.instance_uncertain_min <= i.existence
                              <= base.informative.instance_uncertain_max]
                 assert f"{len(uncertain)} uncertain" in got["default"].reason

@@ -111,9 +111,14 @@ def test_instances_are_the_targets_when_the_state_carries_them():
         _Instance(centre, 0.99)]))
     assert sure.summary.generated["low_confidence"] == 0
     unplaced = _Instance(centre, 0.3)
-    unplaced.placed = False          # only ambiguous-depth sightings along one line: where to look is unknown
-    lost = make_planner("informative", only, feas).next_viewpoint(grid, replace(start, instances=[unplaced]))
+    unplaced.placed = False          # only ambiguous-depth sightings along one line of sight
+    lost = make_planner("informative", replace(only, informative=replace(only.informative, unplaced_targets=False)),
+                        feas).next_viewpoint(grid, replace(start, instances=[unplaced]))
     assert lost.summary.generated["low_confidence"] == 0 and "0 instances" in lost.reason
+    # unplaced_targets (the default): a look from another direction is planned at its fused position
+    tested = make_planner("informative", only, feas).next_viewpoint(grid, replace(start, instances=[unplaced]))
+    assert isinstance(tested, ViewpointDecision) and "1 instances, 1 uncertain" in tested.reason
+    assert tested.summary.generated["low_confidence"] == only.informative.views_per_cluster
     old_rule = replace(only, informative=replace(only.informative, targets="clusters"))
     assert make_planner("informative", old_rule, feas).next_viewpoint(grid, state).summary.generated[
         "low_confidence"] == 0
