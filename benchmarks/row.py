@@ -80,7 +80,8 @@ def _visit(args, out: Path, name: str, seed: int, drift: float, compare: Path | 
 
 
 def wall_trees_per_hour(records: list[dict]) -> tuple[float, float | None] | None:
-    """Trees per hour of wall-clock time of a row run in one segment, from its row journal (record times, s):
+    """Trees per hour of wall-clock time of a row run in one segment, from its row journal (record times, s; a
+    robot's wall clock only where the SIMULATED arm plays its trajectories in real time, [sim] time_scale 1):
     (trees committed x 3600 / (last tree commit - the segment's start, where the first tree's stop begins),
     (trees - 1) x 3600 / (last commit - first commit): the steady state, without the first tree's start and
     with every tree's outputs, hidden or not, in it; None with fewer than 2 trees). None for a resumed row."""
@@ -336,10 +337,13 @@ def main(argv: list[str]) -> None:
         wall = wall_trees_per_hour(RowJournal(d1).records())
         if wall is not None:
             out_s = [x["outputs_wall_s"] for x in sec if "outputs_wall_s" in x]
+            instant = _cfg(args).sim.time_scale == 0
             print(f"trees per hour of wall time {wall[0]:.0f} (first tree's start to the last commit), "
                   + ("" if wall[1] is None else f"{wall[1]:.0f} from the first tree's commit to the last; ")
                   + f"outputs {'before the row drives on' if args.outputs_now else 'behind the next tree'}"
-                  + ("" if not out_s else f", {sum(out_s) / len(out_s):.0f} s wall per tree"))
+                  + ("" if not out_s else f", {sum(out_s) / len(out_s):.0f} s wall per tree")
+                  + ("; the SIMULATED arm moved instantly ([sim] time_scale 0): a robot's wall clock with --set "
+                     "sim.time_scale=1" if instant else f"; the SIMULATED arm at time_scale {_cfg(args).sim.time_scale:g}"))
     if loss:
         print(f"worst per-tree F1 loss vs the tree alone {loss.worst:+.3f} ({loss.worst_tree}; 95 % CI of the worst "
               f"[{loss.worst_ci[0]:+.3f}, {loss.worst_ci[1]:+.3f}]), mean {loss.mean:+.3f} "
