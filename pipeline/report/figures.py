@@ -23,6 +23,7 @@ import numpy as np
 from pipeline.mapping.config import CLASS_CANKER, CLASS_SHEPHERDS_CROOK
 from pipeline.report.facts import CLASS_NAMES
 from pipeline.report.labels import Placement, place_labels
+from pipeline.report.layout import fix_axes_box, tight_layout
 from pipeline.report.symptoms import CLASS_COLORS, _mpl
 from pipeline.report.symptom_views import ViewImage, normalise_exposure
 from pipeline.report.tree_location import TreeFrame
@@ -69,7 +70,7 @@ def _numbers(fig: Any, ax: Any, points: list[tuple[float, float, Any]]) -> list[
     overlap; call after the layout is final. Returns (number, placement) in saved-image pixels (y down)."""
     if not points:
         return []
-    fig.canvas.draw()                       # fixes the axes' box and aspect: data -> pixels is final now
+    fix_axes_box(ax)                        # the axes' box and aspect: data -> pixels is final now
     to_px = ax.transData
     height = fig.bbox.height
     anchors = to_px.transform(np.array([(u, v) for u, v, _ in points], float))
@@ -120,7 +121,7 @@ def plot_tree_from_row(grid: Any, frame: TreeFrame, symptoms: list[Any], path: P
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     _legend(fig, plt, simulated)
-    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    tight_layout(fig, rect=(0, 0.05, 1, 0.96))
     labels = _numbers(fig, ax, [(x, h, s) for s in symptoms for x, _, h in [_symptom_xy(s, frame)]])
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -152,7 +153,7 @@ def plot_tree_from_above(grid: Any, frame: TreeFrame, symptoms: list[Any], path:
     top.set_xticks([])
     top.set_yticks([])
     _legend(fig, plt, simulated)
-    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    tight_layout(fig, rect=(0, 0.05, 1, 0.96))
     labels = _numbers(fig, top, [(x, y, s) for s in symptoms for x, y, _ in [_symptom_xy(s, frame)]])
     fig.savefig(path, dpi=DPI)
     plt.close(fig)

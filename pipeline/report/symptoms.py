@@ -23,6 +23,7 @@ import numpy as np
 from pipeline.mapping.config import CLASS_BACKGROUND, CLASS_CANKER, CLASS_SHEPHERDS_CROOK
 from pipeline.report.facts import CLASS_NAMES, Match, class_name, match_detections
 from pipeline.report.labels import place_labels
+from pipeline.report.layout import fix_axes_box, tight_layout
 from pipeline.report.tree_location import BranchTracer, TreeFrame, TreeLocation, locate
 
 CLASS_COLORS = {CLASS_SHEPHERDS_CROOK: "#d62728", CLASS_CANKER: "#ff7f0e", CLASS_BACKGROUND: "#8c8c8c"}
@@ -197,9 +198,9 @@ def plot_map_projections(grid: Any, symptoms: list[Symptom], ground_truth: Any |
         handles.append(plt.Line2D([], [], marker="o", ls="", mfc="none", color="k", label="ground truth"))
     fig.legend(handles=handles, loc="lower center", ncol=3)
     fig.suptitle("semantic map (robot frame = base footprint)")
-    fig.tight_layout(rect=(0, 0.06, 1, 0.97))
+    tight_layout(fig, rect=(0, 0.06, 1, 0.97))
     if symptoms:
-        fig.canvas.draw()          # the axes' boxes and aspect are final: number the symptoms without overlap
+        fix_axes_box(*axes)        # the axes' boxes and aspect are final: number the symptoms without overlap
         for ax, (a, b) in zip(axes, ((0, 1), (0, 2))):
             to_px = ax.transData
             anchors = to_px.transform(np.array([(s.position_m[a], s.position_m[b]) for s in symptoms], float))
