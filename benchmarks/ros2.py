@@ -34,9 +34,20 @@ summary gives each mode's goal line and ROS 2 in one mode against our bus alone 
 images back from our bus (Ros2Bridge(direct=False): what it did before the direct face, and what a bridge in a
 process of its own does) instead of tapping the image publisher (bus/taps.py, the default).
 
+`--put-unmatched`: the ROS 2 alone phase runs each image stream twice in a row, in alternating order, on the same
+sender, bridge and reader: as blightscout runs (our image publisher hands each frame to the tap and does not
+put it while no subscriber of ours matches: bus.node.Publisher.unmatched), and with it putting every frame
+anyway (what it did before), a row of its own ("ROS 2 alone, unmatched frames put"), so that change is measured
+side by side within each repetition.
+
+Where the time goes: every row also gives CPU milliseconds per message of the sending thread (with the direct
+face the ROS publish runs on it too), of the whole sender process (its Zenoh threads, the bridge's) and of the
+receiving process; on cores this busy every face is CPU-bound, so the faces' rates follow their CPU per frame.
+`--cases` runs only some of the streams (e.g. `--cases images` for more repetitions of the back-to-back images).
+
     python -m benchmarks ros2 [--frames 120] [--seconds 5] [--image-hz 10] [--joint-hz 100] [--joints 5000]
                               [--reps 3] [--modes off,implicit,shm,shm/subscribed] [--pool-mb 128]
-                              [--bridge-process]
+                              [--bridge-process] [--cases images,paced,joints,joint-burst] [--put-unmatched]
 
 Goal (issue 34): ROS 2 >= 0.9x our bus's image throughput; joint states at the stream rate with no loss.
 
@@ -155,6 +166,14 @@ def _receiver(face: str, hub: str, ros_ep: str, conn, shared_memory: bool = True
         if node is not None:
             node.close()
 
+
+#: a mode's variants (`<mode>/<path>`): how the images reach the ROS 2 face
+PATHS = {
+    "": "",
+    "subscribed": "the bridge reads the images back from our bus",
+}
+#: the streams (--cases)
+CASES = ("images", "paced", "joints", "joint-burst")
 
 #: how the sender, the bridge and both receivers use Zenoh shared memory, one mode per Bench
 MODES = {
@@ -437,7 +456,8 @@ def leg(recs: list[tuple[int, int, int]], sent: int, t0_ns: int) -> Leg:
 
 ALONE, BESIDE, ROS = "our bus, no bridge", "our bus, bridge on", "ROS 2 via bridge"
 ROS_ALONE = "ROS 2 alone (bridge, no bus reader)"
-FACES = (ALONE, ROS_ALONE, BESIDE, ROS)
+ROS_ALONE_PUT = "ROS 2 alone, unmatched frames put"
+FACES = (ALONE, ROS_ALONE, ROS_ALONE_PUT, BESIDE, ROS)
 
 
 def ratio(legs: dict[str, list[Leg]], face: str, versus: str) -> float | None:
@@ -464,7 +484,7 @@ def table_rows(results: dict[str, dict[str, list[Leg]]]) -> list[list[str]]:
                 continue
             lat = [x for r in runs for x in r.latency_ms]
             p50, p99 = (f"{np.percentile(lat, q):.2f}" for q in (50, 99)) if lat else ("-", "-")
-            beside = ratio(legs, face, BESIDE) if face not in (ALONE, ROS_ALONE) else None
+            beside = ratio(legs, face, BESIDE) if face not in (ALONE, ROS_ALONE, ROS_ALONE_PUT) else None
             alone = ratio(legs, face, ALONE)
             seq = ""
             if any(r.missing is not None for r in runs):
@@ -497,14 +517,26 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--pool-mb", type=int, default=128, help="[bus]/[ros2] shared_memory_pool_mb of the sender")
     ap.add_argument("--modes", default="off,implicit,shm",
                     help="shared-memory modes, comma-separated, each its own sender, bridge and receivers, "
-                         "alternated within each repetition: " + "; ".join(f"{k}: {v}" for k, v in MODES.items()))
+                         "alternated within each repetition: " + "; ".join(f"{k}: {v}" for k, v in MODES.items())
+                         + "; each may take a variant, <mode>/<variant>: "
+                         + "; ".join(f"{k}: {v}" for k, v in PATHS.items() if k))
+    ap.add_argument("--put-unmatched", action="store_true",
+                    help="ROS 2 alone: each image stream also with our image publisher putting the frames no "
+                         "subscriber of ours matches (as before it skipped them), side by side on the same sender")
+    ap.add_argument("--cases", default=",".join(CASES),
+                    help="the streams, comma-separated: images (1440x1080 back to back), paced (images at "
+                         "--image-hz), joints (joint states at --joint-hz), joint-burst (joint states back to back)")
     a = ap.parse_args(argv)
+    chosen = [c.strip() for c in a.cases.split(",") if c.strip()]
+    if not chosen or set(chosen) - set(CASES):
+        ap.error(f"--cases: unknown {', '.join(sorted(set(chosen) - set(CASES))) or '(none given)'}; "
+                 f"known: {', '.join(CASES)}")
     modes = [m.strip() for m in a.modes.split(",") if m.strip()]
-    unknown = [m for m in modes if m.partition("/")[0] not in MODES or m.partition("/")[2] not in ("", "subscribed")]
+    unknown = [m for m in modes if m.partition("/")[0] not in MODES or m.partition("/")[2] not in PATHS]
     if unknown or not modes:
         ap.error(f"--modes: unknown {', '.join(unknown) or '(none given)'}; known: {', '.join(MODES)}")
     burst = f"{W}x{H} rgb8 image, back to back"
-    cases = (
+    all_cases = (
         (burst, "image", lambda b: _burst(b, b.send_image, a.frames)[0], a.frames),
         (f"{W}x{H} rgb8 image, {a.image_hz:g} Hz", "image",
          lambda b: _paced(b, b.send_image, a.image_hz, a.seconds)[0], int(round(a.image_hz * a.seconds))),
@@ -512,41 +544,55 @@ def main(argv: list[str]) -> None:
          int(round(a.joint_hz * a.seconds))),
         ("JointState, back to back", "joint", lambda b: _burst(b, b.send_joint, a.joints)[0], a.joints),
     )
+    cases = tuple(c for name, c in zip(CASES, all_cases) if name in chosen)
 
     def label_of(label: str, mode: str) -> str:
         return f"{label} [{mode}]" if len(modes) > 1 else label
 
-    results: dict[str, dict[str, list[Leg]]] = {label_of(label, m): defaultdict(list)
-                                                for label, *_ in cases for m in modes}
+    results: dict[str, dict[str, list[Leg]]] = defaultdict(lambda: defaultdict(list))
+    for label, *_ in cases:                              # the table's order; a case not run stays empty
+        for m in modes:
+            results[label_of(label, m)] = defaultdict(list)
     loads, errors = [], {}
     benches: dict[str, Bench] = {}
     where_now = "while starting"
     stop = _Stop()
     handlers = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        def phase(b: Bench, m: str, faces: dict[str, str]) -> None:
-            """Every case once, each receiver face in `faces` (receiver -> result face) kept."""
+        def phase(b: Bench, m: str, faces: dict[str, str], rep: int = 0, put_too: str = "") -> None:
+            """Every case once, each receiver face in `faces` (receiver -> result face) kept; with `put_too` (a
+            face) each image case also once with our image publisher putting unmatched frames, kept as that
+            face, before or after the other (alternating with `rep`)."""
             b.warm_up(tuple(faces))
             for label, kind, run, sent in cases:
-                thread0, process0 = time.thread_time(), time.process_time()
-                t0 = run(b)
-                thread_s = time.thread_time() - thread0
-                got = b.take(keys=tuple(f"{f}/{kind}" for f in faces))
-                process_s = time.process_time() - process0
-                for f, face in faces.items():
-                    g = leg(got.get(f"{f}/{kind}", []), sent, t0)
-                    g.sender_ms, g.process_ms = 1e3 * thread_s / sent, 1e3 * process_s / sent
-                    if g.delivered and f in b.reader_cpu_s:
-                        g.reader_ms = 1e3 * b.reader_cpu_s[f] / g.delivered
-                    results[label_of(label, m)][face].append(g)
+                variants = [(False, faces)]
+                if put_too and kind == "image":
+                    variants.append((True, {f: put_too for f in faces}))
+                    variants = variants[::-1] if rep % 2 else variants
+                for put, as_faces in variants:
+                    b.image_pub._skip_unmatched = not put
+                    try:
+                        thread0, process0 = time.thread_time(), time.process_time()
+                        t0 = run(b)
+                        thread_s = time.thread_time() - thread0
+                        got = b.take(keys=tuple(f"{f}/{kind}" for f in faces))
+                        process_s = time.process_time() - process0
+                    finally:
+                        b.image_pub._skip_unmatched = True
+                    for f, face in as_faces.items():
+                        g = leg(got.get(f"{f}/{kind}", []), sent, t0)
+                        g.sender_ms, g.process_ms = 1e3 * thread_s / sent, 1e3 * process_s / sent
+                        if g.delivered and f in b.reader_cpu_s:
+                            g.reader_ms = 1e3 * b.reader_cpu_s[f] / g.delivered
+                        results[label_of(label, m)][face].append(g)
 
-        def bus_alone(b: Bench, m: str) -> None:        # our bus alone: sender -> one bus reader, no bridge
+        def bus_alone(b: Bench, m: str, rep: int) -> None:    # our bus alone: sender -> one bus reader, no bridge
             phase(b, m, {"bus": ALONE})
 
-        def with_bridge(b: Bench, m: str) -> None:
+        def with_bridge(b: Bench, m: str, rep: int) -> None:
             b.start_bridge()
             b.bus_reader(False)                          # ROS 2 alone: sender + bridge -> one ROS 2 reader
-            phase(b, m, {"ros2": ROS_ALONE})
+            phase(b, m, {"ros2": ROS_ALONE}, rep, ROS_ALONE_PUT if a.put_unmatched else "")
             b.bus_reader(True)                           # both faces at once: the face beside our bus
             phase(b, m, {"bus": BESIDE, "ros2": ROS})
             for k, v in b.stop_bridge().items():
@@ -563,7 +609,7 @@ def main(argv: list[str]) -> None:
                     print(f"ros2: repetition {rep + 1} of {a.reps} [{m}]", flush=True)
                     # the order alternates too, so drifting load does not favour one face
                     for step in ((bus_alone, with_bridge) if rep % 2 == 0 else (with_bridge, bus_alone)):
-                        step(b, m)
+                        step(b, m, rep)
         finally:
             stop.armed = False                           # a signal from here on waits for the bounded close
             close_s = INTERRUPTED_CLOSE_S if stop.signum is not None else 20.0
@@ -591,19 +637,25 @@ def main(argv: list[str]) -> None:
                 table_rows(results), packages=["eclipse-zenoh", "protobuf", "rosbags"])
     for m in modes:
         base, _, path = m.partition("/")
-        print(f"  [{m}] {MODES[base]}" + ("; the bridge reads the images back from our bus" if path else
+        print(f"  [{m}] {MODES[base]}" + (f"; {PATHS[path]}" if path else
                                           "" if a.bridge_process else "; images tapped at the publisher (direct)"))
+    print("frames our image publisher handed to the ROS 2 face's tap without putting them (no subscriber of ours): "
+          + ", ".join(f"[{m}] {b.image_pub.unmatched}" for m, b in benches.items()))
     from bus import shm
     p = shm.pool(a.pool_mb)
     why = f"; unavailable: {p.unavailable}" if p.unavailable else ""
     print(f"the sender's shared-memory pool ({a.pool_mb} MiB, its publishers' and the bridge's): {p.sent} payloads "
           f"from it, {p.fallbacks} over the socket while it was full{why}")
-    for m in modes:
+    cpu = lambda r: "-" if r.process_ms is None or r.reader_ms is None else f"{r.process_ms + r.reader_ms:.2f}"  # noqa: E731
+    for m in modes if "images" in chosen else ():
         legs = results[label_of(burst, m)]
-        per_rep = {f: " ".join(f"{r.rate:.1f}" for r in legs[f]) for f in FACES}
+        per_rep = {f: " ".join(f"{r.rate:.1f}" for r in legs[f]) for f in FACES if legs[f]}
         print(f"back-to-back images per repetition [{m}] (msgs/s): "
               + "; ".join(f"{f}: {v}" for f, v in per_rep.items()))
-    if len(modes) > 1:
+        print(f"  CPU ms per frame, sender process + receiver, per repetition [{m}]: "
+              + "; ".join(f"{f}: {' '.join(cpu(r) for r in legs[f])}" for f in (ALONE, ROS_ALONE, ROS_ALONE_PUT)
+                          if legs[f]))
+    if len(modes) > 1 and "images" in chosen:
         for m in modes:
             for base in modes:
                 if base != m:
@@ -618,9 +670,14 @@ def main(argv: list[str]) -> None:
         beside, alone = ratio(legs, ROS, BESIDE), ratio(legs, ROS, ALONE)
         joints = results[label_of(f"JointState, {a.joint_hz:g} Hz", m)]
         lossless = all(r.delivered == r.sent and not r.missing for r in joints[ROS] + joints[ROS_ALONE])
-        print(f"goal (issue 34) [{m}]: ROS 2 images >= 0.9x our bus: each face alone (one reader each) "
-              f"{each or 0:.2f}x ({met(each)}); ROS 2 beside our bus's reader {beside or 0:.2f}x ({met(beside)}); "
-              f"ROS 2 beside our reader / our bus alone (the cost of a second consumer, not of the transport) "
-              f"{alone or 0:.2f}x; joint states at {a.joint_hz:g} Hz with no loss: {'met' if lossless else 'NOT met'}")
+        before = ratio(legs, ROS_ALONE_PUT, ALONE)
+        was = f" (unmatched frames put, as before: {before:.2f}x)" if before is not None else ""
+        images = (f"each face alone (one reader each) {each or 0:.2f}x ({met(each)}){was}; ROS 2 beside our bus's "
+                  f"reader {beside or 0:.2f}x ({met(beside)}); ROS 2 beside our reader / our bus alone (the cost "
+                  f"of a second consumer, not of the transport) {alone or 0:.2f}x" if "images" in chosen
+                  else "not run (--cases)")
+        js = ("met" if lossless else "NOT met") if "joints" in chosen else "not run (--cases)"
+        print(f"goal (issue 34) [{m}]: ROS 2 images >= 0.9x our bus: {images}; joint states at {a.joint_hz:g} Hz "
+              f"with no loss: {js}")
     if errors:
         print(f"bridge errors: {errors}")

@@ -20,8 +20,9 @@ The direct face: where a publisher of the images runs in the bridge's process (`
 It taps that publisher (bus/taps.py): right after each put, on the publisher's thread, it gets the very
 payload our bus carried and writes the ROS image from it (no copy out of shared memory, no thread hop, no
 newest-wins queue). It does not subscribe to a key published here when it starts (so, with nobody of ours
-reading, our publisher skips its shared-memory copy: bus.node.Publisher), and its subscription of a key whose
-publisher comes up here later drops that publisher's samples unread. So the ROS face is still derived from
+reading, our publisher does not put the frames at all, only hands them to the tap: bus.node.Publisher.unmatched),
+and its subscription of a key whose publisher comes up here later drops that publisher's samples unread (that
+publisher then puts every frame, into shared memory, for this subscription). So the ROS face is still derived from
 what our bus published (the same bytes: stamps, frame ids, order), one message per message. Images published
 in another process (a drivers process of its own, a replay's recorded bytes) keep the subscribing path. The
 limits: a key published both in this process and in another reaches ROS 2 only from this one (a robot has one

@@ -39,3 +39,12 @@ def test_each_face_alone_is_paired_with_our_bus_alone():
     rows = table_rows({"images": legs})
     assert [r[1] for r in rows] == [ALONE, ROS_ALONE, BESIDE, ROS]
     assert rows[1][6:8] == ["-", "0.85"]                         # no reader of ours beside it: no "beside" ratio
+
+
+def test_cpu_per_message_is_the_median_over_repetitions_and_absent_when_not_measured():
+    legs = {ALONE: [Leg(10, 10, 5.0, [1.0], sender_ms=s, process_ms=p, reader_ms=r)
+                    for s, p, r in ((0.7, 0.8, 0.9), (0.5, 0.6, None), (0.9, 1.0, 0.7))],
+            ROS_ALONE: [Leg(10, 10, 4.0, [1.0])]}
+    rows = table_rows({"images": legs})
+    assert rows[0][9:] == ["0.700", "0.800", "0.800"]           # the reader's median of the two it has
+    assert rows[1][9:] == ["-", "-", "-"]
