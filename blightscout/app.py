@@ -25,6 +25,7 @@ from bus import topics
 from bus import messages as m
 from bus.node import Node
 from bus.session import BusConfig
+from pipeline.report.budget import PlotBudget   # threading and time only: cheap at start-up
 
 log = logging.getLogger(__name__)
 
@@ -368,7 +369,8 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
     row prints a compact line per view through it).
     outputs_behind: when the loop ends by itself (LOOP_ENDED: the arm is free, a row stows and drives on), return
     at once an OutputsBehind, whose write() the caller runs (on any thread) to write the outputs; after a fault,
-    a stop or a failure they are written before returning, as without it.
+    a stop or a failure they are written before returning, as without it. A stop (`stop_event`) while they are
+    written behind limits their plots as after a stop in the loop, and keeps "loop_ended" for a resume to draw them.
     Once the loop has ended by itself, run.json says so ("loop_ended": its state, reason and stopped_by) until the
     outputs are written: a resume of a run killed (or failed) while writing them takes no further view and
     starts no drivers (the robot may stand elsewhere by now) and writes the outputs of the committed views.
@@ -413,8 +415,9 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
             outcome, finish = _run_segment(cfg, run_dir, owner, journal, restored, earlier_faults, rec_name,
                                            progress, stop_event, on_fault, on_drivers, scene, on_view)
         if outputs_behind and outcome is not None and outcome.state in LOOP_ENDED:
+            plots = None if stop_event is None else _PlotsUntilStopped(stop_event, cfg.run.interrupt_outputs_budget_s)
             return OutputsBehind(outcome.state, outcome.reason, run_dir, len(outcome.views),
-                                 lambda: finish(owner, earlier_faults), owner)
+                                 lambda: finish(owner, earlier_faults, plots), owner)
         result = finish(owner, earlier_faults)
     except BaseException as e:
         owner.release(e)
@@ -590,9 +593,9 @@ def _run_segment(cfg: AppConfig, run_dir: Path, owner: Any, journal: Any, restor
             print(planned_views_table(planned))
     budget = _plot_budget(cfg, outcome, stop_event)
 
-    def finish(owner: Any, earlier_faults: list[str]) -> RunResult:
+    def finish(owner: Any, earlier_faults: list[str], plots: Any | None = None) -> RunResult:
         return _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults, planned,
-                       term.events, budget)
+                       term.events, budget if plots is None else plots)
 
     if error is not None:
         finish(owner, earlier_faults)
@@ -629,8 +632,9 @@ def _ended_segment(cfg: AppConfig, run_dir: Path, journal: Any, restored: Any, e
                           stopped_by=ended.get("stopped_by", ""))
     eval_opts = cfg.evaluation if isinstance(cfg.evaluation, EvaluationOptions) else EvaluationOptions()
 
-    def finish(owner: Any, earlier_faults: list[str]) -> RunResult:
-        return _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults)
+    def finish(owner: Any, earlier_faults: list[str], plots: Any | None = None) -> RunResult:
+        return _finish(run_dir, cfg, scene, grid, loop, outcome, eval_opts, journal, owner, earlier_faults,
+                       budget=plots)
 
     return outcome, finish
 
@@ -794,13 +798,29 @@ def _plot_budget(cfg: AppConfig, outcome: Any, stop_event: threading.Event | Non
     """The finishing plots' budget (pipeline/report/budget.py): every plot for a run that ended by itself;
     after a stop, plots are started only until [run] interrupt_outputs_budget_s after the signal (from now
     when the time of the signal is not known), and none after a second signal (StopRequest.again)."""
-    from pipeline.report.budget import PlotBudget
-
     if outcome is None or outcome.state != "interrupted":
         return PlotBudget()
     t0 = getattr(stop_event, "signalled_at", None)
     t0 = time.monotonic() if t0 is None else t0
     return PlotBudget(t0 + cfg.run.interrupt_outputs_budget_s, getattr(stop_event, "again", None))
+
+
+class _PlotsUntilStopped(PlotBudget):
+    """The plots of outputs written behind (run_inspection outputs_behind: a row's tree while the robot goes on):
+    every one, unless `stop_event` is set while they are drawn; from then on, plots only until `budget_s` after
+    the signal (its StopRequest.signalled_at, else the moment this budget first saw it) and none after a second
+    signal, as after a stop in the loop (_plot_budget). The run then keeps run.json "loop_ended" (_finish), so a
+    resume draws the ones left out."""
+
+    def __init__(self, stop_event: threading.Event, budget_s: float):
+        super().__init__(None, getattr(stop_event, "again", None))
+        self.stop_event, self.budget_s = stop_event, float(budget_s)
+
+    def allows(self) -> bool:
+        if self.deadline is None and self.stop_event.is_set():
+            t0 = getattr(self.stop_event, "signalled_at", None)
+            self.deadline = (time.monotonic() if t0 is None else t0) + self.budget_s
+        return super().allows()
 
 
 def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, outcome: Any, eval_opts: Any,
@@ -813,7 +833,6 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     from blightscout.rundir import read_status, staged_outputs
     from pipeline.mapping import octomap_io
     from pipeline.mapping.grid import SemanticOccupancyGrid
-    from pipeline.report.budget import PlotBudget
     from pipeline.report.outputs import RunInfo, write_run_outputs
 
     from pipeline.mapping.instances import InstanceMap
@@ -871,5 +890,6 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     owner.end(state, reason, next_viewpoint=next_k, coverage=grid.coverage(), mean_f1=f1, symptoms=len(symptoms),
               fault=None if outcome is None or outcome.fault is None else outcome.fault.name, faults=faults,
               plots_skipped=list(budget.skipped), stopped_by=outcome.stopped_by if outcome is not None else "failed",
-              loop_ended=None)
+              # outputs behind cut short by a stop (_PlotsUntilStopped): a resume still draws what they left out
+              loop_ended=status.get("loop_ended") if budget.skipped else None)
     return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms), faults)

@@ -21,7 +21,8 @@ written behind the robot: as soon as its inspection loop has ended (run_inspecti
 and drives on, and one worker thread (the row's `outputs` executor: one tree's outputs at a time, so matplotlib
 is never drawn from two threads) writes them while the base drives and the next tree's views run. The tree is
 committed to row.jsonl only once they are complete. A thread, not a process: this process holds Zenoh sessions,
-and it never forks after one exists.
+and it never forks after one exists. After a stop, the outputs still behind draw their plots only within
+[run] interrupt_outputs_budget_s (blightscout/app.py _PlotsUntilStopped), so the row ends within seconds.
 
 The row's own drivers node runs the arm, trigger board, cameras and the base for the whole row; with
 simulated cameras its renderer draws the whole SIMULATED row (mocks/sim/row.py) from the base's TRUE pose
@@ -372,6 +373,8 @@ class RowRun:
                 self._count_trees()
                 if how not in ("completed", "stopped"):
                     state, reason = how, f"tree {tree.tree_id}: {why}"
+                    if how == "interrupted":   # the outputs still behind draw their plots within the stop's budget
+                        self.stop_event.set()
                     break
                 if self.stop_event.is_set():
                     state, reason = "interrupted", "stopped by the operator"
@@ -380,6 +383,7 @@ class RowRun:
                 self._stow("end of row")
         except KeyboardInterrupt:
             state, reason = "interrupted", "stopped by the operator (Ctrl-C)"
+            self.stop_event.set()
             with contextlib.suppress(Exception):
                 self.drivers.base.stop()
         except Exception as e:  # noqa: BLE001 - recorded in row.json, then raised
@@ -420,9 +424,14 @@ class RowRun:
     def _outputs_then_commit(self, k: int, tree: TreeStop, tree_dir: Path, seconds: dict, t0: float,
                              stop_rec: dict, pending: Any) -> None:
         """On the outputs worker: the tree's outputs (OutputsBehind.write), then its commit to the row journal."""
+        from blightscout.rundir import read_status
+
         t = time.monotonic()
         pending.write()
         seconds["outputs_wall_s"] = time.monotonic() - t
+        if read_status(tree_dir).get("loop_ended"):     # a stop cut its plots short: complete only after a resume
+            self.say(f"  {tree.tree_id}: the stop left some of its plots undrawn; --resume draws them and commits it")
+            return
         self._commit(k, tree, tree_dir, seconds, t0, stop_rec)
         self._count_trees()
 
@@ -592,9 +601,9 @@ class RowRun:
             from blightscout.rundir import read_status
 
             status = read_status(tree_dir)
-            if status.get("state") in ("completed", "stopped"):
+            outputs_left = bool(status.get("loop_ended"))   # also after a stop that cut its plots short
+            if status.get("state") in ("completed", "stopped") and not outputs_left:
                 return self._commit(k, tree, tree_dir, seconds, t0, stop_rec)
-            outputs_left = bool(status.get("loop_ended"))
         else:
             tree_dir.mkdir(parents=True, exist_ok=True)
         region = self.own_region(k, localized) if self.gain_region == "tree" else None
