@@ -162,11 +162,32 @@ def pytest_configure(config):
     from tests import netns
 
     netns.maybe_reexec(config)
+    if getattr(config.option, "dist", "no") == "loadfile":
+        # hand the files out in the order pytest_collection_modifyitems gives (tests/schedule.py), not by
+        # their number of tests
+        config.option.loadscopereorder = False
     if _xdist_worker():  # a parallel worker: a loopback of its own (tests/netns.py)
         why_not = netns.enter_worker_namespace()
         workeroutput = getattr(config, "workeroutput", None)
         if workeroutput is not None:
             workeroutput["netns_why_not"] = why_not
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """A parallel worker's files, longest first (tests/schedule.py): the run does not end on one worker
+    running the last long file alone. Every worker sorts alike, so their collections stay identical."""
+    if _xdist_worker():          # (a worker's own config says dist "no": it runs what it is sent)
+        from tests.schedule import longest_first
+
+        longest_first(items)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto`: one worker more than the cores (tests/schedule.py: much of the suite waits)."""
+    from tests.schedule import auto_workers
+
+    return auto_workers()
 
 
 _WORKER_NETNS: dict[str, str | None] = {}
