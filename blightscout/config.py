@@ -79,6 +79,11 @@ class RunConfig:
             written first); plots that would not fit are left out, listed in run.json ("plots_skipped") and in
             the report, and drawn by `blightscout inspect --resume RUN_DIR`. The default keeps the whole exit
             within 10 s on a busy 2-core machine (benchmarks/stop.py). A second Ctrl-C skips them at once.
+        outputs_nice: in a row, the nice increment (0-19) of the one thread that writes each tree's outputs
+            behind the next tree (blightscout/row.py), to make it yield the cores to the next tree's inspection;
+            Linux only (a thread's own nice value), elsewhere ignored; 0 = the process's priority. Default 0:
+            10 did not raise robot-time trees per hour on the 2-core VM and made the outputs 1.1-2.7x slower
+            (docs/experiments.md, session 6: the outputs thread niced); it still shares the GIL.
         time_budget_s: a time budget per inspection (per tree in a row), s on the run's clock (metrics.csv Time:
             arm motion executed in simulation, wall-clock on hardware): the loop stops before a view whose
             motion would end past it; 0 = none (the view budget alone bounds the run).
@@ -108,6 +113,7 @@ class RunConfig:
     drivers: Literal["start", "attach"] = "start"
     attach_timeout_s: float = 5.0
     interrupt_outputs_budget_s: float = 5.0
+    outputs_nice: int = 0
     time_budget_s: float = 0.0
     stop_gain_ratio: float = 0.0
     stop_patience: int = 2
@@ -122,6 +128,8 @@ class RunConfig:
         EarlyStop(self.time_budget_s, self.stop_gain_ratio, self.stop_patience)   # ValueError naming the key
         if self.interrupt_outputs_budget_s < 0:
             raise ValueError(f"interrupt_outputs_budget_s: must be >= 0, got {self.interrupt_outputs_budget_s}")
+        if not 0 <= self.outputs_nice <= 19:
+            raise ValueError(f"outputs_nice: must be 0-19, got {self.outputs_nice}")
         if self.attach_timeout_s <= 0:
             raise ValueError(f"attach_timeout_s: must be > 0, got {self.attach_timeout_s}")
         if self.viewpoints < 1:

@@ -21,7 +21,9 @@ written behind the robot: as soon as its inspection loop has ended (run_inspecti
 and drives on, and one worker thread (the row's `outputs` executor: one tree's outputs at a time, so matplotlib
 is never drawn from two threads) writes them while the base drives and the next tree's views run. The tree is
 committed to row.jsonl only once they are complete. A thread, not a process: this process holds Zenoh sessions,
-and it never forks after one exists. After a stop, the outputs still behind draw their plots only within
+and it never forks after one exists. On Linux that thread can run [run] outputs_nice nice increments below the
+process (a thread's own nice value, `lower_thread_priority`; default 0: 10 measured no gain in robot time, the GIL
+stays shared, docs/experiments.md session 6). After a stop, the outputs still behind draw their plots only within
 [run] interrupt_outputs_budget_s (blightscout/app.py _PlotsUntilStopped), so the row ends within seconds.
 
 The row's own drivers node runs the arm, trigger board, cameras and the base for the whole row; with
@@ -82,6 +84,31 @@ OVERLAP = "one_view_behind"
 #: a tree's outputs written behind the next stow, drive and views (module docstring); False: before the row
 #: stows (the row before session 6; `python -m benchmarks row --outputs-now` measures it beside)
 OUTPUTS_BEHIND = True
+
+
+def lower_thread_priority(increment: int) -> int | None:
+    """Lower the calling thread's CPU priority by `increment` nice steps (Linux: setpriority on the thread's own
+    id sets that thread's nice value alone; threads it starts later inherit it). Returns the thread's nice value
+    after, or None where a thread has no nice value of its own (other platforms) or increment is 0."""
+    import sys
+
+    if not increment or not sys.platform.startswith("linux") or not hasattr(os, "setpriority"):
+        return None
+    tid = threading.get_native_id()
+    try:
+        nice = min(19, os.getpriority(os.PRIO_PROCESS, tid) + increment)
+        os.setpriority(os.PRIO_PROCESS, tid, nice)
+        return os.getpriority(os.PRIO_PROCESS, tid)
+    except OSError:       # a sandbox that forbids it: the outputs run at the process's priority
+        return None
+
+
+def outputs_executor(nice: int) -> Any:
+    """The row's `outputs` worker (module docstring): one thread, named tree-outputs_0, lowered by `nice`."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    return ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-outputs",
+                              initializer=lower_thread_priority, initargs=(nice,))
 
 
 def default_plan(n_trees: int, seed: int = 0, spacing_m: tuple[float, float] = DEFAULT_SPACING_M) -> RowPlan:
@@ -313,10 +340,8 @@ class RowRun:
         from blightscout.errors import StartupError
         from bus.node import Node
 
-        from concurrent.futures import ThreadPoolExecutor
-
         self.owner = owner
-        self.outputs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-outputs")
+        self.outputs = outputs_executor(self.cfg.run.outputs_nice)
         done = self.journal.trees()
         first = sum(1 for t in self.plan.trees if done.get(t.tree_id, {}).get("tree", {}).get("state")
                     in ("completed", "stopped"))

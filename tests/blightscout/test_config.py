@@ -37,6 +37,7 @@ def test_file_then_flags_override(tmp_path):
     ("[run]\ncapture_timeout_s = -1\n", r"\[run\]: capture_timeout_s: must be >= 0"),
     ("[run]\ncapture_retriggers = 0\n", r"\[run\]: capture_retriggers: must be >= 1"),
     ("[run]\ncapture_delivery_timeout_s = 0\n", r"\[run\]: capture_delivery_timeout_s: must be > 0 s"),
+    ("[run]\noutputs_nice = 20\n", r"\[run\]: outputs_nice: must be 0-19, got 20"),
 ])
 def test_bad_config_is_one_clear_error_naming_file_and_key(tmp_path, text, expected):
     f = tmp_path / "setup.toml"
