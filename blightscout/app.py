@@ -25,7 +25,7 @@ from bus import topics
 from bus import messages as m
 from bus.node import Node
 from bus.session import BusConfig
-from pipeline.report.budget import PlotBudget   # threading and time only: cheap at start-up
+from pipeline.report.budget import PlotBudget, stop_deadline   # threading and time only: cheap at start-up
 
 log = logging.getLogger(__name__)
 
@@ -415,7 +415,10 @@ def run_inspection(cfg: AppConfig, run_dir: Path, resume_from: Path | None = Non
             outcome, finish = _run_segment(cfg, run_dir, owner, journal, restored, earlier_faults, rec_name,
                                            progress, stop_event, on_fault, on_drivers, scene, on_view)
         if outputs_behind and outcome is not None and outcome.state in LOOP_ENDED:
-            plots = None if stop_event is None else _PlotsUntilStopped(stop_event, cfg.run.interrupt_outputs_budget_s)
+            # every plot, unless a stop comes while they are drawn: then as after a stop in the loop (_plot_budget);
+            # the run then keeps run.json "loop_ended" (_finish), so a resume draws the ones left out
+            plots = None if stop_event is None else PlotBudget(stop=stop_event,
+                                                               stop_budget_s=cfg.run.interrupt_outputs_budget_s)
             return OutputsBehind(outcome.state, outcome.reason, run_dir, len(outcome.views),
                                  lambda: finish(owner, earlier_faults, plots), owner)
         result = finish(owner, earlier_faults)
@@ -800,27 +803,7 @@ def _plot_budget(cfg: AppConfig, outcome: Any, stop_event: threading.Event | Non
     when the time of the signal is not known), and none after a second signal (StopRequest.again)."""
     if outcome is None or outcome.state != "interrupted":
         return PlotBudget()
-    t0 = getattr(stop_event, "signalled_at", None)
-    t0 = time.monotonic() if t0 is None else t0
-    return PlotBudget(t0 + cfg.run.interrupt_outputs_budget_s, getattr(stop_event, "again", None))
-
-
-class _PlotsUntilStopped(PlotBudget):
-    """The plots of outputs written behind (run_inspection outputs_behind: a row's tree while the robot goes on):
-    every one, unless `stop_event` is set while they are drawn; from then on, plots only until `budget_s` after
-    the signal (its StopRequest.signalled_at, else the moment this budget first saw it) and none after a second
-    signal, as after a stop in the loop (_plot_budget). The run then keeps run.json "loop_ended" (_finish), so a
-    resume draws the ones left out."""
-
-    def __init__(self, stop_event: threading.Event, budget_s: float):
-        super().__init__(None, getattr(stop_event, "again", None))
-        self.stop_event, self.budget_s = stop_event, float(budget_s)
-
-    def allows(self) -> bool:
-        if self.deadline is None and self.stop_event.is_set():
-            t0 = getattr(self.stop_event, "signalled_at", None)
-            self.deadline = (time.monotonic() if t0 is None else t0) + self.budget_s
-        return super().allows()
+    return PlotBudget(stop_deadline(stop_event, cfg.run.interrupt_outputs_budget_s), getattr(stop_event, "again", None))
 
 
 def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, outcome: Any, eval_opts: Any,
@@ -890,6 +873,6 @@ def _finish(run_dir: Path, cfg: AppConfig, scene: Scene, grid: Any, loop: Any, o
     owner.end(state, reason, next_viewpoint=next_k, coverage=grid.coverage(), mean_f1=f1, symptoms=len(symptoms),
               fault=None if outcome is None or outcome.fault is None else outcome.fault.name, faults=faults,
               plots_skipped=list(budget.skipped), stopped_by=outcome.stopped_by if outcome is not None else "failed",
-              # outputs behind cut short by a stop (_PlotsUntilStopped): a resume still draws what they left out
+              # outputs behind cut short by a stop (PlotBudget stop): a resume still draws what they left out
               loop_ended=status.get("loop_ended") if budget.skipped else None)
     return RunResult(state, reason, run_dir, len(views), grid.coverage(), f1, len(symptoms), faults)

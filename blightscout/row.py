@@ -24,7 +24,7 @@ committed to row.jsonl only once they are complete. A thread, not a process: thi
 and it never forks after one exists. On Linux that thread can run [run] outputs_nice nice increments below the
 process (a thread's own nice value, `lower_thread_priority`; default 0: 10 measured no gain in robot time, the GIL
 stays shared, docs/experiments.md session 6). After a stop, the outputs still behind draw their plots only within
-[run] interrupt_outputs_budget_s (blightscout/app.py _PlotsUntilStopped), so the row ends within seconds.
+[run] interrupt_outputs_budget_s (pipeline/report/budget.py PlotBudget `stop`), so the row ends within seconds.
 
 The row's own drivers node runs the arm, trigger board, cameras and the base for the whole row; with
 simulated cameras its renderer draws the whole SIMULATED row (mocks/sim/row.py) from the base's TRUE pose

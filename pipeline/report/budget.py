@@ -4,8 +4,11 @@ must be gone within seconds, so they are drawn only while a time budget lasts (i
 
 `PlotBudget(deadline=None)` draws everything (a finished run). With a deadline (time.monotonic() seconds), a
 plot is started only if the deadline is not passed and the slowest plot drawn so far would still fit before it;
-with `skip` (a threading.Event: a second Ctrl-C) set, nothing more is started. What was not drawn is listed in
-`skipped` (file names under plots/), for run.json and the report ("drawn when the run is resumed")."""
+with `skip` (a threading.Event: a second Ctrl-C) set, nothing more is started. With `stop` (a threading.Event)
+and no deadline, every plot is drawn until `stop` is set; from then on the deadline is `stop_budget_s` after the
+signal, and its second signal (StopRequest.again) is the `skip` unless one is given (outputs written behind the
+robot, blightscout/app.py: a stop may come while they are drawn). What was not drawn is listed in `skipped` (file
+names under plots/), for run.json and the report ("drawn when the run is resumed")."""
 from __future__ import annotations
 
 import threading
@@ -14,12 +17,21 @@ from collections.abc import Callable
 from typing import Any
 
 
+def stop_deadline(stop: threading.Event | None, budget_s: float) -> float:
+    """The time.monotonic() deadline `budget_s` after a stop signal: its StopRequest.signalled_at when it has one,
+    else now (the moment the stop is seen)."""
+    t0 = getattr(stop, "signalled_at", None)
+    return (time.monotonic() if t0 is None else t0) + float(budget_s)
+
+
 class PlotBudget:
     """Draws plots (`draw`) while the deadline and the skip event allow; records the ones it left out."""
 
-    def __init__(self, deadline: float | None = None, skip: threading.Event | None = None):
+    def __init__(self, deadline: float | None = None, skip: threading.Event | None = None,
+                 stop: threading.Event | None = None, stop_budget_s: float = 0.0):
         self.deadline = deadline
-        self.skip = skip
+        self.skip = skip if skip is not None or stop is None else getattr(stop, "again", None)   # its second signal
+        self.stop, self.stop_budget_s = stop, stop_budget_s
         self.skipped: list[str] = []
         self._slowest_s = 0.0
         self._later: list[tuple[str, Callable[[], Any]]] = []
@@ -28,6 +40,8 @@ class PlotBudget:
         """Whether one more plot may be started now (its cost guessed as the slowest plot so far, in s)."""
         if self.skip is not None and self.skip.is_set():
             return False
+        if self.deadline is None and self.stop is not None and self.stop.is_set():
+            self.deadline = stop_deadline(self.stop, self.stop_budget_s)
         return self.deadline is None or time.monotonic() + self._slowest_s <= self.deadline
 
     def draw(self, name: str, fn: Callable[[], Any]) -> bool:
